@@ -1,0 +1,145 @@
+"""Pinhole camera and pose conventions.
+
+World: right-handed, metres, z up. A pose is (x, y, z, yaw): the body at
+(x, y, z), yaw about +z, yaw 0 looking along +x. The camera is the body
+(the paper's choice) with OpenCV axes: x right, y down, z forward, so for yaw
+psi the camera axes in world frame are
+
+    x_c = (sin psi, -cos psi, 0),  y_c = (0, 0, -1),  z_c = (cos psi, sin psi, 0).
+
+A pixel (u, v) = (fx X/Z + cx, fy Y/Z + cy); pixel (i, j) has its centre at
+(u, v) = (j + 0.5, i + 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole intrinsics in pixels."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ValueError(f"Camera.{name} must be a positive integer, got {v!r}")
+        for name in ("fx", "fy", "cx", "cy"):
+            v = getattr(self, name)
+            if not math.isfinite(float(v)):
+                raise ValueError(f"Camera.{name} must be finite, got {v!r}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"Camera focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, fov_deg: float = 90.0) -> "Camera":
+        """Square pixels, principal point at the image centre, horizontal field of view fov_deg."""
+        if not 0.0 < fov_deg < 180.0:
+            raise ValueError(f"Camera.from_fov: fov_deg must lie in (0, 180), got {fov_deg}")
+        f = 0.5 * width / math.tan(math.radians(fov_deg) / 2.0)
+        return cls(int(width), int(height), f, f, width / 2.0, height / 2.0)
+
+    def scaled(self, width: int, height: int) -> "Camera":
+        """The same optics at another resolution."""
+        sx, sy = width / self.width, height / self.height
+        return Camera(int(width), int(height), self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy)
+
+    @property
+    def fov_x_deg(self) -> float:
+        return math.degrees(2.0 * math.atan(0.5 * self.width / self.fx))
+
+    def intrinsics(self) -> np.ndarray:
+        """K (3, 3)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+def as_poses(poses) -> np.ndarray:
+    """Validate (x, y, z, yaw) poses, (4,) or (V, 4), into float64 (V, 4)."""
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim == 1:
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != 4:
+        raise ValueError(f"poses must have shape (4,) or (V, 4) as (x, y, z, yaw), got {np.shape(poses)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"poses must be finite, got NaN or infinity at rows {np.argwhere(~np.isfinite(p).all(1)).ravel().tolist()}")
+    return p
+
+
+def world_from_camera(poses) -> np.ndarray:
+    """(V, 4) poses (x, y, z, yaw) -> (V, 4, 4) world-from-camera matrices (OpenCV camera axes)."""
+    p = as_poses(poses)
+    c, s = np.cos(p[:, 3]), np.sin(p[:, 3])
+    m = np.zeros((p.shape[0], 4, 4))
+    m[:, 0, 0], m[:, 1, 0] = s, -c  # camera x (right)
+    m[:, 2, 1] = -1.0  # camera y (down)
+    m[:, 0, 2], m[:, 1, 2] = c, s  # camera z (forward)
+    m[:, :3, 3] = p[:, :3]
+    m[:, 3, 3] = 1.0
+    return m
+
+
+def invert_rigid(m: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms (..., 4, 4): [R t] -> [R^T, -R^T t]."""
+    m = np.asarray(m, dtype=np.float64)
+    out = np.zeros_like(m)
+    rt = np.swapaxes(m[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rt, m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def camera_from_world(poses) -> np.ndarray:
+    """(V, 4) poses -> (V, 4, 4) camera-from-world (view) matrices."""
+    return invert_rigid(world_from_camera(poses))
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """World-from-camera (4, 4) of a camera at `eye` looking at `target` (OpenCV axes) for 6-DoF callers."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    z = target - eye
+    if np.linalg.norm(z) < 1e-12:
+        raise ValueError("look_at: eye and target coincide")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("look_at: viewing direction is parallel to up")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
+    return m
+
+
+def as_view_matrices(poses_or_matrices) -> np.ndarray:
+    """Poses (4,) or (V, 4), or camera-from-world matrices (V, 4, 4) -> (V, 4, 4) float64.
+
+    The rank decides: a 2-D array is always a batch of poses (so 4 poses are
+    never mistaken for one matrix); pass one matrix as (1, 4, 4). Matrices
+    must be rigid (orthonormal rotation, bottom row 0 0 0 1).
+    """
+    a = np.asarray(poses_or_matrices, dtype=np.float64)
+    if a.ndim in (1, 2):
+        return camera_from_world(a)
+    if a.ndim != 3 or a.shape[1:] != (4, 4):
+        raise ValueError(f"expected poses (V, 4) or camera-from-world matrices (V, 4, 4), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("camera-from-world matrices contain NaN or infinity")
+    r = a[:, :3, :3]
+    err = np.abs(np.einsum("vji,vjk->vik", r, r) - np.eye(3)).max(axis=(1, 2))
+    err = np.maximum(err, np.abs(a[:, 3] - [0, 0, 0, 1]).max(axis=1))
+    if (err > 1e-4).any():
+        bad = int(np.argmax(err))
+        raise ValueError(f"camera-from-world matrix {bad} is not rigid (error {err[bad]:.3g} against an orthonormal [R t; 0 0 0 1])")
+    return a

@@ -1,0 +1,238 @@
+"""Batched tile-based 3DGS rendering: one call renders V views of a scene.
+
+    renderer = Renderer(scene, Camera.from_fov(64, 48, 90), device="cuda")
+    out = renderer.render(poses)          # poses (V, 4) or camera-from-world (V, 4, 4)
+    rgb, alpha, depth = out.numpy()        # (V, H, W, 3), (V, H, W), (V, H, W)
+
+The kernels (beings_warp.kernels.splat) project every (view, Gaussian) pair,
+bin the kept ones into 16x16 tiles, radix-sort (view, tile, depth) keys and
+composite front to back; no Python loop runs over views. One host sync per
+call reads how many records and tile pairs there are, to size the sort.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .camera import Camera, as_view_matrices
+from .device import resolve_device
+from .kernels import splat
+from .scene import GaussianScene
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Rasteriser settings. Defaults follow the Inria 3DGS code."""
+
+    near: float = 0.2  # cull Gaussians with camera depth z <= near (Inria 0.2, gsplat 0.01)
+    far: float = 1000.0  # and beyond far
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.near < self.far):
+            raise ValueError(f"RenderConfig: need 0 < near < far, got near={self.near}, far={self.far}")
+        if self.far * splat.DEPTH_SCALE > splat.DEPTH_KEY_MAX:
+            raise ValueError(f"RenderConfig.far={self.far} exceeds the depth key range ({splat.DEPTH_KEY_MAX / splat.DEPTH_SCALE:.0f} m)")
+        if len(self.background) != 3:
+            raise ValueError(f"RenderConfig.background must be RGB, got {self.background}")
+
+
+@dataclass
+class RenderResult:
+    """Rendered views as device arrays: rgb (V, H, W, 3) in [0, 1], alpha (V, H, W), depth (V, H, W).
+
+    depth is the expected camera depth normalised by alpha (0 where alpha is 0).
+    """
+
+    rgb: wp.array
+    alpha: wp.array
+    depth: wp.array
+    num_records: int = 0  # kept (view, Gaussian) pairs
+    num_intersections: int = 0  # (record, tile) pairs sorted
+
+    def numpy(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb, alpha, depth) as NumPy arrays (copies back from the device)."""
+        return self.rgb.numpy(), self.alpha.numpy(), self.depth.numpy()
+
+    def torch(self):
+        """(rgb, alpha, depth) as torch tensors sharing the device memory (zero copy)."""
+        return wp.to_torch(self.rgb), wp.to_torch(self.alpha), wp.to_torch(self.depth)
+
+
+@dataclass
+class _Workspace:
+    """Device buffers that grow with demand and are reused across calls."""
+
+    device: wp.context.Device
+    record_capacity: int = 0
+    pair_capacity: int = 0
+    tile_capacity: int = 0
+    bufs: dict = field(default_factory=dict)
+
+    def records(self, n: int) -> None:
+        self.record_capacity = n
+        d = self.device
+        for name, dtype in (
+            ("view", int),
+            ("mean2d", wp.vec2),
+            ("conic", wp.vec3),
+            ("opacity", float),
+            ("colour", wp.vec3),
+            ("depth", float),
+            ("rect", wp.vec4i),
+            ("ntiles", int),
+            ("offsets", int),
+        ):
+            self.bufs[name] = wp.empty(n, dtype=dtype, device=d)
+
+    def pairs(self, n: int) -> None:
+        self.pair_capacity = n
+        # radix_sort_pairs needs 2 * count of storage for its double buffer
+        self.bufs["keys"] = wp.empty(2 * n, dtype=wp.int64, device=self.device)
+        self.bufs["values"] = wp.empty(2 * n, dtype=int, device=self.device)
+
+    def tiles(self, n: int) -> None:
+        self.tile_capacity = n
+        self.bufs["tile_start"] = wp.zeros(n, dtype=int, device=self.device)
+        self.bufs["tile_end"] = wp.zeros(n, dtype=int, device=self.device)
+
+
+class Renderer:
+    """Renders a GaussianScene through a pinhole Camera on one Warp device."""
+
+    def __init__(
+        self,
+        scene: GaussianScene,
+        camera: Camera,
+        device: str | None = None,
+        config: RenderConfig = RenderConfig(),
+        initial_records: int = 1 << 16,
+    ) -> None:
+        self.scene = scene
+        self.camera = camera
+        self.config = config
+        self.device = resolve_device(device)
+        d = self.device
+        self._means = wp.array(scene.means, dtype=wp.vec3, device=d)
+        self._quats = wp.array(scene.quats, dtype=wp.vec4, device=d)
+        self._scales = wp.array(scene.scales, dtype=wp.vec3, device=d)
+        self._opacities = wp.array(scene.opacities, dtype=float, device=d)
+        self._sh = wp.array(scene.sh, dtype=wp.vec3, device=d)
+        self._counters = wp.zeros(2, dtype=int, device=d)
+        self.tiles_x = (camera.width + splat.TILE_SIZE - 1) // splat.TILE_SIZE
+        self.tiles_y = (camera.height + splat.TILE_SIZE - 1) // splat.TILE_SIZE
+        self._ws = _Workspace(d)
+        self._ws.records(initial_records)
+        self._ws.pairs(initial_records * 2)
+
+    @property
+    def tiles_per_view(self) -> int:
+        return self.tiles_x * self.tiles_y
+
+    def view_matrices(self, poses) -> wp.array:
+        """Poses (V, 4) or camera-from-world (V, 4, 4) -> device array of mat44."""
+        if isinstance(poses, wp.array) and poses.dtype == wp.mat44:
+            return poses
+        mats = as_view_matrices(poses)
+        return wp.array(mats.astype(np.float32), dtype=wp.mat44, device=self.device)
+
+    def render(self, poses) -> RenderResult:
+        """Render every pose in one batch. poses: (4,), (V, 4) as (x, y, z, yaw), or (V, 4, 4) camera-from-world."""
+        viewmats = self.view_matrices(poses)
+        num_views = viewmats.shape[0]
+        cam, cfg, ws, d = self.camera, self.config, self._ws, self.device
+        h, w = cam.height, cam.width
+        rgb = wp.empty((num_views, h, w, 3), dtype=float, device=d)
+        alpha = wp.empty((num_views, h, w), dtype=float, device=d)
+        depth = wp.empty((num_views, h, w), dtype=float, device=d)
+        if num_views == 0:
+            return RenderResult(rgb, alpha, depth)
+
+        num_records, num_pairs = self._project(viewmats)
+        num_tiles = num_views * self.tiles_per_view
+        if num_tiles > ws.tile_capacity:
+            ws.tiles(num_tiles)
+        b = ws.bufs
+        b["tile_start"].zero_()
+        b["tile_end"].zero_()
+        if num_pairs > 0:
+            if num_pairs > ws.pair_capacity:
+                ws.pairs(int(num_pairs * 1.25) + 1024)
+                b = ws.bufs
+            wp.utils.array_scan(b["ntiles"][:num_records], b["offsets"][:num_records], inclusive=False)
+            wp.launch(
+                splat.emit_tile_keys,
+                dim=num_records,
+                inputs=[b["view"], b["depth"], b["rect"], b["offsets"], self.tiles_x, self.tiles_per_view],
+                outputs=[b["keys"], b["values"]],
+                device=d,
+            )
+            end_bit = 32 + max(1, int(num_tiles - 1).bit_length())
+            wp.utils.radix_sort_pairs(b["keys"], b["values"], num_pairs, end_bit=end_bit)
+            wp.launch(
+                splat.tile_ranges,
+                dim=num_pairs,
+                inputs=[b["keys"], num_pairs],
+                outputs=[b["tile_start"], b["tile_end"]],
+                device=d,
+            )
+        wp.launch(
+            splat.composite_pixels,
+            dim=(num_views, h, w),
+            inputs=[
+                b["values"],
+                b["tile_start"],
+                b["tile_end"],
+                b["mean2d"],
+                b["conic"],
+                b["opacity"],
+                b["colour"],
+                b["depth"],
+                self.tiles_x,
+                self.tiles_per_view,
+                wp.vec3(*cfg.background),
+            ],
+            outputs=[rgb, alpha, depth],
+            device=d,
+        )
+        return RenderResult(rgb, alpha, depth, num_records, num_pairs)
+
+    def _project(self, viewmats: wp.array) -> tuple[int, int]:
+        """Launch projection, growing the record buffers until every kept pair fits; (records, pairs)."""
+        cam, cfg, ws, d = self.camera, self.config, self._ws, self.device
+        for _ in range(2):
+            self._counters.zero_()
+            b = ws.bufs
+            wp.launch(
+                splat.project_gaussians,
+                dim=(viewmats.shape[0], self.scene.num_gaussians),
+                inputs=[
+                    self._means,
+                    self._quats,
+                    self._scales,
+                    self._opacities,
+                    self._sh,
+                    self.scene.sh_degree,
+                    viewmats,
+                    float(cam.fx),
+                    float(cam.fy),
+                    float(cam.cx),
+                    float(cam.cy),
+                    cam.width,
+                    cam.height,
+                    float(cfg.near),
+                    float(cfg.far),
+                    ws.record_capacity,
+                    self._counters,
+                ],
+                outputs=[b["view"], b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"], b["rect"], b["ntiles"]],
+                device=d,
+            )
+            num_records, num_pairs = (int(x) for x in self._counters.numpy())
+            if num_records <= ws.record_capacity:
+                return num_records, num_pairs
+            ws.records(int(num_records * 1.25) + 1024)
+        raise RuntimeError("projection record count kept growing between identical launches")

@@ -1,0 +1,5 @@
+"""Warp kernels of beings-warp; installed as `beings_warp.kernels`.
+
+Kernels are pure functions of arrays and never choose a device: the Python
+side (beings_warp) allocates arrays on the caller's device and launches there.
+"""

@@ -1,0 +1,307 @@
+"""Warp kernels of the tile-based 3DGS rasteriser, batched over views.
+
+The pipeline for V views of G Gaussians (each kernel a pure function of its
+arrays; the device is the caller's choice):
+
+1. `project_gaussians`, dim (V, G): EWA splatting. For camera-space mean
+   t = W mu + w and Jacobian J of the pinhole at t (t_x/t_z, t_y/t_z clamped to
+   1.3x the frustum as in the Inria code),
+       Sigma' = J W Sigma W^T J^T + 0.3 I,   conic = Sigma'^-1,
+       mu' = (f_x t_x / t_z + c_x, f_y t_y / t_z + c_y).
+   A Gaussian is kept where t_z > near and its support (below) overlaps the
+   image; kept (view, Gaussian) pairs are appended to a compact record list.
+2. `emit_tile_keys`, dim P records: one (key, record) pair per 16x16 tile the
+   support's bounding box touches, key = (view * tiles + tile) << 32 | depth_q.
+3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run.
+4. `composite_pixels`, dim (V, H, W): front-to-back alpha blending,
+       sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
+       C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
+   skipping alpha < 1/255 and stopping before T would fall below 1e-4.
+
+Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
+alpha >= 1/255, i.e. inside the ellipse d^T conic d <= min(9, 2 ln(255 o)).
+Tile bins are the bounding boxes of that ellipse (half widths
+r sqrt(Sigma'_xx), r sqrt(Sigma'_yy): the tight extent), so the image does not
+depend on the tiling and equals a per-pixel reference compositor.
+"""
+
+import warp as wp
+
+TILE_SIZE = 16
+DEPTH_SCALE = 1048576.0  # depth quantisation for the sort key: 2^20 steps per metre
+DEPTH_KEY_MAX = 4.0e9  # below 2^32 and exactly representable in float32
+
+SH_C0 = wp.constant(0.28209479177387814)
+SH_C1 = wp.constant(0.4886025119029199)
+SH_C2_0 = wp.constant(1.0925484305920792)
+SH_C2_1 = wp.constant(-1.0925484305920792)
+SH_C2_2 = wp.constant(0.31539156525252005)
+SH_C2_3 = wp.constant(-1.0925484305920792)
+SH_C2_4 = wp.constant(0.5462742152960396)
+SH_C3_0 = wp.constant(-0.5900435899266435)
+SH_C3_1 = wp.constant(2.890611442640554)
+SH_C3_2 = wp.constant(-0.4570457994644658)
+SH_C3_3 = wp.constant(0.3731763325901154)
+SH_C3_4 = wp.constant(-0.4570457994644658)
+SH_C3_5 = wp.constant(1.445305721320277)
+SH_C3_6 = wp.constant(-0.5900435899266435)
+
+
+@wp.func
+def sh_colour(sh: wp.array2d(dtype=wp.vec3), g: int, degree: int, d: wp.vec3) -> wp.vec3:
+    """max(0, sum_k c_k Y_k(d) + 0.5) for unit direction d."""
+    c = SH_C0 * sh[g, 0]
+    if degree > 0:
+        x = d[0]
+        y = d[1]
+        z = d[2]
+        c = c - SH_C1 * y * sh[g, 1] + SH_C1 * z * sh[g, 2] - SH_C1 * x * sh[g, 3]
+        if degree > 1:
+            xx = x * x
+            yy = y * y
+            zz = z * z
+            c = (
+                c
+                + SH_C2_0 * x * y * sh[g, 4]
+                + SH_C2_1 * y * z * sh[g, 5]
+                + SH_C2_2 * (2.0 * zz - xx - yy) * sh[g, 6]
+                + SH_C2_3 * x * z * sh[g, 7]
+                + SH_C2_4 * (xx - yy) * sh[g, 8]
+            )
+            if degree > 2:
+                c = (
+                    c
+                    + SH_C3_0 * y * (3.0 * xx - yy) * sh[g, 9]
+                    + SH_C3_1 * x * y * z * sh[g, 10]
+                    + SH_C3_2 * y * (4.0 * zz - xx - yy) * sh[g, 11]
+                    + SH_C3_3 * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * sh[g, 12]
+                    + SH_C3_4 * x * (4.0 * zz - xx - yy) * sh[g, 13]
+                    + SH_C3_5 * z * (xx - yy) * sh[g, 14]
+                    + SH_C3_6 * x * (xx - 3.0 * yy) * sh[g, 15]
+                )
+    return wp.vec3(wp.max(c[0] + 0.5, 0.0), wp.max(c[1] + 0.5, 0.0), wp.max(c[2] + 0.5, 0.0))
+
+
+@wp.func
+def quat_rotation(q: wp.vec4) -> wp.mat33:
+    """R(q) for a unit quaternion stored (w, x, y, z)."""
+    w = q[0]
+    x = q[1]
+    y = q[2]
+    z = q[3]
+    return wp.mat33(
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    )  # fmt: skip
+
+
+@wp.func
+def pixel_span(centre: float, half: float, size: int) -> wp.vec2i:
+    """Inclusive pixel-index range whose centres (j + 0.5) may lie in [centre - half, centre + half]."""
+    lo = wp.clamp(wp.floor(centre - half - 0.5), -1.0, float(size))
+    hi = wp.clamp(wp.ceil(centre + half - 0.5), -1.0, float(size))
+    return wp.vec2i(int(lo), int(hi))
+
+
+@wp.kernel
+def project_gaussians(
+    means: wp.array(dtype=wp.vec3),
+    quats: wp.array(dtype=wp.vec4),
+    scales: wp.array(dtype=wp.vec3),
+    opacities: wp.array(dtype=float),
+    sh: wp.array2d(dtype=wp.vec3),
+    sh_degree: int,
+    viewmats: wp.array(dtype=wp.mat44),
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    capacity: int,
+    counters: wp.array(dtype=int),
+    rec_view: wp.array(dtype=int),
+    rec_mean2d: wp.array(dtype=wp.vec2),
+    rec_conic: wp.array(dtype=wp.vec3),
+    rec_opacity: wp.array(dtype=float),
+    rec_colour: wp.array(dtype=wp.vec3),
+    rec_depth: wp.array(dtype=float),
+    rec_rect: wp.array(dtype=wp.vec4i),
+    rec_ntiles: wp.array(dtype=int),
+):
+    """Project Gaussian g into view v; append a record if it touches the image.
+
+    counters[0] counts records (may exceed capacity: the caller grows and
+    relaunches), counters[1] counts (record, tile) pairs.
+    """
+    v, g = wp.tid()
+    vm = viewmats[v]
+    mu = means[g]
+    tx = vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3]
+    ty = vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3]
+    tz = vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3]
+    if tz <= near or tz > far:
+        return
+    o = opacities[g]
+    if o < 1.0 / 255.0:
+        return
+
+    # EWA: Sigma' = J W Sigma W^T J^T + 0.3 I with the mean's direction clamped to 1.3x the frustum.
+    lim_xp = (float(width) - cx) / fx + 0.3 * float(width) / fx
+    lim_xn = cx / fx + 0.3 * float(width) / fx
+    lim_yp = (float(height) - cy) / fy + 0.3 * float(height) / fy
+    lim_yn = cy / fy + 0.3 * float(height) / fy
+    jx = wp.clamp(tx / tz, -lim_xn, lim_xp) * tz
+    jy = wp.clamp(ty / tz, -lim_yn, lim_yp) * tz
+    inv_z = 1.0 / tz
+    jac = wp.mat33(
+        fx * inv_z, 0.0, -fx * jx * inv_z * inv_z,
+        0.0, fy * inv_z, -fy * jy * inv_z * inv_z,
+        0.0, 0.0, 0.0,
+    )  # fmt: skip
+    w_rot = wp.mat33(vm[0, 0], vm[0, 1], vm[0, 2], vm[1, 0], vm[1, 1], vm[1, 2], vm[2, 0], vm[2, 1], vm[2, 2])
+    s = scales[g]
+    m = quat_rotation(quats[g]) * wp.diag(s)
+    t = jac * w_rot * m
+    cov = t * wp.transpose(t)
+    a = cov[0, 0] + 0.3
+    b = cov[0, 1]
+    c = cov[1, 1] + 0.3
+    det = a * c - b * b
+    if det <= 0.0:
+        return
+
+    # Support ellipse d^T conic d <= r2 and its bounding box in pixels and tiles.
+    r2 = wp.min(9.0, 2.0 * wp.log(255.0 * o))
+    u = fx * tx * inv_z + cx
+    w = fy * ty * inv_z + cy
+    span_x = pixel_span(u, wp.sqrt(r2 * a), width)
+    span_y = pixel_span(w, wp.sqrt(r2 * c), height)
+    if span_x[1] < 0 or span_x[0] > width - 1 or span_y[1] < 0 or span_y[0] > height - 1:
+        return
+    tx0 = wp.max(span_x[0], 0) // 16
+    tx1 = wp.min(span_x[1], width - 1) // 16
+    ty0 = wp.max(span_y[0], 0) // 16
+    ty1 = wp.min(span_y[1], height - 1) // 16
+    ntiles = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
+
+    # View-dependent colour along (mu - camera centre), camera centre = -W^T w.
+    centre = -(wp.transpose(w_rot) * wp.vec3(vm[0, 3], vm[1, 3], vm[2, 3]))
+    colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
+
+    idx = wp.atomic_add(counters, 0, 1)
+    wp.atomic_add(counters, 1, ntiles)
+    if idx < capacity:
+        rec_view[idx] = v
+        rec_mean2d[idx] = wp.vec2(u, w)
+        rec_conic[idx] = wp.vec3(c / det, -b / det, a / det)
+        rec_opacity[idx] = o
+        rec_colour[idx] = colour
+        rec_depth[idx] = tz
+        rec_rect[idx] = wp.vec4i(tx0, ty0, tx1, ty1)
+        rec_ntiles[idx] = ntiles
+
+
+@wp.kernel
+def emit_tile_keys(
+    rec_view: wp.array(dtype=int),
+    rec_depth: wp.array(dtype=float),
+    rec_rect: wp.array(dtype=wp.vec4i),
+    offsets: wp.array(dtype=int),
+    tiles_x: int,
+    tiles_per_view: int,
+    keys: wp.array(dtype=wp.int64),
+    values: wp.array(dtype=int),
+):
+    """One (key, record) pair per touched tile; key = global tile id * 2^32 + quantised depth."""
+    p = wp.tid()
+    r = rec_rect[p]
+    off = offsets[p]
+    depth_q = wp.int64(wp.min(rec_depth[p] * DEPTH_SCALE, DEPTH_KEY_MAX))
+    base = rec_view[p] * tiles_per_view
+    for ty in range(r[1], r[3] + 1):
+        for tx in range(r[0], r[2] + 1):
+            keys[off] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
+            values[off] = p
+            off += 1
+
+
+@wp.kernel
+def tile_ranges(
+    keys: wp.array(dtype=wp.int64),
+    count: int,
+    tile_start: wp.array(dtype=int),
+    tile_end: wp.array(dtype=int),
+):
+    """[tile_start, tile_end) of each global tile in the sorted key list (both zeroed by the caller)."""
+    k = wp.tid()
+    tile = int(keys[k] / wp.int64(4294967296))
+    if k == 0:
+        tile_start[tile] = 0
+    else:
+        if int(keys[k - 1] / wp.int64(4294967296)) != tile:
+            tile_start[tile] = k
+    if k == count - 1:
+        tile_end[tile] = count
+    else:
+        if int(keys[k + 1] / wp.int64(4294967296)) != tile:
+            tile_end[tile] = k + 1
+
+
+@wp.kernel
+def composite_pixels(
+    values: wp.array(dtype=int),
+    tile_start: wp.array(dtype=int),
+    tile_end: wp.array(dtype=int),
+    rec_mean2d: wp.array(dtype=wp.vec2),
+    rec_conic: wp.array(dtype=wp.vec3),
+    rec_opacity: wp.array(dtype=float),
+    rec_colour: wp.array(dtype=wp.vec3),
+    rec_depth: wp.array(dtype=float),
+    tiles_x: int,
+    tiles_per_view: int,
+    background: wp.vec3,
+    rgb: wp.array4d(dtype=float),
+    alpha_out: wp.array3d(dtype=float),
+    depth_out: wp.array3d(dtype=float),
+):
+    """Front-to-back compositing of pixel (v, i, j) over its tile's depth-sorted records."""
+    v, i, j = wp.tid()
+    tile = v * tiles_per_view + (i // 16) * tiles_x + j // 16
+    px = float(j) + 0.5
+    py = float(i) + 0.5
+    trans = float(1.0)
+    col = wp.vec3(0.0)
+    dep = float(0.0)
+    for k in range(tile_start[tile], tile_end[tile]):
+        p = values[k]
+        mu = rec_mean2d[p]
+        q = rec_conic[p]
+        dx = px - mu[0]
+        dy = py - mu[1]
+        sigma = 0.5 * (q[0] * dx * dx + q[2] * dy * dy) + q[1] * dx * dy
+        if sigma < 0.0 or sigma > 4.5:
+            continue
+        alpha = wp.min(0.99, rec_opacity[p] * wp.exp(-sigma))
+        if alpha < 1.0 / 255.0:
+            continue
+        next_trans = trans * (1.0 - alpha)
+        if next_trans < 0.0001:
+            break
+        weight = alpha * trans
+        col = col + weight * rec_colour[p]
+        dep = dep + weight * rec_depth[p]
+        trans = next_trans
+    out = col + trans * background
+    rgb[v, i, j, 0] = wp.min(out[0], 1.0)
+    rgb[v, i, j, 1] = wp.min(out[1], 1.0)
+    rgb[v, i, j, 2] = wp.min(out[2], 1.0)
+    a = 1.0 - trans
+    alpha_out[v, i, j] = a
+    if a > 0.0:
+        depth_out[v, i, j] = dep / a
+    else:
+        depth_out[v, i, j] = 0.0

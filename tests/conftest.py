@@ -1,0 +1,18 @@
+"""Shared fixtures: every kernel test runs on "cpu", and on "cuda" where one is present."""
+
+import os
+
+import pytest
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING
+wp.init()
+
+DEVICES = ["cpu"] + (["cuda"] if wp.is_cuda_available() else [])
+if os.environ.get("BEINGS_TEST_DEVICES"):
+    DEVICES = os.environ["BEINGS_TEST_DEVICES"].split(",")
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> str:
+    return request.param
