@@ -167,7 +167,12 @@ class GaussianScene:
             idx = int(np.argwhere(norms < 1e-12)[0, 0])
             raise SceneError(f"{source}: quats has a zero quaternion at Gaussian {idx} ({int((norms < 1e-12).sum())} in all)")
         if normalise_quats:
-            quats = (quats / norms[:, None]).astype(np.float32)
+            # Leave quaternions that are unit to float32 precision as stored, so
+            # normalising is idempotent and PLY round trips stay bit-exact.
+            off = np.abs(norms - 1.0) > 1e-6
+            if off.any():
+                quats = quats.copy()
+                quats[off] = (quats[off] / norms[off, None]).astype(np.float32)
         return cls(means, log_scales, quats, opacity_logits, sh, source)
 
     @classmethod
@@ -214,10 +219,8 @@ class GaussianScene:
 
     def __repr__(self) -> str:
         lo, hi = self.bounds()
-        return (
-            f"GaussianScene({self.num_gaussians} Gaussians, SH degree {self.sh_degree}, "
-            f"bounds {np.round(lo, 3).tolist()}..{np.round(hi, 3).tolist()}, from {self.source})"
-        )
+        box = " x ".join(f"[{a:.2f}, {b:.2f}]" for a, b in zip(lo, hi))
+        return f"GaussianScene({self.num_gaussians} Gaussians, SH degree {self.sh_degree}, means in {box}, from {self.source})"
 
     # --------------------------------------------------------------- editing
     def transformed(self, world_from_this: np.ndarray) -> "GaussianScene":
@@ -261,7 +264,7 @@ class GaussianScene:
         if not path.is_file():
             raise SceneError(f"{src}: no such file")
         try:
-            ply = PlyData.read(str(path))
+            ply = PlyData.read(str(path), mmap=False)
         except Exception as exc:  # plyfile raises several types for bad headers and bodies
             reason = str(exc).strip() or type(exc).__name__
             raise SceneError(f"{src}: not a readable PLY file ({reason})") from None

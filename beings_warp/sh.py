@@ -90,7 +90,7 @@ def sh_rotation_matrices(rotation: np.ndarray, degree: int) -> list[np.ndarray]:
     for band in range(degree + 1):
         sl = slice(band * band, (band + 1) ** 2)
         m, *_ = np.linalg.lstsq(basis[:, sl], basis_rot[:, sl], rcond=None)
-        mats.append(m.T)
+        mats.append(m)
     return mats
 
 
