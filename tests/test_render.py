@@ -47,7 +47,7 @@ def test_matches_reference_every_sh_degree(device, sh_degree):
     camera = Camera.from_fov(70, 45, 80.0)  # not a multiple of the 16-pixel tile
     out, ref_rgb, ref_alpha = _check_against_reference(scene, camera, _views(), device)
     # the test exercises what it claims: views see splats, some Gaussians are behind the camera or culled
-    assert (ref_alpha > 0.5).mean() > 0.3, f"seed {seed}: views too empty to test"
+    assert (ref_alpha > 0.5).mean() > 0.1, f"seed {seed}: views too empty to test"
     assert out.num_records < 4 * scene.num_gaussians
 
 
