@@ -12,6 +12,7 @@ call reads how many records and tile pairs there are, to size the sort.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -100,6 +101,24 @@ class _Workspace:
         self.bufs["tile_end"] = wp.zeros(n, dtype=int, device=self.device)
 
 
+class _StageClock:
+    """Adds synchronised stage times to a dict; does nothing (no syncs) without one."""
+
+    def __init__(self, device, timings: dict[str, float] | None) -> None:
+        self.device, self.timings = device, timings
+        if timings is not None:
+            wp.synchronize_device(device)
+            self.t = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        if self.timings is None:
+            return
+        wp.synchronize_device(self.device)
+        now = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + now - self.t
+        self.t = now
+
+
 class Renderer:
     """Renders a GaussianScene through a pinhole Camera on one Warp device."""
 
@@ -139,8 +158,14 @@ class Renderer:
         mats = as_view_matrices(poses)
         return wp.array(mats.astype(np.float32), dtype=wp.mat44, device=self.device)
 
-    def render(self, poses) -> RenderResult:
-        """Render every pose in one batch. poses: (4,), (V, 4) as (x, y, z, yaw), or (V, 4, 4) camera-from-world."""
+    def render(self, poses, timings: dict[str, float] | None = None) -> RenderResult:
+        """Render every pose in one batch. poses: (4,), (V, 4) as (x, y, z, yaw), or (V, 4, 4) camera-from-world.
+
+        With a `timings` dict, the device is synchronised after each stage and
+        the seconds of project / bin / sort / composite are added to it (for
+        profiling; it slows the call).
+        """
+        clock = _StageClock(self.device, timings)
         viewmats = self.view_matrices(poses)
         num_views = viewmats.shape[0]
         cam, cfg, ws, d = self.camera, self.config, self._ws, self.device
@@ -152,6 +177,7 @@ class Renderer:
             return RenderResult(rgb, alpha, depth)
 
         num_records, num_pairs = self._project(viewmats)
+        clock.lap("project")
         num_tiles = num_views * self.tiles_per_view
         if num_tiles > ws.tile_capacity:
             ws.tiles(num_tiles)
@@ -170,8 +196,10 @@ class Renderer:
                 outputs=[b["keys"], b["values"]],
                 device=d,
             )
+            clock.lap("bin")
             end_bit = 32 + max(1, int(num_tiles - 1).bit_length())
             wp.utils.radix_sort_pairs(b["keys"], b["values"], num_pairs, end_bit=end_bit)
+            clock.lap("sort")
             wp.launch(
                 splat.tile_ranges,
                 dim=num_pairs,
@@ -198,6 +226,7 @@ class Renderer:
             outputs=[rgb, alpha, depth],
             device=d,
         )
+        clock.lap("composite")
         return RenderResult(rgb, alpha, depth, num_records, num_pairs)
 
     def _project(self, viewmats: wp.array) -> tuple[int, int]:
