@@ -16,3 +16,12 @@ if os.environ.get("BEINGS_TEST_DEVICES"):
 @pytest.fixture(params=DEVICES)
 def device(request) -> str:
     return request.param
+
+
+@pytest.fixture
+def one_device() -> str:
+    """One device for tests that need any (CPU in CI; the GPU where CPU kernels cannot compile)."""
+    return DEVICES[0]
+
+
+requires_cpu = pytest.mark.skipif("cpu" not in DEVICES, reason="CPU kernels are not enabled here")

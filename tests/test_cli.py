@@ -10,11 +10,11 @@ from beings_warp.cli import main  # noqa: E402
 from beings_warp.synthetic import random_scene  # noqa: E402
 
 
-def test_render_writes_image_and_depth(tmp_path, capsys):
+def test_render_writes_image_and_depth(tmp_path, capsys, one_device):
     ply = random_scene(300, seed=0, sh_degree=1).to_ply(tmp_path / "s.ply")
     out, dep = tmp_path / "img" / "view.png", tmp_path / "depth.png"
     args = ["render", "--scene", str(ply), "--pose", "0", "0", "0", "0.1", "--width", "40", "--height", "30"]
-    rc = main(args + ["--fov", "80", "--out", str(out), "--depth-out", str(dep), "--device", "cpu"])
+    rc = main(args + ["--fov", "80", "--out", str(out), "--depth-out", str(dep), "--device", one_device])
     assert rc == 0
     img = cv2.imread(str(out))
     assert img.shape == (30, 40, 3) and img.std() > 5
@@ -23,20 +23,20 @@ def test_render_writes_image_and_depth(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().err
 
 
-def test_render_default_demo_scene(tmp_path):
+def test_render_default_demo_scene(tmp_path, one_device):
     out = tmp_path / "demo.png"
-    assert main(["render", "--width", "32", "--height", "24", "--out", str(out), "--device", "cpu"]) == 0
+    assert main(["render", "--width", "32", "--height", "24", "--out", str(out), "--device", one_device]) == 0
     assert cv2.imread(str(out)).shape == (24, 32, 3)
 
 
-def test_render_errors_are_one_line(tmp_path, capsys):
+def test_render_errors_are_one_line(tmp_path, capsys, one_device):
     bad = tmp_path / "bad.ply"
     bad.write_text("not a ply")
-    assert main(["render", "--scene", str(bad), "--out", str(tmp_path / "x.png"), "--device", "cpu"]) == 2
+    assert main(["render", "--scene", str(bad), "--out", str(tmp_path / "x.png"), "--device", one_device]) == 2
     err = capsys.readouterr().err
     assert "bad.ply: not a readable PLY" in err and "Traceback" not in err
-    assert main(["render", "--fov", "200", "--device", "cpu"]) == 2
+    assert main(["render", "--fov", "200", "--device", one_device]) == 2
     assert "--fov" in capsys.readouterr().err
-    assert main(["render", "--out", str(tmp_path / "noext"), "--device", "cpu", "--width", "16", "--height", "16"]) == 2
+    assert main(["render", "--out", str(tmp_path / "noext"), "--device", one_device, "--width", "16", "--height", "16"]) == 2
     assert "suffix" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()

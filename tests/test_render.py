@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import requires_cpu
 from reference_render import reference_render
 
 from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
@@ -120,6 +121,7 @@ def test_pose_and_matrix_inputs_agree(device):
     np.testing.assert_array_equal(a[:1], c)
 
 
+@requires_cpu
 def test_cpu_render_is_identical_run_to_run():
     scene = random_scene(400, seed=7, sh_degree=3)
     camera = Camera.from_fov(48, 36, 90.0)
@@ -129,8 +131,8 @@ def test_cpu_render_is_identical_run_to_run():
         np.testing.assert_array_equal(x, y)
 
 
-def test_bad_poses_are_refused():
-    renderer = Renderer(random_scene(10, seed=0), Camera.from_fov(16, 16, 90.0), device="cpu")
+def test_bad_poses_are_refused(one_device):
+    renderer = Renderer(random_scene(10, seed=0), Camera.from_fov(16, 16, 90.0), device=one_device)
     with pytest.raises(ValueError, match="shape"):
         renderer.render(np.zeros((3, 5)))
     with pytest.raises(ValueError, match="finite"):

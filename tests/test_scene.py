@@ -87,7 +87,7 @@ def test_world_from_ply_moves_means_scales_and_rotations(tmp_path):
     np.testing.assert_allclose(quat_to_rotmat(world.quats), r @ quat_to_rotmat(scene.quats), atol=1e-5)
 
 
-def test_rigidly_moved_scene_renders_the_same_from_the_moved_camera(tmp_path):
+def test_rigidly_moved_scene_renders_the_same_from_the_moved_camera(tmp_path, device):
     """View-dependent colour (SH degree 3) must follow the transform."""
     rng = np.random.default_rng(4)
     scene = random_scene(200, seed=4, sh_degree=3)
@@ -97,8 +97,8 @@ def test_rigidly_moved_scene_renders_the_same_from_the_moved_camera(tmp_path):
     moved = GaussianScene.from_ply(scene.to_ply(tmp_path / "s.ply"), world_from_ply=m)
     camera = Camera.from_fov(40, 30, 90.0)
     views = as_view_matrices([[0, 0, 0, 0.0], [0.2, -0.3, 0.1, 0.3]])
-    a = Renderer(scene, camera, device="cpu").render(views).numpy()[0]
-    b = Renderer(moved, camera, device="cpu").render(views @ np.linalg.inv(m)).numpy()[0]
+    a = Renderer(scene, camera, device=device).render(views).numpy()[0]
+    b = Renderer(moved, camera, device=device).render(views @ np.linalg.inv(m)).numpy()[0]
     assert np.abs(a - b).mean() < 1e-4 and np.abs(a - b).max() < 0.02
 
 

@@ -157,6 +157,15 @@ def main() -> None:
     )
     print(f"loop of {loop_batch} single-view calls: {loop_s * 1e3:.1f} ms vs batched {batched['ms']:.2f} ms ({loop_s / batched['seconds']:.1f}x)", flush=True)
 
+    # where the time goes in the headline case
+    stage_poses = random_poses(loop_batch, seed=2)
+    r.render(stage_poses)
+    stages: dict[str, float] = {}
+    for _ in range(repeats):
+        r.render(stage_poses, timings=stages)
+    results["stages"] = {k: v / repeats * 1e3 for k, v in stages.items()} | {"views": loop_batch, "splats": scene.num_gaussians}
+    print("stages (ms, synchronised): " + ", ".join(f"{k} {v / repeats * 1e3:.2f}" for k, v in stages.items()), flush=True)
+
     # the summary table, last
     print(f"\n| case | views | splats | resolution | ms | views/s |\n|---|---|---|---|---|---|")
     for key in ("batch", "resolution", "splats"):
