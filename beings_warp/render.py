@@ -8,12 +8,13 @@ The kernels (beings_warp.kernels.splat) project every (view, Gaussian) pair,
 bin the kept ones into 16x16 tiles, radix-sort (view, tile, depth) keys and
 composite front to back; no Python loop runs over views. One host sync per
 call reads how many records and tile pairs there are, to size the sort.
+Buffers are kept and grown across calls, so a steady batch allocates nothing.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -63,42 +64,27 @@ class RenderResult:
         return wp.to_torch(self.rgb), wp.to_torch(self.alpha), wp.to_torch(self.depth)
 
 
-@dataclass
 class _Workspace:
     """Device buffers that grow with demand and are reused across calls."""
 
-    device: wp.context.Device
-    record_capacity: int = 0
-    pair_capacity: int = 0
-    tile_capacity: int = 0
-    bufs: dict = field(default_factory=dict)
+    def __init__(self, device) -> None:
+        self.device = device
+        self.bufs: dict[str, wp.array] = {}
+        self.capacity: dict[str, int] = {}
 
-    def records(self, n: int) -> None:
-        self.record_capacity = n
-        d = self.device
-        for name, dtype in (
-            ("view", int),
-            ("mean2d", wp.vec2),
-            ("conic", wp.vec3),
-            ("opacity", float),
-            ("colour", wp.vec3),
-            ("depth", float),
-            ("rect", wp.vec4i),
-            ("ntiles", int),
-            ("offsets", int),
-        ):
-            self.bufs[name] = wp.empty(n, dtype=dtype, device=d)
+    def ensure(self, group: str, n: int, fields: dict, factor: int = 1, zero: bool = False) -> None:
+        """Make the arrays of `group` hold at least n elements (times factor), growing by 1.25x."""
+        if self.capacity.get(group, -1) >= n:
+            return
+        n = max(n, int(self.capacity.get(group, 0) * 1.25))
+        alloc = wp.zeros if zero else wp.empty
+        for name, dtype in fields.items():
+            self.bufs[name] = alloc(max(1, n * factor), dtype=dtype, device=self.device)
+        self.capacity[group] = n
 
-    def pairs(self, n: int) -> None:
-        self.pair_capacity = n
-        # radix_sort_pairs needs 2 * count of storage for its double buffer
-        self.bufs["keys"] = wp.empty(2 * n, dtype=wp.int64, device=self.device)
-        self.bufs["values"] = wp.empty(2 * n, dtype=int, device=self.device)
 
-    def tiles(self, n: int) -> None:
-        self.tile_capacity = n
-        self.bufs["tile_start"] = wp.zeros(n, dtype=int, device=self.device)
-        self.bufs["tile_end"] = wp.zeros(n, dtype=int, device=self.device)
+_RECORD_FIELDS = {"mean2d": wp.vec2, "conic": wp.vec3, "opacity": float, "colour": wp.vec3, "depth": float}
+_MAX_PAIRS = 2**31 - 1
 
 
 class _StageClock:
@@ -128,7 +114,6 @@ class Renderer:
         camera: Camera,
         device: str | None = None,
         config: RenderConfig = RenderConfig(),
-        initial_records: int = 1 << 16,
     ) -> None:
         self.scene = scene
         self.camera = camera
@@ -140,12 +125,9 @@ class Renderer:
         self._scales = wp.array(scene.scales, dtype=wp.vec3, device=d)
         self._opacities = wp.array(scene.opacities, dtype=float, device=d)
         self._sh = wp.array(scene.sh, dtype=wp.vec3, device=d)
-        self._counters = wp.zeros(2, dtype=int, device=d)
         self.tiles_x = (camera.width + splat.TILE_SIZE - 1) // splat.TILE_SIZE
         self.tiles_y = (camera.height + splat.TILE_SIZE - 1) // splat.TILE_SIZE
         self._ws = _Workspace(d)
-        self._ws.records(initial_records)
-        self._ws.pairs(initial_records * 2)
 
     @property
     def tiles_per_view(self) -> int:
@@ -176,24 +158,37 @@ class Renderer:
         if num_views == 0:
             return RenderResult(rgb, alpha, depth)
 
-        num_records, num_pairs = self._project(viewmats)
+        num_splats = self.scene.num_gaussians
+        if num_views * num_splats > _MAX_PAIRS:
+            raise ValueError(
+                f"{num_views} views x {num_splats} Gaussians exceeds 2^31 (view, Gaussian) pairs; render in batches of "
+                f"at most {_MAX_PAIRS // num_splats} views"
+            )
+        ws.ensure("pairs", num_views * num_splats, {"counts": wp.vec2i, "ends": wp.vec2i})
+        b = ws.bufs
+        counts, ends = b["counts"][: num_views * num_splats], b["ends"][: num_views * num_splats]
+        optics = [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), cam.width, cam.height, float(cfg.near), float(cfg.far)]
+        gaussians = [self._means, self._quats, self._scales, self._opacities]
+        wp.launch(splat.count_splats, dim=(num_views, num_splats), inputs=[*gaussians, viewmats, *optics], outputs=[counts], device=d)
+        wp.utils.array_scan(counts, ends, inclusive=True)
+        num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
+        if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
+            raise ValueError(f"{num_views} views make too many tile intersections for one batch; render fewer views per call")
         clock.lap("project")
+
         num_tiles = num_views * self.tiles_per_view
-        if num_tiles > ws.tile_capacity:
-            ws.tiles(num_tiles)
+        ws.ensure("tiles", num_tiles, {"tile_start": int, "tile_end": int})
+        ws.ensure("records", num_records, _RECORD_FIELDS)
+        ws.ensure("keys", num_pairs, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if num_pairs > 0:
-            if num_pairs > ws.pair_capacity:
-                ws.pairs(int(num_pairs * 1.25) + 1024)
-                b = ws.bufs
-            wp.utils.array_scan(b["ntiles"][:num_records], b["offsets"][:num_records], inclusive=False)
             wp.launch(
-                splat.emit_tile_keys,
-                dim=num_records,
-                inputs=[b["view"], b["depth"], b["rect"], b["offsets"], self.tiles_x, self.tiles_per_view],
-                outputs=[b["keys"], b["values"]],
+                splat.write_splats,
+                dim=(num_views, num_splats),
+                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, *optics, self.tiles_x, self.tiles_per_view, counts, ends],
+                outputs=[b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"], b["keys"], b["values"]],
                 device=d,
             )
             clock.lap("bin")
@@ -228,40 +223,3 @@ class Renderer:
         )
         clock.lap("composite")
         return RenderResult(rgb, alpha, depth, num_records, num_pairs)
-
-    def _project(self, viewmats: wp.array) -> tuple[int, int]:
-        """Launch projection, growing the record buffers until every kept pair fits; (records, pairs)."""
-        cam, cfg, ws, d = self.camera, self.config, self._ws, self.device
-        for _ in range(2):
-            self._counters.zero_()
-            b = ws.bufs
-            wp.launch(
-                splat.project_gaussians,
-                dim=(viewmats.shape[0], self.scene.num_gaussians),
-                inputs=[
-                    self._means,
-                    self._quats,
-                    self._scales,
-                    self._opacities,
-                    self._sh,
-                    self.scene.sh_degree,
-                    viewmats,
-                    float(cam.fx),
-                    float(cam.fy),
-                    float(cam.cx),
-                    float(cam.cy),
-                    cam.width,
-                    cam.height,
-                    float(cfg.near),
-                    float(cfg.far),
-                    ws.record_capacity,
-                    self._counters,
-                ],
-                outputs=[b["view"], b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"], b["rect"], b["ntiles"]],
-                device=d,
-            )
-            num_records, num_pairs = (int(x) for x in self._counters.numpy())
-            if num_records <= ws.record_capacity:
-                return num_records, num_pairs
-            ws.records(int(num_records * 1.25) + 1024)
-        raise RuntimeError("projection record count kept growing between identical launches")

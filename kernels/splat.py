@@ -3,15 +3,18 @@
 The pipeline for V views of G Gaussians (each kernel a pure function of its
 arrays; the device is the caller's choice):
 
-1. `project_gaussians`, dim (V, G): EWA splatting. For camera-space mean
+1. `count_splats`, dim (V, G): EWA splatting. For camera-space mean
    t = W mu + w and Jacobian J of the pinhole at t (t_x/t_z, t_y/t_z clamped to
    1.3x the frustum as in the Inria code),
        Sigma' = J W Sigma W^T J^T + 0.3 I,   conic = Sigma'^-1,
        mu' = (f_x t_x / t_z + c_x, f_y t_y / t_z + c_y).
    A Gaussian is kept where t_z > near and its support (below) overlaps the
-   image; kept (view, Gaussian) pairs are appended to a compact record list.
-2. `emit_tile_keys`, dim P records: one (key, record) pair per 16x16 tile the
-   support's bounding box touches, key = (view * tiles + tile) << 32 | depth_q.
+   image; each pair writes (kept, tiles touched).
+2. An inclusive scan of those counts gives every kept pair its record slot and
+   its run of sort keys; `write_splats`, dim (V, G), writes the record (with the
+   SH colour) and one key per 16x16 tile touched, key = (view * tiles + tile)
+   << 32 | depth_q. No atomics: the order, and so the image, is the same on
+   every device and every run.
 3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run.
 4. `composite_pixels`, dim (V, H, W): front-to-back alpha blending,
        sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
@@ -104,8 +107,114 @@ def pixel_span(centre: float, half: float, size: int) -> wp.vec2i:
     return wp.vec2i(int(lo), int(hi))
 
 
+@wp.struct
+class Splat2D:
+    """One Gaussian projected into one view."""
+
+    mean2d: wp.vec2
+    conic: wp.vec3
+    depth: float
+    rect: wp.vec4i  # tile range x0, y0, x1, y1 (inclusive)
+    ntiles: int  # 0 when culled
+
+
+@wp.func
+def project_one(
+    mu: wp.vec3,
+    q: wp.vec4,
+    s: wp.vec3,
+    o: float,
+    vm: wp.mat44,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+) -> Splat2D:
+    """EWA projection of one Gaussian; ntiles = 0 if it is culled or touches no pixel."""
+    out = Splat2D()
+    out.ntiles = 0
+    tx = vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3]
+    ty = vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3]
+    tz = vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3]
+    if tz <= near or tz > far or o < 1.0 / 255.0:
+        return out
+
+    # Sigma' = J W Sigma W^T J^T + 0.3 I, the mean's direction clamped to 1.3x the frustum for J.
+    lim_xp = (float(width) - cx) / fx + 0.3 * float(width) / fx
+    lim_xn = cx / fx + 0.3 * float(width) / fx
+    lim_yp = (float(height) - cy) / fy + 0.3 * float(height) / fy
+    lim_yn = cy / fy + 0.3 * float(height) / fy
+    jx = wp.clamp(tx / tz, -lim_xn, lim_xp) * tz
+    jy = wp.clamp(ty / tz, -lim_yn, lim_yp) * tz
+    inv_z = 1.0 / tz
+    jac = wp.mat33(
+        fx * inv_z, 0.0, -fx * jx * inv_z * inv_z,
+        0.0, fy * inv_z, -fy * jy * inv_z * inv_z,
+        0.0, 0.0, 0.0,
+    )  # fmt: skip
+    w_rot = wp.mat33(vm[0, 0], vm[0, 1], vm[0, 2], vm[1, 0], vm[1, 1], vm[1, 2], vm[2, 0], vm[2, 1], vm[2, 2])
+    t = jac * w_rot * (quat_rotation(q) * wp.diag(s))
+    cov = t * wp.transpose(t)
+    a = cov[0, 0] + 0.3
+    b = cov[0, 1]
+    c = cov[1, 1] + 0.3
+    det = a * c - b * b
+    if det <= 0.0:
+        return out
+
+    # Support ellipse d^T conic d <= r2 and its bounding box in pixels, then in tiles.
+    r2 = wp.min(9.0, 2.0 * wp.log(255.0 * o))
+    u = fx * tx * inv_z + cx
+    w = fy * ty * inv_z + cy
+    span_x = pixel_span(u, wp.sqrt(r2 * a), width)
+    span_y = pixel_span(w, wp.sqrt(r2 * c), height)
+    if span_x[1] < 0 or span_x[0] > width - 1 or span_y[1] < 0 or span_y[0] > height - 1:
+        return out
+    tx0 = wp.max(span_x[0], 0) // 16
+    tx1 = wp.min(span_x[1], width - 1) // 16
+    ty0 = wp.max(span_y[0], 0) // 16
+    ty1 = wp.min(span_y[1], height - 1) // 16
+    out.mean2d = wp.vec2(u, w)
+    out.conic = wp.vec3(c / det, -b / det, a / det)
+    out.depth = tz
+    out.rect = wp.vec4i(tx0, ty0, tx1, ty1)
+    out.ntiles = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
+    return out
+
+
 @wp.kernel
-def project_gaussians(
+def count_splats(
+    means: wp.array(dtype=wp.vec3),
+    quats: wp.array(dtype=wp.vec4),
+    scales: wp.array(dtype=wp.vec3),
+    opacities: wp.array(dtype=float),
+    viewmats: wp.array(dtype=wp.mat44),
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    counts: wp.array(dtype=wp.vec2i),
+):
+    """counts[v G + g] = (1, tiles touched) if Gaussian g shows in view v, else (0, 0)."""
+    v, g = wp.tid()
+    p = project_one(means[g], quats[g], scales[g], opacities[g], viewmats[v], fx, fy, cx, cy, width, height, near, far)
+    n = means.shape[0]
+    if p.ntiles > 0:
+        counts[v * n + g] = wp.vec2i(1, p.ntiles)
+    else:
+        counts[v * n + g] = wp.vec2i(0, 0)
+
+
+@wp.kernel
+def write_splats(
     means: wp.array(dtype=wp.vec3),
     quats: wp.array(dtype=wp.vec4),
     scales: wp.array(dtype=wp.vec3),
@@ -121,111 +230,50 @@ def project_gaussians(
     height: int,
     near: float,
     far: float,
-    capacity: int,
-    counters: wp.array(dtype=int),
-    rec_view: wp.array(dtype=int),
+    tiles_x: int,
+    tiles_per_view: int,
+    counts: wp.array(dtype=wp.vec2i),
+    ends: wp.array(dtype=wp.vec2i),
     rec_mean2d: wp.array(dtype=wp.vec2),
     rec_conic: wp.array(dtype=wp.vec3),
     rec_opacity: wp.array(dtype=float),
     rec_colour: wp.array(dtype=wp.vec3),
     rec_depth: wp.array(dtype=float),
-    rec_rect: wp.array(dtype=wp.vec4i),
-    rec_ntiles: wp.array(dtype=int),
-):
-    """Project Gaussian g into view v; append a record if it touches the image.
-
-    counters[0] counts records (may exceed capacity: the caller grows and
-    relaunches), counters[1] counts (record, tile) pairs.
-    """
-    v, g = wp.tid()
-    vm = viewmats[v]
-    mu = means[g]
-    tx = vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3]
-    ty = vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3]
-    tz = vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3]
-    if tz <= near or tz > far:
-        return
-    o = opacities[g]
-    if o < 1.0 / 255.0:
-        return
-
-    # EWA: Sigma' = J W Sigma W^T J^T + 0.3 I with the mean's direction clamped to 1.3x the frustum.
-    lim_xp = (float(width) - cx) / fx + 0.3 * float(width) / fx
-    lim_xn = cx / fx + 0.3 * float(width) / fx
-    lim_yp = (float(height) - cy) / fy + 0.3 * float(height) / fy
-    lim_yn = cy / fy + 0.3 * float(height) / fy
-    jx = wp.clamp(tx / tz, -lim_xn, lim_xp) * tz
-    jy = wp.clamp(ty / tz, -lim_yn, lim_yp) * tz
-    inv_z = 1.0 / tz
-    jac = wp.mat33(
-        fx * inv_z, 0.0, -fx * jx * inv_z * inv_z,
-        0.0, fy * inv_z, -fy * jy * inv_z * inv_z,
-        0.0, 0.0, 0.0,
-    )  # fmt: skip
-    w_rot = wp.mat33(vm[0, 0], vm[0, 1], vm[0, 2], vm[1, 0], vm[1, 1], vm[1, 2], vm[2, 0], vm[2, 1], vm[2, 2])
-    s = scales[g]
-    m = quat_rotation(quats[g]) * wp.diag(s)
-    t = jac * w_rot * m
-    cov = t * wp.transpose(t)
-    a = cov[0, 0] + 0.3
-    b = cov[0, 1]
-    c = cov[1, 1] + 0.3
-    det = a * c - b * b
-    if det <= 0.0:
-        return
-
-    # Support ellipse d^T conic d <= r2 and its bounding box in pixels and tiles.
-    r2 = wp.min(9.0, 2.0 * wp.log(255.0 * o))
-    u = fx * tx * inv_z + cx
-    w = fy * ty * inv_z + cy
-    span_x = pixel_span(u, wp.sqrt(r2 * a), width)
-    span_y = pixel_span(w, wp.sqrt(r2 * c), height)
-    if span_x[1] < 0 or span_x[0] > width - 1 or span_y[1] < 0 or span_y[0] > height - 1:
-        return
-    tx0 = wp.max(span_x[0], 0) // 16
-    tx1 = wp.min(span_x[1], width - 1) // 16
-    ty0 = wp.max(span_y[0], 0) // 16
-    ty1 = wp.min(span_y[1], height - 1) // 16
-    ntiles = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
-
-    # View-dependent colour along (mu - camera centre), camera centre = -W^T w.
-    centre = -(wp.transpose(w_rot) * wp.vec3(vm[0, 3], vm[1, 3], vm[2, 3]))
-    colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
-
-    idx = wp.atomic_add(counters, 0, 1)
-    wp.atomic_add(counters, 1, ntiles)
-    if idx < capacity:
-        rec_view[idx] = v
-        rec_mean2d[idx] = wp.vec2(u, w)
-        rec_conic[idx] = wp.vec3(c / det, -b / det, a / det)
-        rec_opacity[idx] = o
-        rec_colour[idx] = colour
-        rec_depth[idx] = tz
-        rec_rect[idx] = wp.vec4i(tx0, ty0, tx1, ty1)
-        rec_ntiles[idx] = ntiles
-
-
-@wp.kernel
-def emit_tile_keys(
-    rec_view: wp.array(dtype=int),
-    rec_depth: wp.array(dtype=float),
-    rec_rect: wp.array(dtype=wp.vec4i),
-    offsets: wp.array(dtype=int),
-    tiles_x: int,
-    tiles_per_view: int,
     keys: wp.array(dtype=wp.int64),
     values: wp.array(dtype=int),
 ):
-    """One (key, record) pair per touched tile; key = global tile id * 2^32 + quantised depth."""
-    p = wp.tid()
-    r = rec_rect[p]
-    off = offsets[p]
-    depth_q = wp.int64(wp.min(rec_depth[p] * DEPTH_SCALE, DEPTH_KEY_MAX))
-    base = rec_view[p] * tiles_per_view
+    """Write the record of each shown (v, g) at its scanned slot, and one sort key per touched tile.
+
+    ends is the inclusive scan of counts, so the record goes to ends.x - 1 and
+    its keys to [ends.y - ntiles, ends.y). Key = global tile * 2^32 + quantised depth.
+    """
+    v, g = wp.tid()
+    n = means.shape[0]
+    i = v * n + g
+    if counts[i][0] == 0:
+        return
+    vm = viewmats[v]
+    mu = means[g]
+    p = project_one(mu, quats[g], scales[g], opacities[g], vm, fx, fy, cx, cy, width, height, near, far)
+    e = ends[i]
+    rec = e[0] - 1
+    rec_mean2d[rec] = p.mean2d
+    rec_conic[rec] = p.conic
+    rec_opacity[rec] = opacities[g]
+    rec_depth[rec] = p.depth
+    # view-dependent colour along (mu - camera centre), camera centre = -R^T t
+    r_t = wp.mat33(vm[0, 0], vm[1, 0], vm[2, 0], vm[0, 1], vm[1, 1], vm[2, 1], vm[0, 2], vm[1, 2], vm[2, 2])
+    centre = -(r_t * wp.vec3(vm[0, 3], vm[1, 3], vm[2, 3]))
+    rec_colour[rec] = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
+
+    off = e[1] - p.ntiles
+    depth_q = wp.int64(wp.min(p.depth * DEPTH_SCALE, DEPTH_KEY_MAX))
+    base = v * tiles_per_view
+    r = p.rect
     for ty in range(r[1], r[3] + 1):
         for tx in range(r[0], r[2] + 1):
             keys[off] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
-            values[off] = p
+            values[off] = rec
             off += 1
 
 

@@ -1,4 +1,8 @@
-"""Shared fixtures: every kernel test runs on "cpu", and on "cuda" where one is present."""
+"""Shared fixtures: every kernel test runs on "cpu", and on "cuda" where one is present.
+
+BEINGS_TEST_DEVICES=cuda (comma-separated) overrides the list, e.g. on a GPU
+machine whose Warp build has no CPU compiler.
+"""
 
 import os
 
@@ -22,6 +26,3 @@ def device(request) -> str:
 def one_device() -> str:
     """One device for tests that need any (CPU in CI; the GPU where CPU kernels cannot compile)."""
     return DEVICES[0]
-
-
-requires_cpu = pytest.mark.skipif("cpu" not in DEVICES, reason="CPU kernels are not enabled here")

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from conftest import requires_cpu
 from reference_render import reference_render
 
 from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
@@ -26,8 +25,8 @@ def _views(extra_look_at: bool = True) -> np.ndarray:
     return mats
 
 
-def _check_against_reference(scene, camera, mats, device, config=RenderConfig(), **kw):
-    out = Renderer(scene, camera, device=device, config=config, **kw).render(mats)
+def _check_against_reference(scene, camera, mats, device, config=RenderConfig()):
+    out = Renderer(scene, camera, device=device, config=config).render(mats)
     rgb, alpha, depth = out.numpy()
     ref_rgb, ref_alpha, ref_depth = reference_render(scene, camera, mats, near=config.near, background=config.background)
     assert rgb.shape == ref_rgb.shape and alpha.shape == ref_alpha.shape and depth.shape == ref_depth.shape
@@ -58,11 +57,15 @@ def test_off_centre_principal_point_and_non_square_pixels(device):
     _check_against_reference(scene, camera, _views(False), device)
 
 
-def test_record_buffers_grow_on_demand(device):
+def test_buffers_grow_across_calls(device):
     scene = random_scene(250, seed=5)
     camera = Camera.from_fov(48, 32, 90.0)
-    out, _, _ = _check_against_reference(scene, camera, _views(), device, initial_records=8)
-    assert out.num_records > 8
+    renderer = Renderer(scene, camera, device=device)
+    small = renderer.render(POSES[:1])
+    rgb, _, _ = renderer.render(_views()).numpy()  # more views than the buffers were sized for
+    ref_rgb, _, _ = reference_render(scene, camera, _views())
+    assert np.abs(rgb - ref_rgb).max() < 0.02
+    assert renderer.render(POSES[:1]).num_records == small.num_records
 
 
 def test_near_plane_and_background_config(device):
@@ -108,7 +111,7 @@ def test_batch_equals_one_view_at_a_time(device):
     for v in range(len(POSES)):
         single = renderer.render(POSES[v : v + 1]).numpy()
         for x, y in zip(batch, single):
-            np.testing.assert_allclose(x[v : v + 1], y, atol=1e-6)
+            np.testing.assert_array_equal(x[v : v + 1], y)
 
 
 def test_pose_and_matrix_inputs_agree(device):
@@ -121,12 +124,12 @@ def test_pose_and_matrix_inputs_agree(device):
     np.testing.assert_array_equal(a[:1], c)
 
 
-@requires_cpu
-def test_cpu_render_is_identical_run_to_run():
+def test_render_is_identical_run_to_run(device):
+    """No atomics decide the order: the same inputs give the same bits, on CPU and CUDA alike."""
     scene = random_scene(400, seed=7, sh_degree=3)
     camera = Camera.from_fov(48, 36, 90.0)
-    first = Renderer(scene, camera, device="cpu").render(_views()).numpy()
-    again = Renderer(scene, camera, device="cpu").render(_views()).numpy()
+    first = Renderer(scene, camera, device=device).render(_views()).numpy()
+    again = Renderer(scene, camera, device=device).render(_views()).numpy()
     for x, y in zip(first, again):
         np.testing.assert_array_equal(x, y)
 
