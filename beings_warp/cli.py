@@ -13,6 +13,15 @@ from typing import Annotated, Union
 
 import numpy as np
 
+try:  # tyro is only needed to parse the command line; the dataclasses work without it
+    from tyro.conf import Positional
+    from tyro.conf import subcommand as _subcommand
+except ImportError:  # pragma: no cover - where tyro is absent (the GPU machine)
+    from typing import Optional as Positional  # any one-argument alias keeps the annotations valid
+
+    def _subcommand(name):  # type: ignore[no-redef]
+        return name
+
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
@@ -74,6 +83,125 @@ class RenderCommand:
 
 
 @dataclass
+class SceneList:
+    """List the scenes: built-in ones and those on $BEINGS_SCENES_PATH."""
+
+    def main(self, say) -> None:
+        from .scenes import list_scenes, load
+
+        for name in list_scenes():
+            field = load(name)
+            print(f"{name:16s} {len(field.tasks)} tasks  {field.manifest.description}")
+
+
+@dataclass
+class SceneInfo:
+    """Describe a scene: room, splats, tasks with start, goal, obstacles, shortest path and goal visibility."""
+
+    name: Positional[str] = "test-field"
+    """Scene name or manifest path."""
+
+    def main(self, say) -> None:
+        from .scenes import load
+
+        field = load(self.name)
+        m = field.manifest
+        size = np.array(m.room_max) - np.array(m.room_min)
+        print(f"{m.name}: {m.description}")
+        print(f"  manifest   {m.path}")
+        print(f"  room       {size[0]:g} x {size[1]:g} x {size[2]:g} m, {len(m.pictures)} pictures, {len(m.boxes)} furniture boxes, {len(m.obstacles)} obstacles")
+        print(f"  search     {list(m.search_min)}..{list(m.search_max)}, belief cell {m.search_cell} m; robot radius {m.robot_radius} m")
+        print(f"  camera     {m.camera.width}x{m.camera.height}, {m.camera.fov:g} deg horizontal")
+        say("building or loading the splats (cached after the first time)...")
+        print(f"  {'task':8s} {'splats':>8s} {'obstacles':>10s} {'start (x y z yaw)':>24s} {'goal (x y z yaw)':>24s} {'path m':>7s} {'C*':>6s} {'overlap@start':>13s}")
+        for name, task in field.tasks.items():
+            gt = field.ground_truth(name)
+            path = gt.shortest_path()
+            n = field.splats(name).scene.num_gaussians
+            fmt = lambda p: " ".join(f"{v:5.2f}" for v in p)  # noqa: E731
+            print(
+                f"  {name:8s} {n:8d} {len(task.obstacles):10d} {fmt(task.start):>24s} {fmt(task.goal):>24s} "
+                f"{path.length:7.2f} {path.cost:6.0f} {gt.view_overlap(task.start)[0]:13.2f}"
+            )
+            if task.description:
+                print(f"           {task.description}")
+
+
+@dataclass
+class SceneBuild:
+    """Build (or rebuild) a scene's splats for every task and cache them."""
+
+    name: Positional[str] = "test-field"
+    rebuild: bool = False
+    """Ignore the cache and build again."""
+
+    def main(self, say) -> None:
+        from .scene_builder import build_cached
+        from .scenes import load
+
+        field = load(self.name)
+        m = field.manifest
+        if m.ply_path is not None:
+            scene = field.splats().scene
+            print(f"{m.name}: wraps {m.ply_path} ({scene.num_gaussians} Gaussians); nothing to build")
+            return
+        for task in [None, *field.tasks]:
+            boxes = m.task_boxes(task) if task else m.boxes
+            t0 = time.perf_counter()
+            built, path, cached = build_cached(m, boxes, rebuild=self.rebuild)
+            what = "cached" if cached else f"built in {time.perf_counter() - t0:.2f} s"
+            print(f"{m.name} [{task or 'no task'}]: {built.scene.num_gaussians} splats, {what}: {path}")
+
+
+@dataclass
+class SceneRender:
+    """Render a task's goal image (default), its start view, or any pose, with the task's obstacles."""
+
+    name: Positional[str] = "test-field"
+    task: str = "easy"
+    view: str = "goal"
+    """goal, start, or 'x y z yaw'."""
+    out: Path = Path("goal.png")
+    device: str = "auto"
+
+    def main(self, say) -> None:
+        from .device import resolve_device
+        from .images import save_image
+        from .scenes import load
+
+        device = resolve_device(self.device)
+        field = load(self.name)
+        task = field.task(self.task)
+        if self.view in ("goal", "start"):
+            pose = getattr(task, self.view)
+        else:
+            try:
+                pose = tuple(float(v) for v in self.view.split())
+            except ValueError:
+                pose = ()
+            if len(pose) != 4:
+                raise CliError(f"--view must be goal, start or 'x y z yaw', got {self.view!r}")
+        rgb = field.render(self.task, pose, device=str(device))
+        save_image(self.out, rgb)
+        say(f"wrote {self.out} ({field.name} {self.task}, {self.view} view at {pose})")
+
+
+@dataclass
+class SceneCommand:
+    """Scenes: list, info, build, render."""
+
+    action: Union[
+        Annotated[SceneList, _subcommand("list")],
+        Annotated[SceneInfo, _subcommand("info")],
+        Annotated[SceneBuild, _subcommand("build")],
+        Annotated[SceneRender, _subcommand("render")],
+    ]
+
+    def main(self, say) -> None:
+        self.action.main(say)
+
+
+@dataclass
 class DevicesCommand:
     """List the Warp devices this machine offers, and versions."""
 
@@ -88,24 +216,26 @@ class DevicesCommand:
             print(f"{d.alias:8s} {d.name}{'   (default)' if d == default else ''}")
 
 
-COMMANDS = {"render": RenderCommand, "devices": DevicesCommand}
+COMMANDS = {"render": RenderCommand, "scene": SceneCommand, "devices": DevicesCommand}
 
 
 def main(argv: list[str] | None = None) -> int:
     import tyro  # imported here so the library core runs where tyro is not installed
 
+    from .manifest import ManifestError
     from .scene import SceneError
 
     command = tyro.cli(
         Union[tuple(Annotated[cls, tyro.conf.subcommand(name)] for name, cls in COMMANDS.items())],  # noqa: UP007
         args=argv,
+        config=(tyro.conf.OmitSubcommandPrefixes,),
         prog="beings",
         description="BEINGS image-goal navigation with 3D Gaussian Splatting in NVIDIA Warp.",
     )
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
         command.main(say)
-    except (CliError, SceneError, ValueError, OSError) as exc:
+    except (CliError, SceneError, ManifestError, ValueError, OSError) as exc:
         print(f"beings: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

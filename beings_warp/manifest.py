@@ -389,3 +389,12 @@ def _check_geometry(m: Manifest) -> None:
                         f"{src}: tasks.{t.name}.{which}: position {pos.tolist()} is inside box {b.id!r} "
                         f"(or within the robot radius {m.robot_radius} m of it)"
                     )
+
+
+def object_table(manifest: Manifest, boxes: tuple[Box, ...]) -> list[tuple[str, str]]:
+    """(name, class) of every labelled object, in label order: floor, ceiling, the four walls,
+    the pictures, then `boxes`. Splat labels and ground-truth maps index this list."""
+    table = [("floor", "floor"), ("ceiling", "ceiling")] + [(f"wall_{w}", "wall") for w in WALLS]
+    table += [(p.id or f"picture_{p.image}", "picture") for p in manifest.pictures]
+    table += [(b.id, b.cls) for b in boxes]
+    return table

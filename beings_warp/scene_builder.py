@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .manifest import Box, Manifest, Material
+from .manifest import Box, Manifest, Material, object_table
 from .scene import GaussianScene, rotmat_to_quat
 from .sh import C0
 
@@ -55,16 +55,21 @@ def _load_image(manifest: Manifest, name: str) -> np.ndarray:
 
 
 def _sample(img: np.ndarray, s: np.ndarray, t: np.ndarray, texels_per_sample: float, wrap: bool) -> np.ndarray:
-    """Bilinear samples of img at normalised coordinates (s right, t down) after a matching blur."""
+    """Bilinear samples of img at normalised coordinates (s right, t down), prefiltered to the sample rate:
+    area-downscaled to about 2 texels per sample, then a Gaussian blur of 1 texel."""
     import cv2
 
-    sigma = 0.5 * texels_per_sample
-    if sigma > 0.5:
+    img = img.astype(np.float32)
+    if texels_per_sample > 2.0:
+        f = 2.0 / texels_per_sample
+        size = (max(2, round(img.shape[1] * f)), max(2, round(img.shape[0] * f)))
+        img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    if texels_per_sample > 1.0:
         if wrap:  # periodic blur: pad by wrapping, blur, crop
-            pad = int(np.ceil(3 * sigma))
-            img = cv2.GaussianBlur(np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="wrap"), (0, 0), sigma)[pad:-pad, pad:-pad]
+            img = cv2.GaussianBlur(np.pad(img, ((3, 3), (3, 3), (0, 0)), mode="wrap"), (0, 0), 1.0)[3:-3, 3:-3]
         else:
-            img = cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+            img = cv2.GaussianBlur(img, (0, 0), 1.0, borderType=cv2.BORDER_REFLECT)
+    img = img.astype(np.float64)
     h, w = img.shape[:2]
     x = s * w - 0.5
     y = t * h - 0.5
@@ -152,26 +157,26 @@ def build_splats(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spaci
     boxes = manifest.boxes if boxes is None else boxes
     rng = np.random.default_rng(manifest.seed)
     cache: dict[str, np.ndarray] = {}
-    parts, names, classes = [], [], []
+    table = object_table(manifest, boxes)
+    index = {name: i for i, (name, _) in enumerate(table)}
+    parts = []
 
-    def add(name: str, cls: str, part: dict) -> None:
-        names.append(name)
-        classes.append(cls)
-        part["label"] = np.full(len(part["means"]), len(names) - 1, dtype=np.int32)
+    def add(name: str, part: dict) -> None:
+        part["label"] = np.full(len(part["means"]), index[name], dtype=np.int32)
         parts.append(part)
 
     (x0, y0, z0), (x1, y1, z1) = manifest.room_min, manifest.room_max
 
-    def surface(name, cls, mat: Material, origin, u, v):
+    def surface(name, mat: Material, origin, u, v):
         step_target = mat.spacing or h
         pts, a, b, frame, step = _rectangle(rng, origin, u, v, step_target)
         lu, lv = np.linalg.norm(u), np.linalg.norm(v)
-        add(name, cls, _splats(pts, frame, step, _material_colours(manifest, mat, a, b, lu, lv, step[0], cache)))
+        add(name, _splats(pts, frame, step, _material_colours(manifest, mat, a, b, lu, lv, step[0], cache)))
 
-    surface("floor", "floor", manifest.floor, (x0, y0, z0), (x1 - x0, 0, 0), (0, y1 - y0, 0))
-    surface("ceiling", "ceiling", manifest.ceiling, (x0, y0, z1), (0, y1 - y0, 0), (x1 - x0, 0, 0))
+    surface("floor", manifest.floor, (x0, y0, z0), (x1 - x0, 0, 0), (0, y1 - y0, 0))
+    surface("ceiling", manifest.ceiling, (x0, y0, z1), (0, y1 - y0, 0), (x1 - x0, 0, 0))
     for wall, mat in manifest.walls.items():
-        surface(f"wall_{wall}", "wall", mat, *_wall_rect(manifest, wall))
+        surface(f"wall_{wall}", mat, *_wall_rect(manifest, wall))
     for pic in manifest.pictures:
         origin, u, v = (np.asarray(x, float) for x in _wall_rect(manifest, pic.wall))
         u_hat, v_hat = u / np.linalg.norm(u), v / np.linalg.norm(v)
@@ -185,7 +190,7 @@ def build_splats(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spaci
             cache[pic.image] = _load_image(manifest, pic.image)
         img = cache[pic.image]
         colours = _sample(img, a, 1.0 - b, img.shape[1] * step[0] / pic.size[0], wrap=False)
-        add(pic.id or f"picture_{pic.image}", "picture", _splats(pts, frame, step, np.clip(colours, 0, 1)))
+        add(pic.id or f"picture_{pic.image}", _splats(pts, frame, step, np.clip(colours, 0, 1)))
     for box in boxes:
         for origin, u, v in _box_faces(box, z0):
             mat = box.material
@@ -193,17 +198,11 @@ def build_splats(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spaci
             lu, lv = np.linalg.norm(u), np.linalg.norm(v)
             colours = _material_colours(manifest, mat, a, b, lu, lv, step[0], cache)
             shade = 0.85 + 0.15 * b[:, None] if v[2] > 0 else 1.0  # a little vertical shading on the sides
-            if box.id in names:
-                idx = names.index(box.id)
-                part = _splats(pts, frame, step, np.clip(colours * shade, 0, 1))
-                part["label"] = np.full(len(pts), idx, dtype=np.int32)
-                parts.append(part)
-            else:
-                add(box.id, box.cls, _splats(pts, frame, step, np.clip(colours * shade, 0, 1)))
+            add(box.id, _splats(pts, frame, step, np.clip(colours * shade, 0, 1)))
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     sh = ((cat["rgb"] - 0.5) / C0)[:, None, :]
     scene = GaussianScene.from_arrays(cat["means"], cat["scales"], cat["quats"], cat["opacity"], sh, source=f"<{manifest.name}>")
-    return LabelledSplats(scene, cat["label"].astype(np.int32), tuple(names), tuple(classes))
+    return LabelledSplats(scene, cat["label"].astype(np.int32), tuple(n for n, _ in table), tuple(c for _, c in table))
 
 
 # ------------------------------------------------------------------- caching

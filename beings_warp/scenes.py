@@ -1,0 +1,122 @@
+"""Built-in and user scenes by name: manifests, their splats (built and cached), tasks and ground truth.
+
+    from beings_warp import scenes
+    field = scenes.load("test-field")
+    task = field.task("hard")
+    splats = field.splats("hard")            # LabelledSplats: GaussianScene + per-splat labels
+    gt = field.ground_truth("hard")          # collisions, shortest path, semantic map, goal in view
+    goal = field.goal_image("hard")          # (H, W, 3) float RGB rendered from the goal pose
+
+Scenes are found in the package's scenes/ folder, then in the folders of
+$BEINGS_SCENES_PATH (colon-separated); a path to a .toml file works too.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .ground_truth import GroundTruth
+from .manifest import Manifest, ManifestError, Task, load_manifest
+from .scene import GaussianScene
+from .scene_builder import LabelledSplats, build_cached
+
+DEFAULT_SCENE = "test-field"
+
+
+def scene_dirs() -> list[Path]:
+    """Folders searched for <name>.toml, in order."""
+    here = Path(__file__).resolve().parent
+    dirs = [here / "scene_data", here.parent / "scenes"]
+    dirs += [Path(p) for p in os.environ.get("BEINGS_SCENES_PATH", "").split(os.pathsep) if p]
+    return [d for d in dirs if d.is_dir()]
+
+
+def list_scenes() -> list[str]:
+    names: list[str] = []
+    for d in scene_dirs():
+        names += [p.stem for p in sorted(d.glob("*.toml")) if p.stem not in names]
+    return names
+
+
+def manifest_path(name_or_path: str | os.PathLike) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise ManifestError(f"{p}: no such scene manifest")
+        return p
+    for d in scene_dirs():
+        if (d / f"{name_or_path}.toml").is_file():
+            return d / f"{name_or_path}.toml"
+    raise ManifestError(f"unknown scene {str(name_or_path)!r} (known: {', '.join(list_scenes()) or 'none'})")
+
+
+@dataclass
+class FieldScene:
+    """A loaded scene: its manifest, camera, tasks, and lazily built splats and ground truth."""
+
+    manifest: Manifest
+    spacing: float | None = None  # splat spacing override (coarser = fewer splats, for tests)
+    _splats: dict = field(default_factory=dict, repr=False)
+    _truth: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.manifest.name
+
+    @cached_property
+    def camera(self) -> Camera:
+        c = self.manifest.camera
+        return Camera.from_fov(c.width, c.height, c.fov)
+
+    @property
+    def tasks(self) -> dict[str, Task]:
+        return self.manifest.tasks
+
+    def task(self, name: str) -> Task:
+        if name not in self.manifest.tasks:
+            raise ManifestError(f"{self.manifest.path}: no task {name!r} (tasks: {', '.join(self.manifest.tasks)})")
+        return self.manifest.tasks[name]
+
+    def splats(self, task: str | None = None, rebuild: bool = False) -> LabelledSplats:
+        """The room's splats with the permanent boxes and, for a task, its obstacles (built once, then cached)."""
+        m = self.manifest
+        key = task or ""
+        if key in self._splats and not rebuild:
+            return self._splats[key]
+        if m.ply_path is not None:
+            world_from_ply = None if m.world_from_ply is None else np.asarray(m.world_from_ply)
+            scene = GaussianScene.from_ply(m.ply_path, world_from_ply=world_from_ply)
+            built = LabelledSplats(scene, np.full(scene.num_gaussians, -1, dtype=np.int32), (), ())
+        else:
+            boxes = m.task_boxes(self.task(task).name) if task else m.boxes
+            built, _, _ = build_cached(m, boxes, self.spacing, rebuild=rebuild)
+        self._splats[key] = built
+        return built
+
+    def ground_truth(self, task: str) -> GroundTruth:
+        if task not in self._truth:
+            self._truth[task] = GroundTruth(self.manifest, self.task(task).name, self.camera)
+        return self._truth[task]
+
+    def goal_image(self, task: str, device: str | None = None) -> np.ndarray:
+        """The task's goal image: the view from the goal pose, (H, W, 3) float RGB in [0, 1]."""
+        return self.render(task, self.task(task).goal, device=device)
+
+    def render(self, task: str | None, poses, device: str | None = None) -> np.ndarray:
+        """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles."""
+        from .render import Renderer
+
+        poses = np.asarray(poses, dtype=np.float64)
+        rgb = Renderer(self.splats(task).scene, self.camera, device=device).render(np.atleast_2d(poses)).rgb.numpy()
+        return rgb[0] if poses.ndim == 1 else rgb
+
+
+def load(name_or_path: str | os.PathLike = DEFAULT_SCENE, spacing: float | None = None) -> FieldScene:
+    """Load a scene by name (built-in or on $BEINGS_SCENES_PATH) or by manifest path."""
+    return FieldScene(load_manifest(manifest_path(name_or_path)), spacing)
