@@ -71,9 +71,9 @@ def test_hard_task_is_long_and_obstacles_lie_between(field):
     assert not gt_e.collides(np.linspace(gt_e.start[:3], gt_e.goal[:3], 200)).any()
 
 
-def test_goal_images_are_distinctive(field):
+def test_goal_images_are_distinctive(field, one_device):
     for t in field.tasks:
-        img = field.goal_image(t, device="cpu")
+        img = field.goal_image(t, device=one_device)
         assert img.shape == (field.camera.height, field.camera.width, 3)
         assert np.isfinite(img).all()
         assert img.std() > 0.1  # not a blank wall
@@ -111,8 +111,8 @@ def test_per_splat_labels_match_geometry():
     assert np.all(np.abs(pts[:, :2] - [-2.2, 2.0]) <= 0.26) and pts[:, 2].max() == pytest.approx(1.5, abs=0.02)
 
 
-def test_built_scene_renders_without_nan(field):
-    rgb = field.render("hard", np.array([field.task("hard").start, [0.0, -3.0, 1.0, 1.0]]), device="cpu")
+def test_built_scene_renders_without_nan(field, device):
+    rgb = field.render("hard", np.array([field.task("hard").start, [0.0, -3.0, 1.0, 1.0]]), device=device)
     assert rgb.shape[0] == 2 and np.isfinite(rgb).all() and rgb.mean() > 0.1
 
 

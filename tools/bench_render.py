@@ -149,6 +149,17 @@ def main() -> None:
         row = bench(rr, random_poses(batch_for_sweeps), repeats) | {"splats": sc.num_gaussians, "resolution": "64x48"}
         results["splats"].append(row)
         print(f"splats {sc.num_gaussians:8d}, batch {batch_for_sweeps} @64x48: {row['ms']:9.2f} ms  {row['views_per_s']:10.0f} views/s", flush=True)
+    # the built-in test field (hard task: ~215k splats), poses spread over its search space
+    from beings_warp import scenes
+
+    field = scenes.load("test-field")
+    fscene = field.splats("hard").scene
+    rf = Renderer(fscene, cam64, device=device)
+    fposes = random_poses(batch_for_sweeps, seed=3) * [1.8, 1.8, 0.6, 1.0] + [0, 0, 0.2, 0]
+    row = bench(rf, fposes, repeats) | {"splats": fscene.num_gaussians, "resolution": "64x48", "scene": "test-field/hard"}
+    results["field"] = [row]
+    print(f"test-field hard ({fscene.num_gaussians} splats), batch {batch_for_sweeps} @64x48: {row['ms']:9.2f} ms  {row['views_per_s']:10.0f} views/s", flush=True)
+
     poses = random_poses(loop_batch, seed=1)
     batched = bench(r, poses, repeats)
     loop_s = bench_loop(r, poses, max(1, repeats // 3))
@@ -168,7 +179,7 @@ def main() -> None:
 
     # the summary table, last
     print(f"\n| case | views | splats | resolution | ms | views/s |\n|---|---|---|---|---|---|")
-    for key in ("batch", "resolution", "splats"):
+    for key in ("batch", "resolution", "splats", "field"):
         for row in results[key]:
             print(f"| {key} | {row['views']} | {row['splats']} | {row['resolution']} | {row['ms']:.2f} | {row['views_per_s']:.0f} |")
     lp = results["loop"][0]
