@@ -264,7 +264,7 @@ class GaussianScene:
         if not path.is_file():
             raise SceneError(f"{src}: no such file")
         try:
-            ply = PlyData.read(str(path), mmap=False)
+            ply = PlyData.read(str(path))  # memory-mapped (fast); the data is copied out below
         except Exception as exc:  # plyfile raises several types for bad headers and bodies
             reason = str(exc).strip() or type(exc).__name__
             raise SceneError(f"{src}: not a readable PLY file ({reason})") from None
@@ -287,7 +287,8 @@ class GaussianScene:
         g = vertex.count
         if g == 0:
             raise SceneError(f"{src}: the scene is empty (0 vertices)")
-        data = vertex.data
+        data = np.array(vertex.data)  # copy out of the memory map
+        del ply, vertex
 
         def col(name: str) -> np.ndarray:
             return np.asarray(data[name], dtype=np.float32)
