@@ -1,0 +1,85 @@
+"""Belief update (hand-computed numbers) and the motion model's constraints."""
+
+import math
+
+import numpy as np
+import pytest
+
+from beings_warp.belief import GridBelief
+from beings_warp.motion import BlimpModel, GroundRobotModel, wrap_angle
+
+
+def test_update_by_hand():
+    b = GridBelief.uniform([0, 0], [2, 2], 1.0)  # 4 cells of 0.25
+    b.update([0.5, 0.5], 0.6)
+    # p_i = 0.25 * 0.4 / (1 - 0.25 * 0.6) = 0.1 / 0.85; others 0.25 / 0.85
+    np.testing.assert_allclose(b.masses, [[0.1 / 0.85, 0.25 / 0.85], [0.25 / 0.85, 0.25 / 0.85]])
+    assert b.masses.sum() == pytest.approx(1.0)
+    b.update([1.5, 0.5], 0.5)
+    p = 0.25 / 0.85
+    norm = 1 - p * 0.5
+    np.testing.assert_allclose(b.masses[1, 0], p * 0.5 / norm)
+    np.testing.assert_allclose(b.masses[0, 0], (0.1 / 0.85) / norm)
+
+
+def test_mass_stays_one_and_q_zero_changes_nothing():
+    rng = np.random.default_rng()
+    b = GridBelief.uniform([-4.7, -4.7, 0.3], [4.7, 4.7, 1.7], 0.5)
+    assert b.shape == (19, 19)
+    for _ in range(200):
+        b.update(rng.uniform(-5, 5, 3), rng.uniform(0, 1))
+        assert b.masses.sum() == pytest.approx(1.0, abs=1e-12)
+    before = b.masses.copy()
+    b.update([0.0, 0.0], 0.0)
+    np.testing.assert_array_equal(b.masses, before)
+    with pytest.raises(ValueError, match="q must lie"):
+        b.update([0, 0], 1.5)
+
+
+def test_mass_lookup_and_entropy():
+    b = GridBelief.uniform([0, 0, 0], [3, 3, 3], 1.0, dims=3)
+    assert b.entropy() == pytest.approx(math.log(27))
+    b.update([0.5, 0.5, 0.5], 1.0)  # certain detection and not found: cell emptied
+    assert b.mass_at([[0.5, 0.5, 0.5], [2.5, 2.5, 2.5]]).tolist() == pytest.approx([0.0, 1 / 26])
+    assert b.entropy() == pytest.approx(math.log(26))
+    assert b.mass_at([[-10.0, 0.5, 0.5]])[0] == 0.0  # clamped to the border cell
+
+
+def test_motion_step_by_hand():
+    m = BlimpModel()
+    s = np.array([1.0, 2.0, 1.0, math.pi / 2])
+    np.testing.assert_allclose(m.step(s, [0.5, 0, 0, 0]), [1.0, 2.5, 1.0, math.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(m.step(s, [0, 0.5, 0, 0]), [0.5, 2.0, 1.0, math.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(m.step(s, [0, 0, -0.3, 0]), [1.0, 2.0, 0.7, math.pi / 2], atol=1e-12)
+    out = m.step([0, 0, 0, 3.0], [0, 0, 0, 0.5])
+    assert out[3] == pytest.approx(3.5 - 2 * math.pi)
+
+
+def test_only_one_component_per_step_within_bounds():
+    rng = np.random.default_rng()
+    m = BlimpModel()
+    u = m.sample(rng, (500, 8))
+    assert ((u != 0).sum(-1) <= 1).all()
+    assert (np.abs(u[..., :3]) <= 0.5).all() and (np.abs(u[..., 3]) <= math.radians(45) + 1e-12).all()
+    assert len(np.unique(np.argmax(np.abs(u), -1))) == 4
+    raw = rng.normal(size=(100, 4))
+    proj = m.project(raw)
+    assert ((proj != 0).sum(-1) <= 1).all() and (np.abs(proj[:, :3]) <= 0.5).all()
+    g = GroundRobotModel()
+    ug = g.sample(rng, (300,))
+    assert np.all(ug[:, 1] == 0) and np.all(ug[:, 2] == 0) and (ug[:, 0] != 0).any() and (ug[:, 3] != 0).any()
+    assert np.all(g.project(raw)[:, 1:3] == 0)
+
+
+def test_rollout_matches_repeated_steps():
+    rng = np.random.default_rng()
+    m = BlimpModel()
+    u = m.sample(rng, (16, 5))
+    s0 = np.array([0.3, -0.2, 1.0, 0.4])
+    states = m.rollout(s0, u)
+    for n in range(16):
+        s = s0
+        for k in range(5):
+            s = m.step(s, u[n, k])
+            np.testing.assert_allclose(states[n, k], s)
+    np.testing.assert_allclose(wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi])
