@@ -1,0 +1,221 @@
+"""Image dissimilarity D(I_g, I) in [0, 1] (and Q = 1 - D) for whole batches of views.
+
+The default is a weight-free VLAD (DESIGN.md): dense SIFT-like patch
+descriptors, a vocabulary of K visual words fitted by k-means on renders of
+the scene itself (cached per scene), residual aggregation with intra- and L2
+normalisation, and D = (1 - cos) / 2. Everything per view runs in Warp on the
+renders' device (kernels/descriptors.py).
+
+A learned extractor plugs in through `TorchExtractor`: any torch module that
+maps images (V, 3, H, W) in [0, 1] to global descriptors (V, C) (or feature
+maps (V, C, h, w), average-pooled), e.g. a DINO / AnyLoc checkpoint loaded
+from disk by the user.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import warp as wp
+
+from .device import resolve_device
+from .kernels import descriptors as dk
+
+
+class Extractor(Protocol):
+    """Global descriptors of a batch of RGB views (V, H, W, 3) on a device: unit rows (V, C)."""
+
+    def describe(self, rgb: wp.array) -> wp.array: ...
+
+
+@dataclass(frozen=True)
+class VladConfig:
+    patch: int = 16  # descriptor window, pixels
+    stride: int = 8  # window spacing, pixels
+    cells: int = 2  # cells x cells spatial bins per window
+    bins: int = 8  # orientation bins
+    words: int = 16  # vocabulary size K
+    min_energy: float = 0.5  # windows with less weighted gradient magnitude are ignored
+    fit_views: int = 160  # renders used to fit the vocabulary
+    kmeans_iters: int = 30
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("patch", "stride", "cells", "bins", "words", "fit_views", "kmeans_iters"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"VladConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.patch % self.cells:
+            raise ValueError(f"VladConfig.patch ({self.patch}) must be a multiple of cells ({self.cells})")
+
+    @property
+    def local_dim(self) -> int:
+        return self.cells * self.cells * self.bins
+
+
+def kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
+    """Lloyd's k-means with k-means++ seeding (float64, deterministic for a seed) -> centres (k, d)."""
+    rng = np.random.default_rng(seed)
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) < k:
+        raise ValueError(f"k-means needs at least k={k} descriptors, got {len(x)}")
+    centres = [x[rng.integers(len(x))]]
+    d2 = ((x - centres[0]) ** 2).sum(1)
+    for _ in range(1, k):
+        p = d2 / d2.sum() if d2.sum() > 0 else None
+        centres.append(x[rng.choice(len(x), p=p)])
+        d2 = np.minimum(d2, ((x - centres[-1]) ** 2).sum(1))
+    c = np.array(centres)
+    for _ in range(iters):
+        dist = (x**2).sum(1)[:, None] - 2 * x @ c.T + (c**2).sum(1)[None]
+        a = np.argmin(dist, axis=1)
+        new = np.array([x[a == j].mean(0) if np.any(a == j) else c[j] for j in range(k)])
+        if np.allclose(new, c):
+            break
+        c = new
+    return c
+
+
+class VladExtractor:
+    """Weight-free VLAD descriptors in Warp: describe(rgb (V, H, W, 3)) -> unit rows (V, K * local_dim)."""
+
+    def __init__(self, vocabulary: np.ndarray, config: VladConfig = VladConfig(), device: str | None = None) -> None:
+        self.config = config
+        self.device = resolve_device(device)
+        vocab = np.asarray(vocabulary, dtype=np.float32)
+        if vocab.shape != (config.words, config.local_dim):
+            raise ValueError(f"vocabulary must have shape ({config.words}, {config.local_dim}), got {vocab.shape}")
+        self.vocabulary = vocab
+        self._vocab = wp.array(vocab, dtype=float, device=self.device)
+
+    @property
+    def dim(self) -> int:
+        return self.config.words * self.config.local_dim
+
+    def local_descriptors(self, rgb: wp.array) -> wp.array:
+        """Patch descriptors (V, N, local_dim) of views rgb (V, H, W, 3)."""
+        cfg, d = self.config, self.device
+        v, h, w = rgb.shape[0], rgb.shape[1], rgb.shape[2]
+        if h < cfg.patch or w < cfg.patch:
+            raise ValueError(f"views of {w}x{h} are smaller than the descriptor patch ({cfg.patch} px)")
+        mag = wp.empty((v, h, w), dtype=float, device=d)
+        ori = wp.empty((v, h, w), dtype=float, device=d)
+        wp.launch(dk.image_gradients, dim=(v, h, w), inputs=[rgb], outputs=[mag, ori], device=d)
+        py = (h - cfg.patch) // cfg.stride + 1
+        px = (w - cfg.patch) // cfg.stride + 1
+        desc = wp.empty((v, py * px, cfg.local_dim), dtype=float, device=d)
+        wp.launch(
+            dk.patch_descriptors,
+            dim=(v, py, px),
+            inputs=[mag, ori, cfg.patch, cfg.stride, cfg.cells, cfg.bins, cfg.min_energy, px],
+            outputs=[desc],
+            device=d,
+        )
+        return desc
+
+    def describe(self, rgb: wp.array) -> wp.array:
+        desc = self.local_descriptors(rgb)
+        v, n = desc.shape[0], desc.shape[1]
+        words = wp.empty((v, n), dtype=int, device=self.device)
+        wp.launch(dk.assign_words, dim=(v, n), inputs=[desc, self._vocab], outputs=[words], device=self.device)
+        vlad = wp.empty((v, self.dim), dtype=float, device=self.device)
+        wp.launch(dk.vlad_aggregate, dim=(v, self.config.words), inputs=[desc, self._vocab, words], outputs=[vlad], device=self.device)
+        wp.launch(dk.normalise_rows, dim=v, inputs=[vlad], device=self.device)
+        return vlad
+
+    # ------------------------------------------------------------- fitting
+    @classmethod
+    def fit(cls, renderer, poses: np.ndarray, config: VladConfig = VladConfig(), batch: int = 64) -> "VladExtractor":
+        """Fit the vocabulary by k-means on the patch descriptors of renders at `poses`."""
+        probe = cls(np.zeros((config.words, config.local_dim)), config, str(renderer.device))
+        chunks = []
+        for i in range(0, len(poses), batch):
+            desc = probe.local_descriptors(renderer.render(poses[i : i + batch]).rgb).numpy()
+            desc = desc.reshape(-1, config.local_dim)
+            chunks.append(desc[np.linalg.norm(desc, axis=1) > 0])
+        vocab = kmeans(np.concatenate(chunks), config.words, config.kmeans_iters, config.seed)
+        return cls(vocab, config, str(renderer.device))
+
+
+def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "") -> Path:
+    """Cache file for a scene's vocabulary: keyed by the splats, the view size and the config."""
+    from .scene_builder import cache_dir
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(scene.means).tobytes())
+    h.update(np.ascontiguousarray(scene.sh[:, 0]).tobytes())
+    h.update(repr((camera.width, camera.height, round(camera.fx, 6), sorted(asdict(config).items()), extra)).encode())
+    return cache_dir().parent / "vocabularies" / f"vlad-{h.hexdigest()[:16]}.npy"
+
+
+def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConfig()) -> VladExtractor:
+    """The scene's VLAD extractor, from the cache or fitted on renders at sample_poses() and cached."""
+    path = vocabulary_cache_path(renderer.scene, renderer.camera, config)
+    if path.is_file():
+        try:
+            return VladExtractor(np.load(path), config, str(renderer.device))
+        except (ValueError, OSError):
+            pass  # damaged entry: fit again
+    extractor = VladExtractor.fit(renderer, sample_poses(config.fit_views, config.seed), config)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part.npy")
+    np.save(tmp, extractor.vocabulary)
+    os.replace(tmp, path)
+    return extractor
+
+
+class TorchExtractor:
+    """A torch module as descriptor: images (V, 3, H, W) in [0, 1] -> (V, C) or (V, C, h, w) (average-pooled).
+
+    Runs on the renders' device with zero-copy exchange (wp.to_torch / wp.from_torch).
+    """
+
+    def __init__(self, module, device: str | None = None) -> None:
+        import torch
+
+        self.device = resolve_device(device)
+        self.torch_device = torch.device("cuda" if self.device.is_cuda else "cpu", self.device.ordinal if self.device.is_cuda else None)
+        self.module = module.to(self.torch_device).eval()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: str | None = None) -> "TorchExtractor":
+        """A TorchScript module saved with torch.jit.save (no network, no hub)."""
+        import torch
+
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"{path}: no such TorchScript file")
+        try:
+            module = torch.jit.load(str(path), map_location="cpu")
+        except Exception as exc:  # torch raises RuntimeError / ValueError for non-TorchScript files
+            raise ValueError(f"{path}: not a loadable TorchScript module ({type(exc).__name__})") from None
+        return cls(module, device)
+
+    def describe(self, rgb: wp.array) -> wp.array:
+        import torch
+
+        x = wp.to_torch(rgb).permute(0, 3, 1, 2).contiguous()
+        with torch.no_grad():
+            f = self.module(x)
+        if f.ndim == 4:
+            f = f.mean(dim=(2, 3))
+        if f.ndim != 2 or f.shape[0] != x.shape[0]:
+            raise ValueError(f"extractor returned shape {tuple(f.shape)}; expected (V, C) or (V, C, h, w) for V={x.shape[0]}")
+        f = torch.nn.functional.normalize(f.float(), dim=1).contiguous()
+        return wp.from_torch(f)
+
+
+def dissimilarity(goal_descriptor: wp.array, descriptors: wp.array) -> wp.array:
+    """D(I_g, I_v) = (1 - cos) / 2 in [0, 1] for unit descriptors: goal (1, C) or (C,), views (V, C) -> (V,)."""
+    g = goal_descriptor
+    if g.ndim == 1:
+        g = g.reshape((1, g.shape[0]))
+    if g.shape[1] != descriptors.shape[1]:
+        raise ValueError(f"goal descriptor has {g.shape[1]} dims, views have {descriptors.shape[1]}")
+    out = wp.empty(descriptors.shape[0], dtype=float, device=descriptors.device)
+    wp.launch(dk.cosine_dissimilarity, dim=descriptors.shape[0], inputs=[g, descriptors], outputs=[out], device=descriptors.device)
+    return out

@@ -1,0 +1,181 @@
+"""Warp kernels of the weight-free VLAD image descriptor, batched over views.
+
+1. `image_gradients`, dim (V, H, W): grey = 0.299 R + 0.587 G + 0.114 B,
+   central differences -> magnitude m and orientation theta in [0, 2 pi).
+2. `patch_descriptors`, dim (V, Py, Px): a SIFT-like descriptor per patch of
+   P x P pixels on a stride-S grid: C x C spatial cells x B orientation bins,
+   votes m * Gaussian window (sigma = P / 2) split linearly between the two
+   nearest bins; L2-normalised, clipped at 0.2, renormalised. Patches with
+   too little gradient energy are marked invalid (norm 0).
+3. `assign_words`, dim (V, N): nearest visual word c_k of each valid descriptor.
+4. `vlad_aggregate`, dim (V, K): v_k = sum_{x: NN(x) = k} (x - c_k), then
+   intra-normalised (each v_k to unit L2 norm).
+5. `normalise_rows`, dim V: global L2 normalisation of each VLAD vector.
+6. `cosine_dissimilarity`, dim V: D = (1 - <g, v>) / 2, clipped to [0, 1].
+"""
+
+import warp as wp
+
+TWO_PI = wp.constant(6.283185307179586)
+
+
+@wp.kernel
+def image_gradients(
+    rgb: wp.array4d(dtype=float),
+    magnitude: wp.array3d(dtype=float),
+    orientation: wp.array3d(dtype=float),
+):
+    v, i, j = wp.tid()
+    h = rgb.shape[1]
+    w = rgb.shape[2]
+    jl = wp.max(j - 1, 0)
+    jr = wp.min(j + 1, w - 1)
+    iu = wp.max(i - 1, 0)
+    idn = wp.min(i + 1, h - 1)
+    gl = 0.299 * rgb[v, i, jl, 0] + 0.587 * rgb[v, i, jl, 1] + 0.114 * rgb[v, i, jl, 2]
+    gr = 0.299 * rgb[v, i, jr, 0] + 0.587 * rgb[v, i, jr, 1] + 0.114 * rgb[v, i, jr, 2]
+    gu = 0.299 * rgb[v, iu, j, 0] + 0.587 * rgb[v, iu, j, 1] + 0.114 * rgb[v, iu, j, 2]
+    gd = 0.299 * rgb[v, idn, j, 0] + 0.587 * rgb[v, idn, j, 1] + 0.114 * rgb[v, idn, j, 2]
+    gx = gr - gl
+    gy = gd - gu
+    magnitude[v, i, j] = wp.sqrt(gx * gx + gy * gy)
+    a = wp.atan2(gy, gx)
+    if a < 0.0:
+        a = a + TWO_PI
+    orientation[v, i, j] = a
+
+
+@wp.kernel
+def patch_descriptors(
+    magnitude: wp.array3d(dtype=float),
+    orientation: wp.array3d(dtype=float),
+    patch: int,
+    stride: int,
+    cells: int,
+    bins: int,
+    min_energy: float,
+    patches_x: int,
+    desc: wp.array3d(dtype=float),
+):
+    """desc[v, n, (cy * cells + cx) * bins + b] for patch n = py * patches_x + px."""
+    v, py, px = wp.tid()
+    n = py * patches_x + px
+    dim = cells * cells * bins
+    for k in range(dim):
+        desc[v, n, k] = 0.0
+    y0 = py * stride
+    x0 = px * stride
+    half = float(patch) * 0.5
+    inv_two_sigma2 = 1.0 / (2.0 * half * half)
+    energy = float(0.0)
+    for di in range(patch):
+        for dj in range(patch):
+            m = magnitude[v, y0 + di, x0 + dj]
+            if m > 0.0:
+                dy = float(di) + 0.5 - half
+                dx = float(dj) + 0.5 - half
+                wgt = m * wp.exp(-(dx * dx + dy * dy) * inv_two_sigma2)
+                energy += wgt
+                cell = (di * cells // patch) * cells + dj * cells // patch
+                b = orientation[v, y0 + di, x0 + dj] / TWO_PI * float(bins)
+                b0 = int(wp.floor(b))
+                frac = b - float(b0)
+                b0 = b0 % bins
+                b1 = (b0 + 1) % bins
+                desc[v, n, cell * bins + b0] += wgt * (1.0 - frac)
+                desc[v, n, cell * bins + b1] += wgt * frac
+    if energy < min_energy:
+        for k in range(dim):
+            desc[v, n, k] = 0.0
+        return
+    # SIFT normalisation: L2, clip at 0.2, L2 again
+    for rep in range(2):
+        ss = float(0.0)
+        for k in range(dim):
+            ss += desc[v, n, k] * desc[v, n, k]
+        inv = 1.0 / wp.sqrt(wp.max(ss, 1e-12))
+        for k in range(dim):
+            x = desc[v, n, k] * inv
+            if rep == 0:
+                x = wp.min(x, 0.2)
+            desc[v, n, k] = x
+
+
+@wp.kernel
+def assign_words(
+    desc: wp.array3d(dtype=float),
+    vocab: wp.array2d(dtype=float),
+    words: wp.array2d(dtype=int),
+):
+    """words[v, n] = argmin_k |x - c_k|^2, or -1 for an invalid (all-zero) descriptor."""
+    v, n = wp.tid()
+    dim = desc.shape[2]
+    norm = float(0.0)
+    for d in range(dim):
+        norm += desc[v, n, d] * desc[v, n, d]
+    if norm == 0.0:
+        words[v, n] = -1
+        return
+    best = int(0)
+    best_d = float(1.0e30)
+    for k in range(vocab.shape[0]):
+        dist = float(0.0)
+        for d in range(dim):
+            diff = desc[v, n, d] - vocab[k, d]
+            dist += diff * diff
+        if dist < best_d:
+            best_d = dist
+            best = k
+    words[v, n] = best
+
+
+@wp.kernel
+def vlad_aggregate(
+    desc: wp.array3d(dtype=float),
+    vocab: wp.array2d(dtype=float),
+    words: wp.array2d(dtype=int),
+    vlad: wp.array2d(dtype=float),
+):
+    """vlad[v, k * dim + d] = intra-normalised sum of residuals x - c_k over descriptors assigned to k."""
+    v, k = wp.tid()
+    dim = desc.shape[2]
+    base = k * dim
+    for d in range(dim):
+        vlad[v, base + d] = 0.0
+    for n in range(desc.shape[1]):
+        if words[v, n] == k:
+            for d in range(dim):
+                vlad[v, base + d] += desc[v, n, d] - vocab[k, d]
+    ss = float(0.0)
+    for d in range(dim):
+        ss += vlad[v, base + d] * vlad[v, base + d]
+    if ss > 0.0:
+        inv = 1.0 / wp.sqrt(ss)
+        for d in range(dim):
+            vlad[v, base + d] = vlad[v, base + d] * inv
+
+
+@wp.kernel
+def normalise_rows(x: wp.array2d(dtype=float)):
+    v = wp.tid()
+    ss = float(0.0)
+    for d in range(x.shape[1]):
+        ss += x[v, d] * x[v, d]
+    if ss > 0.0:
+        inv = 1.0 / wp.sqrt(ss)
+        for d in range(x.shape[1]):
+            x[v, d] = x[v, d] * inv
+
+
+@wp.kernel
+def cosine_dissimilarity(
+    goal: wp.array2d(dtype=float),
+    x: wp.array2d(dtype=float),
+    out: wp.array(dtype=float),
+):
+    """D[v] = clip((1 - <goal[0], x[v]>) / 2, 0, 1) for unit (or zero) rows."""
+    v = wp.tid()
+    dot = float(0.0)
+    for d in range(x.shape[1]):
+        dot += goal[0, d] * x[v, d]
+    out[v] = wp.clamp(0.5 * (1.0 - dot), 0.0, 1.0)
