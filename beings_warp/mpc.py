@@ -1,0 +1,208 @@
+"""Monte Carlo MPC with sequential importance resampling (BEINGS, Sec. IV-B).
+
+Each step, with N control sequences U^n of horizon K:
+
+1. perturb: each control is redrawn from the motion model's distribution with
+   probability `noise` (noise against degeneracy; sequence 0, the previous
+   best shifted, is kept as it is);
+2. roll every sequence through F to states s_1..s_K (N x K poses);
+3. render the N*K predicted views in ONE batched call, describe them and get
+   D(I_g, render(s)) on the device;
+4. J^n = w_D D(I_K, I_g) + sum_t C(s_t, u_t) / (P(s_t) Q(s_t)) on the device
+   (kernels/mpc.py);
+5. weights w^n = exp(-(J^n - min J) / temperature), normalised;
+6. act: the first control of the lowest-cost sequence;
+7. resample N sequences by systematic resampling of w, shift each by one step
+   and append a fresh control.
+
+Ablations: `monte_carlo=False` scores a fixed set of one-step motion primitives
+(belief and similarity only, no sampling or resampling); `random=True` applies
+random admissible controls.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .belief import GridBelief
+from .kernels import mpc as mk
+from .motion import BlimpModel
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    num_samples: int = 64  # N control sequences
+    horizon: int = 8  # K steps
+    temperature: float = 10.0  # of the weights exp(-(J - min J) / temperature)
+    noise: float = 0.25  # probability that a control is redrawn before scoring
+    terminal_weight: float = 100.0  # w_D on D(I_K, I_g)
+    move_cost: float = 50.0  # C per metre moved
+    collision_cost: float = 1000.0  # C per collision or step outside the search bounds
+    q_min: float = 0.05  # floor on Q = 1 - D in the denominator
+    collision_checks: int = 4  # occupancy lookups per predicted step
+    monte_carlo: bool = True  # False: one-step primitives only (the paper's "MC off" ablation)
+    random: bool = False  # True: random controls (the paper's "both off" ablation)
+
+    def __post_init__(self) -> None:
+        for name in ("num_samples", "horizon", "collision_checks"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"MPCConfig.{name} must be a positive integer, got {getattr(self, name)}")
+        if self.temperature <= 0:
+            raise ValueError(f"MPCConfig.temperature must be > 0, got {self.temperature}")
+        if not 0.0 <= self.noise <= 1.0:
+            raise ValueError(f"MPCConfig.noise must lie in [0, 1], got {self.noise}")
+
+
+def systematic_resample(weights: np.ndarray, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
+    """Indices drawn by systematic resampling: one uniform offset, n evenly spaced positions on the CDF."""
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1 or len(w) == 0 or np.any(w < 0) or not np.isfinite(w).all() or w.sum() <= 0:
+        raise ValueError("weights must be a non-empty vector of finite, non-negative numbers with a positive sum")
+    n = len(w) if n is None else n
+    cdf = np.cumsum(w / w.sum())
+    cdf[-1] = 1.0
+    positions = (rng.random() + np.arange(n)) / n
+    return np.searchsorted(cdf, positions, side="right").clip(0, len(w) - 1)
+
+
+@dataclass
+class PlanResult:
+    """What one MPC step considered and chose."""
+
+    control: np.ndarray  # (4,) the applied control
+    states: np.ndarray  # (N, K, 4) predicted states
+    controls: np.ndarray  # (N, K, 4) the scored sequences
+    costs: np.ndarray  # (N,) J
+    weights: np.ndarray  # (N,) normalised
+    dissimilarity: np.ndarray  # (N, K) D of every predicted view
+    collisions: np.ndarray  # (N,) predicted collisions
+    best: int
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class MonteCarloMPC:
+    """The planner. `plan(state, belief, goal_descriptor)` -> PlanResult; holds the control distribution."""
+
+    def __init__(self, renderer, extractor, occupancy, search_lo, search_hi, config: MPCConfig = MPCConfig(), motion=None, seed: int = 0):
+        self.renderer = renderer
+        self.extractor = extractor
+        self.occupancy = occupancy
+        self.config = config
+        self.motion = motion or BlimpModel()
+        self.search_lo = np.asarray(search_lo, dtype=np.float64)
+        self.search_hi = np.asarray(search_hi, dtype=np.float64)
+        self.rng = np.random.default_rng(seed)
+        self.device = renderer.device
+        self.sequences: np.ndarray | None = None
+        n, k = (config.num_samples, config.horizon) if config.monte_carlo else (len(self.primitives()), 1)
+        self._costs = wp.empty(n, dtype=float, device=self.device)
+        self._collisions = wp.empty(n, dtype=int, device=self.device)
+
+    def primitives(self) -> np.ndarray:
+        """One-step motion primitives: +- the bound on each movable axis, and standing still."""
+        b = self.motion.bounds
+        prims = [np.zeros(4)]
+        for a in self.motion.axes:
+            for sgn in (1.0, -1.0):
+                u = np.zeros(4)
+                u[a] = sgn * b[a]
+                prims.append(u)
+        return np.array(prims)
+
+    def reset(self) -> None:
+        self.sequences = None
+
+    def _candidates(self) -> np.ndarray:
+        cfg = self.config
+        if not cfg.monte_carlo:
+            return self.primitives()[:, None, :]
+        if self.sequences is None:
+            return self.motion.sample(self.rng, (cfg.num_samples, cfg.horizon))
+        u = self.sequences.copy()
+        redraw = self.rng.random(u.shape[:2]) < cfg.noise
+        redraw[0] = False  # keep the shifted best sequence
+        fresh = self.motion.sample(self.rng, u.shape[:2])
+        u[redraw] = fresh[redraw]
+        return u
+
+    def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
+        cfg, d = self.config, self.device
+        state = np.asarray(state, dtype=np.float64)
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        if cfg.random:
+            u = self.motion.sample(self.rng, (1,))[0]
+            return PlanResult(u, self.motion.rollout(state, u[None, None]), u[None, None], np.zeros(1), np.ones(1), np.zeros((1, 1)), np.zeros(1, int), 0, timings)
+        controls = self._candidates()
+        states = self.motion.rollout(state, controls)  # (N, K, 4)
+        n, k = states.shape[:2]
+        timings["sample"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        views = self.renderer.render(states.reshape(-1, 4))
+        desc = self.extractor.describe(views.rgb)
+        from .similarity import dissimilarity
+
+        dis = dissimilarity(goal_descriptor, desc)
+        timings["render_describe"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        masses = wp.array(belief.masses.reshape(-1), dtype=float, device=d)
+        occ = self.occupancy
+        cell = belief.cell_size
+        lo3 = np.append(belief.lo, 0.0)[:3]
+        cell3 = np.append(cell, 1.0)[:3]
+        shape3 = tuple(belief.shape) + (1,) * (3 - belief.dims)
+        wp.launch(
+            mk.rollout_costs,
+            dim=n,
+            inputs=[
+                wp.vec3(*state[:3]),
+                wp.array(states.astype(np.float32), dtype=wp.vec4, device=d),
+                wp.array(controls.astype(np.float32), dtype=wp.vec4, device=d),
+                dis,
+                masses,
+                float(belief.masses.max()),
+                wp.vec3(*lo3),
+                wp.vec3(*cell3),
+                *shape3,
+                wp.vec3(*self.search_lo),
+                wp.vec3(*self.search_hi),
+                occ.grid,
+                wp.vec3(*occ.origin),
+                float(occ.voxel),
+                cfg.move_cost,
+                cfg.collision_cost,
+                cfg.terminal_weight,
+                cfg.q_min,
+                cfg.collision_checks,
+            ],
+            outputs=[self._costs[:n], self._collisions[:n]],
+            device=d,
+        )
+        costs = self._costs[:n].numpy().astype(np.float64)  # the step's second host sync
+        timings["cost"] = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        w = np.exp(-(costs - costs.min()) / cfg.temperature)
+        w /= w.sum()
+        best = int(np.argmin(costs))
+        if cfg.monte_carlo:
+            idx = systematic_resample(w, self.rng)
+            nxt = controls[idx]
+            nxt[0] = controls[best]
+            nxt = np.concatenate([nxt[:, 1:], self.motion.sample(self.rng, (n, 1))], axis=1)
+            self.sequences = nxt
+        timings["resample"] = time.perf_counter() - t3
+        return PlanResult(
+            control=controls[best, 0].copy(),
+            states=states,
+            controls=controls,
+            costs=costs,
+            weights=w,
+            dissimilarity=dis.numpy().reshape(n, k),
+            collisions=self._collisions[:n].numpy(),
+            best=best,
+            timings=timings,
+        )

@@ -1,0 +1,173 @@
+"""The BEINGS navigator: observe, update the belief, plan, act (BEINGS, Alg. 1).
+
+For a real robot:
+
+    nav = Navigator(scene, goal_image, camera, search_lo, search_hi, NavigatorConfig(), device="cuda")
+    while not nav.reached:
+        u = nav.step(image, pose)      # image: the robot's camera frame; pose: (x, y, z, yaw)
+        robot.apply(u)                 # u = (vx, vy, vz, omega) per step, body frame
+
+Each step: D(I_g, I) of the observation (q = 1 - D); if D < epsilon the goal
+is reached (the last mile begins) and the control is zero; otherwise the
+belief is revised at the robot's cell with q and the Monte Carlo MPC plans.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .belief import GridBelief
+from .camera import Camera, as_poses
+from .device import resolve_device
+from .motion import BlimpModel
+from .mpc import MonteCarloMPC, MPCConfig, PlanResult
+from .occupancy import Occupancy
+from .render import Renderer
+from .scene import GaussianScene
+from .similarity import VladConfig, dissimilarity, fit_or_load_vocabulary
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    vlad: VladConfig = field(default_factory=VladConfig)
+    view_width: int = 64  # predicted views and descriptors are computed at this size
+    view_height: int = 48
+    epsilon: float = 0.2  # the goal is reached when D(I_g, I) < epsilon
+    belief_cell: float = 0.5  # metres
+    belief_dims: int = 2  # 2: over x, y; 3: x, y, z
+    bayes_update: bool = True  # False: the paper's "Bayesian update off" ablation (belief stays uniform)
+    robot_radius: float = 0.25
+    occupancy_voxel: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.view_width < 16 or self.view_height < 16:
+            raise ValueError(f"NavigatorConfig view size must be at least 16x16, got {self.view_width}x{self.view_height}")
+        if not 0.0 < self.epsilon < 1.0:
+            raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
+
+
+def as_rgb_image(image, what: str = "image") -> np.ndarray:
+    """An image of any layout (path, HxW grey, HxWx3 RGB, HxWx4 RGBA; uint8/uint16/float) -> float RGB in [0, 1]."""
+    import cv2
+
+    if isinstance(image, (str, os.PathLike)):
+        path = Path(image)
+        if not path.is_file():
+            raise ValueError(f"{what} {path}: no such file")
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ValueError(f"{what} {path}: unreadable (not an image OpenCV can decode)")
+        if img.ndim == 3:
+            img = img[..., ::-1] if img.shape[2] == 3 else img[..., [2, 1, 0, 3]]
+        image = img
+    img = np.asarray(image)
+    if img.size == 0:
+        raise ValueError(f"{what}: empty image (shape {img.shape})")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"{what}: expected H x W, H x W x 3 or H x W x 4, got shape {img.shape}")
+    img = img[..., :3]
+    if img.dtype == np.uint8:
+        img = img.astype(np.float32) / 255.0
+    elif img.dtype == np.uint16:
+        img = img.astype(np.float32) / 65535.0
+    else:
+        img = img.astype(np.float32)
+        if not np.isfinite(img).all():
+            raise ValueError(f"{what}: contains NaN or infinite values")
+        if img.min() < -1e-3 or img.max() > 1.0 + 1e-3:
+            raise ValueError(f"{what}: float images must lie in [0, 1], got {img.min():.3g}..{img.max():.3g}")
+    if img.shape[0] < 8 or img.shape[1] < 8:
+        raise ValueError(f"{what}: {img.shape[1]}x{img.shape[0]} is too small (at least 8x8)")
+    return np.clip(img, 0.0, 1.0)
+
+
+@dataclass
+class StepInfo:
+    dissimilarity: float
+    reached: bool
+    plan: PlanResult | None
+    seconds: float
+
+
+class Navigator:
+    """Image-goal navigation over a 3DGS scene prior. Holds the belief and the MPC's control distribution."""
+
+    def __init__(
+        self,
+        scene: GaussianScene,
+        goal_image,
+        camera: Camera,
+        search_lo,
+        search_hi,
+        config: NavigatorConfig = NavigatorConfig(),
+        device: str | None = None,
+        motion=None,
+    ) -> None:
+        self.config = config
+        self.device = resolve_device(device)
+        self.camera = camera
+        self.view_camera = camera.scaled(config.view_width, config.view_height)
+        self.search_lo = np.asarray(search_lo, dtype=np.float64)
+        self.search_hi = np.asarray(search_hi, dtype=np.float64)
+        self.motion = motion or BlimpModel()
+        self.renderer = Renderer(scene, self.view_camera, device=str(self.device))
+        rng_lo, rng_hi = self.search_lo, self.search_hi
+
+        def sample_poses(n: int, seed: int) -> np.ndarray:
+            rng = np.random.default_rng(seed)
+            return np.concatenate([rng.uniform(rng_lo, rng_hi, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))], axis=1)
+
+        self.extractor = fit_or_load_vocabulary(self.renderer, sample_poses, config.vlad)
+        self.occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))
+        self.goal_image = as_rgb_image(goal_image, "goal image")
+        self.goal_descriptor = self.describe_images(self.goal_image[None])
+        self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims)
+        self.mpc = MonteCarloMPC(
+            self.renderer, self.extractor, self.occupancy, self.search_lo, self.search_hi, config.mpc, self.motion, config.seed
+        )
+        self.reached = False
+        self.history: list[StepInfo] = []
+
+    def describe_images(self, images: np.ndarray) -> wp.array:
+        """VLAD descriptors of camera images (V, H, W, 3) after resizing to the prediction size."""
+        import cv2
+
+        w, h = self.config.view_width, self.config.view_height
+        small = np.stack([cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA) for im in images]).astype(np.float32)
+        return self.extractor.describe(wp.array(small, dtype=float, device=self.device))
+
+    def dissimilarity(self, image) -> float:
+        """D(I_g, I) of one camera image."""
+        img = as_rgb_image(image, "observation")
+        return float(dissimilarity(self.goal_descriptor, self.describe_images(img[None])).numpy()[0])
+
+    def step(self, image, pose) -> np.ndarray:
+        """One control step from the robot's image and pose -> control (vx, vy, vz, omega); zero once reached."""
+        t0 = time.perf_counter()
+        pose = as_poses(pose)[0]
+        d = self.dissimilarity(image)
+        if d < self.config.epsilon:
+            self.reached = True
+            self.history.append(StepInfo(d, True, None, time.perf_counter() - t0))
+            return np.zeros(4)
+        if self.config.bayes_update:
+            self.belief.update(pose[: self.belief.dims] if self.belief.dims == 3 else pose[:2], 1.0 - d)
+        plan = self.mpc.plan(pose, self.belief, self.goal_descriptor)
+        self.history.append(StepInfo(d, False, plan, time.perf_counter() - t0))
+        return plan.control
+
+    @property
+    def last_plan(self) -> PlanResult | None:
+        return self.history[-1].plan if self.history else None

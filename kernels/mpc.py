@@ -1,0 +1,126 @@
+"""Warp kernels of the Monte Carlo MPC: occupancy from splats and the rollout cost J.
+
+`splat_occupancy`, dim G: marks every voxel of a grid whose centre lies within
+r + 2 sigma_max of an opaque Gaussian's mean (r the robot radius), so a voxel
+lookup answers "would the robot, centred here, touch the scene?".
+
+`rollout_costs`, dim N: for rollout n with states s_1..s_K (s_0 the robot),
+    C_t = 50 |u_t|_translation + 1000 [collision on s_{t-1} -> s_t or s_t outside the search bounds]
+    L_t = C_t / (P(s_t) Q(s_t)),   Q = max(1 - D(render(s_t)), q_min)
+    J_n = w_D D(I_K, I_g) + sum_t L_t
+where P(s) is the belief mass of the cell holding s, normalised by the
+largest mass (so L keeps the units of C; the ranking is the paper's).
+"""
+
+import warp as wp
+
+
+@wp.kernel
+def splat_occupancy(
+    means: wp.array(dtype=wp.vec3),
+    scales: wp.array(dtype=wp.vec3),
+    opacities: wp.array(dtype=float),
+    min_opacity: float,
+    radius: float,
+    origin: wp.vec3,
+    voxel: float,
+    nx: int,
+    ny: int,
+    nz: int,
+    occupied: wp.array3d(dtype=wp.uint8),
+):
+    g = wp.tid()
+    if opacities[g] < min_opacity:
+        return
+    mu = means[g]
+    s = scales[g]
+    reach = radius + 2.0 * wp.max(s[0], wp.max(s[1], s[2]))
+    i0 = wp.max(int(wp.floor((mu[0] - reach - origin[0]) / voxel)), 0)
+    i1 = wp.min(int(wp.floor((mu[0] + reach - origin[0]) / voxel)), nx - 1)
+    j0 = wp.max(int(wp.floor((mu[1] - reach - origin[1]) / voxel)), 0)
+    j1 = wp.min(int(wp.floor((mu[1] + reach - origin[1]) / voxel)), ny - 1)
+    k0 = wp.max(int(wp.floor((mu[2] - reach - origin[2]) / voxel)), 0)
+    k1 = wp.min(int(wp.floor((mu[2] + reach - origin[2]) / voxel)), nz - 1)
+    r2 = reach * reach
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            for k in range(k0, k1 + 1):
+                c = origin + wp.vec3((float(i) + 0.5) * voxel, (float(j) + 0.5) * voxel, (float(k) + 0.5) * voxel)
+                if wp.length_sq(c - mu) <= r2:
+                    occupied[i, j, k] = wp.uint8(1)
+
+
+@wp.func
+def is_occupied(p: wp.vec3, occupied: wp.array3d(dtype=wp.uint8), origin: wp.vec3, voxel: float) -> int:
+    """1 where p's voxel is occupied or p lies outside the grid."""
+    i = int(wp.floor((p[0] - origin[0]) / voxel))
+    j = int(wp.floor((p[1] - origin[1]) / voxel))
+    k = int(wp.floor((p[2] - origin[2]) / voxel))
+    if i < 0 or j < 0 or k < 0 or i >= occupied.shape[0] or j >= occupied.shape[1] or k >= occupied.shape[2]:
+        return 1
+    return int(occupied[i, j, k])
+
+
+@wp.func
+def belief_cell(p: wp.vec3, lo: wp.vec3, cell: wp.vec3, nx: int, ny: int, nz: int) -> int:
+    i = wp.clamp(int(wp.floor((p[0] - lo[0]) / cell[0])), 0, nx - 1)
+    j = wp.clamp(int(wp.floor((p[1] - lo[1]) / cell[1])), 0, ny - 1)
+    k = int(0)
+    if nz > 1:
+        k = wp.clamp(int(wp.floor((p[2] - lo[2]) / cell[2])), 0, nz - 1)
+    return (i * ny + j) * nz + k
+
+
+@wp.kernel
+def rollout_costs(
+    start: wp.vec3,
+    states: wp.array2d(dtype=wp.vec4),
+    controls: wp.array2d(dtype=wp.vec4),
+    dissim: wp.array(dtype=float),
+    belief: wp.array(dtype=float),
+    belief_max: float,
+    belief_lo: wp.vec3,
+    belief_cell_size: wp.vec3,
+    belief_nx: int,
+    belief_ny: int,
+    belief_nz: int,
+    search_lo: wp.vec3,
+    search_hi: wp.vec3,
+    occupied: wp.array3d(dtype=wp.uint8),
+    occ_origin: wp.vec3,
+    voxel: float,
+    move_cost: float,
+    collision_cost: float,
+    terminal_weight: float,
+    q_min: float,
+    checks_per_step: int,
+    costs: wp.array(dtype=float),
+    collisions: wp.array(dtype=int),
+):
+    n = wp.tid()
+    horizon = states.shape[1]
+    total = float(0.0)
+    hits = int(0)
+    prev = start
+    for t in range(horizon):
+        s = states[n, t]
+        p = wp.vec3(s[0], s[1], s[2])
+        u = controls[n, t]
+        c = move_cost * wp.length(wp.vec3(u[0], u[1], u[2]))
+        hit = int(0)
+        for m in range(1, checks_per_step + 1):
+            q = prev + (p - prev) * (float(m) / float(checks_per_step))
+            if is_occupied(q, occupied, occ_origin, voxel) == 1:
+                hit = 1
+        if p[0] < search_lo[0] or p[1] < search_lo[1] or p[2] < search_lo[2]:
+            hit = 1
+        if p[0] > search_hi[0] or p[1] > search_hi[1] or p[2] > search_hi[2]:
+            hit = 1
+        c = c + collision_cost * float(hit)
+        hits += hit
+        mass = belief[belief_cell(p, belief_lo, belief_cell_size, belief_nx, belief_ny, belief_nz)] / belief_max
+        quality = wp.max(1.0 - dissim[n * horizon + t], q_min)
+        total += c / (wp.max(mass, 1.0e-6) * quality)
+        prev = p
+    costs[n] = terminal_weight * dissim[n * horizon + horizon - 1] + total
+    collisions[n] = hits
