@@ -39,7 +39,7 @@ class NavigatorConfig:
     vlad: VladConfig = field(default_factory=VladConfig)
     view_width: int = 64  # predicted views and descriptors are computed at this size
     view_height: int = 48
-    epsilon: float = 0.2  # the goal is reached when D(I_g, I) < epsilon
+    epsilon: float = 0.3  # the goal is reached when D(I_g, I) < epsilon
     belief_cell: float = 0.5  # metres
     belief_dims: int = 2  # 2: over x, y; 3: x, y, z
     bayes_update: bool = True  # False: the paper's "Bayesian update off" ablation (belief stays uniform)

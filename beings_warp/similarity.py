@@ -35,9 +35,9 @@ class Extractor(Protocol):
 
 @dataclass(frozen=True)
 class VladConfig:
-    patch: int = 16  # descriptor window, pixels
-    stride: int = 8  # window spacing, pixels
-    cells: int = 2  # cells x cells spatial bins per window
+    patch: int = 24  # descriptor window, pixels
+    stride: int = 4  # window spacing, pixels
+    cells: int = 3  # cells x cells spatial bins per window
     bins: int = 8  # orientation bins
     words: int = 16  # vocabulary size K
     min_energy: float = 0.5  # windows with less weighted gradient magnitude are ignored

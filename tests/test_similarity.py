@@ -1,0 +1,130 @@
+"""VLAD similarity kernels against NumPy float64 references, and the torch extractor seam."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from beings_warp.similarity import TorchExtractor, VladConfig, VladExtractor, dissimilarity, kmeans
+
+
+def _reference_descriptors(rgb: np.ndarray, cfg: VladConfig) -> np.ndarray:
+    """Plain float64 version of image_gradients + patch_descriptors."""
+    v, h, w, _ = rgb.shape
+    g = rgb.astype(np.float64) @ [0.299, 0.587, 0.114]
+    gp = np.pad(g, ((0, 0), (1, 1), (1, 1)), mode="edge")
+    gx = gp[:, 1:-1, 2:] - gp[:, 1:-1, :-2]
+    gy = gp[:, 2:, 1:-1] - gp[:, :-2, 1:-1]
+    mag = np.hypot(gx, gy)
+    ori = np.mod(np.arctan2(gy, gx), 2 * np.pi)
+    py, px = (h - cfg.patch) // cfg.stride + 1, (w - cfg.patch) // cfg.stride + 1
+    out = np.zeros((v, py * px, cfg.local_dim))
+    half = cfg.patch / 2
+    di, dj = np.meshgrid(np.arange(cfg.patch), np.arange(cfg.patch), indexing="ij")
+    win = np.exp(-((dj + 0.5 - half) ** 2 + (di + 0.5 - half) ** 2) / (2 * half * half))
+    cell = (di * cfg.cells // cfg.patch) * cfg.cells + dj * cfg.cells // cfg.patch
+    for a in range(v):
+        for y in range(py):
+            for x in range(px):
+                m = mag[a, y * cfg.stride : y * cfg.stride + cfg.patch, x * cfg.stride : x * cfg.stride + cfg.patch] * win
+                o = ori[a, y * cfg.stride : y * cfg.stride + cfg.patch, x * cfg.stride : x * cfg.stride + cfg.patch]
+                b = o / (2 * np.pi) * cfg.bins
+                b0 = np.floor(b).astype(int)
+                frac = b - b0
+                b0 %= cfg.bins
+                d = np.zeros(cfg.local_dim)
+                np.add.at(d, cell * cfg.bins + b0, m * (1 - frac))
+                np.add.at(d, cell * cfg.bins + (b0 + 1) % cfg.bins, m * frac)
+                if m.sum() < cfg.min_energy:
+                    continue
+                d /= max(np.linalg.norm(d), 1e-6)
+                d = np.minimum(d, 0.2)
+                out[a, y * px + x] = d / max(np.linalg.norm(d), 1e-6)
+    return out
+
+
+def _reference_vlad(desc: np.ndarray, vocab: np.ndarray) -> np.ndarray:
+    v, n, dim = desc.shape
+    out = np.zeros((v, len(vocab) * dim))
+    for a in range(v):
+        valid = np.linalg.norm(desc[a], axis=1) > 0
+        x = desc[a][valid]
+        nn = np.argmin(((x[:, None] - vocab[None]) ** 2).sum(-1), axis=1)
+        blocks = np.zeros((len(vocab), dim))
+        for k in range(len(vocab)):
+            r = (x[nn == k] - vocab[k]).sum(0)
+            blocks[k] = r / np.linalg.norm(r) if np.linalg.norm(r) > 0 else 0
+        vec = blocks.ravel()
+        out[a] = vec / np.linalg.norm(vec) if np.linalg.norm(vec) > 0 else vec
+    return out
+
+
+def _images(rng, v=3, h=40, w=48):
+    img = rng.uniform(0, 1, (v, h, w, 3)) * 0.3
+    yy, xx = np.mgrid[0:h, 0:w]
+    for a in range(v):  # smooth structure plus noise, so gradients have directions
+        img[a] += 0.5 + 0.3 * np.sin(xx / rng.uniform(2, 6) + a)[..., None] * np.cos(yy / rng.uniform(2, 6))[..., None]
+    return np.clip(img, 0, 1).astype(np.float32)
+
+
+def test_patch_descriptors_match_reference(device):
+    rng = np.random.default_rng()
+    cfg = VladConfig(patch=16, stride=8, cells=2, words=4)
+    ex = VladExtractor(np.zeros((4, cfg.local_dim)), cfg, device)
+    rgb = _images(rng)
+    desc = ex.local_descriptors(wp.array(rgb, dtype=float, device=device)).numpy()
+    ref = _reference_descriptors(rgb, cfg)
+    np.testing.assert_allclose(desc, ref, atol=2e-4)
+    assert (np.linalg.norm(ref, axis=2) > 0).mean() > 0.9
+
+
+def test_vlad_and_dissimilarity_match_reference(device):
+    rng = np.random.default_rng()
+    cfg = VladConfig(patch=16, stride=4, cells=2, words=6)
+    rgb = _images(rng, v=4)
+    ref_desc = _reference_descriptors(rgb, cfg)
+    vocab = kmeans(ref_desc.reshape(-1, cfg.local_dim)[np.linalg.norm(ref_desc.reshape(-1, cfg.local_dim), axis=1) > 0], 6, 20, 0)
+    ex = VladExtractor(vocab, cfg, device)
+    vlad = ex.describe(wp.array(rgb, dtype=float, device=device))
+    ref = _reference_vlad(ref_desc, vocab)
+    np.testing.assert_allclose(vlad.numpy(), ref, atol=2e-3)
+    d = dissimilarity(vlad[:1], vlad).numpy()
+    np.testing.assert_allclose(d, np.clip((1 - ref @ ref[0]) / 2, 0, 1), atol=2e-3)
+    assert d[0] == pytest.approx(0.0, abs=1e-5) and (d[1:] > 0.01).all() and (d <= 1).all()
+
+
+def test_kmeans_finds_separated_clusters():
+    rng = np.random.default_rng()
+    centres = rng.normal(0, 10, (4, 3))
+    x = np.concatenate([c + rng.normal(0, 0.1, (50, 3)) for c in centres])
+    found = kmeans(x, 4, 50, seed=1)
+    dist = np.linalg.norm(found[:, None] - centres[None], axis=2)
+    assert np.all(dist.min(axis=0) < 0.1)
+    np.testing.assert_array_equal(kmeans(x, 4, 50, seed=1), found)  # deterministic for a seed
+
+
+def test_torch_extractor_plugs_in(device, tmp_path):
+    torch = pytest.importorskip("torch")
+
+    class Tiny(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            torch.manual_seed(0)
+            self.conv = torch.nn.Conv2d(3, 8, 3, stride=2)
+
+        def forward(self, x):
+            return torch.relu(self.conv(x))  # (V, 8, h, w): average-pooled by the extractor
+
+    path = tmp_path / "tiny.pt"
+    torch.jit.save(torch.jit.script(Tiny()), str(path))
+    ex = TorchExtractor.load(path, device)
+    rgb = _images(np.random.default_rng(), v=3)
+    f = ex.describe(wp.array(rgb, dtype=float, device=device))
+    ref = Tiny()(torch.from_numpy(rgb).permute(0, 3, 1, 2)).mean(dim=(2, 3))
+    ref = torch.nn.functional.normalize(ref, dim=1).detach().numpy()
+    np.testing.assert_allclose(wp.to_torch(f).cpu().numpy(), ref, atol=1e-5)
+    d = dissimilarity(f[:1], f).numpy()
+    assert d[0] == pytest.approx(0.0, abs=1e-5)
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not torchscript")
+    with pytest.raises(ValueError, match="not a loadable TorchScript"):
+        TorchExtractor.load(bad, device)
