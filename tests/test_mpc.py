@@ -72,16 +72,18 @@ def test_mpc_lowers_the_cost(room, one_device):
 
 
 def test_mpc_predicted_collisions_cost_more(room, one_device):
-    config = MPCConfig(num_samples=16, horizon=3)
+    config = MPCConfig(num_samples=16, horizon=3, noise=0.0)
     mpc, renderer, extractor, lo, hi = _planner(room, one_device, config)
     goal_desc = extractor.describe(renderer.render(np.array([[0.0, 0.0, 1.2, 0.0]])).rgb)
     belief = GridBelief.uniform(lo, hi, 0.5)
     state = np.array([2.3, 0.0, 1.2, 0.0])  # 0.7 m from the +x wall, facing it
+    seqs = mpc.motion.sample(np.random.default_rng(1), (16, 3))
+    seqs[0] = [0.5, 0, 0, 0]  # straight into the wall
+    seqs[1] = [0, 0, 0, 0.5]  # turning in place
+    mpc.sequences = seqs
     plan = mpc.plan(state, belief, goal_desc)
-    into_wall = plan.controls[:, :, 0].sum(axis=1) > 0.6  # sequences that drive forward into the wall
-    assert into_wall.any()  # seed 0 samples some; the planner is deterministic for a seed
-    assert (plan.collisions[into_wall] > 0).all()
-    assert plan.costs[into_wall].min() > 900
+    assert plan.collisions[0] > 0 and plan.costs[0] > 900
+    assert plan.collisions[1] == 0 and plan.costs[1] < plan.costs[0]
     assert plan.collisions[plan.best] == 0
 
 
