@@ -202,6 +202,84 @@ class SceneCommand:
 
 
 @dataclass
+class RunCommand:
+    """Run one BEINGS navigation episode on a scene's task, with a progress line per step and a summary."""
+
+    scene: str = "test-field"
+    """Scene name or manifest path."""
+    task: str = "easy"
+    device: str = "auto"
+    """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
+    seed: int = 0
+    samples: int = 64
+    """N control sequences (default 32 on CPU)."""
+    horizon: int = 8
+    """K steps per sequence (default 5 on CPU)."""
+    max_steps: int = 50
+    viewer: bool = False
+    """Stream to a live Rerun viewer (needs rerun-sdk)."""
+    save: Path | None = None
+    """Write a Rerun recording (.rrd)."""
+    json: Path | None = None
+    """Write the episode record as JSON."""
+    camera_gap: bool = True
+    """Observe through the camera-gap model (blur, noise, exposure, lower resolution)."""
+
+    def main(self, say) -> None:
+        import json as _json
+        import os
+
+        from .device import resolve_device
+        from .mpc import MPCConfig
+        from .navigator import NavigatorConfig
+        from .scenes import load
+        from .sim import CameraGap, run_episode
+
+        device = resolve_device(self.device)
+        if self.samples <= 0 or self.horizon <= 0 or self.max_steps <= 0:
+            raise CliError(f"--samples, --horizon and --max-steps must be positive, got {self.samples}, {self.horizon}, {self.max_steps}")
+        n, k = self.samples, self.horizon
+        if device.is_cpu and (n, k) == (64, 8):
+            n, k = 32, 5
+        field = load(self.scene)
+        field.task(self.task)
+        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k))
+        logger = None
+        if self.viewer or self.save is not None:
+            from .viz import EpisodeLogger
+
+            logger = EpisodeLogger(field, self.task, save=self.save, spawn=self.viewer)
+        say(f"{field.name} / {self.task} on {device}: N={n} rollouts x K={k} steps, predicted views {config.view_width}x{config.view_height}, seed {self.seed}")
+        say("preparing: splats, vocabulary (cached after the first run), occupancy ...")
+
+        def on_step(step, robot, nav, info):
+            if logger is not None:
+                logger.log_step(step, robot, nav, info)
+            p = robot.pose
+            u = "reached: D < epsilon" if info.plan is None else "u=(" + " ".join(f"{c:+.2f}" for c in info.plan.control) + ")"
+            say(f"step {step:2d}  D={info.dissimilarity:.3f}  pose=({p[0]:+.2f} {p[1]:+.2f} {p[2]:.2f} {p[3]:+.2f})  {u}  {info.seconds:.2f} s")
+
+        gap = CameraGap.realistic() if self.camera_gap else CameraGap()
+        rec = run_episode(
+            field, self.task, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap, on_step=on_step, keep_views=logger is not None
+        )
+        per_step = np.mean(rec.step_seconds) if rec.step_seconds else 0.0
+        print(
+            f"{field.name} {self.task} seed {self.seed}: {'SUCCESS' if rec.success else 'FAILURE'}  steps {rec.steps}  "
+            f"collisions {rec.collisions}  cost {rec.path_cost:.0f} (C* {rec.shortest_cost:.0f})  SPC {rec.spc:.2f}  "
+            f"NE {rec.navigation_error:.2f} m  {per_step:.2f} s/step on {device}"
+        )
+        if self.json is not None:
+            self.json.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.json.with_name(self.json.name + ".part")
+            tmp.write_text(_json.dumps(rec.to_dict(), indent=1))
+            os.replace(tmp, self.json)
+            say(f"wrote {self.json}")
+        if self.save is not None:
+            say(f"wrote {self.save}")
+
+
+@dataclass
 class DevicesCommand:
     """List the Warp devices this machine offers, and versions."""
 
@@ -216,7 +294,7 @@ class DevicesCommand:
             print(f"{d.alias:8s} {d.name}{'   (default)' if d == default else ''}")
 
 
-COMMANDS = {"render": RenderCommand, "scene": SceneCommand, "devices": DevicesCommand}
+COMMANDS = {"run": RunCommand, "render": RenderCommand, "scene": SceneCommand, "devices": DevicesCommand}
 
 
 def main(argv: list[str] | None = None) -> int:

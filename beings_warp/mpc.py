@@ -98,6 +98,8 @@ class MonteCarloMPC:
         self.rng = np.random.default_rng(seed)
         self.device = renderer.device
         self.sequences: np.ndarray | None = None
+        self.keep_views = False  # keep the last step's predicted views on the host (for viewers)
+        self.last_views: np.ndarray | None = None
         n, k = (config.num_samples, config.horizon) if config.monte_carlo else (len(self.primitives()), 1)
         self._costs = wp.empty(n, dtype=float, device=self.device)
         self._collisions = wp.empty(n, dtype=int, device=self.device)
@@ -147,6 +149,8 @@ class MonteCarloMPC:
         from .similarity import dissimilarity
 
         dis = dissimilarity(goal_descriptor, desc)
+        if self.keep_views:
+            self.last_views = views.rgb.numpy()
         timings["render_describe"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         masses = wp.array(belief.masses.reshape(-1), dtype=float, device=d)

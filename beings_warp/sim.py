@@ -61,6 +61,7 @@ class SimulatedRobot:
         self.pose = np.array(self.task.start, dtype=np.float64)
         self.collisions = 0
         self.distance = 0.0
+        self.last_image: np.ndarray | None = None
 
     def observe(self) -> np.ndarray:
         import cv2
@@ -68,7 +69,8 @@ class SimulatedRobot:
         rgb = self.renderer.render(self.pose[None]).rgb.numpy()[0]
         if self.gap.downscale > 1:
             rgb = cv2.resize(rgb, (self.field.camera.width, self.field.camera.height), interpolation=cv2.INTER_LINEAR)
-        return self.gap.apply(rgb, self.rng)
+        self.last_image = self.gap.apply(rgb, self.rng)
+        return self.last_image
 
     def apply(self, control: np.ndarray) -> bool:
         """Move by one control; on a collision stop at the last free point. Returns whether it collided."""
@@ -135,8 +137,12 @@ def run_episode(
     max_steps: int = 50,
     camera_gap: CameraGap = CameraGap.realistic(),
     on_step=None,
+    keep_views: bool = False,
 ) -> EpisodeRecord:
-    """Run one episode of `task`; on_step(step, robot, navigator, info) is called after every step."""
+    """Run one episode of `task`; on_step(step, robot, navigator, info) is called after every step.
+
+    keep_views copies each step's predicted views to the host (nav.mpc.last_views) for viewers.
+    """
     from dataclasses import replace
 
     config = replace(config, seed=seed)
@@ -144,6 +150,7 @@ def run_episode(
     goal = field.goal_image(task, device=device)
     m = field.manifest
     nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion)
+    nav.mpc.keep_views = keep_views
     truth = robot.truth
     rec = EpisodeRecord(field.name, task, seed, shortest_cost=truth.shortest_path().cost, config=asdict(config))
     for step in range(max_steps + 1):

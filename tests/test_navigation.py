@@ -1,0 +1,86 @@
+"""Navigator input checks, an episode end to end on a coarse test field, and its Rerun recording."""
+
+import numpy as np
+import pytest
+
+from beings_warp import scenes
+from beings_warp.mpc import MPCConfig
+from beings_warp.navigator import NavigatorConfig, as_rgb_image
+from beings_warp.similarity import VladConfig
+from beings_warp.sim import CameraGap, SimulatedRobot, run_episode
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def test_goal_images_of_any_layout_and_bad_ones(tmp_path):
+    import cv2
+
+    grey = (np.random.default_rng().uniform(0, 255, (30, 40))).astype(np.uint8)
+    assert as_rgb_image(grey).shape == (30, 40, 3)
+    rgba = np.random.default_rng().uniform(0, 1, (30, 40, 4)).astype(np.float32)
+    np.testing.assert_allclose(as_rgb_image(rgba), rgba[..., :3])
+    path = tmp_path / "goal.png"
+    cv2.imwrite(str(path), np.dstack([grey, grey // 2, grey // 3]))
+    img = as_rgb_image(path)
+    np.testing.assert_allclose(img[..., 0], grey / 3 // 1 / 255, atol=1 / 255 + 1e-6)  # BGR on disk -> RGB
+    (tmp_path / "junk.png").write_text("not an image")
+    with pytest.raises(ValueError, match=r"junk\.png: unreadable"):
+        as_rgb_image(tmp_path / "junk.png", "goal image")
+    with pytest.raises(ValueError, match="no such file"):
+        as_rgb_image(tmp_path / "missing.png", "goal image")
+    with pytest.raises(ValueError, match="empty image"):
+        as_rgb_image(np.zeros((0, 5, 3)))
+    with pytest.raises(ValueError, match="expected H x W"):
+        as_rgb_image(np.zeros((10, 10, 5)))
+    with pytest.raises(ValueError, match="NaN"):
+        as_rgb_image(np.full((10, 10, 3), np.nan, dtype=np.float32))
+    with pytest.raises(ValueError, match="too small"):
+        as_rgb_image(np.zeros((4, 4, 3), dtype=np.uint8))
+
+
+def test_simulated_robot_stops_at_walls(one_device):
+    field = scenes.load("test-field", spacing=0.2)
+    robot = SimulatedRobot(field, "easy", device=one_device)
+    robot.pose = np.array([4.5, 0.0, 1.0, 0.0])  # 0.5 m from the +x wall, facing it
+    assert robot.apply(np.array([0.5, 0, 0, 0]))
+    assert robot.collisions == 1 and 4.5 < robot.pose[0] <= 5.0 - field.manifest.robot_radius + 1e-9
+    assert not robot.truth.collides(robot.pose[None, :3])[0]
+    assert not robot.apply(np.array([0, 0, 0, 0.5])) and robot.pose[3] == pytest.approx(0.5)
+
+
+def test_episode_records_and_rerun_recording(tmp_path, one_device):
+    rerun = pytest.importorskip("rerun")
+    from rerun.chunk import RrdReader
+
+    from beings_warp.viz import EpisodeLogger
+
+    field = scenes.load("test-field", spacing=0.2)
+    config = NavigatorConfig(mpc=MPCConfig(num_samples=12, horizon=3), vlad=VladConfig(fit_views=32))
+    rrd = tmp_path / "episode.rrd"
+    logger = EpisodeLogger(field, "easy", save=rrd)
+
+    rec = run_episode(
+        field, "easy", config, device=one_device, seed=3, max_steps=3, camera_gap=CameraGap.realistic(), on_step=logger.log_step, keep_views=True
+    )
+    rerun.disconnect()
+    steps = len(rec.dissimilarity)
+    assert 1 <= steps <= 4 and len(rec.poses) == steps and len(rec.controls) == rec.steps
+    assert all(0.0 <= d <= 1.0 for d in rec.dissimilarity)
+    assert rec.shortest_cost == pytest.approx(50 * field.ground_truth("easy").shortest_path().length)
+    assert rec.to_dict()["path_cost"] == pytest.approx(50 * rec.distance + 1000 * rec.collisions)
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream():
+        if chunk.is_static:
+            rows.setdefault(str(chunk.entity_path), 0)
+            continue
+        assert "step" in (chunk.timeline_names() if callable(chunk.timeline_names) else chunk.timeline_names)
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + (chunk.num_rows() if callable(chunk.num_rows) else chunk.num_rows)
+    for entity in ("/world/splats", "/images/goal"):
+        assert entity in rows
+    for entity in ("/world/robot", "/world/trajectory", "/images/observation", "/scalars/D", "/world/belief"):
+        assert rows.get(entity) == steps, (entity, rows.get(entity))
+    planned = sum(1 for d in rec.dissimilarity[:-1]) + (0 if rec.reached else 1)
+    assert rows.get("/world/rollouts", 0) == planned and rows.get("/images/predicted", 0) == planned
