@@ -99,6 +99,7 @@ class MonteCarloMPC:
         self.device = renderer.device
         self.sequences: np.ndarray | None = None
         self.keep_views = False  # keep the last step's predicted views on the host (for viewers)
+        self.sync_timings = False  # synchronise the device between stages so timings are per stage (benchmarks)
         self.last_views: np.ndarray | None = None
         n, k = (config.num_samples, config.horizon) if config.monte_carlo else (len(self.primitives()), 1)
         self._costs = wp.empty(n, dtype=float, device=self.device)
@@ -151,6 +152,8 @@ class MonteCarloMPC:
         dis = dissimilarity(goal_descriptor, desc)
         if self.keep_views:
             self.last_views = views.rgb.numpy()
+        if self.sync_timings:
+            wp.synchronize_device(d)
         timings["render_describe"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         masses = wp.array(belief.masses.reshape(-1), dtype=float, device=d)

@@ -1,0 +1,80 @@
+"""Time one full MPC step (sample, render N*K views, describe, cost, resample) on the test field.
+
+    python tools/bench_mpc.py --device cuda --samples 64 --horizon 8
+    python tools/bench_mpc.py --device cpu --samples 32 --horizon 5
+
+Median of --repeats plan() calls after two warm-up calls, device synchronised,
+with the split into stages; the vocabulary is fitted (or loaded from the cache)
+before timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import warp as wp  # noqa: E402
+
+from beings_warp import scenes  # noqa: E402
+from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.mpc import MPCConfig  # noqa: E402
+from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--task", default="hard")
+    ap.add_argument("--samples", type=int, nargs="+", default=[64])
+    ap.add_argument("--horizon", type=int, nargs="+", default=[8])
+    ap.add_argument("--width", type=int, default=64)
+    ap.add_argument("--height", type=int, default=48)
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    device = resolve_device(args.device)
+    field = scenes.load("test-field")
+    task = field.task(args.task)
+    goal = field.goal_image(args.task, device=str(device))
+    m = field.manifest
+    rows = []
+    name = device.name if device.is_cuda else "cpu"
+    print(f"# MPC step on {name} ({device}), test-field/{args.task}, views {args.width}x{args.height}, median of {args.repeats}", flush=True)
+    for n in args.samples:
+        for k in args.horizon:
+            cfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), view_width=args.width, view_height=args.height)
+            nav = Navigator(field.splats(args.task).scene, goal, field.camera, m.search_min, m.search_max, cfg, device=str(device))
+            nav.mpc.sync_timings = True
+            state = np.array(task.start)
+            times, stages = [], {}
+            for r in range(args.repeats + 2):
+                wp.synchronize_device(device)
+                t0 = time.perf_counter()
+                plan = nav.mpc.plan(state, nav.belief, nav.goal_descriptor)
+                wp.synchronize_device(device)
+                if r >= 2:
+                    times.append(time.perf_counter() - t0)
+                    for key, v in plan.timings.items():
+                        stages.setdefault(key, []).append(v)
+            row = {"N": n, "K": k, "views": n * k, "ms": statistics.median(times) * 1e3}
+            row |= {f"{key}_ms": statistics.median(v) * 1e3 for key, v in stages.items()}
+            rows.append(row)
+            print(f"N={n:4d} K={k:3d} ({n * k:5d} views): {row['ms']:9.2f} ms  " + "  ".join(f"{key} {statistics.median(v) * 1e3:.2f}" for key, v in stages.items()), flush=True)
+    print("\n| N | K | views | step ms | sample | render+describe | cost | resample |\n|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['N']} | {r['K']} | {r['views']} | {r['ms']:.2f} | {r.get('sample_ms', 0):.2f} | {r.get('render_describe_ms', 0):.2f} | {r.get('cost_ms', 0):.2f} | {r.get('resample_ms', 0):.2f} |")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"device": name, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
