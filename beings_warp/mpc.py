@@ -8,8 +8,8 @@ Each step, with N control sequences U^n of horizon K:
 2. roll every sequence through F to states s_1..s_K (N x K poses);
 3. render the N*K predicted views in ONE batched call, describe them and get
    D(I_g, render(s)) on the device;
-4. J^n = w_D D(I_K, I_g) + sum_t C(s_t, u_t) / (P(s_t) Q(s_t)) on the device
-   (kernels/mpc.py);
+4. J^n = w_D D(I_K, I_g) + w_P (1 - P(s_K)) + sum_t C(s_t, u_t) / (P(s_t) Q(s_t))
+   on the device (kernels/mpc.py; w_P = 0 gives the paper's J);
 5. weights w^n = exp(-(J^n - min J) / temperature), normalised;
 6. act: the first control of the lowest-cost sequence;
 7. resample N sequences by systematic resampling of w, shift each by one step
@@ -39,7 +39,8 @@ class MPCConfig:
     horizon: int = 8  # K steps
     temperature: float = 10.0  # of the weights exp(-(J - min J) / temperature)
     noise: float = 0.25  # probability that a control is redrawn before scoring
-    terminal_weight: float = 100.0  # w_D on D(I_K, I_g)
+    terminal_weight: float = 500.0  # w_D on D(I_K, I_g): 0.1 less D is worth 1 m of travel
+    belief_weight: float = 0.0  # w_P on 1 - P(s_K) / max P: > 0 leaves searched cells (ours; 0 = the paper's J)
     move_cost: float = 50.0  # C per metre moved
     collision_cost: float = 1000.0  # C per collision or step outside the search bounds
     q_min: float = 0.05  # floor on Q = 1 - D in the denominator
@@ -183,6 +184,7 @@ class MonteCarloMPC:
                 cfg.move_cost,
                 cfg.collision_cost,
                 cfg.terminal_weight,
+                cfg.belief_weight,
                 cfg.q_min,
                 cfg.collision_checks,
             ],

@@ -7,9 +7,12 @@ lookup answers "would the robot, centred here, touch the scene?".
 `rollout_costs`, dim N: for rollout n with states s_1..s_K (s_0 the robot),
     C_t = 50 |u_t|_translation + 1000 [collision on s_{t-1} -> s_t or s_t outside the search bounds]
     L_t = C_t / (P(s_t) Q(s_t)),   Q = max(1 - D(render(s_t)), q_min)
-    J_n = w_D D(I_K, I_g) + sum_t L_t
+    J_n = w_D D(I_K, I_g) + w_P (1 - P(s_K)) + sum_t L_t
 where P(s) is the belief mass of the cell holding s, normalised by the
-largest mass (so L keeps the units of C; the ranking is the paper's).
+largest mass (so L keeps the units of C; the ranking is the paper's). The
+w_P term (ours, not the paper's) makes ending a rollout in an already searched
+cell cost more, so the robot leaves cells it has looked at instead of turning
+in place (turning has C = 0).
 """
 
 import warp as wp
@@ -92,6 +95,7 @@ def rollout_costs(
     move_cost: float,
     collision_cost: float,
     terminal_weight: float,
+    belief_weight: float,
     q_min: float,
     checks_per_step: int,
     costs: wp.array(dtype=float),
@@ -102,6 +106,7 @@ def rollout_costs(
     total = float(0.0)
     hits = int(0)
     prev = start
+    mass = float(1.0)
     for t in range(horizon):
         s = states[n, t]
         p = wp.vec3(s[0], s[1], s[2])
@@ -122,5 +127,5 @@ def rollout_costs(
         quality = wp.max(1.0 - dissim[n * horizon + t], q_min)
         total += c / (wp.max(mass, 1.0e-6) * quality)
         prev = p
-    costs[n] = terminal_weight * dissim[n * horizon + horizon - 1] + total
+    costs[n] = terminal_weight * dissim[n * horizon + horizon - 1] + belief_weight * (1.0 - mass) + total
     collisions[n] = hits
