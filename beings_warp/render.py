@@ -13,7 +13,9 @@ Buffers are kept and grown across calls, so a steady batch allocates nothing.
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,6 +116,7 @@ class Renderer:
         camera: Camera,
         device: str | None = None,
         config: RenderConfig = RenderConfig(),
+        cpu_threads: int | None = None,
     ) -> None:
         self.scene = scene
         self.camera = camera
@@ -127,7 +130,15 @@ class Renderer:
         self._sh = wp.array(scene.sh, dtype=wp.vec3, device=d)
         self.tiles_x = (camera.width + splat.TILE_SIZE - 1) // splat.TILE_SIZE
         self.tiles_y = (camera.height + splat.TILE_SIZE - 1) // splat.TILE_SIZE
-        self._ws = _Workspace(d)
+        # Warp runs a CPU kernel on one thread but releases the GIL, so on "cpu" the
+        # views are split over `cpu_threads` Python threads (default: the core count, at most 8).
+        if cpu_threads is None:
+            cpu_threads = min(os.cpu_count() or 1, 8) if d.is_cpu else 1
+        if cpu_threads < 1:
+            raise ValueError(f"cpu_threads must be >= 1, got {cpu_threads}")
+        self.cpu_threads = cpu_threads if d.is_cpu else 1
+        self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
+        self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
 
     @property
     def tiles_per_view(self) -> int:
@@ -150,7 +161,7 @@ class Renderer:
         clock = _StageClock(self.device, timings)
         viewmats = self.view_matrices(poses)
         num_views = viewmats.shape[0]
-        cam, cfg, ws, d = self.camera, self.config, self._ws, self.device
+        cam, d = self.camera, self.device
         h, w = cam.height, cam.width
         rgb = wp.empty((num_views, h, w, 3), dtype=float, device=d)
         alpha = wp.empty((num_views, h, w), dtype=float, device=d)
@@ -158,6 +169,25 @@ class Renderer:
         if num_views == 0:
             return RenderResult(rgb, alpha, depth)
 
+        chunks = self.cpu_threads if timings is None else 1
+        chunks = max(1, min(chunks, num_views // 4))  # a few views per thread at least
+        if chunks == 1:
+            num_records, num_pairs = self._render_views(viewmats, self._workspaces[0], rgb, alpha, depth, clock)
+        else:
+            bounds = np.linspace(0, num_views, chunks + 1).astype(int)
+            jobs = [
+                self._pool.submit(self._render_views, viewmats[a:b], self._workspaces[i], rgb[a:b], alpha[a:b], depth[a:b], clock)
+                for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))
+            ]
+            counts = [j.result() for j in jobs]
+            num_records, num_pairs = (sum(c[k] for c in counts) for k in range(2))
+        return RenderResult(rgb, alpha, depth, num_records, num_pairs)
+
+    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock) -> tuple[int, int]:
+        """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs)."""
+        num_views = viewmats.shape[0]
+        cam, cfg, d = self.camera, self.config, self.device
+        h, w = cam.height, cam.width
         num_splats = self.scene.num_gaussians
         if num_views * num_splats > _MAX_PAIRS:
             raise ValueError(
@@ -222,4 +252,5 @@ class Renderer:
             device=d,
         )
         clock.lap("composite")
-        return RenderResult(rgb, alpha, depth, num_records, num_pairs)
+        return num_records, num_pairs
+

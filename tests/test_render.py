@@ -150,3 +150,17 @@ def test_torch_view_is_zero_copy(device):
     rgb_t, alpha_t, depth_t = out.torch()
     assert tuple(rgb_t.shape) == (2, 16, 16, 3)
     np.testing.assert_array_equal(rgb_t.cpu().numpy(), out.rgb.numpy())
+
+
+def test_cpu_threads_give_the_same_bits():
+    scene = random_scene(300, seed=12, sh_degree=1)
+    camera = Camera.from_fov(40, 30, 90.0)
+    rng = np.random.default_rng(3)
+    poses = np.concatenate([rng.uniform(-0.5, 0.5, (13, 3)), rng.uniform(-0.6, 0.6, (13, 1))], axis=1)
+    one = Renderer(scene, camera, device="cpu", cpu_threads=1).render(poses)
+    three = Renderer(scene, camera, device="cpu", cpu_threads=3).render(poses)
+    for x, y in zip(one.numpy(), three.numpy()):
+        np.testing.assert_array_equal(x, y)
+    assert one.num_records == three.num_records and one.num_intersections == three.num_intersections
+    with pytest.raises(ValueError, match="cpu_threads"):
+        Renderer(scene, camera, device="cpu", cpu_threads=0)
