@@ -41,6 +41,7 @@ class VladConfig:
     bins: int = 8  # orientation bins
     words: int = 16  # vocabulary size K
     min_energy: float = 0.5  # windows with less weighted gradient magnitude are ignored
+    colour_weight: float = 2.0  # weight of the 3 chromaticity dims appended to each patch descriptor
     fit_views: int = 160  # renders used to fit the vocabulary
     kmeans_iters: int = 30
     seed: int = 0
@@ -54,7 +55,7 @@ class VladConfig:
 
     @property
     def local_dim(self) -> int:
-        return self.cells * self.cells * self.bins
+        return self.cells * self.cells * self.bins + 3
 
 
 def kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
@@ -111,7 +112,7 @@ class VladExtractor:
         wp.launch(
             dk.patch_descriptors,
             dim=(v, py, px),
-            inputs=[mag, ori, cfg.patch, cfg.stride, cfg.cells, cfg.bins, cfg.min_energy, px],
+            inputs=[rgb, mag, ori, cfg.patch, cfg.stride, cfg.cells, cfg.bins, cfg.min_energy, cfg.colour_weight, px],
             outputs=[desc],
             device=d,
         )

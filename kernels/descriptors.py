@@ -5,8 +5,10 @@
 2. `patch_descriptors`, dim (V, Py, Px): a SIFT-like descriptor per patch of
    P x P pixels on a stride-S grid: C x C spatial cells x B orientation bins,
    votes m * Gaussian window (sigma = P / 2) split linearly between the two
-   nearest bins; L2-normalised, clipped at 0.2, renormalised. Patches with
-   too little gradient energy are marked invalid (norm 0).
+   nearest bins; L2-normalised, clipped at 0.2, renormalised; then three
+   chromaticity dims of the patch's mean colour (exposure-invariant), so two
+   walls of one texture in different tints differ. Patches with too little
+   gradient energy are marked invalid (all zero).
 3. `assign_words`, dim (V, N): nearest visual word c_k of each valid descriptor.
 4. `vlad_aggregate`, dim (V, K): v_k = sum_{x: NN(x) = k} (x - c_k), then
    intra-normalised (each v_k to unit L2 norm).
@@ -47,6 +49,7 @@ def image_gradients(
 
 @wp.kernel
 def patch_descriptors(
+    rgb: wp.array4d(dtype=float),
     magnitude: wp.array3d(dtype=float),
     orientation: wp.array3d(dtype=float),
     patch: int,
@@ -54,27 +57,32 @@ def patch_descriptors(
     cells: int,
     bins: int,
     min_energy: float,
+    colour_weight: float,
     patches_x: int,
     desc: wp.array3d(dtype=float),
 ):
-    """desc[v, n, (cy * cells + cx) * bins + b] for patch n = py * patches_x + px."""
+    """desc[v, n, (cy * cells + cx) * bins + b] for patch n = py * patches_x + px, then 3 chromaticity
+    dims colour_weight * (c / (r + g + b) - 1/3) of the patch's window-weighted mean colour c."""
     v, py, px = wp.tid()
     n = py * patches_x + px
     dim = cells * cells * bins
-    for k in range(dim):
+    for k in range(dim + 3):
         desc[v, n, k] = 0.0
     y0 = py * stride
     x0 = px * stride
     half = float(patch) * 0.5
     inv_two_sigma2 = 1.0 / (2.0 * half * half)
     energy = float(0.0)
+    mean = wp.vec3(0.0)
     for di in range(patch):
         for dj in range(patch):
+            dy = float(di) + 0.5 - half
+            dx = float(dj) + 0.5 - half
+            win = wp.exp(-(dx * dx + dy * dy) * inv_two_sigma2)
+            mean = mean + win * wp.vec3(rgb[v, y0 + di, x0 + dj, 0], rgb[v, y0 + di, x0 + dj, 1], rgb[v, y0 + di, x0 + dj, 2])
             m = magnitude[v, y0 + di, x0 + dj]
             if m > 0.0:
-                dy = float(di) + 0.5 - half
-                dx = float(dj) + 0.5 - half
-                wgt = m * wp.exp(-(dx * dx + dy * dy) * inv_two_sigma2)
+                wgt = m * win
                 energy += wgt
                 cell = (di * cells // patch) * cells + dj * cells // patch
                 b = orientation[v, y0 + di, x0 + dj] / TWO_PI * float(bins)
@@ -85,7 +93,7 @@ def patch_descriptors(
                 desc[v, n, cell * bins + b0] += wgt * (1.0 - frac)
                 desc[v, n, cell * bins + b1] += wgt * frac
     if energy < min_energy:
-        for k in range(dim):
+        for k in range(dim + 3):
             desc[v, n, k] = 0.0
         return
     # SIFT normalisation: L2, clip at 0.2, L2 again
@@ -99,6 +107,10 @@ def patch_descriptors(
             if rep == 0:
                 x = wp.min(x, 0.2)
             desc[v, n, k] = x
+    total = mean[0] + mean[1] + mean[2]
+    if total > 1.0e-6:
+        for c in range(3):
+            desc[v, n, dim + c] = colour_weight * (mean[c] / total - 1.0 / 3.0)
 
 
 @wp.kernel

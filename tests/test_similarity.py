@@ -17,7 +17,7 @@ def _reference_descriptors(rgb: np.ndarray, cfg: VladConfig) -> np.ndarray:
     mag = np.hypot(gx, gy)
     ori = np.mod(np.arctan2(gy, gx), 2 * np.pi)
     py, px = (h - cfg.patch) // cfg.stride + 1, (w - cfg.patch) // cfg.stride + 1
-    out = np.zeros((v, py * px, cfg.local_dim))
+    out = np.zeros((v, py * px, cfg.local_dim))  # SIFT dims, then 3 chromaticity dims
     half = cfg.patch / 2
     di, dj = np.meshgrid(np.arange(cfg.patch), np.arange(cfg.patch), indexing="ij")
     win = np.exp(-((dj + 0.5 - half) ** 2 + (di + 0.5 - half) ** 2) / (2 * half * half))
@@ -31,14 +31,16 @@ def _reference_descriptors(rgb: np.ndarray, cfg: VladConfig) -> np.ndarray:
                 b0 = np.floor(b).astype(int)
                 frac = b - b0
                 b0 %= cfg.bins
-                d = np.zeros(cfg.local_dim)
+                d = np.zeros(cfg.local_dim - 3)
                 np.add.at(d, cell * cfg.bins + b0, m * (1 - frac))
                 np.add.at(d, cell * cfg.bins + (b0 + 1) % cfg.bins, m * frac)
                 if m.sum() < cfg.min_energy:
                     continue
                 d /= max(np.linalg.norm(d), 1e-6)
                 d = np.minimum(d, 0.2)
-                out[a, y * px + x] = d / max(np.linalg.norm(d), 1e-6)
+                sift = d / max(np.linalg.norm(d), 1e-6)
+                c = (rgb[a, y * cfg.stride : y * cfg.stride + cfg.patch, x * cfg.stride : x * cfg.stride + cfg.patch] * win[..., None]).sum((0, 1))
+                out[a, y * px + x] = np.concatenate([sift, cfg.colour_weight * (c / c.sum() - 1 / 3)])
     return out
 
 
