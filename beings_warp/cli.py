@@ -32,7 +32,7 @@ class RenderCommand:
     """Render the view from one pose of a 3DGS scene to an image file."""
 
     scene: Path | None = None
-    """3DGS PLY file (Inria / splatfacto / gsplat layout). Default: the built-in demo room."""
+    """3DGS PLY file (Inria / splatfacto / gsplat layout). Default: the built-in test field."""
     pose: tuple[float, float, float, float] = (-2.0, -2.0, 1.2, 0.8)
     """Camera pose x y z yaw (metres, radians; yaw 0 looks along +x, z up)."""
     width: int = 320
@@ -52,7 +52,8 @@ class RenderCommand:
         from .images import save_image
         from .render import Renderer
         from .scene import GaussianScene
-        from .synthetic import demo_room
+        from .scenes import DEFAULT_SCENE
+        from .scenes import load as load_scene
 
         if self.width <= 0 or self.height <= 0:
             raise CliError(f"--width and --height must be positive, got {self.width}x{self.height}")
@@ -62,7 +63,7 @@ class RenderCommand:
             raise CliError(f"--pose must be finite numbers, got {self.pose}")
         device = resolve_device(self.device)
         t0 = time.perf_counter()
-        scene = demo_room() if self.scene is None else GaussianScene.from_ply(self.scene)
+        scene = load_scene(DEFAULT_SCENE).splats().scene if self.scene is None else GaussianScene.from_ply(self.scene)
         say(f"scene: {scene}  ({time.perf_counter() - t0:.2f} s)")
         renderer = Renderer(scene, Camera.from_fov(self.width, self.height, self.fov), device=device)
         say(f"rendering {self.width}x{self.height} on {renderer.device} (first use compiles kernels)")

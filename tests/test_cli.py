@@ -23,7 +23,7 @@ def test_render_writes_image_and_depth(tmp_path, capsys, one_device):
     assert "wrote" in capsys.readouterr().err
 
 
-def test_render_default_demo_scene(tmp_path, one_device):
+def test_render_default_scene_is_the_test_field(tmp_path, one_device):
     out = tmp_path / "demo.png"
     assert main(["render", "--width", "32", "--height", "24", "--out", str(out), "--device", one_device]) == 0
     assert cv2.imread(str(out)).shape == (24, 32, 3)
