@@ -225,6 +225,8 @@ class RunCommand:
     """Write the episode record as JSON."""
     camera_gap: bool = True
     """Observe through the camera-gap model (blur, noise, exposure, lower resolution)."""
+    spacing: float | None = None
+    """Build the scene's splats at this spacing (m) instead of the manifest's (coarser = faster on CPU)."""
 
     def main(self, say) -> None:
         import json as _json
@@ -242,7 +244,9 @@ class RunCommand:
         n, k = self.samples, self.horizon
         if device.is_cpu and (n, k) == (64, 8):
             n, k = 32, 5
-        field = load(self.scene)
+        if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
+            raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
+        field = load(self.scene, spacing=self.spacing)
         field.task(self.task)
         config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k))
         logger = None
