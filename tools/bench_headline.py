@@ -1,0 +1,56 @@
+"""The renderer issue's headline case, alone: 512 views at 64x48 of a 200k-splat room, one batched call
+against one call per view. Median of --repeats after a warm-up, device synchronised.
+
+    python tools/bench_headline.py --device cuda
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import warp as wp  # noqa: E402
+from bench_render import machine_name, random_poses, room_with  # noqa: E402
+
+from beings_warp import Camera, Renderer  # noqa: E402
+from beings_warp.device import resolve_device  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--views", type=int, default=512)
+    ap.add_argument("--splats", type=int, default=200_000)
+    ap.add_argument("--repeats", type=int, default=10)
+    args = ap.parse_args()
+    device = resolve_device(args.device)
+    scene = room_with(args.splats)
+    r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device)
+    vm = r.view_matrices(random_poses(args.views))
+    singles = [r.view_matrices(p[None]) for p in random_poses(args.views)]
+
+    def timed(fn, repeats):
+        fn()
+        wp.synchronize_device(device)
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            wp.synchronize_device(device)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts)
+
+    batched = timed(lambda: r.render(vm), args.repeats)
+    loop = timed(lambda: [r.render(s) for s in singles], max(1, args.repeats // 5))
+    print(f"{machine_name(device)}: {args.views} views 64x48, {scene.num_gaussians} splats: batched {batched * 1e3:.2f} ms "
+          f"({args.views / batched:.0f} views/s), one call per view {loop * 1e3:.1f} ms, speed-up {loop / batched:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
