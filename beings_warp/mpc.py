@@ -31,6 +31,7 @@ import warp as wp
 from .belief import GridBelief
 from .kernels import mpc as mk
 from .motion import BlimpModel
+from .similarity import dissimilarity
 
 
 @dataclass(frozen=True)
@@ -148,8 +149,6 @@ class MonteCarloMPC:
         t1 = time.perf_counter()
         views = self.renderer.render(states.reshape(-1, 4))
         desc = self.extractor.describe(views.rgb)
-        from .similarity import dissimilarity
-
         dis = dissimilarity(goal_descriptor, desc)
         if self.keep_views:
             self.last_views = views.rgb.numpy()

@@ -7,16 +7,13 @@ against one call per view. Median of --repeats after a warm-up, device synchroni
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import warp as wp  # noqa: E402
-from bench_render import machine_name, random_poses, room_with  # noqa: E402
+from bench_render import machine_name, random_poses, room_with, time_call  # noqa: E402
 
 from beings_warp import Camera, Renderer  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
@@ -35,19 +32,8 @@ def main() -> None:
     vm = r.view_matrices(random_poses(args.views))
     singles = [r.view_matrices(p[None]) for p in random_poses(args.views)]
 
-    def timed(fn, repeats):
-        fn()
-        wp.synchronize_device(device)
-        ts = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            wp.synchronize_device(device)
-            ts.append(time.perf_counter() - t0)
-        return statistics.median(ts)
-
-    batched = timed(lambda: r.render(vm), args.repeats)
-    loop = timed(lambda: [r.render(s) for s in singles], max(1, args.repeats // 5))
+    batched = time_call(lambda: r.render(vm), device, args.repeats)
+    loop = time_call(lambda: [r.render(s) for s in singles], device, max(1, args.repeats // 5))
     print(f"{machine_name(device)}: {args.views} views 64x48, {scene.num_gaussians} splats: batched {batched * 1e3:.2f} ms "
           f"({args.views / batched:.0f} views/s), one call per view {loop * 1e3:.1f} ms, speed-up {loop / batched:.1f}x")
 

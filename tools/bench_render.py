@@ -178,7 +178,7 @@ def main() -> None:
     print("stages (ms, synchronised): " + ", ".join(f"{k} {v / repeats * 1e3:.2f}" for k, v in stages.items()), flush=True)
 
     # the summary table, last
-    print(f"\n| case | views | splats | resolution | ms | views/s |\n|---|---|---|---|---|---|")
+    print("\n| case | views | splats | resolution | ms | views/s |\n|---|---|---|---|---|---|")
     for key in ("batch", "resolution", "splats", "field"):
         for row in results[key]:
             print(f"| {key} | {row['views']} | {row['splats']} | {row['resolution']} | {row['ms']:.2f} | {row['views_per_s']:.0f} |")
