@@ -84,3 +84,14 @@ def test_episode_records_and_rerun_recording(tmp_path, one_device):
         assert rows.get(entity) == steps, (entity, rows.get(entity))
     planned = sum(1 for d in rec.dissimilarity[:-1]) + (0 if rec.reached else 1)
     assert rows.get("/world/rollouts", 0) == planned and rows.get("/images/predicted", 0) == planned
+
+
+def test_easy_episode_reaches_the_goal_on_a_coarse_field(one_device):
+    """The whole loop: a coarse test field (about 9k splats), N = 16, K = 3; seed 0 is deterministic on the CPU."""
+    field = scenes.load("test-field", spacing=0.15)
+    config = NavigatorConfig(mpc=MPCConfig(num_samples=16, horizon=3), vlad=VladConfig(fit_views=64))
+    rec = run_episode(field, "easy", config, device=one_device, seed=0, max_steps=20)
+    assert rec.reached and rec.success, (rec.steps, rec.dissimilarity)
+    assert rec.collisions == 0 and rec.steps <= 20
+    assert rec.dissimilarity[-1] < config.epsilon <= min(rec.dissimilarity[:-1])
+    assert rec.spc > 0.9
