@@ -45,6 +45,7 @@ class MPCConfig:
     move_cost: float = 50.0  # C per metre moved
     collision_cost: float = 1000.0  # C per collision or step outside the search bounds
     q_min: float = 0.05  # floor on Q = 1 - D in the denominator
+    belief_floor: float = 1e-6  # floor on P / max P in the denominator (raise it when the belief is informative)
     collision_checks: int = 4  # occupancy lookups per predicted step
     monte_carlo: bool = True  # False: one-step primitives only (the paper's "MC off" ablation)
     random: bool = False  # True: random controls (the paper's "both off" ablation)
@@ -184,6 +185,7 @@ class MonteCarloMPC:
                 cfg.collision_cost,
                 cfg.terminal_weight,
                 cfg.belief_weight,
+                cfg.belief_floor,
                 cfg.q_min,
                 cfg.collision_checks,
             ],

@@ -43,6 +43,9 @@ class NavigatorConfig:
     belief_cell: float = 0.5  # metres
     belief_dims: int = 2  # 2: over x, y; 3: x, y, z
     bayes_update: bool = True  # False: the paper's "Bayesian update off" ablation (belief stays uniform)
+    similarity_prior: bool = False  # ours: start the belief from D of rendered views at every cell, not uniform
+    prior_yaws: int = 8  # headings rendered per cell for the similarity prior
+    prior_temperature: float = 0.05  # P(cell) ~ exp(-(min_yaw D - min D) / temperature)
     robot_radius: float = 0.25
     occupancy_voxel: float = 0.1
     seed: int = 0
@@ -134,11 +137,31 @@ class Navigator:
         self.goal_image = as_rgb_image(goal_image, "goal image")
         self.goal_descriptor = self.describe_images(self.goal_image[None])
         self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims)
+        if config.similarity_prior:
+            self.belief.masses = self.similarity_prior().reshape(self.belief.shape)
         self.mpc = MonteCarloMPC(
             self.renderer, self.extractor, self.occupancy, self.search_lo, self.search_hi, config.mpc, self.motion, config.seed
         )
         self.reached = False
         self.history: list[StepInfo] = []
+
+    def similarity_prior(self) -> np.ndarray:
+        """Belief masses from the scene prior: render every cell centre at `prior_yaws` headings (mid height),
+        P ~ exp(-(min over headings of D - global min) / temperature), zero where the robot cannot be."""
+        cfg = self.config
+        centres = self.belief.cell_centres()
+        if centres.shape[1] == 2:
+            centres = np.concatenate([centres, np.full((len(centres), 1), 0.5 * (self.search_lo[2] + self.search_hi[2]))], axis=1)
+        yaws = np.linspace(-np.pi, np.pi, cfg.prior_yaws, endpoint=False)
+        poses = np.concatenate([np.repeat(centres, len(yaws), axis=0), np.tile(yaws, len(centres))[:, None]], axis=1)
+        dis = []
+        for i in range(0, len(poses), 256):
+            views = self.renderer.render(poses[i : i + 256])
+            dis.append(dissimilarity(self.goal_descriptor, self.extractor.describe(views.rgb)).numpy())
+        d_min = np.concatenate(dis).reshape(len(centres), len(yaws)).min(axis=1)
+        p = np.exp(-(d_min - d_min.min()) / cfg.prior_temperature)
+        p[self.occupancy.occupied(centres)] = 0.0
+        return p / p.sum()
 
     def describe_images(self, images: np.ndarray) -> wp.array:
         """VLAD descriptors of camera images (V, H, W, 3) after resizing to the prediction size."""

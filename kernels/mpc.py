@@ -96,6 +96,7 @@ def rollout_costs(
     collision_cost: float,
     terminal_weight: float,
     belief_weight: float,
+    belief_floor: float,
     q_min: float,
     checks_per_step: int,
     costs: wp.array(dtype=float),
@@ -125,7 +126,7 @@ def rollout_costs(
         hits += hit
         mass = belief[belief_cell(p, belief_lo, belief_cell_size, belief_nx, belief_ny, belief_nz)] / belief_max
         quality = wp.max(1.0 - dissim[n * horizon + t], q_min)
-        total += c / (wp.max(mass, 1.0e-6) * quality)
+        total += c / (wp.max(mass, belief_floor) * quality)
         prev = p
     costs[n] = terminal_weight * dissim[n * horizon + horizon - 1] + belief_weight * (1.0 - mass) + total
     collisions[n] = hits

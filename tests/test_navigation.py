@@ -95,3 +95,17 @@ def test_easy_episode_reaches_the_goal_on_a_coarse_field(one_device):
     assert rec.collisions == 0 and rec.steps <= 20
     assert rec.dissimilarity[-1] < config.epsilon <= min(rec.dissimilarity[:-1])
     assert rec.spc > 0.9
+
+
+def test_similarity_prior_peaks_near_the_goal(one_device):
+    """Optional (not the paper's uniform prior): the belief started from D of views rendered at every cell."""
+    from beings_warp.navigator import Navigator
+
+    field = scenes.load("test-field", spacing=0.15)
+    m = field.manifest
+    config = NavigatorConfig(vlad=VladConfig(fit_views=64), similarity_prior=True, prior_yaws=4)
+    nav = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
+    goal = np.array(field.task("medium").goal)
+    assert nav.belief.masses.sum() == pytest.approx(1.0)
+    assert np.linalg.norm(nav.belief.argmax_position() - goal[:2]) < 1.0
+    assert nav.belief.mass_at(goal[:2]) > 20 * nav.belief.mass_at(np.array(field.task("medium").start)[:2])
