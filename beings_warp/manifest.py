@@ -232,6 +232,13 @@ def _box(r: _Reader, assets: Path, default_cls: str) -> Box:
     return b
 
 
+def _string_list(r: _Reader, key: str) -> tuple[str, ...]:
+    v = r.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        r.fail(key, f"expected a list of ids such as [\"m1\"], got {v!r}")
+    return tuple(v)
+
+
 def _pose(r: _Reader, key: str) -> tuple[float, float, float, float]:
     return r.vector(key, 4, required=True)
 
@@ -312,7 +319,7 @@ def load_manifest(path: str | Path) -> Manifest:
             name=tname,
             start=_pose(r, "start"),
             goal=_pose(r, "goal"),
-            obstacles=tuple(r.get("obstacles", [])),
+            obstacles=_string_list(r, "obstacles"),
             description=r.string("description", ""),
         )
         r.done()

@@ -104,7 +104,7 @@ class MonteCarloMPC:
         self.keep_views = False  # keep the last step's predicted views on the host (for viewers)
         self.sync_timings = False  # synchronise the device between stages so timings are per stage (benchmarks)
         self.last_views: np.ndarray | None = None
-        n, k = (config.num_samples, config.horizon) if config.monte_carlo else (len(self.primitives()), 1)
+        n = config.num_samples if config.monte_carlo else len(self.primitives())
         self._costs = wp.empty(n, dtype=float, device=self.device)
         self._collisions = wp.empty(n, dtype=int, device=self.device)
 

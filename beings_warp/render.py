@@ -128,6 +128,11 @@ class Renderer:
         self._scales = wp.array(scene.scales, dtype=wp.vec3, device=d)
         self._opacities = wp.array(scene.opacities, dtype=float, device=d)
         self._sh = wp.array(scene.sh, dtype=wp.vec3, device=d)
+        self._optics = splat.Optics()
+        for name in ("fx", "fy", "cx", "cy"):
+            setattr(self._optics, name, float(getattr(camera, name)))
+        self._optics.width, self._optics.height = int(camera.width), int(camera.height)
+        self._optics.near, self._optics.far = float(config.near), float(config.far)
         self.tiles_x = (camera.width + splat.TILE_SIZE - 1) // splat.TILE_SIZE
         self.tiles_y = (camera.height + splat.TILE_SIZE - 1) // splat.TILE_SIZE
         # Warp runs a CPU kernel on one thread but releases the GIL, so on "cpu" the
@@ -197,9 +202,8 @@ class Renderer:
         ws.ensure("pairs", num_views * num_splats, {"counts": wp.vec2i, "ends": wp.vec2i})
         b = ws.bufs
         counts, ends = b["counts"][: num_views * num_splats], b["ends"][: num_views * num_splats]
-        optics = [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), cam.width, cam.height, float(cfg.near), float(cfg.far)]
         gaussians = [self._means, self._quats, self._scales, self._opacities]
-        wp.launch(splat.count_splats, dim=(num_views, num_splats), inputs=[*gaussians, viewmats, *optics], outputs=[counts], device=d)
+        wp.launch(splat.count_splats, dim=(num_views, num_splats), inputs=[*gaussians, viewmats, self._optics], outputs=[counts], device=d)
         wp.utils.array_scan(counts, ends, inclusive=True)
         num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
         if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
@@ -217,7 +221,7 @@ class Renderer:
             wp.launch(
                 splat.write_splats,
                 dim=(num_views, num_splats),
-                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, *optics, self.tiles_x, self.tiles_per_view, counts, ends],
+                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends],
                 outputs=[b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"], b["keys"], b["values"]],
                 device=d,
             )

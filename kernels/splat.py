@@ -108,6 +108,20 @@ def pixel_span(centre: float, half: float, size: int) -> wp.vec2i:
 
 
 @wp.struct
+class Optics:
+    """Pinhole intrinsics, image size and depth range, shared by every view of a batch."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    near: float
+    far: float
+
+
+@wp.struct
 class Splat2D:
     """One Gaussian projected into one view."""
 
@@ -125,22 +139,21 @@ def project_one(
     s: wp.vec3,
     o: float,
     vm: wp.mat44,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    width: int,
-    height: int,
-    near: float,
-    far: float,
+    cam: Optics,
 ) -> Splat2D:
     """EWA projection of one Gaussian; ntiles = 0 if it is culled or touches no pixel."""
+    fx = cam.fx
+    fy = cam.fy
+    cx = cam.cx
+    cy = cam.cy
+    width = cam.width
+    height = cam.height
     out = Splat2D()
     out.ntiles = 0
     tx = vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3]
     ty = vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3]
     tz = vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3]
-    if tz <= near or tz > far or o < 1.0 / 255.0:
+    if tz <= cam.near or tz > cam.far or o < 1.0 / 255.0:
         return out
 
     # Sigma' = J W Sigma W^T J^T + 0.3 I, the mean's direction clamped to 1.3x the frustum for J.
@@ -193,19 +206,12 @@ def count_splats(
     scales: wp.array(dtype=wp.vec3),
     opacities: wp.array(dtype=float),
     viewmats: wp.array(dtype=wp.mat44),
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    width: int,
-    height: int,
-    near: float,
-    far: float,
+    cam: Optics,
     counts: wp.array(dtype=wp.vec2i),
 ):
     """counts[v G + g] = (1, tiles touched) if Gaussian g shows in view v, else (0, 0)."""
     v, g = wp.tid()
-    p = project_one(means[g], quats[g], scales[g], opacities[g], viewmats[v], fx, fy, cx, cy, width, height, near, far)
+    p = project_one(means[g], quats[g], scales[g], opacities[g], viewmats[v], cam)
     n = means.shape[0]
     if p.ntiles > 0:
         counts[v * n + g] = wp.vec2i(1, p.ntiles)
@@ -222,14 +228,7 @@ def write_splats(
     sh: wp.array2d(dtype=wp.vec3),
     sh_degree: int,
     viewmats: wp.array(dtype=wp.mat44),
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    width: int,
-    height: int,
-    near: float,
-    far: float,
+    cam: Optics,
     tiles_x: int,
     tiles_per_view: int,
     counts: wp.array(dtype=wp.vec2i),
@@ -254,7 +253,7 @@ def write_splats(
         return
     vm = viewmats[v]
     mu = means[g]
-    p = project_one(mu, quats[g], scales[g], opacities[g], vm, fx, fy, cx, cy, width, height, near, far)
+    p = project_one(mu, quats[g], scales[g], opacities[g], vm, cam)
     e = ends[i]
     rec = e[0] - 1
     rec_mean2d[rec] = p.mean2d

@@ -239,3 +239,8 @@ def test_scene_wrapping_a_ply(tmp_path):
     splats = field.splats("around")
     assert splats.scene.num_gaussians == 50
     assert field.ground_truth("around").num_obstacles == 1
+
+
+def test_task_obstacles_must_be_a_list_of_ids(tmp_path):
+    with pytest.raises(ManifestError, match=r"tasks.around.obstacles: expected a list of ids"):
+        _hand(tmp_path, HAND.replace('obstacles = ["block"]', 'obstacles = "block"'), "bad.toml")
