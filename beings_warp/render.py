@@ -94,12 +94,11 @@ class _Workspace:
         n = max(n, int(self.capacity.get(group, 0) * 1.25))
         alloc = wp.zeros if zero else wp.empty
         for name, dtype in fields.items():
-            self.bufs[name] = alloc(max(1, n * factor), dtype=dtype, device=self.device)
+            self.bufs[name] = alloc(max(1, n) * factor, dtype=dtype, device=self.device)
         self.capacity[group] = n
 
 
-_RECORD_FIELDS = {"mean2d": wp.vec2, "conic": wp.vec3, "opacity": float, "colour": wp.vec3, "depth": float, "extent": wp.vec2}
-COMPOSITORS = ("auto", "pixels", "tiles")
+COMPOSITORS = ("auto", "pixels", "shared", "tiles", "rows")
 _MAX_PAIRS = 2**31 - 1
 
 
@@ -261,9 +260,10 @@ class Renderer:
 
         num_tiles = num_views * self.tiles_per_view
         ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
-        ws.ensure("records", num_records, _RECORD_FIELDS)
+        ws.ensure("records", num_records, {"records": float}, factor=splat.REC_FIELDS)
         ws.ensure("keys", num_pairs, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
+        records = b["records"].reshape((-1, splat.REC_FIELDS))
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if num_pairs > 0:
@@ -271,7 +271,7 @@ class Renderer:
                 splat.write_splats,
                 dim=(num_views, num_chunks),
                 inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends],
-                outputs=[b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"], b["extent"], b["keys"], b["values"]],
+                outputs=[records, b["keys"], b["values"]],
                 device=d,
             )
             clock.lap("bin")
@@ -285,18 +285,18 @@ class Renderer:
                 outputs=[b["tile_start"], b["tile_end"]],
                 device=d,
             )
-        common = [b["values"], b["tile_start"], b["tile_end"], b["mean2d"], b["conic"], b["opacity"], b["colour"], b["depth"]]
-        settings = [self.tiles_x, self.tiles_per_view, cfg.tile_size, wp.vec3(*cfg.background)]
+        args = [b["values"], b["tile_start"], b["tile_end"], records, self.tiles_x, self.tiles_per_view, cfg.tile_size, wp.vec3(*cfg.background)]
+        out = [rgb, alpha, depth]
+        pixels = cfg.tile_size * cfg.tile_size
         if self.compositor == "tiles":
-            wp.launch(
-                splat.composite_tiles,
-                dim=(num_views, self.tiles_y, self.tiles_x),
-                inputs=[*common, b["extent"], *settings],
-                outputs=[rgb, alpha, depth],
-                device=d,
-            )
+            wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
+        elif self.compositor == "shared":
+            kernel = splat.composite_shared(pixels)
+            wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
+        elif self.compositor == "rows":
+            wp.launch(splat.composite_rows, dim=(num_views, h, w), inputs=args, outputs=out, device=d)
         else:
-            wp.launch(splat.composite_pixels, dim=(num_views, h, w), inputs=[*common, *settings], outputs=[rgb, alpha, depth], device=d)
+            wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")
         return num_records, num_pairs
 

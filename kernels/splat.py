@@ -368,12 +368,7 @@ def write_splats(
     tiles_per_view: int,
     counts: wp.array(dtype=wp.vec2i),
     ends: wp.array(dtype=wp.vec2i),
-    rec_mean2d: wp.array(dtype=wp.vec2),
-    rec_conic: wp.array(dtype=wp.vec3),
-    rec_opacity: wp.array(dtype=float),
-    rec_colour: wp.array(dtype=wp.vec3),
-    rec_depth: wp.array(dtype=float),
-    rec_extent: wp.array(dtype=wp.vec2),
+    records: wp.array2d(dtype=float),
     keys: wp.array(dtype=wp.int64),
     values: wp.array(dtype=int),
 ):
@@ -403,12 +398,7 @@ def write_splats(
         mu = means[g]
         p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
-            rec_mean2d[rec] = p.mean2d
-            rec_conic[rec] = p.conic
-            rec_opacity[rec] = opacities[g]
-            rec_depth[rec] = p.depth
-            rec_extent[rec] = p.extent
-            rec_colour[rec] = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
+            write_record(records, rec, p, opacities[g], sh_colour(sh, g, sh_degree, wp.normalize(mu - centre)))
             depth_q = wp.int64(wp.min(p.depth * DEPTH_SCALE, DEPTH_KEY_MAX))
             r = p.rect
             for ty in range(r[1], r[3] + 1):
@@ -447,13 +437,40 @@ def tile_ranges(
             tile_end[tile] = k + 1
 
 
+# Packed record layout: one row of REC_FIELDS floats per (view, Gaussian) kept.
+REC_MEAN = 0  # mean2d x, y
+REC_CONIC = 2  # conic a, b, c
+REC_OPACITY = 5
+REC_COLOUR = 6  # r, g, b
+REC_DEPTH = 9
+REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
+REC_FIELDS = 12
+REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
+
+
 @wp.func
-def splat_alpha(mu: wp.vec2, q: wp.vec3, o: float, px: float, py: float) -> float:
-    """alpha = min(0.99, o exp(-sigma)) at pixel centre (px, py), sigma = 1/2 d^T conic d; 0 outside the
-    support (sigma > 4.5, i.e. beyond 3 sigma, or alpha < 1/255)."""
-    dx = px - mu[0]
-    dy = py - mu[1]
-    sigma = 0.5 * (q[0] * dx * dx + q[2] * dy * dy) + q[1] * dx * dy
+def write_record(records: wp.array2d(dtype=float), r: int, p: Splat2D, o: float, colour: wp.vec3):
+    records[r, 0] = p.mean2d[0]
+    records[r, 1] = p.mean2d[1]
+    records[r, 2] = p.conic[0]
+    records[r, 3] = p.conic[1]
+    records[r, 4] = p.conic[2]
+    records[r, 5] = o
+    records[r, 6] = colour[0]
+    records[r, 7] = colour[1]
+    records[r, 8] = colour[2]
+    records[r, 9] = p.depth
+    records[r, 10] = p.extent[0]
+    records[r, 11] = p.extent[1]
+
+
+@wp.func
+def splat_alpha(mx: float, my: float, qa: float, qb: float, qc: float, o: float, px: float, py: float) -> float:
+    """alpha = min(0.99, o exp(-sigma)) at pixel centre (px, py), sigma = 1/2 d^T conic d, d = (px, py) - mean;
+    0 outside the support (sigma > 4.5, i.e. beyond 3 sigma, or alpha < 1/255)."""
+    dx = px - mx
+    dy = py - my
+    sigma = 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
     if sigma < 0.0 or sigma > 4.5:
         return 0.0
     alpha = wp.min(0.99, o * wp.exp(-sigma))
@@ -480,16 +497,22 @@ def finish_pixel(
         depth_out[v, i, j] = 0.0
 
 
+@wp.func
+def tile_pixel(tile: int, lane: int, tiles_x: int, tiles_per_view: int, tile_size: int) -> wp.vec3i:
+    """(view, row, column) of pixel `lane` (row-major within the tile) of global tile `tile`."""
+    v = tile // tiles_per_view
+    local = tile - v * tiles_per_view
+    ty = local // tiles_x
+    tx = local - ty * tiles_x
+    return wp.vec3i(v, ty * tile_size + lane // tile_size, tx * tile_size + lane % tile_size)
+
+
 @wp.kernel
 def composite_pixels(
     values: wp.array(dtype=int),
     tile_start: wp.array(dtype=int),
     tile_end: wp.array(dtype=int),
-    rec_mean2d: wp.array(dtype=wp.vec2),
-    rec_conic: wp.array(dtype=wp.vec3),
-    rec_opacity: wp.array(dtype=float),
-    rec_colour: wp.array(dtype=wp.vec3),
-    rec_depth: wp.array(dtype=float),
+    records: wp.array2d(dtype=float),
     tiles_x: int,
     tiles_per_view: int,
     tile_size: int,
@@ -498,7 +521,50 @@ def composite_pixels(
     alpha_out: wp.array3d(dtype=float),
     depth_out: wp.array3d(dtype=float),
 ):
-    """Front-to-back compositing of pixel (v, i, j) over its tile's depth-sorted records."""
+    """Front-to-back compositing of one pixel over its tile's depth-sorted records, dim (tiles, tile pixels):
+    consecutive threads are pixels of one tile, so a GPU warp walks one list in step."""
+    tile, lane = wp.tid()
+    pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
+    v = pix[0]
+    i = pix[1]
+    j = pix[2]
+    if i >= alpha_out.shape[1] or j >= alpha_out.shape[2]:
+        return
+    px = float(j) + 0.5
+    py = float(i) + 0.5
+    trans = float(1.0)
+    col = wp.vec3(0.0)
+    dep = float(0.0)
+    for k in range(tile_start[tile], tile_end[tile]):
+        p = values[k]
+        alpha = splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], px, py)
+        if alpha == 0.0:
+            continue
+        next_trans = trans * (1.0 - alpha)
+        if next_trans < 0.0001:
+            break
+        weight = alpha * trans
+        col = col + weight * wp.vec3(records[p, 6], records[p, 7], records[p, 8])
+        dep = dep + weight * records[p, 9]
+        trans = next_trans
+    finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+
+@wp.kernel
+def composite_rows(
+    values: wp.array(dtype=int),
+    tile_start: wp.array(dtype=int),
+    tile_end: wp.array(dtype=int),
+    records: wp.array2d(dtype=float),
+    tiles_x: int,
+    tiles_per_view: int,
+    tile_size: int,
+    background: wp.vec3,
+    rgb: wp.array4d(dtype=float),
+    alpha_out: wp.array3d(dtype=float),
+    depth_out: wp.array3d(dtype=float),
+):
+    """`composite_pixels` with dim (V, H, W), image-row-major threads (a warp spans several tiles); kept to time the two."""
     v, i, j = wp.tid()
     tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
     px = float(j) + 0.5
@@ -508,17 +574,86 @@ def composite_pixels(
     dep = float(0.0)
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        alpha = splat_alpha(rec_mean2d[p], rec_conic[p], rec_opacity[p], px, py)
+        alpha = splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], px, py)
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)
         if next_trans < 0.0001:
             break
         weight = alpha * trans
-        col = col + weight * rec_colour[p]
-        dep = dep + weight * rec_depth[p]
+        col = col + weight * wp.vec3(records[p, 6], records[p, 7], records[p, 8])
+        dep = dep + weight * records[p, 9]
         trans = next_trans
     finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+
+_SHARED_KERNELS = {}
+
+
+def composite_shared(batch: int):
+    """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
+    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
+    (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
+    `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop the pixel index). On a CPU (block width 1) each thread gathers the
+    batches itself: the same sums in the same order."""
+    if batch in _SHARED_KERNELS:
+        return _SHARED_KERNELS[batch]
+
+    def kernel(
+        values: wp.array(dtype=int),
+        tile_start: wp.array(dtype=int),
+        tile_end: wp.array(dtype=int),
+        records: wp.array2d(dtype=float),
+        tiles_x: int,
+        tiles_per_view: int,
+        tile_size: int,
+        background: wp.vec3,
+        rgb: wp.array4d(dtype=float),
+        alpha_out: wp.array3d(dtype=float),
+        depth_out: wp.array3d(dtype=float),
+    ):
+        tile, lane = wp.tid()
+        pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
+        v = pix[0]
+        i = pix[1]
+        j = pix[2]
+        inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
+        px = float(j) + 0.5
+        py = float(i) + 0.5
+        trans = float(1.0)
+        col = wp.vec3(0.0)
+        dep = float(0.0)
+        done = int(1)
+        if inside:
+            done = 0
+        start = tile_start[tile]
+        end = tile_end[tile]
+        for b in range((end - start + batch - 1) // batch):
+            s = start + b * batch
+            ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
+            rec = wp.tile_load_indexed(records, indices=ids, shape=(batch, REC_BLEND), offset=(0, 0), axis=0, storage="shared")
+            n = wp.min(batch, end - s)
+            if done == 0:
+                for k in range(n):
+                    alpha = splat_alpha(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], rec[k, 4], rec[k, 5], px, py)
+                    if alpha > 0.0:
+                        next_trans = trans * (1.0 - alpha)
+                        if next_trans < 0.0001:
+                            done = 1
+                            break
+                        weight = alpha * trans
+                        col = col + weight * wp.vec3(rec[k, 6], rec[k, 7], rec[k, 8])
+                        dep = dep + weight * rec[k, 9]
+                        trans = next_trans
+            finished = wp.tile_sum(wp.tile(done))
+            if finished[0] == wp.block_dim():
+                break
+        if inside:
+            finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}"
+    _SHARED_KERNELS[batch] = wp.kernel(kernel, module="unique")
+    return _SHARED_KERNELS[batch]
 
 
 @wp.kernel
@@ -526,12 +661,7 @@ def composite_tiles(
     values: wp.array(dtype=int),
     tile_start: wp.array(dtype=int),
     tile_end: wp.array(dtype=int),
-    rec_mean2d: wp.array(dtype=wp.vec2),
-    rec_conic: wp.array(dtype=wp.vec3),
-    rec_opacity: wp.array(dtype=float),
-    rec_colour: wp.array(dtype=wp.vec3),
-    rec_depth: wp.array(dtype=float),
-    rec_extent: wp.array(dtype=wp.vec2),
+    records: wp.array2d(dtype=float),
     tiles_x: int,
     tiles_per_view: int,
     tile_size: int,
@@ -566,23 +696,27 @@ def composite_tiles(
     tile = v * tiles_per_view + ty * tiles_x + tx
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        mu = rec_mean2d[p]
-        q = rec_conic[p]
-        ext = rec_extent[p]
-        o = rec_opacity[p]
-        c = rec_colour[p]
-        z = rec_depth[p]
+        mx = records[p, 0]
+        my = records[p, 1]
+        qa = records[p, 2]
+        qb = records[p, 3]
+        qc = records[p, 4]
+        o = records[p, 5]
+        c = wp.vec3(records[p, 6], records[p, 7], records[p, 8])
+        z = records[p, 9]
+        ex = records[p, 10]
+        ey = records[p, 11]
         # pixels of this tile whose centres lie in the support's box (1e-3 px of slack)
-        a0 = wp.max(i0, int(wp.ceil(mu[1] - ext[1] - 0.5 - 0.001)))
-        a1 = wp.min(i1, int(wp.floor(mu[1] + ext[1] - 0.5 + 0.001)))
-        b0 = wp.max(j0, int(wp.ceil(mu[0] - ext[0] - 0.5 - 0.001)))
-        b1 = wp.min(j1, int(wp.floor(mu[0] + ext[0] - 0.5 + 0.001)))
+        a0 = wp.max(i0, int(wp.ceil(my - ey - 0.5 - 0.001)))
+        a1 = wp.min(i1, int(wp.floor(my + ey - 0.5 + 0.001)))
+        b0 = wp.max(j0, int(wp.ceil(mx - ex - 0.5 - 0.001)))
+        b1 = wp.min(j1, int(wp.floor(mx + ex - 0.5 + 0.001)))
         for i in range(a0, a1 + 1):
             for j in range(b0, b1 + 1):
                 trans = alpha_out[v, i, j]
                 if trans < 0.0:
                     continue
-                alpha = splat_alpha(mu, q, o, float(j) + 0.5, float(i) + 0.5)
+                alpha = splat_alpha(mx, my, qa, qb, qc, o, float(j) + 0.5, float(i) + 0.5)
                 if alpha == 0.0:
                     continue
                 next_trans = trans * (1.0 - alpha)

@@ -198,14 +198,14 @@ def _edge_scene(camera: Camera, wfc: np.ndarray, n: int, seed: int) -> GaussianS
     return GaussianScene.from_arrays(means, scales, quats / np.linalg.norm(quats, axis=1, keepdims=True), rng.uniform(0.05, 0.99, n), rng.uniform(0, 1, (n, 3)))
 
 
-@pytest.mark.parametrize("compositor", ["pixels", "tiles"])
+@pytest.mark.parametrize("compositor", ["pixels", "shared", "tiles", "rows"])
 def test_both_compositors_match_reference_and_each_other(device, compositor):
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(70, 45, 80.0)
     for tile in (8, 16):
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
-        other = "tiles" if compositor == "pixels" else "pixels"
+        other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
         for x, y in zip(out.numpy(), ref.numpy()):
             np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}")

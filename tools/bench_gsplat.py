@@ -5,7 +5,7 @@
 For each scene (the test field, Easy task, about 208k splats; the demo room at
 about 1M splats) and each resolution, V random poses inside the scene are
 rendered (a) by our Renderer in one call, (b) by gsplat with all V cameras in
-one call (packed and unpacked layouts, the faster reported), and (c) by one
+one call (packed and unpacked layouts, tile sides 16 and 8: the fastest reported), and (c) by one
 call per view for both (timed over --loop-views views and scaled to V, the
 reference code's approach). Each time is the median of --repeats calls after a
 warm-up, the device synchronised around every call. The images of (a) and (b)
@@ -67,6 +67,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--loop-views", type=int, default=64)
     ap.add_argument("--tile-size", type=int, default=16, help="our rasteriser's tile side (8 is faster at 64x48 on an H100)")
+    ap.add_argument("--compositor", default="auto", help="our rasteriser's compositor (RenderConfig.compositor)")
+    ap.add_argument("--gsplat-tile-sizes", type=int, nargs="+", default=[16, 8], help="gsplat tile sides tried (the fastest is reported)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
 
@@ -105,15 +107,15 @@ def main() -> None:
         for res in args.resolutions:
             w, h = RESOLUTIONS[res]
             cam = Camera.from_fov(w, h, 90.0)
-            renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=args.tile_size))
+            renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=args.tile_size, compositor=args.compositor))
             K = torch.as_tensor(cam.intrinsics(), dtype=torch.float32, device=tdev)
 
-            def gs(vm: torch.Tensor, packed: bool):
+            def gs(vm: torch.Tensor, packed: bool, tile: int = 16):
                 c = vm.shape[0]
                 return gsplat.rasterization(
                     g["means"], g["quats"], g["scales"], g["opacities"], g["colors"], vm, K.expand(c, 3, 3), w, h,
                     near_plane=renderer.config.near, far_plane=renderer.config.far, sh_degree=scene.sh_degree,
-                    packed=packed, eps2d=0.3, tile_size=16,
+                    packed=packed, eps2d=0.3, tile_size=tile,
                 )
 
             for v in args.views:
@@ -124,21 +126,22 @@ def main() -> None:
                 row = {"scene": scene_name, "splats": scene.num_gaussians, "resolution": res, "views": v}
                 row["ours_ms"] = 1e3 * median_time(lambda: renderer.render(vm_wp), wsync, args.repeats)
                 ours = renderer.render(vm_wp).numpy()[0]
-                best = None
-                for packed in (True, False):
-                    if not packed and v * scene.num_gaussians > 4e8:
-                        continue  # the unpacked layout holds (C, N) arrays; too large
-                    try:
-                        t = 1e3 * median_time(lambda: gs(vm_t, packed), tsync, args.repeats)
-                    except torch.OutOfMemoryError:
-                        torch.cuda.empty_cache()
-                        continue
-                    row[f"gsplat_{'packed' if packed else 'unpacked'}_ms"] = t
-                    if best is None or t < best:
-                        best = t
-                row["gsplat_ms"] = best
+                best, best_tile = None, 16
+                for tile in args.gsplat_tile_sizes:
+                    for packed in (True, False):
+                        if not packed and v * scene.num_gaussians > 4e8:
+                            continue  # the unpacked layout holds (C, N) arrays; too large
+                        try:
+                            t = 1e3 * median_time(lambda: gs(vm_t, packed, tile), tsync, args.repeats)
+                        except torch.OutOfMemoryError:
+                            torch.cuda.empty_cache()
+                            continue
+                        row[f"gsplat_{'packed' if packed else 'unpacked'}_tile{tile}_ms"] = t
+                        if best is None or t < best:
+                            best, best_tile = t, tile
+                row["gsplat_ms"], row["gsplat_tile"] = best, best_tile
                 if best is not None:
-                    theirs = gs(vm_t, True)[0].clamp(0, 1).cpu().numpy()
+                    theirs = gs(vm_t, True, best_tile)[0].clamp(0, 1).cpu().numpy()
                     diff = np.abs(ours - theirs)
                     row["rgb_mean_abs_diff"] = float(diff.mean())
                     row["rgb_p99_abs_diff"] = float(np.quantile(diff, 0.99))
@@ -147,7 +150,7 @@ def main() -> None:
                 singles_wp = [renderer.view_matrices(mats[i : i + 1]) for i in range(lv)]
                 singles_t = [vm_t[i : i + 1] for i in range(lv)]
                 row["ours_loop_ms"] = 1e3 * median_time(lambda: [renderer.render(s) for s in singles_wp], wsync, max(1, args.repeats // 3)) * v / lv
-                row["gsplat_loop_ms"] = 1e3 * median_time(lambda: [gs(s, True) for s in singles_t], tsync, max(1, args.repeats // 3)) * v / lv
+                row["gsplat_loop_ms"] = 1e3 * median_time(lambda: [gs(s, True, best_tile) for s in singles_t], tsync, max(1, args.repeats // 3)) * v / lv
                 rows.append(row)
                 gs_txt = f"{best:8.2f}" if best is not None else "     n/a"
                 print(

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--prediction-voxel", type=float, default=None, help="render predictions from the scene merged per voxel (m)")
     ap.add_argument("--tile-size", type=int, default=None, help="rasteriser tile side in pixels (default: the navigator's, 16 on CPU, 8 on CUDA)")
     ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per culling chunk (default: the renderer's choice)")
-    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "tiles"])
+    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles", "rows"])
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     device = resolve_device(args.device)

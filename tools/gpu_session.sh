@@ -15,6 +15,7 @@
 #     export PYTHONPATH=/tmp/site:$PWD && OUT=$OUT timeout 430 bash tools/gpu_session.sh
 # (2026-12-15 on an H100: the whole script ran in 4 min; gsplat's compile had finished by its stage.)
 #
+# STAGES (default: all, in this order) picks stages: tests profile headline gsplat mpc floor episodes render.
 # Writes $OUT/log.txt (card, versions, every stage's output), $OUT/pytest_cuda.txt and the JSON
 # results of the benchmarks (at most 8 files: what the device machine sends back).
 set -u
@@ -37,14 +38,18 @@ stage() {  # stage NAME SECONDS COMMAND...
     echo "== $name: exit ${PIPESTATUS[0]}, $((SECONDS - t0)) s" | tee -a "$log"
 }
 
+want() { [[ " ${STAGES:-tests profile headline gsplat mpc floor episodes render} " == *" $1 "* ]]; }
+
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
-stage tests 200 env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider tests -o addopts="" --tb=short -rfE \
+want tests && stage tests 200 env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider tests -o addopts="" --tb=short -rfE \
     --junitxml="$OUT/pytest_cuda.xml"
-stage headline 90 python3 tools/bench_headline.py --device cuda --chunk-size 1 4 16 --tile-size 8 --stages
-stage mpc 120 python3 tools/bench_mpc.py --device cuda --samples 32 64 128 256 --horizon 5 8 10 --out "$OUT/mpc_cuda.json"
-stage floor 60 python3 tools/bench_floor.py --device cuda --out "$OUT/floor.json"
-stage episodes 150 bash -c 'for t in easy medium hard; do python3 -m beings_warp.cli run --task $t --device cuda | tail -n 1; done'
-stage render 150 python3 tools/bench_render.py --device cuda --out "$OUT/render_cuda.json"
-if python3 -c "import gsplat" 2>/dev/null; then
-    stage gsplat "${GSPLAT_LIMIT:-300}" python3 tools/bench_gsplat.py --device cuda --tile-size 8 --out "$OUT/gsplat.json"
+want profile && TAIL=80 stage profile 150 python3 tools/gpu_profile.py --device cuda --out "$OUT/profile.json"
+want headline && stage headline 90 bash -c 'for c in rows pixels shared; do python3 tools/bench_headline.py --device cuda --tile-size 8 --compositor $c --stages; done'
+if want gsplat && python3 -c "import gsplat" 2>/dev/null; then
+    stage gsplat "${GSPLAT_LIMIT:-240}" python3 tools/bench_gsplat.py --device cuda --tile-size 8 --compositor "${COMPOSITOR:-auto}" \
+        --views 512 2048 --resolutions 64x48 160x120 --repeats 5 --loop-views 16 --out "$OUT/gsplat.json"
 fi
+want mpc && stage mpc 120 python3 tools/bench_mpc.py --device cuda --samples 32 64 128 256 --horizon 5 8 10 --out "$OUT/mpc_cuda.json"
+want floor && stage floor 60 python3 tools/bench_floor.py --device cuda --out "$OUT/floor.json"
+want episodes && stage episodes 150 bash -c 'for t in easy medium hard; do python3 -m beings_warp.cli run --task $t --device cuda | tail -n 1; done'
+want render && stage render 150 python3 tools/bench_render.py --device cuda --out "$OUT/render_cuda.json"

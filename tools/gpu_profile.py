@@ -1,0 +1,121 @@
+"""Where a GPU render and a GPU MPC step spend their time, kernel by kernel (Warp's CUDA activity timing).
+
+    python tools/gpu_profile.py --device cuda [--compositors pixels shared rows] [--tile-sizes 8 16] [--out prof.json]
+
+Two cases, each after warm-up calls: (1) the renderer's headline batch (512 views
+at 64x48) of the test field (Hard, 215,670 splats) for each compositor and tile
+size; (2) one MPC step, N = 64, K = 8 at 64x48 on the test field, with the full
+splats and with the rollouts merged per 0.12 m voxel. For each: the wall time
+of a call (median of --repeats, device synchronised around it), and the device
+time of every kernel, copy and memset recorded by `wp.timing_begin` during
+--repeats calls (summed per name, divided by the calls). Wall minus device time
+is what the host adds: Python, launches, syncs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import warp as wp  # noqa: E402
+
+from bench_render import machine_name  # noqa: E402
+
+from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.mpc import MPCConfig  # noqa: E402
+from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
+
+
+def profile(fn, device, repeats: int) -> dict:
+    """Wall ms per call (median) and device ms per call by activity name."""
+    for _ in range(2):
+        fn()
+    wp.synchronize_device(device)
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        walls.append(time.perf_counter() - t0)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    for _ in range(repeats):
+        fn()
+    results = wp.timing_end()
+    by_name: dict[str, list[float]] = {}
+    for r in results:
+        by_name.setdefault(r.name, []).append(r.elapsed)
+    acts = {k: {"calls": len(v) / repeats, "ms": sum(v) / repeats} for k, v in by_name.items()}
+    return {"wall_ms": statistics.median(walls) * 1e3, "device_ms": sum(a["ms"] for a in acts.values()), "activities": acts}
+
+
+def show(label: str, p: dict) -> None:
+    print(f"\n## {label}: wall {p['wall_ms']:.2f} ms, device {p['device_ms']:.2f} ms, host adds {p['wall_ms'] - p['device_ms']:.2f} ms")
+    for name, a in sorted(p["activities"].items(), key=lambda kv: -kv[1]["ms"]):
+        print(f"  {a['ms']:8.3f} ms  x{a['calls']:5.1f}  {name}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--views", type=int, default=512)
+    ap.add_argument("--compositors", nargs="+", default=["pixels", "shared", "rows"])
+    ap.add_argument("--tile-sizes", type=int, nargs="+", default=[8, 16])
+    ap.add_argument("--prediction-voxels", type=float, nargs="+", default=[0.0, 0.12], help="0 = full splats")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--skip-render", action="store_true")
+    ap.add_argument("--skip-mpc", action="store_true")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    device = resolve_device(args.device)
+    print(f"# {machine_name(device)}, warp {wp.__version__}, median of {args.repeats}", flush=True)
+    field = scenes.load("test-field")
+    scene = field.splats("hard").scene
+    out: dict = {"device": machine_name(device), "render": [], "mpc": []}
+    summary = []
+    if not args.skip_render:
+        from bench_gsplat import field_views
+
+        _, poses = field_views(args.views)
+        for tile in args.tile_sizes:
+            for comp in args.compositors:
+                r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=tile, compositor=comp))
+                vm = r.view_matrices(poses)
+                p = profile(lambda: r.render(vm), device, args.repeats)
+                label = f"render {args.views} views 64x48, {scene.num_gaussians} splats, tiles {tile}, {comp}, chunk {r.chunk_size}"
+                show(label, p)
+                out["render"].append({"tile": tile, "compositor": comp, **p})
+                summary.append((label, p))
+                del r
+    if not args.skip_mpc:
+        goal = field.goal_image("hard", device=str(device))
+        task = field.task("hard")
+        for voxel in args.prediction_voxels:
+            cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None)
+            nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
+            state = np.array(task.start)
+            p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
+            label = f"MPC step N=64 K=8 64x48, prediction voxel {voxel or 'off'} ({nav.mpc.renderer.scene.num_gaussians} splats)"
+            show(label, p)
+            out["mpc"].append({"prediction_voxel": voxel, **p})
+            summary.append((label, p))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=1))
+    print("\n| case | wall ms | device ms |\n|---|---|---|")
+    for label, p in summary:
+        print(f"| {label} | {p['wall_ms']:.2f} | {p['device_ms']:.2f} |")
+    print(f"\n{machine_name(device)}")
+
+
+if __name__ == "__main__":
+    main()
