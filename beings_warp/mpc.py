@@ -119,6 +119,9 @@ class MonteCarloMPC:
         self.sequences: np.ndarray | None = None
         self.keep_views = False  # keep the last step's predicted views on the host (for viewers)
         self.sync_timings = False  # synchronise the device between stages so timings are per stage (benchmarks)
+        # render without the renderer's count sync (Renderer.render(sync=False)): a GPU step then enqueues
+        # everything and syncs once, when J is read; CPU kernels run synchronously anyway
+        self.sync_free = not self.device.is_cpu
         self.last_views: np.ndarray | None = None
         self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0
         self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
@@ -158,24 +161,14 @@ class MonteCarloMPC:
             u[cfg.num_samples - m :] = lines[:m, None, :]
         return u
 
-    def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
+    def _score(self, state, states, controls, belief: GridBelief, goal_descriptor: wp.array, sync: bool, timings: dict, t1: float):
+        """Render and describe the N x K predicted views and launch the cost kernel into self._costs;
+        (D, views, when the cost stage began)."""
         cfg, d = self.config, self.device
-        state = np.asarray(state, dtype=np.float64)
-        timings: dict[str, float] = {}
-        t0 = time.perf_counter()
-        if cfg.random:
-            u = self.motion.sample(self.rng, (1,))[0]
-            return PlanResult(u, self.motion.rollout(state, u[None, None]), u[None, None], np.zeros(1), np.ones(1), np.zeros((1, 1)), np.zeros(1, int), 0, timings)
-        controls = self._candidates()
-        states = self.motion.rollout(state, controls)  # (N, K, 4)
-        n, k = states.shape[:2]
-        timings["sample"] = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        views = self.renderer.render(states.reshape(-1, 4))
+        n = states.shape[0]
+        views = self.renderer.render(states.reshape(-1, 4), sync=sync)
         desc = self.extractor.describe(views.rgb)
         dis = dissimilarity(goal_descriptor, desc)
-        if self.keep_views:
-            self.last_views = views.rgb.numpy()
         if self.sync_timings:
             wp.synchronize_device(d)
         timings["render_describe"] = time.perf_counter() - t1
@@ -225,7 +218,28 @@ class MonteCarloMPC:
             outputs=[self._costs[:n], self._collisions[:n]],
             device=d,
         )
-        costs = self._costs[:n].numpy().astype(np.float64)  # the step's second host sync
+        return dis, views, t2
+
+    def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
+        cfg, d = self.config, self.device
+        state = np.asarray(state, dtype=np.float64)
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        if cfg.random:
+            u = self.motion.sample(self.rng, (1,))[0]
+            return PlanResult(u, self.motion.rollout(state, u[None, None]), u[None, None], np.zeros(1), np.ones(1), np.zeros((1, 1)), np.zeros(1, int), 0, timings)
+        controls = self._candidates()
+        states = self.motion.rollout(state, controls)  # (N, K, 4)
+        n, k = states.shape[:2]
+        timings["sample"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, not self.sync_free, timings, t1)
+        costs = self._costs[:n].numpy().astype(np.float64)  # the step's host sync
+        if not views.check():  # the sync-free render's buffers were too small (checked once J is read): score again, counted
+            dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, True, timings, time.perf_counter())
+            costs = self._costs[:n].numpy().astype(np.float64)
+        if self.keep_views:
+            self.last_views = views.rgb.numpy()
         timings["cost"] = time.perf_counter() - t2
         t3 = time.perf_counter()
         w = np.exp(-(costs - costs.min()) / cfg.temperature)

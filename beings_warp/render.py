@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
@@ -67,8 +67,24 @@ class RenderResult:
     rgb: wp.array
     alpha: wp.array
     depth: wp.array
-    num_records: int = 0  # kept (view, Gaussian) pairs
-    num_intersections: int = 0  # (record, tile) pairs sorted
+    num_records: int = 0  # kept (view, Gaussian) pairs (-1 until `check()` when rendered with sync=False)
+    num_intersections: int = 0  # (record, tile) pairs sorted (likewise)
+    # sync=False renders: per view chunk, the device scan's last entry (records, pairs), the reserve it was given, its workspace
+    pending: list = field(default_factory=list)
+    overflowed: bool = False  # after check(): a reserve was too small, the images are incomplete: render again with sync=True
+
+    def check(self) -> bool:
+        """Read the record and pair counts of a sync=False render (one host sync) and size the renderer's
+        next reserves from them; True when the images are complete. Free for sync=True renders."""
+        if self.pending:
+            recs = pairs = 0
+            for ends_last, (rec_cap, pair_cap), ws in self.pending:
+                r, p = (int(x) for x in ends_last.numpy()[0])
+                recs, pairs = recs + r, pairs + p
+                self.overflowed |= r > rec_cap or p > pair_cap
+                ws.reserve = (r, p)
+            self.num_records, self.num_intersections, self.pending = recs, pairs, []
+        return not self.overflowed
 
     def numpy(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rgb, alpha, depth) as NumPy arrays (copies back from the device)."""
@@ -86,6 +102,7 @@ class _Workspace:
         self.device = device
         self.bufs: dict[str, wp.array] = {}
         self.capacity: dict[str, int] = {}
+        self.reserve: tuple[int, int] | None = None  # (records, pairs) of the last counted render, for sync=False
 
     def ensure(self, group: str, n: int, fields: dict, factor: int = 1, zero: bool = False) -> None:
         """Make the arrays of `group` hold at least n elements (times factor), growing by 1.25x."""
@@ -193,6 +210,7 @@ class Renderer:
         self.cpu_threads = cpu_thread_count(d, cpu_threads)
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "pixels")
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
+        self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
 
     @property
@@ -206,12 +224,21 @@ class Renderer:
         mats = as_view_matrices(poses)
         return wp.array(mats.astype(np.float32), dtype=wp.mat44, device=self.device)
 
-    def render(self, poses, timings: dict[str, float] | None = None) -> RenderResult:
+    def render(self, poses, timings: dict[str, float] | None = None, sync: bool = True) -> RenderResult:
         """Render every pose in one batch. poses: (4,), (V, 4) as (x, y, z, yaw), or (V, 4, 4) camera-from-world.
 
         With a `timings` dict, the device is synchronised after each stage and
         the seconds of project / bin / sort / composite are added to it (for
         profiling; it slows the call).
+
+        sync=False skips the one host sync (reading the record and pair counts
+        to size the sort): the buffers are sized `headroom` x the counts of the
+        last counted call, the sort runs over that many keys (the unused ones
+        padded into the spare tile), and the call enqueues everything without
+        waiting, so it can be captured in a CUDA graph. The caller then reads
+        `result.check()` when it syncs anyway; if False, a reserve was too
+        small and the views must be rendered again with sync=True. The first
+        call of a workspace always counts.
         """
         clock = _StageClock(self.device, timings)
         viewmats = self.view_matrices(poses)
@@ -227,13 +254,17 @@ class Renderer:
         chunks = view_chunks(num_views, self.cpu_threads if timings is None else 1)
         workspace = {a: self._workspaces[i] for i, (a, _) in enumerate(chunks)}
         counts = run_chunks(
-            self._pool, lambda a, b: self._render_views(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock), chunks
+            self._pool, lambda a, b: self._render_views(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync), chunks
         )
+        pending = [c[2] for c in counts if c[2] is not None]
+        if pending:
+            return RenderResult(rgb, alpha, depth, -1, -1, pending)
         num_records, num_pairs = (sum(c[k] for c in counts) for k in range(2))
         return RenderResult(rgb, alpha, depth, num_records, num_pairs)
 
-    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock) -> tuple[int, int]:
-        """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs)."""
+    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True) -> tuple:
+        """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
+        a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
         num_views = viewmats.shape[0]
         cam, cfg, d = self.camera, self.config, self.device
         h, w = cam.height, cam.width
@@ -253,35 +284,46 @@ class Renderer:
             splat.count_splats, dim=(num_views, num_chunks), inputs=[*gaussians, *chunks, viewmats, self._optics], outputs=[counts], device=d
         )
         wp.utils.array_scan(counts, ends, inclusive=True)
-        num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
-        if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
-            raise ValueError(f"{num_views} views make too many tile intersections for one batch; render fewer views per call")
+        pending = None
+        if sync or ws.reserve is None:
+            num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
+            if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
+                raise ValueError(f"{num_views} views make too many tile intersections for one batch; render fewer views per call")
+            ws.reserve = (num_records, num_pairs)
+            rec_cap, pair_cap = num_records, num_pairs
+        else:  # sized from the last counted call; check() reads whether that sufficed
+            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve)
+            num_records, num_pairs = -1, -1
+            pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws)
         clock.lap("project")
 
         num_tiles = num_views * self.tiles_per_view
         ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
-        ws.ensure("records", num_records, {"records": float}, factor=splat.REC_FIELDS)
-        ws.ensure("keys", num_pairs, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
+        ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
+        ws.ensure("keys", pair_cap, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         records = b["records"].reshape((-1, splat.REC_FIELDS))
         b["tile_start"].zero_()
         b["tile_end"].zero_()
-        if num_pairs > 0:
+        if pair_cap > 0:
             wp.launch(
                 splat.write_splats,
                 dim=(num_views, num_chunks),
-                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends],
+                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends,
+                        rec_cap, pair_cap],
                 outputs=[records, b["keys"], b["values"]],
                 device=d,
             )
+            if pending is not None:  # keys past the device's count go to the spare tile, sorted last
+                wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles], outputs=[b["keys"], b["values"]], device=d)
             clock.lap("bin")
             end_bit = 32 + max(1, int(num_tiles).bit_length())
-            wp.utils.radix_sort_pairs(b["keys"], b["values"], num_pairs, end_bit=end_bit)
+            wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, end_bit=end_bit)
             clock.lap("sort")
             wp.launch(
                 splat.tile_ranges,
-                dim=num_pairs,
-                inputs=[b["keys"], num_pairs],
+                dim=pair_cap,
+                inputs=[b["keys"], pair_cap],
                 outputs=[b["tile_start"], b["tile_end"]],
                 device=d,
             )
@@ -298,5 +340,5 @@ class Renderer:
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")
-        return num_records, num_pairs
+        return num_records, num_pairs, pending
 

@@ -368,6 +368,8 @@ def write_splats(
     tiles_per_view: int,
     counts: wp.array(dtype=wp.vec2i),
     ends: wp.array(dtype=wp.vec2i),
+    record_limit: int,
+    key_limit: int,
     records: wp.array2d(dtype=float),
     keys: wp.array(dtype=wp.int64),
     values: wp.array(dtype=int),
@@ -376,7 +378,9 @@ def write_splats(
 
     ends is the inclusive scan of counts, so the chunk's records go to
     [ends.x - counts.x, ends.x) and its keys to [ends.y - counts.y, ends.y).
-    Key = global tile * 2^32 + quantised depth.
+    Key = global tile * 2^32 + quantised depth. Nothing is written at or past
+    record_limit / key_limit (the buffers' sizes; a render that needs more is
+    incomplete and its caller renders again with larger buffers).
     """
     v, c = wp.tid()
     i = v * (counts.shape[0] // viewmats.shape[0]) + c
@@ -386,9 +390,9 @@ def write_splats(
     vm = viewmats[v]
     e = ends[i]
     rec = e[0] - cnt[0]
-    rec_stop = e[0]
+    rec_stop = wp.min(e[0], record_limit)
     off = e[1] - cnt[1]
-    stop = e[1]
+    stop = wp.min(e[1], key_limit)
     base = v * tiles_per_view
     # view-dependent colour along (mu - camera centre), camera centre = -R^T t
     r_t = wp.mat33(vm[0, 0], vm[1, 0], vm[2, 0], vm[0, 1], vm[1, 1], vm[2, 1], vm[0, 2], vm[1, 2], vm[2, 2])
@@ -409,10 +413,19 @@ def write_splats(
                         off += 1
             rec += 1
     spare = wp.int64(viewmats.shape[0] * tiles_per_view) * wp.int64(4294967296)
-    while off < stop:  # only if this pass found fewer tiles than count_splats did
+    while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
         keys[off] = spare
-        values[off] = e[0] - 1
+        values[off] = 0
         off += 1
+
+
+@wp.kernel
+def pad_keys(ends: wp.array(dtype=wp.vec2i), num_tiles: int, keys: wp.array(dtype=wp.int64), values: wp.array(dtype=int)):
+    """Keys at and past the scanned total (the last entry of ends) go to the spare tile `num_tiles`, which sorts last."""
+    k = wp.tid()
+    if k >= ends[ends.shape[0] - 1][1]:
+        keys[k] = wp.int64(num_tiles) * wp.int64(4294967296)
+        values[k] = 0
 
 
 @wp.kernel

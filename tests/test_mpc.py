@@ -71,6 +71,30 @@ def test_mpc_lowers_the_cost(room, one_device):
     assert best[-1] < best[0]
 
 
+def test_sync_free_step_equals_the_counted_step(room, device):
+    """The GPU's sync-free step (renderer buffers sized from the last step, checked when J is read) plans
+    exactly as the counted one, including when the buffers were too small and the step is scored again."""
+    config = MPCConfig(num_samples=16, horizon=3)
+    plans = []
+    for sync_free, shrink in ((False, False), (True, False), (True, True)):
+        mpc, renderer, extractor, lo, hi = _planner(room, device, config)
+        goal_desc = extractor.describe(renderer.render(np.array([[-1.0, 0.5, 1.2, 0.3]])).rgb)
+        belief = GridBelief.uniform(lo, hi, 0.5)
+        mpc.sync_free = sync_free
+        state, steps = np.array([-2.0, -0.5, 1.2, 1.6]), []
+        for _ in range(3):
+            if shrink:  # the reserve of a much smaller batch
+                for ws in renderer._workspaces:
+                    ws.reserve = (10, 10)
+            steps.append(mpc.plan(state, belief, goal_desc))
+            state = mpc.motion.step(state, steps[-1].control)
+        plans.append(steps)
+    for other in plans[1:]:
+        for a, b in zip(plans[0], other):
+            np.testing.assert_array_equal(a.costs, b.costs)
+            np.testing.assert_array_equal(a.control, b.control)
+
+
 def test_mpc_predicted_collisions_cost_more(room, one_device):
     config = MPCConfig(num_samples=16, horizon=3, noise=0.0)
     mpc, renderer, extractor, lo, hi = _planner(room, one_device, config)

@@ -294,3 +294,25 @@ def test_morton_order_and_chunk_bounds():
         members = pts[order][c * 64 : (c + 1) * 64]
         assert np.all(np.linalg.norm(members - centre[c], axis=1) <= radius[c])
         assert s_max[c] == pytest.approx(s[order][c * 64 : (c + 1) * 64].max())
+
+
+def test_sync_free_render_matches_and_reports_overflow(device):
+    """sync=False sizes its buffers from the last counted call: same images and counts as a counted render;
+    a reserve too small is reported by check(), and rendering again with sync=True gives the full images."""
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(400, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(48, 32, 80.0)
+    renderer = Renderer(scene, camera, device=device, cpu_threads=1)
+    counted = renderer.render(_views())
+    free = renderer.render(_views(), sync=False)
+    assert free.num_records == -1 and free.check() and not free.overflowed
+    assert (free.num_records, free.num_intersections) == (counted.num_records, counted.num_intersections)
+    for x, y in zip(free.numpy(), counted.numpy()):
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    renderer._workspaces[0].reserve = (counted.num_records // 3, counted.num_intersections // 3)  # an earlier, smaller batch
+    short = renderer.render(_views(), sync=False)
+    assert not short.check() and short.overflowed, f"seed {seed}: a third of the buffers should not hold the render"
+    assert np.abs(short.numpy()[1] - counted.numpy()[1]).max() > 0.01  # incomplete images, as reported
+    again = renderer.render(_views(), sync=False)  # the reserve now holds what check() read
+    assert again.check()
+    np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
