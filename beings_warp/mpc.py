@@ -221,7 +221,7 @@ class MonteCarloMPC:
         return dis, views, t2
 
     def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
-        cfg, d = self.config, self.device
+        cfg = self.config
         state = np.asarray(state, dtype=np.float64)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()

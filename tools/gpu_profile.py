@@ -58,6 +58,44 @@ def profile(fn, device, repeats: int) -> dict:
     return {"wall_ms": statistics.median(walls) * 1e3, "device_ms": sum(a["ms"] for a in acts.values()), "activities": acts}
 
 
+def graph_experiment(nav, state, device, repeats: int) -> dict:
+    """The step's render + describe + D three ways: counted (one host sync), sync-free, and replayed as a
+    CUDA graph captured from the sync-free call (wall ms per call, median)."""
+    from beings_warp.similarity import dissimilarity
+
+    mpc = nav.mpc
+    controls = mpc._candidates()
+    vm = mpc.renderer.view_matrices(mpc.motion.rollout(state, controls).reshape(-1, 4))
+
+    def run(sync: bool):
+        views = mpc.renderer.render(vm, sync=sync)
+        return dissimilarity(nav.goal_descriptor, mpc.extractor.describe(views.rgb)), views
+
+    def timed(fn) -> float:
+        fn()
+        wp.synchronize_device(device)
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            wp.synchronize_device(device)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts) * 1e3
+
+    res = {"counted_ms": timed(lambda: run(True)), "sync_free_ms": timed(lambda: run(False))}
+    try:
+        reference = run(True)[0].numpy()
+        with wp.ScopedCapture(device) as cap:
+            dis, views = run(False)
+        res["graph_ms"] = timed(lambda: wp.capture_launch(cap.graph))
+        wp.capture_launch(cap.graph)
+        res["graph_complete"] = float(views.check())
+        res["graph_max_abs_D_diff"] = float(abs(dis.numpy() - reference).max())
+    except Exception as exc:  # report, keep profiling
+        res["error"] = f"{type(exc).__name__}: {exc}"
+    return res
+
+
 def show(label: str, p: dict) -> None:
     print(f"\n## {label}: wall {p['wall_ms']:.2f} ms, device {p['device_ms']:.2f} ms, host adds {p['wall_ms'] - p['device_ms']:.2f} ms")
     for name, a in sorted(p["activities"].items(), key=lambda kv: -kv[1]["ms"]):
@@ -108,6 +146,11 @@ def main() -> None:
             show(label, p)
             out["mpc"].append({"prediction_voxel": voxel, **p})
             summary.append((label, p))
+            graph = graph_experiment(nav, state, device, args.repeats)
+            print(f"  render + describe + D of the step's {64 * 8} views: " + ", ".join(f"{k} {v:.4g}" for k, v in graph.items() if k != "error"))
+            if "error" in graph:
+                print(f"  graph capture failed: {graph['error']}")
+            out["mpc"][-1]["graph"] = graph
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=1))
