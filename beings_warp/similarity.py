@@ -134,10 +134,20 @@ class VladExtractor:
         ori_frac = wp.empty((v, h, w), dtype=float, device=d)
         wp.launch(dk.image_gradients, dim=(v, h, w), inputs=[rgb, cfg.bins], outputs=[mag, ori_bin, ori_frac], device=d)
         py, px = self._patch_grid(rgb)
+        cells = cfg.cells * cfg.cells
+        energy = wp.empty((v, py * px, cells), dtype=float, device=d)
+        colour = wp.empty((v, py * px, cells), dtype=wp.vec3, device=d)
         wp.launch(
-            dk.patch_descriptors,
-            dim=(v, py, px),
-            inputs=[rgb, mag, ori_bin, ori_frac, self._window, cfg.stride, cfg.cells, cfg.bins, cfg.min_energy, cfg.colour_weight, px],
+            dk.cell_histograms,
+            dim=(v, py * px, cells),
+            inputs=[rgb, mag, ori_bin, ori_frac, self._window, cfg.stride, cfg.cells, cfg.bins, px],
+            outputs=[desc, energy, colour],
+            device=d,
+        )
+        wp.launch(
+            dk.finish_patches,
+            dim=(v, py * px),
+            inputs=[energy, colour, cfg.min_energy, cfg.colour_weight, cells * cfg.bins],
             outputs=[desc],
             device=d,
         )
@@ -156,7 +166,8 @@ class VladExtractor:
             d = self.device
             self._local_into(rgb[a:b], desc[a:b])
             wp.launch(dk.assign_words, dim=(b - a, py * px), inputs=[desc[a:b], self._vocab], outputs=[words[a:b]], device=d)
-            wp.launch(dk.vlad_aggregate, dim=(b - a, cfg.words), inputs=[desc[a:b], self._vocab, words[a:b]], outputs=[vlad[a:b]], device=d)
+            wp.launch(dk.vlad_residuals, dim=(b - a, cfg.words, cfg.local_dim), inputs=[desc[a:b], self._vocab, words[a:b]], outputs=[vlad[a:b]], device=d)
+            wp.launch(dk.intra_normalise, dim=(b - a, cfg.words), inputs=[vlad[a:b], cfg.local_dim], device=d)
             wp.launch(dk.normalise_rows, dim=b - a, inputs=[vlad[a:b]], device=d)
 
         self._in_parallel(job, v)

@@ -4,17 +4,18 @@
    central differences -> magnitude m and orientation theta in [0, 2 pi),
    stored as its two nearest of B bins: b = theta B / (2 pi), bin floor(b) mod B
    with weight 1 - frac(b), the next with frac(b).
-2. `patch_descriptors`, dim (V, Py, Px): a SIFT-like descriptor per patch of
-   P x P pixels on a stride-S grid: C x C spatial cells x B orientation bins,
-   votes m * w (w the Gaussian window of sigma = P / 2, tabulated once by
-   `gaussian_window`) split linearly between the two nearest bins;
+2. `cell_histograms`, dim (V, Py Px, C^2), then `finish_patches`, dim (V, Py Px):
+   a SIFT-like descriptor per patch of P x P pixels on a stride-S grid:
+   C x C spatial cells x B orientation bins, votes m * w (w the Gaussian
+   window of sigma = P / 2, tabulated once by `gaussian_window`) split
+   linearly between the two nearest bins, one thread per cell;
    L2-normalised, clipped at 0.2, renormalised; then three chromaticity dims
    of the patch's mean colour (exposure-invariant), so two walls of one
    texture in different tints differ. Patches with too little gradient
    energy are marked invalid (all zero).
 3. `assign_words`, dim (V, N): nearest visual word c_k of each valid descriptor.
-4. `vlad_aggregate`, dim (V, K): v_k = sum_{x: NN(x) = k} (x - c_k), then
-   intra-normalised (each v_k to unit L2 norm).
+4. `vlad_residuals`, dim (V, K, dim): v_k = sum_{x: NN(x) = k} (x - c_k);
+   `intra_normalise`, dim (V, K): each v_k to unit L2 norm.
 5. `normalise_rows`, dim V: global L2 normalisation of each VLAD vector.
 6. `cosine_dissimilarity`, dim V: D = (1 - <g, v>) / 2, clipped to [0, 1].
 """
@@ -67,7 +68,7 @@ def gaussian_window(patch: int, window: wp.array2d(dtype=float)):
 
 
 @wp.kernel
-def patch_descriptors(
+def cell_histograms(
     rgb: wp.array4d(dtype=float),
     magnitude: wp.array3d(dtype=float),
     orientation_bin: wp.array3d(dtype=int),
@@ -76,44 +77,66 @@ def patch_descriptors(
     stride: int,
     cells: int,
     bins: int,
-    min_energy: float,
-    colour_weight: float,
     patches_x: int,
     desc: wp.array3d(dtype=float),
+    cell_energy: wp.array3d(dtype=float),
+    cell_colour: wp.array3d(dtype=wp.vec3),
 ):
-    """desc[v, n, (cy * cells + cx) * bins + b] for patch n = py * patches_x + px, then 3 chromaticity
-    dims colour_weight * (c / (r + g + b) - 1/3) of the patch's window-weighted mean colour c."""
-    v, py, px = wp.tid()
+    """One thread per (view, patch n, cell c): the cell's B orientation bins desc[v, n, c B + b] (votes
+    m w split between the two nearest bins), its share of the patch's weighted gradient energy and of
+    its window-weighted colour sum. Patch n = py * patches_x + px; cell c = cy * cells + cx."""
+    v, n, c = wp.tid()
     patch = window.shape[0]
-    n = py * patches_x + px
-    dim = cells * cells * bins
-    for k in range(dim + 3):
-        desc[v, n, k] = 0.0
-    y0 = py * stride
-    x0 = px * stride
+    size = patch // cells
+    py = n // patches_x
+    px = n - py * patches_x
+    cy = c // cells
+    cx = c - cy * cells
+    k0 = c * bins
+    for b in range(bins):
+        desc[v, n, k0 + b] = 0.0
     energy = float(0.0)
     mean = wp.vec3(0.0)
-    for di in range(patch):
-        yy = y0 + di
-        row = (di * cells // patch) * cells
-        for dj in range(patch):
-            xx = x0 + dj
+    for di in range(cy * size, cy * size + size):
+        yy = py * stride + di
+        for dj in range(cx * size, cx * size + size):
+            xx = px * stride + dj
             win = window[di, dj]
             mean = mean + win * wp.vec3(rgb[v, yy, xx, 0], rgb[v, yy, xx, 1], rgb[v, yy, xx, 2])
             m = magnitude[v, yy, xx]
             if m > 0.0:
                 wgt = m * win
                 energy += wgt
-                k0 = (row + dj * cells // patch) * bins
                 b0 = orientation_bin[v, yy, xx]
                 frac = orientation_frac[v, yy, xx]
                 desc[v, n, k0 + b0] += wgt * (1.0 - frac)
                 desc[v, n, k0 + (b0 + 1) % bins] += wgt * frac
+    cell_energy[v, n, c] = energy
+    cell_colour[v, n, c] = mean
+
+
+@wp.kernel
+def finish_patches(
+    cell_energy: wp.array3d(dtype=float),
+    cell_colour: wp.array3d(dtype=wp.vec3),
+    min_energy: float,
+    colour_weight: float,
+    dim: int,
+    desc: wp.array3d(dtype=float),
+):
+    """desc[v, n]: the C x C x B histogram SIFT-normalised (L2, clip at 0.2, L2), then 3 chromaticity dims
+    colour_weight * (c / (r + g + b) - 1/3) of the window-weighted mean colour c; all zero (invalid)
+    when the patch's gradient energy is below min_energy."""
+    v, n = wp.tid()
+    energy = float(0.0)
+    mean = wp.vec3(0.0)
+    for c in range(cell_energy.shape[2]):
+        energy += cell_energy[v, n, c]
+        mean = mean + cell_colour[v, n, c]
     if energy < min_energy:
         for k in range(dim + 3):
             desc[v, n, k] = 0.0
         return
-    # SIFT normalisation: L2, clip at 0.2, L2 again
     for rep in range(2):
         ss = float(0.0)
         for k in range(dim):
@@ -125,9 +148,11 @@ def patch_descriptors(
                 x = wp.min(x, 0.2)
             desc[v, n, k] = x
     total = mean[0] + mean[1] + mean[2]
-    if total > 1.0e-6:
-        for c in range(3):
-            desc[v, n, dim + c] = colour_weight * (mean[c] / total - 1.0 / 3.0)
+    for c in range(3):
+        x = float(0.0)
+        if total > 1.0e-6:
+            x = colour_weight * (mean[c] / total - 1.0 / 3.0)
+        desc[v, n, dim + c] = x
 
 
 @wp.kernel
@@ -159,22 +184,26 @@ def assign_words(
 
 
 @wp.kernel
-def vlad_aggregate(
+def vlad_residuals(
     desc: wp.array3d(dtype=float),
     vocab: wp.array2d(dtype=float),
     words: wp.array2d(dtype=int),
     vlad: wp.array2d(dtype=float),
 ):
-    """vlad[v, k * dim + d] = intra-normalised sum of residuals x - c_k over descriptors assigned to k."""
-    v, k = wp.tid()
-    dim = desc.shape[2]
-    base = k * dim
-    for d in range(dim):
-        vlad[v, base + d] = 0.0
+    """vlad[v, k * dim + d] = sum of residuals x_d - c_kd over the descriptors x assigned to word k; dim (V, K, dim)."""
+    v, k, d = wp.tid()
+    acc = float(0.0)
     for n in range(desc.shape[1]):
         if words[v, n] == k:
-            for d in range(dim):
-                vlad[v, base + d] += desc[v, n, d] - vocab[k, d]
+            acc += desc[v, n, d] - vocab[k, d]
+    vlad[v, k * desc.shape[2] + d] = acc
+
+
+@wp.kernel
+def intra_normalise(vlad: wp.array2d(dtype=float), dim: int):
+    """Each word's block vlad[v, k * dim : (k + 1) * dim] to unit L2 norm (left at zero when empty); dim (V, K)."""
+    v, k = wp.tid()
+    base = k * dim
     ss = float(0.0)
     for d in range(dim):
         ss += vlad[v, base + d] * vlad[v, base + d]

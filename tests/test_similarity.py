@@ -8,7 +8,7 @@ from beings_warp.similarity import TorchExtractor, VladConfig, VladExtractor, di
 
 
 def _reference_descriptors(rgb: np.ndarray, cfg: VladConfig) -> np.ndarray:
-    """Plain float64 version of image_gradients + patch_descriptors."""
+    """Plain float64 version of image_gradients + cell_histograms + finish_patches."""
     v, h, w, _ = rgb.shape
     g = rgb.astype(np.float64) @ [0.299, 0.587, 0.114]
     gp = np.pad(g, ((0, 0), (1, 1), (1, 1)), mode="edge")
