@@ -316,3 +316,32 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     again = renderer.render(_views(), sync=False)  # the reserve now holds what check() read
     assert again.check()
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
+
+
+def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
+    """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
+    when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
+    the per-pixel compositor. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
+    import subprocess
+    import sys
+    import textwrap
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    script = textwrap.dedent(f"""
+        import numpy as np, warp as wp
+        wp.config.enable_cpu_blocks = True
+        from beings_warp import Camera, RenderConfig, Renderer
+        from beings_warp.synthetic import random_scene
+        scene = random_scene(600, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+        cam = Camera.from_fov(70, 45, 80.0)
+        poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
+        for tile in (8, 16):
+            a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
+            b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
+            assert (a[1] > 0.5).mean() > 0.1
+            for x, y in zip(a, b):
+                np.testing.assert_array_equal(x, y)
+        print("ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
