@@ -37,6 +37,8 @@ from .belief import GridBelief
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
+from .camera import as_view_matrices
+from .render import RenderResult
 from .similarity import dissimilarity
 
 
@@ -122,6 +124,11 @@ class MonteCarloMPC:
         # render without the renderer's count sync (Renderer.render(sync=False)): a GPU step then enqueues
         # everything and syncs once, when J is read; CPU kernels run synchronously anyway
         self.sync_free = not self.device.is_cpu
+        # replay the step's uploads-to-J work as one captured CUDA graph (needs sync_free; recaptured when the
+        # inputs' shapes, the goal or the renderer's buffers change, or a reserve was short)
+        self.cuda_graph = False
+        self._inputs: dict | None = None
+        self._graph = None
         self.last_views: np.ndarray | None = None
         self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0
         self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
@@ -161,64 +168,92 @@ class MonteCarloMPC:
             u[cfg.num_samples - m :] = lines[:m, None, :]
         return u
 
-    def _score(self, state, states, controls, belief: GridBelief, goal_descriptor: wp.array, sync: bool, timings: dict, t1: float):
-        """Render and describe the N x K predicted views and launch the cost kernel into self._costs;
-        (D, views, when the cost stage began)."""
+    def _upload(self, state, states, controls, belief: GridBelief) -> dict:
+        """This step's inputs in device buffers that persist while N, K and the belief grid stay the same
+        (a captured CUDA graph reads them there): view matrices, states, controls, masses, V, and
+        step = (robot x, y, z, largest mass)."""
         cfg, d = self.config, self.device
-        n = states.shape[0]
-        views = self.renderer.render(states.reshape(-1, 4), sync=sync)
-        desc = self.extractor.describe(views.rgb)
-        dis = dissimilarity(goal_descriptor, desc)
-        if self.sync_timings:
-            wp.synchronize_device(d)
-        timings["render_describe"] = time.perf_counter() - t1
-        t2 = time.perf_counter()
-        masses = wp.array(belief.masses.reshape(-1), dtype=float, device=d)
-        occ = self.occupancy
-        cell = belief.cell_size
-        lo3 = np.append(belief.lo, 0.0)[:3]
-        cell3 = np.append(cell, 1.0)[:3]
-        shape3 = tuple(belief.shape) + (1,) * (3 - belief.dims)
+        n, k = states.shape[:2]
         if cfg.goal_weight != 0.0:
             if self.cost_to_go is None or self.cost_to_go.shape != tuple(belief.shape[:2]):
-                self.cost_to_go = CostToGo(belief, occ, (self.search_lo[2], self.search_hi[2]))
+                self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]))
             self.last_cost_to_go = self.cost_to_go.values(belief)
-            to_go = wp.array(self.last_cost_to_go.astype(np.float32), dtype=float, device=d)
+            to_go = self.last_cost_to_go.astype(np.float32)
         else:
-            to_go = wp.zeros((1, 1), dtype=float, device=d)
+            to_go = np.zeros((1, 1), np.float32)
+        key = (n, k, tuple(belief.shape), to_go.shape)
+        b = self._inputs
+        if b is None or b["key"] != key:
+            b = self._inputs = {
+                "key": key,
+                "viewmats": wp.empty(n * k, dtype=wp.mat44, device=d),
+                "states": wp.empty((n, k), dtype=wp.vec4, device=d),
+                "controls": wp.empty((n, k), dtype=wp.vec4, device=d),
+                "masses": wp.empty(belief.masses.size, dtype=float, device=d),
+                "to_go": wp.empty(to_go.shape, dtype=float, device=d),
+                "step": wp.empty(4, dtype=float, device=d),
+            }
+            self._graph = None
+        b["viewmats"].assign(as_view_matrices(states.reshape(-1, 4)).astype(np.float32))
+        b["states"].assign(states.astype(np.float32))
+        b["controls"].assign(controls.astype(np.float32))
+        b["masses"].assign(belief.masses.reshape(-1).astype(np.float32))
+        b["to_go"].assign(to_go)
+        b["step"].assign(np.array([*state[:3], belief.masses.max()], np.float32))
+        return b
+
+    def _enqueue(self, b: dict, belief: GridBelief, goal_descriptor: wp.array, sync: bool):
+        """Render and describe the predicted views and launch the cost kernel into self._costs; (D, views)."""
+        cfg, d, occ = self.config, self.device, self.occupancy
+        n = b["key"][0]
+        views = self.renderer.render(b["viewmats"], sync=sync)
+        dis = dissimilarity(goal_descriptor, self.extractor.describe(views.rgb))
+        shape3 = tuple(belief.shape) + (1,) * (3 - belief.dims)
         wp.launch(
             mk.rollout_costs,
             dim=n,
             inputs=[
-                wp.vec3(*state[:3]),
-                wp.array(states.astype(np.float32), dtype=wp.vec4, device=d),
-                wp.array(controls.astype(np.float32), dtype=wp.vec4, device=d),
-                dis,
-                masses,
-                float(belief.masses.max()),
-                wp.vec3(*lo3),
-                wp.vec3(*cell3),
-                *shape3,
-                wp.vec3(*self.search_lo),
-                wp.vec3(*self.search_hi),
-                occ.grid,
-                wp.vec3(*occ.origin),
-                float(occ.voxel),
-                cfg.move_cost,
-                cfg.collision_cost,
-                cfg.terminal_weight,
-                cfg.belief_weight,
-                cfg.belief_floor,
-                to_go,
-                cfg.goal_weight,
-                int(cfg.best_prefix),
-                cfg.q_min,
-                cfg.collision_checks,
+                b["step"], b["states"], b["controls"], dis, b["masses"],
+                wp.vec3(*np.append(belief.lo, 0.0)[:3]), wp.vec3(*np.append(belief.cell_size, 1.0)[:3]), *shape3,
+                wp.vec3(*self.search_lo), wp.vec3(*self.search_hi), occ.grid, wp.vec3(*occ.origin), float(occ.voxel),
+                cfg.move_cost, cfg.collision_cost, cfg.terminal_weight, cfg.belief_weight, cfg.belief_floor,
+                b["to_go"], cfg.goal_weight, int(cfg.best_prefix), cfg.q_min, cfg.collision_checks,
             ],
             outputs=[self._costs[:n], self._collisions[:n]],
             device=d,
-        )
-        return dis, views, t2
+        )  # fmt: skip
+        return dis, views
+
+    def _score(self, state, states, controls, belief: GridBelief, goal_descriptor: wp.array, sync: bool, timings: dict, t1: float):
+        """Upload the step's inputs, render and describe the N x K predicted views and launch the cost
+        kernel (replaying the captured CUDA graph of all that when `cuda_graph` is on); (D, views, when
+        the cost stage began)."""
+        b = self._upload(state, states, controls, belief)
+        if self.cuda_graph and not sync and self.device.is_cuda:
+            dis, views = self._replay(b, belief, goal_descriptor)
+        else:
+            dis, views = self._enqueue(b, belief, goal_descriptor, sync)
+        if self.sync_timings:
+            wp.synchronize_device(self.device)
+        timings["render_describe"] = time.perf_counter() - t1
+        return dis, views, time.perf_counter()
+
+    def _replay(self, b: dict, belief: GridBelief, goal_descriptor: wp.array):
+        """Launch the captured graph of `_enqueue`, capturing it first (after one counted render, which sizes
+        the renderer's reserve) when there is none for these inputs, this goal and the renderer's buffers."""
+        key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
+        if self._graph is None or self._graph[0] != key:
+            self._enqueue(b, belief, goal_descriptor, True)  # loads every kernel and counts: sizes the reserve
+            self._enqueue(b, belief, goal_descriptor, False)  # grows the renderer's buffers to it, outside the capture
+            key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
+            with wp.ScopedCapture(self.device) as capture:
+                dis, views = self._enqueue(b, belief, goal_descriptor, False)
+            if self.renderer.buffers_generation != key[2]:
+                raise RuntimeError("the renderer reallocated its buffers while the MPC step was being captured")
+            self._graph = (key, capture.graph, dis, views.rgb, views.alpha, views.depth, list(views.pending))
+        _, graph, dis, rgb, alpha, depth, pending = self._graph
+        wp.capture_launch(graph)
+        return dis, RenderResult(rgb, alpha, depth, -1, -1, list(pending))
 
     def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
         cfg = self.config
@@ -236,6 +271,7 @@ class MonteCarloMPC:
         dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, not self.sync_free, timings, t1)
         costs = self._costs[:n].numpy().astype(np.float64)  # the step's host sync
         if not views.check():  # the sync-free render's buffers were too small (checked once J is read): score again, counted
+            self._graph = None
             dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, True, timings, time.perf_counter())
             costs = self._costs[:n].numpy().astype(np.float64)
         if self.keep_views:

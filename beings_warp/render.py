@@ -104,10 +104,13 @@ class _Workspace:
         self.capacity: dict[str, int] = {}
         self.reserve: tuple[int, int] | None = None  # (records, pairs) of the last counted render, for sync=False
 
+    generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
+
     def ensure(self, group: str, n: int, fields: dict, factor: int = 1, zero: bool = False) -> None:
         """Make the arrays of `group` hold at least n elements (times factor), growing by 1.25x."""
         if self.capacity.get(group, -1) >= n:
             return
+        _Workspace.generation += 1
         n = max(n, int(self.capacity.get(group, 0) * 1.25))
         alloc = wp.zeros if zero else wp.empty
         for name, dtype in fields.items():
@@ -212,6 +215,11 @@ class Renderer:
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
+
+    @property
+    def buffers_generation(self) -> int:
+        """Changes whenever a renderer's work buffers are reallocated (graphs captured before then are stale)."""
+        return _Workspace.generation
 
     @property
     def tiles_per_view(self) -> int:

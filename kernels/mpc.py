@@ -98,12 +98,11 @@ def bilinear_cell_values(p: wp.vec3, values: wp.array2d(dtype=float), lo: wp.vec
 
 @wp.kernel
 def rollout_costs(
-    start: wp.vec3,
+    step: wp.array(dtype=float),
     states: wp.array2d(dtype=wp.vec4),
     controls: wp.array2d(dtype=wp.vec4),
     dissim: wp.array(dtype=float),
     belief: wp.array(dtype=float),
-    belief_max: float,
     belief_lo: wp.vec3,
     belief_cell_size: wp.vec3,
     belief_nx: int,
@@ -127,12 +126,15 @@ def rollout_costs(
     costs: wp.array(dtype=float),
     collisions: wp.array(dtype=int),
 ):
+    """J of rollout n; step = (robot x, y, z, largest belief mass), in device memory so that a captured
+    CUDA graph of the MPC step reads each step's values."""
     n = wp.tid()
     horizon = states.shape[1]
     total = float(0.0)
     best = float(0.0)
     hits = int(0)
-    prev = start
+    prev = wp.vec3(step[0], step[1], step[2])
+    belief_max = step[3]
     for t in range(horizon):
         s = states[n, t]
         p = wp.vec3(s[0], s[1], s[2])

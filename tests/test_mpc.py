@@ -76,11 +76,14 @@ def test_sync_free_step_equals_the_counted_step(room, device):
     exactly as the counted one, including when the buffers were too small and the step is scored again."""
     config = MPCConfig(num_samples=16, horizon=3)
     plans = []
-    for sync_free, shrink in ((False, False), (True, False), (True, True)):
+    variants = [(False, False, False), (True, False, False), (True, True, False)]
+    if device.startswith("cuda"):  # the step replayed as a captured CUDA graph, also after a short reserve
+        variants += [(True, False, True), (True, True, True)]
+    for sync_free, shrink, graph in variants:
         mpc, renderer, extractor, lo, hi = _planner(room, device, config)
         goal_desc = extractor.describe(renderer.render(np.array([[-1.0, 0.5, 1.2, 0.3]])).rgb)
         belief = GridBelief.uniform(lo, hi, 0.5)
-        mpc.sync_free = sync_free
+        mpc.sync_free, mpc.cuda_graph = sync_free, graph
         state, steps = np.array([-2.0, -0.5, 1.2, 1.6]), []
         for _ in range(3):
             if shrink:  # the reserve of a much smaller batch
@@ -195,12 +198,11 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
         mk.rollout_costs,
         dim=n,
         inputs=[
-            wp.vec3(*start),
+            wp.array([*start[:3], masses.max()], dtype=float, device=device),
             wp.array(states.astype(np.float32), dtype=wp.vec4, device=device),
             wp.array(controls.astype(np.float32), dtype=wp.vec4, device=device),
             wp.array(dis.reshape(-1).astype(np.float32), dtype=float, device=device),
             wp.array(masses.reshape(-1).astype(np.float32), dtype=float, device=device),
-            float(masses.max()),
             wp.vec3(*lo, 0.0),
             wp.vec3(*cell, 1.0),
             nx,
