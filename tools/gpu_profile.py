@@ -141,11 +141,15 @@ def main() -> None:
             cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None)
             nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
             state = np.array(task.start)
-            p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
-            label = f"MPC step N=64 K=8 64x48, prediction voxel {voxel or 'off'} ({nav.mpc.renderer.scene.num_gaussians} splats)"
-            show(label, p)
-            out["mpc"].append({"prediction_voxel": voxel, **p})
-            summary.append((label, p))
+            for graph in (False, True):
+                nav.mpc.cuda_graph = graph
+                p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
+                label = (f"MPC step N=64 K=8 64x48, prediction voxel {voxel or 'off'} ({nav.mpc.renderer.scene.num_gaussians} splats), "
+                         f"{'CUDA graph' if graph else 'eager'}, {nav.mpc.renderer.compositor}")
+                show(label, p)
+                out["mpc"].append({"prediction_voxel": voxel, "cuda_graph": graph, **p})
+                summary.append((label, p))
+            nav.mpc.cuda_graph = False
             graph = graph_experiment(nav, state, device, args.repeats)
             print(f"  render + describe + D of the step's {64 * 8} views: " + ", ".join(f"{k} {v:.4g}" for k, v in graph.items() if k != "error"))
             if "error" in graph:
