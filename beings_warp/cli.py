@@ -380,6 +380,51 @@ class EvalCommand:
 
 
 @dataclass
+class BenchCommand:
+    """Speed benchmark in one run: render throughput (ours, gsplat, one call per view), MPC steps, episode wall times."""
+
+    device: str = "auto"
+    out: Path | None = None
+    """Write every figure, the card and the versions as JSON here."""
+    views: tuple[int, ...] | None = None
+    """Batch sizes (default 64 256 512 1024 2048 on a GPU, 16 64 on a CPU)."""
+    resolutions: tuple[str, ...] | None = None
+    """64x48, 96x72, 160x120, 320x240 (default the first three on a GPU, 64x48 on a CPU)."""
+    scenes: tuple[str, ...] | None = None
+    """field (the test field, Hard) and room1m (the demo room at about 1M splats); default both on a GPU, field on a CPU."""
+    samples: tuple[int, ...] | None = None
+    """MPC N (default 32 64 128 256 on a GPU, 32 on a CPU)."""
+    horizons: tuple[int, ...] | None = None
+    """MPC K (default 5 8 10 on a GPU, 5 on a CPU)."""
+    tasks: tuple[str, ...] = ("easy", "medium", "hard")
+    """Tasks whose episode is timed (none: pass --tasks with no value)."""
+    repeats: int = 5
+    loop_views: int = 16
+    """Views timed one call at a time (scaled to the batch)."""
+    gsplat: bool = True
+    """Compare with gsplat's rasterization() where it is installed (CUDA only)."""
+    tile_size: int | None = None
+    compositor: str = "auto"
+    prediction_voxel: float | None = None
+    """MPC rollouts from splats merged per voxel (m); 0: off. Default as `beings run`: 0.12 on CPU, off on CUDA."""
+
+    def main(self, say) -> None:
+        from . import bench
+
+        _check_prediction_voxel(self.prediction_voxel)
+        cfg = bench.BenchConfig(
+            device=self.device, views=self.views, resolutions=self.resolutions, scenes=self.scenes, samples=self.samples,
+            horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,
+            tile_size=self.tile_size, compositor=self.compositor, prediction_voxel=self.prediction_voxel,
+        )
+        result = bench.run(cfg, say)
+        if self.out is not None:
+            bench.write(result, self.out)
+            say(f"wrote {self.out}")
+        print(bench.markdown(result))
+
+
+@dataclass
 class DevicesCommand:
     """List the Warp devices this machine offers, and versions."""
 
@@ -394,7 +439,9 @@ class DevicesCommand:
             print(f"{d.alias:8s} {d.name}{'   (default)' if d == default else ''}")
 
 
-COMMANDS = {"run": RunCommand, "eval": EvalCommand, "render": RenderCommand, "scene": SceneCommand, "devices": DevicesCommand}
+COMMANDS = {
+    "run": RunCommand, "eval": EvalCommand, "bench": BenchCommand, "render": RenderCommand, "scene": SceneCommand, "devices": DevicesCommand,
+}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

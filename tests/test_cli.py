@@ -65,3 +65,25 @@ def test_prediction_voxel_defaults_by_device():
     assert prediction_voxel_for("cpu", None) == CPU_PREDICTION_VOXEL
     assert prediction_voxel_for("cuda:0", None) is None
     assert prediction_voxel_for("cpu", 0) is None and prediction_voxel_for("cuda", 0.08) == 0.08
+
+
+def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
+    """`beings bench` on a tiny sweep: a render row (batched and one call per view), an MPC row with its
+    stages, one episode; the JSON holds the same figures and the machine; bad options fail in one line."""
+    import json
+
+    out = tmp_path / "bench.json"
+    argv = ["bench", "--device", one_device, "--views", "4", "--samples", "4", "--horizons", "2", "--tasks", "easy",
+            "--repeats", "1", "--loop-views", "2", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    data = json.loads(out.read_text())
+    assert data["info"]["machine"] and data["info"]["warp"]
+    (row,) = data["render"]
+    assert row["views"] == 4 and row["ours_ms"] > 0 and row["ours_loop_ms"] > 0 and row["records"] > 0
+    (step,) = data["mpc"]
+    assert (step["N"], step["K"]) == (4, 2) and step["step_ms"] > 0 and step["render_describe_ms"] > 0
+    assert data["episodes"][0]["task"] == "easy" and data["episodes"][0]["steps"] > 0
+    assert f"| field | {row['splats']} | 64x48 | 4 |" in printed
+    assert main(["bench", "--device", one_device, "--resolutions", "1x1"]) == 2
+    assert "1x1" in capsys.readouterr().err

@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -33,29 +31,10 @@ import warp as wp  # noqa: E402
 
 from bench_render import RESOLUTIONS, random_poses, room_with  # noqa: E402
 
-from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
 from beings_warp.camera import as_view_matrices  # noqa: E402
+from beings_warp.bench import field_views, median_time  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-
-
-def median_time(fn, sync, repeats: int) -> float:
-    fn()
-    sync()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        sync()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
-def field_views(n: int, seed: int = 0) -> tuple[object, np.ndarray]:
-    field = scenes.load("test-field")
-    lo, hi = np.array(field.manifest.search_min), np.array(field.manifest.search_max)
-    rng = np.random.default_rng(seed)
-    poses = np.stack([rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n), rng.uniform(lo[2], hi[2], n), rng.uniform(-np.pi, np.pi, n)], 1)
-    return field.splats("easy").scene, poses
 
 
 def main() -> None:
@@ -92,7 +71,7 @@ def main() -> None:
     max_views = max(args.views)
     for scene_name in args.scenes:
         if scene_name == "field":
-            scene, all_poses = field_views(max_views)
+            scene, all_poses = field_views(max_views, task="easy")
         elif scene_name == "room1m":
             scene, all_poses = room_with(1_000_000), random_poses(max_views)
         else:

@@ -15,10 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,49 +27,8 @@ import warp as wp  # noqa: E402
 
 from beings_warp import Camera, Renderer  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-from beings_warp.synthetic import demo_room  # noqa: E402
 
-RESOLUTIONS = {"64x48": (64, 48), "96x72": (96, 72), "160x120": (160, 120), "320x240": (320, 240)}
-_SCENES: dict[int, object] = {}
-
-
-def room_with(num_splats: int):
-    """The demo room at the spacing that gives about num_splats Gaussians (39k at 0.06 m)."""
-    if num_splats not in _SCENES:
-        spacing = 0.06 * np.sqrt(38992 / num_splats)
-        _SCENES[num_splats] = demo_room(seed=0, spacing=spacing)
-    return _SCENES[num_splats]
-
-
-def random_poses(n: int, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return np.stack(
-        [rng.uniform(-2.5, 2.5, n), rng.uniform(-2.5, 2.5, n), rng.uniform(0.5, 2.0, n), rng.uniform(-np.pi, np.pi, n)], 1
-    )
-
-
-def time_call(fn, device, repeats: int) -> float:
-    fn()
-    wp.synchronize_device(device)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
-def machine_name(device) -> str:
-    if device.is_cuda:
-        return device.name
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "cpu"
+from beings_warp.bench import RESOLUTIONS, machine_name, random_poses, room_with, time_call  # noqa: E402,F401 (the other tools import these from here)
 
 
 def bench(renderer: Renderer, poses: np.ndarray, repeats: int) -> dict:

@@ -31,6 +31,7 @@ import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp.bench import field_views  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
@@ -121,8 +122,6 @@ def main() -> None:
     out: dict = {"device": machine_name(device), "render": [], "mpc": []}
     summary = []
     if not args.skip_render:
-        from bench_gsplat import field_views
-
         _, poses = field_views(args.views)
         for tile in args.tile_sizes:
             for comp in args.compositors:

@@ -1,0 +1,349 @@
+"""The speed benchmark in one run on one device (`beings bench`): render throughput, the same views by
+gsplat and by one call per view, the MPC step split into its stages, and episode wall times.
+
+    beings bench --device cuda --out bench.json      # prints Markdown tables, writes every figure as JSON
+
+Every time is the median of `repeats` calls after a warm-up call, the device
+synchronised around each call (`wp.synchronize_device`; gsplat's with
+`torch.cuda.synchronize`). Scenes: the built-in test field (Hard task,
+215,670 splats; poses uniform over its search box) and the demo room at about
+1M splats (poses uniform inside the room). gsplat's `rasterization()` gets all
+cameras in one call (packed and unpacked layouts, tile sides 16 and 8: the
+fastest is reported); the per-view loops are timed over `loop_views` views and
+scaled to the batch (the paper's reference code renders one view per call).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .camera import Camera, as_view_matrices
+from .device import resolve_device
+from .render import RenderConfig, Renderer
+
+RESOLUTIONS = {"64x48": (64, 48), "96x72": (96, 72), "160x120": (160, 120), "320x240": (320, 240)}
+_ROOMS: dict[int, object] = {}
+
+
+def room_with(num_splats: int):
+    """The demo room at the spacing that gives about num_splats Gaussians (39k at 0.06 m)."""
+    from .synthetic import demo_room
+
+    if num_splats not in _ROOMS:
+        _ROOMS[num_splats] = demo_room(seed=0, spacing=0.06 * np.sqrt(38992 / num_splats))
+    return _ROOMS[num_splats]
+
+
+def random_poses(n: int, seed: int = 0) -> np.ndarray:
+    """n poses (x, y, z, yaw) uniform inside the demo room."""
+    rng = np.random.default_rng(seed)
+    return np.stack([rng.uniform(-2.5, 2.5, n), rng.uniform(-2.5, 2.5, n), rng.uniform(0.5, 2.0, n), rng.uniform(-np.pi, np.pi, n)], 1)
+
+
+def field_views(n: int, seed: int = 0, task: str = "hard") -> tuple[object, np.ndarray]:
+    """The test field's splats for `task` and n poses uniform over its search box."""
+    from . import scenes
+
+    f = scenes.load("test-field")
+    lo, hi = np.array(f.manifest.search_min), np.array(f.manifest.search_max)
+    rng = np.random.default_rng(seed)
+    poses = np.stack([rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n), rng.uniform(lo[2], hi[2], n), rng.uniform(-np.pi, np.pi, n)], 1)
+    return f.splats(task).scene, poses
+
+
+def median_time(fn, sync, repeats: int) -> float:
+    """Median wall seconds of fn() over `repeats` calls after one warm-up, sync() after each."""
+    fn()
+    sync()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def time_call(fn, device, repeats: int) -> float:
+    return median_time(fn, lambda: wp.synchronize_device(device), repeats)
+
+
+def machine_name(device) -> str:
+    """The GPU's name, or the CPU model."""
+    if device.is_cuda:
+        return device.name
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "cpu"
+
+
+@dataclass
+class BenchConfig:
+    """What `beings bench` measures; None picks the issue's full sweep on a GPU and a CPU-sized one on a CPU."""
+
+    device: str = "auto"
+    views: tuple[int, ...] | None = None  # GPU: 64 256 512 1024 2048; CPU: 16 64
+    resolutions: tuple[str, ...] | None = None  # GPU: 64x48 96x72 160x120; CPU: 64x48
+    scenes: tuple[str, ...] | None = None  # "field" and/or "room1m"; CPU: field
+    samples: tuple[int, ...] | None = None  # MPC N; GPU: 32 64 128 256; CPU: 32
+    horizons: tuple[int, ...] | None = None  # MPC K; GPU: 5 8 10; CPU: 5
+    tasks: tuple[str, ...] = ("easy", "medium", "hard")  # episodes (empty: none)
+    repeats: int = 5
+    loop_views: int = 16
+    gsplat: bool = True  # compare with gsplat where it imports and the device is CUDA
+    tile_size: int | None = None  # our rasteriser's tile side (default: the navigator's, 8 on CUDA, 16 on CPU)
+    compositor: str = "auto"
+    prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); None: the command line's (0.12 CPU, off CUDA)
+    seed: int = 0
+
+    def resolved(self, device) -> "BenchConfig":
+        gpu = device.is_cuda
+        pick = lambda value, g, c: tuple(value) if value is not None else (g if gpu else c)  # noqa: E731
+        out = BenchConfig(**asdict(self))
+        out.views = pick(self.views, (64, 256, 512, 1024, 2048), (16, 64))
+        out.resolutions = pick(self.resolutions, ("64x48", "96x72", "160x120"), ("64x48",))
+        out.scenes = pick(self.scenes, ("field", "room1m"), ("field",))
+        out.samples = pick(self.samples, (32, 64, 128, 256), (32,))
+        out.horizons = pick(self.horizons, (5, 8, 10), (5,))
+        out.tile_size = self.tile_size or (8 if gpu else 16)
+        for r in out.resolutions:
+            if r not in RESOLUTIONS:
+                raise ValueError(f"bench resolutions: unknown {r!r} (choose from {', '.join(RESOLUTIONS)})")
+        for s in out.scenes:
+            if s not in ("field", "room1m"):
+                raise ValueError(f"bench scenes: unknown {s!r} (field, room1m)")
+        if self.repeats < 1 or self.loop_views < 1:
+            raise ValueError("bench repeats and loop_views must be >= 1")
+        return out
+
+
+@dataclass
+class BenchResult:
+    info: dict
+    render: list = field(default_factory=list)
+    mpc: list = field(default_factory=list)
+    episodes: list = field(default_factory=list)
+
+
+def _gsplat():
+    try:
+        import gsplat
+        import torch
+
+        return gsplat, torch
+    except Exception:  # not installed, or its CUDA build fails
+        return None, None
+
+
+def bench_render(cfg: BenchConfig, device, say=print) -> list[dict]:
+    """Ours batched, ours one call per view, and gsplat batched and per view, on every scene x resolution x batch."""
+    gsplat, torch = _gsplat() if (cfg.gsplat and device.is_cuda) else (None, None)
+    rows = []
+    sync = lambda: wp.synchronize_device(device)  # noqa: E731
+    max_views = max(cfg.views)
+    for scene_name in cfg.scenes:
+        scene, poses = field_views(max_views, cfg.seed) if scene_name == "field" else (room_with(1_000_000), random_poses(max_views, cfg.seed))
+        g = None
+        if gsplat is not None:
+            tdev = torch.device("cuda", device.ordinal)
+            g = {k: torch.as_tensor(getattr(scene, a), device=tdev) for k, a in
+                 (("means", "means"), ("quats", "quats"), ("scales", "scales"), ("opacities", "opacities"), ("colors", "sh"))}
+            tsync = lambda: torch.cuda.synchronize(tdev)  # noqa: E731
+        for res in cfg.resolutions:
+            w, h = RESOLUTIONS[res]
+            cam = Camera.from_fov(w, h, 90.0)
+            renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
+            for v in cfg.views:
+                mats = as_view_matrices(poses[:v]).astype(np.float32)
+                row = {"scene": scene_name, "splats": scene.num_gaussians, "resolution": res, "views": v}
+                vm = renderer.view_matrices(mats)
+                try:
+                    row["ours_ms"] = 1e3 * median_time(lambda: renderer.render(vm), sync, cfg.repeats)
+                except (ValueError, RuntimeError) as exc:  # too many (view, Gaussian) pairs for one batch, or out of memory
+                    row["ours_error"] = str(exc)
+                    rows.append(row)
+                    say(f"{scene_name} {res} {v} views: ours n/a ({exc})")
+                    continue
+                row["ours_views_per_s"] = v / row["ours_ms"] * 1e3
+                out = renderer.render(vm)
+                row["records"], row["intersections"] = out.num_records, out.num_intersections
+                lv = min(v, cfg.loop_views)
+                singles = [renderer.view_matrices(mats[i : i + 1]) for i in range(lv)]
+                row["ours_loop_ms"] = 1e3 * median_time(lambda: [renderer.render(s) for s in singles], sync, max(1, cfg.repeats // 2)) * v / lv
+                if g is not None:
+                    row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, out.rgb.numpy(), cfg, tsync)
+                rows.append(row)
+                gs = row.get("gsplat_ms")
+                say(
+                    f"{scene_name} {scene.num_gaussians} {res} {v:5d} views: ours {row['ours_ms']:8.2f} ms ({row['ours_views_per_s']:8.0f} views/s)"
+                    f"  one call per view {row['ours_loop_ms']:9.1f} ms" + (f"  gsplat {gs:8.2f} ms (gsplat/ours {gs / row['ours_ms']:.2f})" if gs else "")
+                )
+            renderer = None  # free its buffers before the next resolution
+            if torch is not None:
+                torch.cuda.empty_cache()
+    return rows
+
+
+def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -> dict:
+    tdev = g["means"].device
+    cam = renderer.camera
+    k = torch.as_tensor(cam.intrinsics(), dtype=torch.float32, device=tdev)
+    vm = torch.as_tensor(mats, device=tdev)
+    v = len(mats)
+
+    def call(viewmats, packed: bool, tile: int):
+        c = viewmats.shape[0]
+        return gsplat.rasterization(
+            g["means"], g["quats"], g["scales"], g["opacities"], g["colors"], viewmats, k.expand(c, 3, 3), cam.width, cam.height,
+            near_plane=renderer.config.near, far_plane=renderer.config.far, sh_degree=scene.sh_degree, packed=packed, eps2d=0.3, tile_size=tile,
+        )
+
+    row, best = {}, None
+    for tile in (16, 8):
+        for packed in (True, False):
+            if not packed and v * scene.num_gaussians > 4e8:
+                continue  # the unpacked layout holds (C, N) arrays
+            try:
+                t = 1e3 * median_time(lambda: call(vm, packed, tile), tsync, cfg.repeats)
+            except torch.OutOfMemoryError:
+                torch.cuda.empty_cache()
+                continue
+            row[f"gsplat_{'packed' if packed else 'unpacked'}_tile{tile}_ms"] = t
+            if best is None or t < best[0]:
+                best = (t, packed, tile)
+    if best is None:
+        return row
+    t, packed, tile = best
+    theirs = call(vm, packed, tile)[0].clamp(0, 1).cpu().numpy()
+    lv = min(v, cfg.loop_views)
+    row |= {
+        "gsplat_ms": t,
+        "gsplat_best": f"{'packed' if packed else 'unpacked'}, tile {tile}",
+        "gsplat_views_per_s": v / t * 1e3,
+        "rgb_mean_abs_diff": float(np.abs(ours_rgb - theirs).mean()),
+        "gsplat_loop_ms": 1e3 * median_time(lambda: [call(vm[i : i + 1], True, tile) for i in range(lv)], tsync, max(1, cfg.repeats // 2)) * v / lv,
+    }
+    return row
+
+
+def bench_mpc(cfg: BenchConfig, device, say=print) -> list[dict]:
+    """One full MPC step (sample, render N K views, describe, cost, resample), split into stages, on the test field (Hard)."""
+    from . import scenes
+    from .mpc import MPCConfig
+    from .navigator import Navigator, NavigatorConfig, prediction_voxel_for
+
+    f = scenes.load("test-field")
+    goal = f.goal_image("hard", device=str(device))
+    state = np.array(f.task("hard").start)
+    voxel = prediction_voxel_for(device, cfg.prediction_voxel)
+    rows = []
+    for n in cfg.samples:
+        for k in cfg.horizons:
+            ncfg = NavigatorConfig(
+                mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, prediction_voxel=voxel
+            )
+            nav = Navigator(f.splats("hard").scene, goal, f.camera, f.manifest.search_min, f.manifest.search_max, ncfg, device=str(device))
+            plan = lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor)  # noqa: E731
+            step = median_time(plan, lambda: wp.synchronize_device(device), cfg.repeats)
+            nav.mpc.sync_timings = True  # stage split: synchronised between stages (adds the syncs)
+            stages: dict[str, list[float]] = {}
+            for _ in range(cfg.repeats):
+                for key, t in plan().timings.items():
+                    stages.setdefault(key, []).append(t)
+            row = {"N": n, "K": k, "views": n * k, "prediction_voxel": voxel, "step_ms": step * 1e3} | {f"{s}_ms": statistics.median(t) * 1e3 for s, t in stages.items()}
+            rows.append(row)
+            say(f"MPC N={n:4d} K={k:3d}: {row['step_ms']:8.2f} ms  " + "  ".join(f"{s} {statistics.median(t) * 1e3:.2f}" for s, t in stages.items()))
+    return rows
+
+
+def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
+    """One seeded 3DGS+BEINGS episode per task with the command line's defaults: wall time, steps, outcome."""
+    from . import scenes
+    from .mpc import MPCConfig
+    from .navigator import NavigatorConfig, prediction_voxel_for
+    from .sim import run_episode
+
+    f = scenes.load("test-field")
+    n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=prediction_voxel_for(device, None))
+    rows = []
+    for task in cfg.tasks:
+        t0 = time.perf_counter()
+        rec = run_episode(f, task, ncfg, device=str(device), seed=cfg.seed)
+        wall = time.perf_counter() - t0
+        row = {"task": task, "wall_s": wall, "steps": rec.steps, "success": rec.success, "step_s_mean": float(np.mean(rec.step_seconds)) if rec.step_seconds else 0.0}
+        rows.append(row)
+        say(f"episode {task}: {'SUCCESS' if rec.success else 'FAILURE'} in {rec.steps} steps, {wall:.1f} s wall ({row['step_s_mean'] * 1e3:.0f} ms per step)")
+    return rows
+
+
+def run(cfg: BenchConfig, say=print) -> BenchResult:
+    device = resolve_device(cfg.device)
+    cfg = cfg.resolved(device)
+    gsplat, torch = _gsplat() if device.is_cuda else (None, None)
+    info = {
+        "machine": machine_name(device), "device": str(device), "warp": wp.__version__, "python": platform.python_version(),
+        "gsplat": getattr(gsplat, "__version__", None), "torch": getattr(torch, "__version__", None), "config": asdict(cfg),
+        "command": " ".join(sys.argv), "cpu_count": os.cpu_count(),
+    }  # fmt: skip
+    if device.is_cuda:
+        try:
+            info["nvidia_smi"] = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            pass
+    say(f"# {info['machine']} ({device}), warp {wp.__version__}, gsplat {info['gsplat']}, torch {info['torch']}; median of {cfg.repeats}")
+    result = BenchResult(info)
+    result.render = bench_render(cfg, device, say)
+    result.mpc = bench_mpc(cfg, device, say)
+    result.episodes = bench_episodes(cfg, device, say)
+    return result
+
+
+def markdown(result: BenchResult) -> str:
+    """The three tables, Markdown."""
+    f = lambda x, spec=".2f": "n/a" if x is None else format(x, spec)  # noqa: E731
+    lines = [f"Machine: {result.info['machine']} ({result.info['device']}), warp {result.info['warp']}, gsplat {result.info['gsplat']}", ""]
+    lines += ["| scene | splats | resolution | views | ours ms | views/s | one call per view ms | gsplat batched ms | gsplat / ours | gsplat per view ms | mean abs RGB diff |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in result.render:
+        ours, gs = r.get("ours_ms"), r.get("gsplat_ms")
+        lines.append(
+            f"| {r['scene']} | {r['splats']} | {r['resolution']} | {r['views']} | {f(ours)} | {f(r.get('ours_views_per_s'), '.0f')} | "
+            f"{f(r.get('ours_loop_ms'), '.1f')} | {f(gs)} | {f(gs / ours if gs and ours else None)} | {f(r.get('gsplat_loop_ms'), '.1f')} | "
+            f"{f(r.get('rgb_mean_abs_diff'), '.4f')} |"
+        )
+    lines += ["", "| N | K | views | rollouts merged per | step ms | sample | render + describe | cost | resample |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in result.mpc:
+        merged = f"{r['prediction_voxel']} m" if r["prediction_voxel"] else "off"
+        lines.append(
+            f"| {r['N']} | {r['K']} | {r['views']} | {merged} | {r['step_ms']:.2f} | {f(r.get('sample_ms'))} | {f(r.get('render_describe_ms'))} | "
+            f"{f(r.get('cost_ms'))} | {f(r.get('resample_ms'))} |"
+        )
+    if result.episodes:
+        lines += ["", "| task | outcome | steps | wall s | ms per step |", "|---|---|---|---|---|"]
+        for r in result.episodes:
+            lines.append(f"| {r['task']} | {'SUCCESS' if r['success'] else 'FAILURE'} | {r['steps']} | {r['wall_s']:.1f} | {r['step_s_mean'] * 1e3:.0f} |")
+    return "\n".join(lines)
+
+
+def write(result: BenchResult, path: Path) -> None:
+    """All figures as JSON, written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(asdict(result), indent=1))
+    os.replace(tmp, path)
