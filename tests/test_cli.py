@@ -74,7 +74,7 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
 
     out = tmp_path / "bench.json"
     argv = ["bench", "--device", one_device, "--views", "4", "--samples", "4", "--horizons", "2", "--tasks", "easy",
-            "--repeats", "1", "--loop-views", "2", "--out", str(out)]  # fmt: skip
+            "--repeats", "1", "--loop-views", "2", "--no-gsplat", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
