@@ -15,7 +15,7 @@
 #     export PYTHONPATH=/tmp/site:$PWD && OUT=$OUT timeout 430 bash tools/gpu_session.sh
 # (2026-12-15 on an H100: the whole script ran in 4 min; gsplat's compile had finished by its stage.)
 #
-# STAGES (default: all, in this order) picks stages: tests profile headline gsplat mpc floor episodes render.
+# STAGES (default: all, in this order) picks stages: tests profile bench headline gsplat mpc floor episodes render.
 # Writes $OUT/log.txt (card, versions, every stage's output), $OUT/pytest_cuda.txt and the JSON
 # results of the benchmarks (at most 8 files: what the device machine sends back).
 set -u
@@ -38,12 +38,16 @@ stage() {  # stage NAME SECONDS COMMAND...
     echo "== $name: exit ${PIPESTATUS[0]}, $((SECONDS - t0)) s" | tee -a "$log"
 }
 
-want() { [[ " ${STAGES:-tests profile headline gsplat mpc floor episodes render} " == *" $1 "* ]]; }
+want() { [[ " ${STAGES:-tests profile bench headline gsplat mpc floor episodes render} " == *" $1 "* ]]; }
 
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
 want tests && stage tests 200 env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider tests -o addopts="" --tb=short -rfE \
     --junitxml="$OUT/pytest_cuda.xml"
 want profile && TAIL=80 stage profile 150 python3 tools/gpu_profile.py --device cuda --out "$OUT/profile.json"
+if want bench; then  # the speed issue's one-run benchmark, with the compositor the profile found fastest at 8x8 tiles
+    C=$(python3 -c "import json; d = json.load(open('$OUT/profile.json')); print(min((r for r in d['render'] if r['tile'] == 8), key=lambda r: r['wall_ms'])['compositor'])" 2>/dev/null || echo auto)
+    TAIL=60 stage bench "${BENCH_LIMIT:-300}" python3 -m beings_warp.cli bench --device cuda --compositor "$C" --repeats 3 --loop-views 8 --out "$OUT/bench.json"
+fi
 want headline && stage headline 90 bash -c 'for c in rows pixels shared; do python3 tools/bench_headline.py --device cuda --tile-size 8 --compositor $c --stages; done'
 if want gsplat && python3 -c "import gsplat" 2>/dev/null; then
     stage gsplat "${GSPLAT_LIMIT:-240}" python3 tools/bench_gsplat.py --device cuda --tile-size 8 --compositor "${COMPOSITOR:-auto}" \
