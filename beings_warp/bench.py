@@ -286,9 +286,12 @@ def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
         t0 = time.perf_counter()
         rec = run_episode(f, task, ncfg, device=str(device), seed=cfg.seed)
         wall = time.perf_counter() - t0
-        row = {"task": task, "wall_s": wall, "steps": rec.steps, "success": rec.success, "step_s_mean": float(np.mean(rec.step_seconds)) if rec.step_seconds else 0.0}
+        stepping = float(np.sum(rec.step_seconds))
+        row = {"task": task, "wall_s": wall, "setup_s": wall - stepping, "steps_s": stepping, "steps": rec.steps, "success": rec.success,
+               "step_s_mean": stepping / max(1, len(rec.step_seconds))}  # fmt: skip
         rows.append(row)
-        say(f"episode {task}: {'SUCCESS' if rec.success else 'FAILURE'} in {rec.steps} steps, {wall:.1f} s wall ({row['step_s_mean'] * 1e3:.0f} ms per step)")
+        say(f"episode {task}: {'SUCCESS' if rec.success else 'FAILURE'} in {rec.steps} steps, {wall:.1f} s wall "
+            f"(set-up {row['setup_s']:.1f} s: splats, vocabulary, prior; {row['step_s_mean'] * 1e3:.0f} ms per step)")
     return rows
 
 
@@ -335,9 +338,12 @@ def markdown(result: BenchResult) -> str:
             f"{f(r.get('cost_ms'))} | {f(r.get('resample_ms'))} |"
         )
     if result.episodes:
-        lines += ["", "| task | outcome | steps | wall s | ms per step |", "|---|---|---|---|---|"]
+        lines += ["", "| task | outcome | steps | wall s | set-up s | stepping s | ms per step |", "|---|---|---|---|---|---|---|"]
         for r in result.episodes:
-            lines.append(f"| {r['task']} | {'SUCCESS' if r['success'] else 'FAILURE'} | {r['steps']} | {r['wall_s']:.1f} | {r['step_s_mean'] * 1e3:.0f} |")
+            lines.append(
+                f"| {r['task']} | {'SUCCESS' if r['success'] else 'FAILURE'} | {r['steps']} | {r['wall_s']:.1f} | {r['setup_s']:.1f} | "
+                f"{r['steps_s']:.1f} | {r['step_s_mean'] * 1e3:.0f} |"
+            )
     return "\n".join(lines)
 
 
