@@ -46,7 +46,7 @@ want tests && stage tests 200 env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q 
 want profile && TAIL=80 stage profile 150 python3 tools/gpu_profile.py --device cuda --out "$OUT/profile.json"
 if want bench; then  # the speed issue's one-run benchmark, with the compositor the profile found fastest at 8x8 tiles
     C=$(python3 -c "import json; d = json.load(open('${PROFILE:-$OUT/profile.json}')); print(min((r for r in d['render'] if r['tile'] == 8), key=lambda r: r['wall_ms'])['compositor'])" 2>/dev/null || echo auto)
-    TAIL=60 stage bench "${BENCH_LIMIT:-300}" python3 -m beings_warp.cli bench --device cuda --compositor "$C" --repeats 3 --loop-views 8 --out "$OUT/bench.json"
+    TAIL=60 stage bench "${BENCH_LIMIT:-300}" python3 -m beings_warp.cli bench --device cuda --compositor "$C" --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
 fi
 want headline && stage headline 90 bash -c 'for c in rows pixels shared; do python3 tools/bench_headline.py --device cuda --tile-size 8 --compositor $c --stages; done'
 if want gsplat && python3 -c "import gsplat" 2>/dev/null; then
