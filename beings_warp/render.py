@@ -78,11 +78,11 @@ class RenderResult:
         next reserves from them; True when the images are complete. Free for sync=True renders."""
         if self.pending:
             recs = pairs = 0
-            for ends_last, (rec_cap, pair_cap), ws in self.pending:
+            for ends_last, (rec_cap, pair_cap), ws, views in self.pending:
                 r, p = (int(x) for x in ends_last.numpy()[0])
                 recs, pairs = recs + r, pairs + p
                 self.overflowed |= r > rec_cap or p > pair_cap
-                ws.reserve = (r, p)
+                ws.reserve[views] = (r, p)
             self.num_records, self.num_intersections, self.pending = recs, pairs, []
         return not self.overflowed
 
@@ -102,7 +102,8 @@ class _Workspace:
         self.device = device
         self.bufs: dict[str, wp.array] = {}
         self.capacity: dict[str, int] = {}
-        self.reserve: tuple[int, int] | None = None  # (records, pairs) of the last counted render, for sync=False
+        # (records, pairs) of the last counted render of each batch size, for sync=False renders of that size
+        self.reserve: dict[int, tuple[int, int]] = {}
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -241,12 +242,13 @@ class Renderer:
 
         sync=False skips the one host sync (reading the record and pair counts
         to size the sort): the buffers are sized `headroom` x the counts of the
-        last counted call, the sort runs over that many keys (the unused ones
+        last counted call with as many views (so batches of other sizes in
+        between do not disturb it), the sort runs over that many keys (the unused ones
         padded into the spare tile), and the call enqueues everything without
         waiting, so it can be captured in a CUDA graph. The caller then reads
         `result.check()` when it syncs anyway; if False, a reserve was too
         small and the views must be rendered again with sync=True. The first
-        call of a workspace always counts.
+        call of each batch size always counts.
         """
         clock = _StageClock(self.device, timings)
         viewmats = self.view_matrices(poses)
@@ -293,16 +295,16 @@ class Renderer:
         )
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
-        if sync or ws.reserve is None:
+        if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
             if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
                 raise ValueError(f"{num_views} views make too many tile intersections for one batch; render fewer views per call")
-            ws.reserve = (num_records, num_pairs)
+            ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs
-        else:  # sized from the last counted call; check() reads whether that sufficed
-            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve)
+        else:  # sized from the last counted call of this many views; check() reads whether that sufficed
+            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve[num_views])
             num_records, num_pairs = -1, -1
-            pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws)
+            pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
 
         num_tiles = num_views * self.tiles_per_view

@@ -86,9 +86,9 @@ def test_sync_free_step_equals_the_counted_step(room, device):
         mpc.sync_free, mpc.cuda_graph = sync_free, graph
         state, steps = np.array([-2.0, -0.5, 1.2, 1.6]), []
         for _ in range(3):
-            if shrink:  # the reserve of a much smaller batch
+            if shrink:  # reserves far too small for the step's views
                 for ws in renderer._workspaces:
-                    ws.reserve = (10, 10)
+                    ws.reserve = {v: (10, 10) for v in ws.reserve}
             steps.append(mpc.plan(state, belief, goal_desc))
             state = mpc.motion.step(state, steps[-1].control)
         plans.append(steps)

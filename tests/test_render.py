@@ -309,7 +309,7 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     assert (free.num_records, free.num_intersections) == (counted.num_records, counted.num_intersections)
     for x, y in zip(free.numpy(), counted.numpy()):
         np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
-    renderer._workspaces[0].reserve = (counted.num_records // 3, counted.num_intersections // 3)  # an earlier, smaller batch
+    renderer._workspaces[0].reserve[len(_views())] = (counted.num_records // 3, counted.num_intersections // 3)  # from sparser views
     short = renderer.render(_views(), sync=False)
     assert not short.check() and short.overflowed, f"seed {seed}: a third of the buffers should not hold the render"
     assert np.abs(short.numpy()[1] - counted.numpy()[1]).max() > 0.01  # incomplete images, as reported
