@@ -255,7 +255,8 @@ def bench_mpc(cfg: BenchConfig, device, say=print) -> list[dict]:
     for n in cfg.samples:
         for k in cfg.horizons:
             ncfg = NavigatorConfig(
-                mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, prediction_voxel=voxel
+                mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, prediction_voxel=voxel,
+                compositor=cfg.compositor,
             )
             nav = Navigator(f.splats("hard").scene, goal, f.camera, f.manifest.search_min, f.manifest.search_max, ncfg, device=str(device))
             plan = lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor)  # noqa: E731
@@ -280,7 +281,7 @@ def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
 
     f = scenes.load("test-field")
     n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
-    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=prediction_voxel_for(device, None))
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=prediction_voxel_for(device, None), compositor=cfg.compositor)
     rows = []
     for task in cfg.tasks:
         t0 = time.perf_counter()

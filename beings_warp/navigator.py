@@ -63,6 +63,7 @@ class NavigatorConfig:
     prediction_voxel: float | None = None  # render the MPC's rollout views from the scene merged per voxel of this size (lod.py)
     cpu_threads: int | None = None  # threads the CPU renderer splits views over (None: the core count, at most 8)
     tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: 16 on CPU, 8 on CUDA (faster at 64x48 there)
+    compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
     arrival_slack: float = 0.1
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
@@ -170,7 +171,7 @@ class Navigator:
         self.motion = motion or BlimpModel()
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
-        render_config = RenderConfig(tile_size=config.tile_size or (16 if self.device.is_cpu else 8))
+        render_config = RenderConfig(tile_size=config.tile_size or (16 if self.device.is_cpu else 8), compositor=config.compositor)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         if config.prediction_voxel is not None:

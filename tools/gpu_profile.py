@@ -5,7 +5,8 @@
 Two cases, each after warm-up calls: (1) the renderer's headline batch (512 views
 at 64x48) of the test field (Hard, 215,670 splats) for each compositor and tile
 size; (2) one MPC step, N = 64, K = 8 at 64x48 on the test field, with the full
-splats and with the rollouts merged per 0.12 m voxel. For each: the wall time
+splats and with the rollouts merged per 0.12 m voxel, eager and replayed as a
+CUDA graph, with the compositor that was fastest at 8x8 tiles in (1). For each: the wall time
 of a call (median of --repeats, device synchronised around it), and the device
 time of every kernel, copy and memset recorded by `wp.timing_begin` during
 --repeats calls (summed per name, divided by the calls). Wall minus device time
@@ -136,8 +137,11 @@ def main() -> None:
     if not args.skip_mpc:
         goal = field.goal_image("hard", device=str(device))
         task = field.task("hard")
+        best = min((r for r in out["render"] if r["tile"] == 8), key=lambda r: r["wall_ms"], default={"compositor": "auto"})["compositor"]
         for voxel in args.prediction_voxels:
-            cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None)
+            cfg = NavigatorConfig(
+                mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None, compositor=best
+            )
             nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
             state = np.array(task.start)
             for graph in (False, True):
