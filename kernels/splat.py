@@ -16,10 +16,15 @@ arrays; the device is the caller's choice):
    << 32 | depth_q. No atomics: the order, and so the image, is the same on
    every device and every run.
 3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run.
-4. `composite_pixels`, dim (V, H, W): front-to-back alpha blending,
+4. Front-to-back alpha blending of each pixel over its tile's run,
        sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
        C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
-   skipping alpha < 1/255 and stopping before T would fall below 1e-4.
+   skipping alpha < 1/255 and stopping before T would fall below 1e-4:
+   `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
+   `composite_shared(batch)` (the same, the run read in batches gathered into
+   shared memory by the tile's block), `composite_tiles` (one thread per tile,
+   splat-major, for CPUs); `composite_rows` is the old row-major mapping of
+   the first, kept for timing. Records are rows of REC_FIELDS floats.
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
 alpha >= 1/255, i.e. inside the ellipse d^T conic d <= min(9, 2 ln(255 o)).
@@ -33,7 +38,9 @@ tiling and equals a per-pixel reference compositor.
 
 `write_splats` writes exactly the key count `count_splats` gave (any key it
 could not place goes to a spare tile past the last, which nothing reads), so
-the two passes can never disagree about where a record's keys go.
+the two passes can never disagree about where a record's keys go. A render
+without the host sync sorts a reserved number of keys; `pad_keys` sends
+those past the device's count to the spare tile.
 """
 
 import warp as wp
@@ -520,29 +527,13 @@ def tile_pixel(tile: int, lane: int, tiles_x: int, tiles_per_view: int, tile_siz
     return wp.vec3i(v, ty * tile_size + lane // tile_size, tx * tile_size + lane % tile_size)
 
 
-@wp.kernel
-def composite_pixels(
-    values: wp.array(dtype=int),
-    tile_start: wp.array(dtype=int),
-    tile_end: wp.array(dtype=int),
-    records: wp.array2d(dtype=float),
-    tiles_x: int,
-    tiles_per_view: int,
-    tile_size: int,
-    background: wp.vec3,
-    rgb: wp.array4d(dtype=float),
-    alpha_out: wp.array3d(dtype=float),
-    depth_out: wp.array3d(dtype=float),
+@wp.func
+def blend_pixel(
+    v: int, i: int, j: int, tile: int,
+    values: wp.array(dtype=int), tile_start: wp.array(dtype=int), tile_end: wp.array(dtype=int), records: wp.array2d(dtype=float),
+    background: wp.vec3, rgb: wp.array4d(dtype=float), alpha_out: wp.array3d(dtype=float), depth_out: wp.array3d(dtype=float),
 ):
-    """Front-to-back compositing of one pixel over its tile's depth-sorted records, dim (tiles, tile pixels):
-    consecutive threads are pixels of one tile, so a GPU warp walks one list in step."""
-    tile, lane = wp.tid()
-    pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
-    v = pix[0]
-    i = pix[1]
-    j = pix[2]
-    if i >= alpha_out.shape[1] or j >= alpha_out.shape[2]:
-        return
+    """Front-to-back compositing of pixel (v, i, j) over the depth-sorted records of its tile."""
     px = float(j) + 0.5
     py = float(i) + 0.5
     trans = float(1.0)
@@ -561,6 +552,28 @@ def composite_pixels(
         dep = dep + weight * records[p, 9]
         trans = next_trans
     finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+
+@wp.kernel
+def composite_pixels(
+    values: wp.array(dtype=int),
+    tile_start: wp.array(dtype=int),
+    tile_end: wp.array(dtype=int),
+    records: wp.array2d(dtype=float),
+    tiles_x: int,
+    tiles_per_view: int,
+    tile_size: int,
+    background: wp.vec3,
+    rgb: wp.array4d(dtype=float),
+    alpha_out: wp.array3d(dtype=float),
+    depth_out: wp.array3d(dtype=float),
+):
+    """One thread per pixel, dim (tiles, tile pixels): consecutive threads are pixels of one tile, so a GPU
+    warp walks one list in step."""
+    tile, lane = wp.tid()
+    pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
+    if pix[1] < alpha_out.shape[1] and pix[2] < alpha_out.shape[2]:
+        blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
 
 
 @wp.kernel
@@ -577,27 +590,11 @@ def composite_rows(
     alpha_out: wp.array3d(dtype=float),
     depth_out: wp.array3d(dtype=float),
 ):
-    """`composite_pixels` with dim (V, H, W), image-row-major threads (a warp spans several tiles); kept to time the two."""
+    """The same with dim (V, H, W): image-row-major threads, a warp spanning several tiles (the mapping
+    before 2026-12-15, kept to time against `composite_pixels` on a GPU)."""
     v, i, j = wp.tid()
     tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
-    px = float(j) + 0.5
-    py = float(i) + 0.5
-    trans = float(1.0)
-    col = wp.vec3(0.0)
-    dep = float(0.0)
-    for k in range(tile_start[tile], tile_end[tile]):
-        p = values[k]
-        alpha = splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], px, py)
-        if alpha == 0.0:
-            continue
-        next_trans = trans * (1.0 - alpha)
-        if next_trans < 0.0001:
-            break
-        weight = alpha * trans
-        col = col + weight * wp.vec3(records[p, 6], records[p, 7], records[p, 8])
-        dep = dep + weight * records[p, 9]
-        trans = next_trans
-    finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+    blend_pixel(v, i, j, tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
 
 
 _SHARED_KERNELS = {}
