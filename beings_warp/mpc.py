@@ -20,6 +20,11 @@ Each step, with N control sequences U^n of horizon K:
 7. resample N sequences by systematic resampling of w, shift each by one step
    and append a fresh control.
 
+On a GPU, steps 2-4 are enqueued without a host sync (the renderer's sync-free
+mode, its buffers sized from the previous step) and the step syncs once, when
+it reads J; `MonteCarloMPC.cuda_graph` replays that work as one captured CUDA
+graph.
+
 Ablations: `monte_carlo=False` scores a fixed set of one-step motion primitives
 (belief and similarity only, no sampling or resampling); `random=True` applies
 random admissible controls.
