@@ -96,13 +96,20 @@ def trajectories_figure(field, task: str, rows: list[dict], px_per_m: int = 60, 
             cv2.circle(img, end, 4, colour, -1, cv2.LINE_AA)
         else:
             cv2.drawMarker(img, end, colour, cv2.MARKER_TILTED_CROSS, 10, 2, cv2.LINE_AA)
+    # the legend in a strip right of the map, so it covers no path
+    strip = 200
+    out = np.full((max(img.shape[0], 40 + 16 * len(names)), img.shape[1] + strip, 3), 255, np.uint8)
+    out[: img.shape[0], : img.shape[1]] = img
+    x = img.shape[1] + 6
     for i, n in enumerate(names):
         colour = METHOD_COLOURS[i % len(METHOD_COLOURS)][::-1]
-        y = 18 + 16 * i
-        cv2.line(img, (margin + 4, y - 4), (margin + 24, y - 4), colour, 3)
-        cv2.putText(img, n, (margin + 30, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (40, 40, 40), 1, cv2.LINE_AA)
-    cv2.putText(img, f"{task}: dot = success, x = failure", (img.shape[1] - 260, img.shape[0] - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (40, 40, 40), 1, cv2.LINE_AA)
-    return np.ascontiguousarray(img[..., ::-1])
+        y = margin + 16 * i
+        cv2.line(out, (x, y - 4), (x + 20, y - 4), colour, 3)
+        cv2.putText(out, n, (x + 26, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (40, 40, 40), 1, cv2.LINE_AA)
+    y = margin + 16 * len(names) + 14
+    cv2.putText(out, f"{task}: dot = success,", (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (40, 40, 40), 1, cv2.LINE_AA)
+    cv2.putText(out, "x = failure", (x, y + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (40, 40, 40), 1, cv2.LINE_AA)
+    return np.ascontiguousarray(out[..., ::-1])
 
 
 def bars_figure(summaries: dict, methods: list[str], width: int = 900, row_h: int = 22) -> np.ndarray:
