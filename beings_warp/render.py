@@ -13,6 +13,7 @@ Buffers are kept and grown across calls, so a steady batch allocates nothing.
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -41,6 +42,9 @@ class RenderConfig:
     # whose bounding ball is out of view; None picks 64 on CPUs and 4 on GPUs (H100, 512 views of 200k
     # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16; BENCHMARKS.md).
     chunk_size: int | None = None
+    # The most (record, tile) pairs one pass sorts: a batch that needs more is rendered in view sub-batches
+    # (the same images). None: as many as half the device's free memory holds (about 72 bytes a pair).
+    max_pairs: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -51,6 +55,8 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.far={self.far} exceeds the depth key range ({splat.DEPTH_KEY_MAX / splat.DEPTH_SCALE:.0f} m)")
         if self.chunk_size is not None and (not isinstance(self.chunk_size, int) or not 1 <= self.chunk_size <= 4096):
             raise ValueError(f"RenderConfig.chunk_size must be an integer in 1..4096 or None, got {self.chunk_size!r}")
+        if self.max_pairs is not None and (not isinstance(self.max_pairs, int) or not 1 <= self.max_pairs <= _MAX_PAIRS // 2):
+            raise ValueError(f"RenderConfig.max_pairs must be an integer in 1..{_MAX_PAIRS // 2} or None, got {self.max_pairs!r}")
         if self.compositor not in COMPOSITORS:
             raise ValueError(f"RenderConfig.compositor must be one of {COMPOSITORS}, got {self.compositor!r}")
         if len(self.background) != 3:
@@ -121,6 +127,13 @@ class _Workspace:
 
 COMPOSITORS = ("auto", "pixels", "shared", "tiles", "rows")
 _MAX_PAIRS = 2**31 - 1
+
+
+class _TooManyPairs(Exception):
+    """A pass would sort more pairs than the budget: the caller splits the views."""
+
+    def __init__(self, pairs: int) -> None:
+        self.pairs = pairs
 
 
 class _StageClock:
@@ -264,7 +277,7 @@ class Renderer:
         chunks = view_chunks(num_views, self.cpu_threads if timings is None else 1)
         workspace = {a: self._workspaces[i] for i, (a, _) in enumerate(chunks)}
         counts = run_chunks(
-            self._pool, lambda a, b: self._render_views(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync), chunks
+            self._pool, lambda a, b: self._render_span(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync), chunks
         )
         pending = [c[2] for c in counts if c[2] is not None]
         if pending:
@@ -272,18 +285,51 @@ class Renderer:
         num_records, num_pairs = (sum(c[k] for c in counts) for k in range(2))
         return RenderResult(rgb, alpha, depth, num_records, num_pairs)
 
+    def pair_budget(self) -> int:
+        """The most (record, tile) pairs one pass may sort: RenderConfig.max_pairs, else what half the device's free
+        memory holds at about 72 bytes a pair (double-buffered key and value, and the record)."""
+        if self.config.max_pairs is not None:
+            return self.config.max_pairs
+        free = None
+        try:
+            if self.device.is_cuda:
+                free = int(self.device.free_memory)
+            else:
+                free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, ValueError, OSError):
+            pass
+        return _MAX_PAIRS // 2 if not free else int(min(_MAX_PAIRS // 2, max(1 << 20, free // 2 // 72)))
+
+    def _render_span(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool) -> tuple:
+        """_render_views over `viewmats`, in consecutive view sub-batches (counted) when one pass would exceed
+        2^31 (view, Gaussian) pairs or the pair budget; (records, pairs, pending)."""
+        n = viewmats.shape[0]
+        per = max(1, min(n, _MAX_PAIRS // max(1, self.scene.num_gaussians)))
+        if per == n:
+            try:
+                return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync)
+            except _TooManyPairs:
+                per = max(1, n // 2)
+        records = pairs = 0
+        a = 0
+        while a < n:
+            b = min(n, a + per)
+            try:
+                r, p, _ = self._render_views(viewmats[a:b], ws, rgb[a:b], alpha[a:b], depth[a:b], clock, True)
+            except _TooManyPairs as exc:
+                if b - a == 1:
+                    raise ValueError(f"one view needs {exc.pairs} tile intersections, more than RenderConfig.max_pairs allows") from None
+                per = max(1, (b - a) // 2)
+                continue
+            records, pairs, a = records + r, pairs + p, b
+        return records, pairs, None
+
     def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True) -> tuple:
         """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
         a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
         num_views = viewmats.shape[0]
         cam, cfg, d = self.camera, self.config, self.device
         h, w = cam.height, cam.width
-        num_splats = self.scene.num_gaussians
-        if num_views * num_splats > _MAX_PAIRS:
-            raise ValueError(
-                f"{num_views} views x {num_splats} Gaussians exceeds 2^31 (view, Gaussian) pairs; render in batches of "
-                f"at most {_MAX_PAIRS // num_splats} views"
-            )
         num_chunks = self._chunk_centre.shape[0]
         ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i})
         b = ws.bufs
@@ -297,8 +343,8 @@ class Renderer:
         pending = None
         if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
-            if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2:
-                raise ValueError(f"{num_views} views make too many tile intersections for one batch; render fewer views per call")
+            if num_pairs < 0 or num_pairs > self.pair_budget():  # (negative: the int32 scan overflowed)
+                raise _TooManyPairs(num_pairs)
             ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed

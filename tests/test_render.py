@@ -345,3 +345,25 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
+
+
+def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
+    """A batch whose tile intersections exceed RenderConfig.max_pairs is split into view sub-batches: the same
+    images and counts as one pass; a single view over the budget is refused in one clear error."""
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(48, 32, 80.0)
+    mats = _views()
+    whole = Renderer(scene, camera, device=device, cpu_threads=1).render(mats)
+    per_view = max(Renderer(scene, camera, device=device).render(m[None]).num_intersections for m in mats)
+    tight = Renderer(scene, camera, device=device, cpu_threads=1, config=RenderConfig(max_pairs=per_view + 1))
+    assert whole.num_intersections > per_view + 1, f"seed {seed}: the batch should exceed the budget"
+    split = tight.render(mats)
+    assert (split.num_records, split.num_intersections) == (whole.num_records, whole.num_intersections)
+    for x, y in zip(split.numpy(), whole.numpy()):
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    assert tight.render(mats, sync=False).check()  # a sync-free call of a batch that must split counts instead
+    with pytest.raises(ValueError, match="max_pairs"):
+        Renderer(scene, camera, device=device, config=RenderConfig(max_pairs=1)).render(mats[:1])
+    with pytest.raises(ValueError, match="max_pairs"):
+        RenderConfig(max_pairs=0)
