@@ -34,8 +34,13 @@ def _check_against_reference(scene, camera, mats, device, config=RenderConfig())
     assert err.mean() < 1e-3, f"mean RGB error {err.mean():.2e}"
     assert err.max() < 0.02, f"max RGB error {err.max():.3f}"
     assert np.abs(alpha - ref_alpha).mean() < 1e-3 and np.abs(alpha - ref_alpha).max() < 0.02
+    # depth = (sum w z) / alpha: where one faint splat at its 3-sigma edge counts in float64 and not in float32,
+    # alpha differs (bounded above) and a thin pixel's normalised depth can move by more; compare depth where
+    # the same splats contributed (alpha agrees), which is nearly every solid pixel
     solid = ref_alpha > 0.2
-    rel = np.abs(depth - ref_depth)[solid] / ref_depth[solid]
+    same = solid & (np.abs(alpha - ref_alpha) < 2e-3)
+    assert same.sum() >= 0.95 * solid.sum()
+    rel = np.abs(depth - ref_depth)[same] / ref_depth[same]
     assert np.median(rel) < 1e-3 and rel.max() < 0.02
     return out, ref_rgb, ref_alpha
 
