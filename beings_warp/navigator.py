@@ -39,6 +39,7 @@ from .last_mile import LastMile, LastMileConfig
 from .motion import BlimpModel
 from .mpc import MonteCarloMPC, MPCConfig, PlanResult
 from .occupancy import Occupancy
+from .priors import cell_heading_poses
 from .render import RenderConfig, Renderer
 from .scene import GaussianScene
 from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or_load_vocabulary
@@ -209,20 +210,18 @@ class Navigator:
         """Belief masses from the scene prior: render every cell centre at `prior_yaws` headings (mid height),
         P ~ exp(-(min over headings of D - global min) / temperature), zero where the robot cannot be."""
         cfg = self.config
-        centres = self.belief.cell_centres()
-        if centres.shape[1] == 2:
-            centres = np.concatenate([centres, np.full((len(centres), 1), 0.5 * (self.search_lo[2] + self.search_hi[2]))], axis=1)
-        yaws = np.linspace(-np.pi, np.pi, cfg.prior_yaws, endpoint=False)
-        poses = np.concatenate([np.repeat(centres, len(yaws), axis=0), np.tile(yaws, len(centres))[:, None]], axis=1)
+        yaws = cfg.prior_yaws
+        poses = cell_heading_poses(self.belief, self.search_lo, self.search_hi, yaws)
+        centres = poses[::yaws, :3]
         # The views do not depend on the goal: their descriptors are cached per scene, so a new goal costs one product.
         desc = describe_poses_cached(self.renderer, self.extractor, poses)
         dis = dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
-        d_min = dis.reshape(len(centres), len(yaws)).min(axis=1)
+        d_min = dis.reshape(len(centres), yaws).min(axis=1)
         p = np.exp(-(d_min - d_min.min()) / cfg.prior_temperature)
         free = ~self.occupancy.occupied(centres)
         p[~free] = 0.0
         if free.any():
-            per_pose = np.where(np.repeat(free, len(yaws)), dis, np.inf)
+            per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
             best = int(np.argmin(per_pose))
             self.best_view = (poses[best].copy(), float(per_pose[best]))
         return p / p.sum()

@@ -57,12 +57,12 @@ class PriorEstimate:
 
 
 def cell_heading_poses(belief: GridBelief, search_lo, search_hi, yaws: int) -> np.ndarray:
-    """Every belief cell centre at mid height, at `yaws` headings: (M * yaws, 4), cell-major."""
-    centres = belief.cell_centres()[:, :2]
-    z = 0.5 * (search_lo[2] + search_hi[2])
+    """Every belief cell centre (at mid height for an x-y belief) at `yaws` headings: (M * yaws, 4), cell-major."""
+    centres = belief.cell_centres()
+    if centres.shape[1] == 2:
+        centres = np.concatenate([centres, np.full((len(centres), 1), 0.5 * (search_lo[2] + search_hi[2]))], axis=1)
     heads = np.linspace(-np.pi, np.pi, yaws, endpoint=False)
-    pos = np.concatenate([np.repeat(centres, yaws, 0), np.full((len(centres) * yaws, 1), z)], 1)
-    return np.concatenate([pos, np.tile(heads, len(centres))[:, None]], 1)
+    return np.concatenate([np.repeat(centres, yaws, 0), np.tile(heads, len(centres))[:, None]], 1)
 
 
 class ScoredPoses:
