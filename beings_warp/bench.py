@@ -297,8 +297,13 @@ def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
 
 
 def run(cfg: BenchConfig, say=print) -> BenchResult:
+    from . import scenes
+
     device = resolve_device(cfg.device)
     cfg = cfg.resolved(device)
+    RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor)  # bad settings fail here, before minutes of work
+    for task in cfg.tasks:
+        scenes.load("test-field").task(task)
     gsplat, torch = _gsplat() if device.is_cuda else (None, None)
     info = {
         "machine": machine_name(device), "device": str(device), "warp": wp.__version__, "python": platform.python_version(),

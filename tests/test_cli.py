@@ -87,3 +87,7 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     assert f"| field | {row['splats']} | 64x48 | 4 |" in printed
     assert main(["bench", "--device", one_device, "--resolutions", "1x1"]) == 2
     assert "1x1" in capsys.readouterr().err
+    for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats")):
+        assert main(["bench", "--device", one_device, *bad]) == 2
+        err = capsys.readouterr().err
+        assert word in err and len(err.strip().splitlines()) == 1, err
