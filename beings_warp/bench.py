@@ -150,10 +150,11 @@ def _gsplat():
         return None, None
 
 
-def bench_render(cfg: BenchConfig, device, say=print) -> list[dict]:
-    """Ours batched, ours one call per view, and gsplat batched and per view, on every scene x resolution x batch."""
+def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
+    """Ours batched, ours one call per view, and gsplat batched and per view, on every scene x resolution x batch
+    (rows appended to `rows`, `saved()` called after each)."""
     gsplat, torch = _gsplat() if (cfg.gsplat and device.is_cuda) else (None, None)
-    rows = []
+    rows = [] if rows is None else rows
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
     max_views = max(cfg.views)
     for scene_name in cfg.scenes:
@@ -177,6 +178,7 @@ def bench_render(cfg: BenchConfig, device, say=print) -> list[dict]:
                 except (ValueError, RuntimeError) as exc:  # too many (view, Gaussian) pairs for one batch, or out of memory
                     row["ours_error"] = str(exc)
                     rows.append(row)
+                    saved()
                     say(f"{scene_name} {res} {v} views: ours n/a ({exc})")
                     continue
                 row["ours_views_per_s"] = v / row["ours_ms"] * 1e3
@@ -186,8 +188,14 @@ def bench_render(cfg: BenchConfig, device, say=print) -> list[dict]:
                 singles = [renderer.view_matrices(mats[i : i + 1]) for i in range(lv)]
                 row["ours_loop_ms"] = 1e3 * median_time(lambda: [renderer.render(s) for s in singles], sync, max(1, cfg.repeats // 2)) * v / lv
                 if g is not None:
-                    row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, out.rgb.numpy(), cfg, tsync)
+                    try:
+                        row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, out.rgb.numpy(), cfg, tsync)
+                    except Exception as exc:  # e.g. gsplat's CUDA build failing on first use: keep our figures
+                        row["gsplat_error"] = f"{type(exc).__name__}: {exc}"
+                        say(f"gsplat failed ({row['gsplat_error']}); no more gsplat rows")
+                        g = None
                 rows.append(row)
+                saved()
                 gs = row.get("gsplat_ms")
                 say(
                     f"{scene_name} {scene.num_gaussians} {res} {v:5d} views: ours {row['ours_ms']:8.2f} ms ({row['ours_views_per_s']:8.0f} views/s)"
@@ -241,7 +249,7 @@ def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -
     return row
 
 
-def bench_mpc(cfg: BenchConfig, device, say=print) -> list[dict]:
+def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
     """One full MPC step (sample, render N K views, describe, cost, resample), split into stages, on the test field (Hard)."""
     from . import scenes
     from .mpc import MPCConfig
@@ -251,7 +259,7 @@ def bench_mpc(cfg: BenchConfig, device, say=print) -> list[dict]:
     goal = f.goal_image("hard", device=str(device))
     state = np.array(f.task("hard").start)
     voxel = prediction_voxel_for(device, cfg.prediction_voxel)
-    rows = []
+    rows = [] if rows is None else rows
     for n in cfg.samples:
         for k in cfg.horizons:
             ncfg = NavigatorConfig(
@@ -268,11 +276,12 @@ def bench_mpc(cfg: BenchConfig, device, say=print) -> list[dict]:
                     stages.setdefault(key, []).append(t)
             row = {"N": n, "K": k, "views": n * k, "prediction_voxel": voxel, "step_ms": step * 1e3} | {f"{s}_ms": statistics.median(t) * 1e3 for s, t in stages.items()}
             rows.append(row)
+            saved()
             say(f"MPC N={n:4d} K={k:3d}: {row['step_ms']:8.2f} ms  " + "  ".join(f"{s} {statistics.median(t) * 1e3:.2f}" for s, t in stages.items()))
     return rows
 
 
-def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
+def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
     """One seeded 3DGS+BEINGS episode per task with the command line's defaults: wall time, steps, outcome."""
     from . import scenes
     from .mpc import MPCConfig
@@ -282,7 +291,7 @@ def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
     f = scenes.load("test-field")
     n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
     ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=prediction_voxel_for(device, None), compositor=cfg.compositor)
-    rows = []
+    rows = [] if rows is None else rows
     for task in cfg.tasks:
         t0 = time.perf_counter()
         rec = run_episode(f, task, ncfg, device=str(device), seed=cfg.seed)
@@ -291,12 +300,15 @@ def bench_episodes(cfg: BenchConfig, device, say=print) -> list[dict]:
         row = {"task": task, "wall_s": wall, "setup_s": wall - stepping, "steps_s": stepping, "steps": rec.steps, "success": rec.success,
                "step_s_mean": stepping / max(1, len(rec.step_seconds))}  # fmt: skip
         rows.append(row)
+        saved()
         say(f"episode {task}: {'SUCCESS' if rec.success else 'FAILURE'} in {rec.steps} steps, {wall:.1f} s wall "
             f"(set-up {row['setup_s']:.1f} s: splats, vocabulary, prior; {row['step_s_mean'] * 1e3:.0f} ms per step)")
     return rows
 
 
-def run(cfg: BenchConfig, say=print) -> BenchResult:
+def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
+    """The three parts in order; with `out`, the JSON is rewritten (atomically) after every row, so an
+    interrupted run keeps what it measured."""
     from . import scenes
 
     device = resolve_device(cfg.device)
@@ -317,9 +329,12 @@ def run(cfg: BenchConfig, say=print) -> BenchResult:
             pass
     say(f"# {info['machine']} ({device}), warp {wp.__version__}, gsplat {info['gsplat']}, torch {info['torch']}; median of {cfg.repeats}")
     result = BenchResult(info)
-    result.render = bench_render(cfg, device, say)
-    result.mpc = bench_mpc(cfg, device, say)
-    result.episodes = bench_episodes(cfg, device, say)
+    saved = (lambda: write(result, out)) if out is not None else (lambda: None)
+    saved()
+    bench_render(cfg, device, say, result.render, saved)
+    bench_mpc(cfg, device, say, result.mpc, saved)
+    bench_episodes(cfg, device, say, result.episodes, saved)
+    saved()
     return result
 
 

@@ -417,9 +417,8 @@ class BenchCommand:
             horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,
             tile_size=self.tile_size, compositor=self.compositor, prediction_voxel=self.prediction_voxel,
         )
-        result = bench.run(cfg, say)
+        result = bench.run(cfg, say, self.out)
         if self.out is not None:
-            bench.write(result, self.out)
             say(f"wrote {self.out}")
         print(bench.markdown(result))
 

@@ -91,3 +91,21 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
         assert main(["bench", "--device", one_device, *bad]) == 2
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, monkeypatch):
+    """The JSON is rewritten after every row: a run stopped in its MPC part still holds its render rows."""
+    import json
+
+    from beings_warp import bench
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench, "bench_mpc", interrupted)
+    out = tmp_path / "bench.json"
+    cfg = bench.BenchConfig(device=one_device, views=(4,), samples=(4,), horizons=(2,), tasks=(), repeats=1, loop_views=2, gsplat=False)
+    with pytest.raises(KeyboardInterrupt):
+        bench.run(cfg, say=lambda m: None, out=out)
+    data = json.loads(out.read_text())
+    assert len(data["render"]) == 1 and data["render"][0]["ours_ms"] > 0 and data["mpc"] == []
