@@ -122,6 +122,12 @@ def main() -> None:
     scene = field.splats("hard").scene
     out: dict = {"device": machine_name(device), "render": [], "mpc": []}
     summary = []
+
+    def save() -> None:  # after every case: a stage cut short keeps what it measured
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(out, indent=1))
+
     if not args.skip_render:
         _, poses = field_views(args.views)
         for tile in args.tile_sizes:
@@ -133,6 +139,7 @@ def main() -> None:
                 show(label, p)
                 out["render"].append({"tile": tile, "compositor": comp, **p})
                 summary.append((label, p))
+                save()
                 del r
     if not args.skip_mpc:
         goal = field.goal_image("hard", device=str(device))
@@ -146,21 +153,27 @@ def main() -> None:
             state = np.array(task.start)
             for graph in (False, True):
                 nav.mpc.cuda_graph = graph
-                p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
+                try:
+                    p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
+                except Exception as exc:  # report (e.g. a capture the device refuses) and go on
+                    print(f"\n## MPC step, voxel {voxel}, cuda_graph={graph}: failed: {type(exc).__name__}: {exc}", flush=True)
+                    out["mpc"].append({"prediction_voxel": voxel, "cuda_graph": graph, "error": f"{type(exc).__name__}: {exc}"})
+                    save()
+                    continue
                 label = (f"MPC step N=64 K=8 64x48, prediction voxel {voxel or 'off'} ({nav.mpc.renderer.scene.num_gaussians} splats), "
                          f"{'CUDA graph' if graph else 'eager'}, {nav.mpc.renderer.compositor}")
                 show(label, p)
                 out["mpc"].append({"prediction_voxel": voxel, "cuda_graph": graph, **p})
                 summary.append((label, p))
+                save()
             nav.mpc.cuda_graph = False
             graph = graph_experiment(nav, state, device, args.repeats)
             print(f"  render + describe + D of the step's {64 * 8} views: " + ", ".join(f"{k} {v:.4g}" for k, v in graph.items() if k != "error"))
             if "error" in graph:
                 print(f"  graph capture failed: {graph['error']}")
             out["mpc"][-1]["graph"] = graph
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=1))
+            save()
+    save()
     print("\n| case | wall ms | device ms |\n|---|---|---|")
     for label, p in summary:
         print(f"| {label} | {p['wall_ms']:.2f} | {p['device_ms']:.2f} |")
