@@ -33,9 +33,7 @@ def walk_counts(
     values: wp.array(dtype=int),
     tile_start: wp.array(dtype=int),
     tile_end: wp.array(dtype=int),
-    rec_mean2d: wp.array(dtype=wp.vec2),
-    rec_conic: wp.array(dtype=wp.vec3),
-    rec_opacity: wp.array(dtype=float),
+    records: wp.array2d(dtype=float),
     tiles_x: int,
     tiles_per_view: int,
     tile_size: int,
@@ -50,7 +48,7 @@ def walk_counts(
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
-        alpha = splat.splat_alpha(rec_mean2d[p], rec_conic[p], rec_opacity[p], float(j) + 0.5, float(i) + 0.5)
+        alpha = splat.splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], float(j) + 0.5, float(i) + 0.5)
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)
@@ -96,7 +94,7 @@ def main() -> None:
         rgb = wp.empty((len(states), cam.height, cam.width, 3), dtype=float, device="cpu")
         alpha, depth = (wp.empty((len(states), cam.height, cam.width), dtype=float, device="cpu") for _ in range(2))
         t, run = time.process_time(), {}
-        records, keys = r._render_views(vm, r._workspaces[0], rgb, alpha, depth, _CpuClock(run))
+        records, keys, _ = r._render_views(vm, r._workspaces[0], rgb, alpha, depth, _CpuClock(run))
         if time.process_time() - t < best:
             best, stages = time.process_time() - t, run
     rgb = r.render(vm).rgb
@@ -115,7 +113,7 @@ def main() -> None:
     wp.launch(
         walk_counts,
         dim=(len(states), cam.height, cam.width),
-        inputs=[b["values"], b["tile_start"], b["tile_end"], b["mean2d"], b["conic"], b["opacity"], r.tiles_x, r.tiles_per_view, args.tile_size],
+        inputs=[b["values"], b["tile_start"], b["tile_end"], b["records"].reshape((-1, splat.REC_FIELDS)), r.tiles_x, r.tiles_per_view, args.tile_size],
         outputs=[stats],
         device="cpu",
     )
