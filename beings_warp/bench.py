@@ -1,5 +1,6 @@
 """The speed benchmark in one run on one device (`beings bench`): render throughput, the same views by
-gsplat and by one call per view, the MPC step split into its stages, and episode wall times.
+gsplat and by one call per view, the floor of the headline case (CUDA), the MPC step split into its
+stages, and episode wall times.
 
     beings bench --device cuda --out bench.json      # prints Markdown tables, writes every figure as JSON
 
@@ -136,6 +137,7 @@ class BenchConfig:
 class BenchResult:
     info: dict
     render: list = field(default_factory=list)
+    floor: dict = field(default_factory=dict)
     mpc: list = field(default_factory=list)
     episodes: list = field(default_factory=list)
 
@@ -249,6 +251,60 @@ def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -
     return row
 
 
+PROJECT_FLOPS = 90.0  # per (view, Gaussian): world-to-camera, EWA Jacobian and 2-D covariance, its inverse, culling tests
+COMPOSITE_FLOPS = 12.0  # per (pixel, Gaussian) handed to the compositor: conic quadratic, exp, blend
+
+
+def card_rates(torch, dev) -> tuple[float, float]:
+    """(copy bandwidth in bytes/s counting read + write, fp32 flop/s) of a CUDA device, measured with torch:
+    a 256 MiB device-to-device copy and an 8192^2 fp32 matrix product with TF32 off (medians)."""
+    torch.backends.cuda.matmul.allow_tf32 = False
+    a = torch.empty(1 << 28, dtype=torch.uint8, device=dev)
+    b = torch.empty_like(a)
+    sync = lambda: torch.cuda.synchronize(dev)  # noqa: E731
+    bw = 2 * a.numel() / median_time(lambda: b.copy_(a), sync, 10)
+    n = 8192
+    x, y = torch.randn(n, n, device=dev), torch.randn(n, n, device=dev)
+    return bw, 2 * n**3 / median_time(lambda: x @ y, sync, 5)
+
+
+def render_floor(scene, num_views: int, pixels: int, tile_pixels: int, tile_pairs: int, bandwidth: float, flop_rate: float) -> dict:
+    """The least time any renderer could take for one batched render: max(bytes / bandwidth, flops / rate), with
+    bytes = every Gaussian's parameters read once + the images written (RGB, alpha, depth in float32) and
+    flops = every (view, Gaussian) pair projected + every (pixel, Gaussian) pair the tiles hand to the compositor
+    (tile_pairs x tile_pixels, the counts our renderer measured). The sort is left out."""
+    g = scene.num_gaussians
+    bytes_moved = g * (12 + 12 + 16 + 4 + scene.sh.shape[1] * 12) + num_views * pixels * 5 * 4
+    flops = num_views * g * PROJECT_FLOPS + tile_pairs * tile_pixels * COMPOSITE_FLOPS
+    mem, alu = bytes_moved / bandwidth, flops / flop_rate
+    return {"bytes": bytes_moved, "flops": flops, "copy_bandwidth_Bps": bandwidth, "fp32_flops": flop_rate,
+            "floor_memory_ms": mem * 1e3, "floor_arithmetic_ms": alu * 1e3, "floor_ms": max(mem, alu) * 1e3}  # fmt: skip
+
+
+def bench_floor(cfg: BenchConfig, device, rows: list[dict], say=print) -> dict:
+    """The floor of the test field at 512 views, 64x48 (the headline case) beside our measured time; CUDA only."""
+    try:
+        import torch
+    except ImportError:
+        return {}
+    if not device.is_cuda or not torch.cuda.is_available():
+        return {}
+    scene, poses = field_views(512, cfg.seed)
+    renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
+    vm = renderer.view_matrices(poses)
+    out = renderer.render(vm)
+    measured = next((r["ours_ms"] for r in rows if (r["scene"], r["resolution"], r["views"]) == ("field", "64x48", 512) and "ours_ms" in r), None)
+    if measured is None:
+        measured = 1e3 * median_time(lambda: renderer.render(vm), lambda: wp.synchronize_device(device), cfg.repeats)
+    bw, rate = card_rates(torch, torch.device("cuda", device.ordinal))
+    res = {"views": 512, "splats": scene.num_gaussians, "records": out.num_records, "tile_pairs": out.num_intersections,
+           "tile_size": cfg.tile_size, "measured_ms": measured}  # fmt: skip
+    res |= render_floor(scene, 512, 64 * 48, cfg.tile_size**2, out.num_intersections, bw, rate)
+    say(f"floor, test field 512 views 64x48: {res['floor_ms']:.3f} ms (copy {bw / 1e12:.2f} TB/s, fp32 {rate / 1e12:.1f} TFLOP/s); "
+        f"measured {measured:.2f} ms = {measured / res['floor_ms']:.1f}x")  # fmt: skip
+    return res
+
+
 def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
     """One full MPC step (sample, render N K views, describe, cost, resample), split into stages, on the test field (Hard)."""
     from . import scenes
@@ -332,6 +388,8 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
     saved = (lambda: write(result, out)) if out is not None else (lambda: None)
     saved()
     bench_render(cfg, device, say, result.render, saved)
+    result.floor = bench_floor(cfg, device, result.render, say)
+    saved()
     bench_mpc(cfg, device, say, result.mpc, saved)
     bench_episodes(cfg, device, say, result.episodes, saved)
     saved()
@@ -351,6 +409,12 @@ def markdown(result: BenchResult) -> str:
             f"{f(r.get('ours_loop_ms'), '.1f')} | {f(gs)} | {f(gs / ours if gs and ours else None)} | {f(r.get('gsplat_loop_ms'), '.1f')} | "
             f"{f(r.get('rgb_mean_abs_diff'), '.4f')} |"
         )
+    fl = result.floor
+    if fl:
+        lines += ["", "| floor: views | splats | bytes | flops | memory ms | arithmetic ms | floor ms | measured ms | measured / floor |",
+                  "|---|---|---|---|---|---|---|---|---|",
+                  f"| {fl['views']} | {fl['splats']} | {fl['bytes'] / 1e6:.1f} MB | {fl['flops'] / 1e9:.1f} G | {fl['floor_memory_ms']:.3f} | "
+                  f"{fl['floor_arithmetic_ms']:.3f} | {fl['floor_ms']:.3f} | {fl['measured_ms']:.2f} | {fl['measured_ms'] / fl['floor_ms']:.1f}x |"]  # fmt: skip
     lines += ["", "| N | K | views | rollouts merged per | step ms | sample | render + describe | cost | resample |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result.mpc:
         merged = f"{r['prediction_voxel']} m" if r["prediction_voxel"] else "off"

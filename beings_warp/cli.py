@@ -381,7 +381,7 @@ class EvalCommand:
 
 @dataclass
 class BenchCommand:
-    """Speed benchmark in one run: render throughput (ours, gsplat, one call per view), MPC steps, episode wall times."""
+    """Speed benchmark in one run: render throughput (ours, gsplat, one call per view), the floor (CUDA), MPC steps, episode wall times."""
 
     device: str = "auto"
     out: Path | None = None

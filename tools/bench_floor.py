@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -37,37 +35,8 @@ import warp as wp  # noqa: E402
 from bench_render import random_poses, room_with, time_call  # noqa: E402
 
 from beings_warp import Camera, Renderer  # noqa: E402
+from beings_warp.bench import card_rates, render_floor  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-
-PROJECT_FLOPS = 90.0
-COMPOSITE_FLOPS = 12.0
-
-
-def card_rates(torch, dev) -> tuple[float, float]:
-    """(copy bandwidth in bytes/s counting read + write, fp32 flop/s) measured with torch."""
-    torch.backends.cuda.matmul.allow_tf32 = False
-    a = torch.empty(1 << 28, dtype=torch.uint8, device=dev)  # 256 MiB
-    b = torch.empty_like(a)
-    times = []
-    for _ in range(12):
-        torch.cuda.synchronize(dev)
-        t0 = time.perf_counter()
-        b.copy_(a)
-        torch.cuda.synchronize(dev)
-        times.append(time.perf_counter() - t0)
-    bw = 2 * a.numel() / statistics.median(times[2:])
-    n = 8192
-    x = torch.randn(n, n, device=dev)
-    y = torch.randn(n, n, device=dev)
-    times = []
-    for _ in range(6):
-        torch.cuda.synchronize(dev)
-        t0 = time.perf_counter()
-        x @ y
-        torch.cuda.synchronize(dev)
-        times.append(time.perf_counter() - t0)
-    return bw, 2 * n**3 / statistics.median(times[1:])
-
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -89,14 +58,10 @@ def main() -> None:
     vm = r.view_matrices(random_poses(args.views))
     out = r.render(vm)
     measured = time_call(lambda: r.render(vm), device, args.repeats)
-    v, g, hw = args.views, scene.num_gaussians, cam.width * cam.height
-    sh_bytes = scene.sh.shape[1] * 12
-    bytes_moved = g * (12 + 12 + 16 + 4 + sh_bytes) + v * hw * 5 * 4
-    tile_px = 16 * 16
-    flops = v * g * PROJECT_FLOPS + out.num_intersections * tile_px * COMPOSITE_FLOPS
+    v, g = args.views, scene.num_gaussians
     bw, rate = card_rates(torch, tdev)
-    floor_mem, floor_alu = bytes_moved / bw, flops / rate
-    floor = max(floor_mem, floor_alu)
+    fl = render_floor(scene, v, cam.width * cam.height, r.config.tile_size**2, out.num_intersections, bw, rate)
+    bytes_moved, flops, floor_mem, floor_alu, floor = fl["bytes"], fl["flops"], fl["floor_memory_ms"] / 1e3, fl["floor_arithmetic_ms"] / 1e3, fl["floor_ms"] / 1e3
     card = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True).stdout.strip()
     res = {
         "card": card, "views": v, "splats": g, "records": out.num_records, "tile_pairs": out.num_intersections,

@@ -1,0 +1,31 @@
+"""The speed benchmark's pure parts: the render floor's arithmetic and the tables."""
+
+import pytest
+
+from beings_warp import bench
+from beings_warp.synthetic import random_scene
+
+
+def test_render_floor_counts_bytes_and_flops_by_hand():
+    scene = random_scene(1000, seed=0, sh_degree=1)  # 4 SH coefficients: 48 bytes of colour per Gaussian
+    fl = bench.render_floor(scene, num_views=10, pixels=64 * 48, tile_pixels=64, tile_pairs=5000, bandwidth=1e12, flop_rate=1e13)
+    want_bytes = 1000 * (12 + 12 + 16 + 4 + 48) + 10 * 3072 * 20
+    want_flops = 10 * 1000 * 90.0 + 5000 * 64 * 12.0
+    assert fl["bytes"] == want_bytes and fl["flops"] == pytest.approx(want_flops)
+    assert fl["floor_memory_ms"] == pytest.approx(want_bytes / 1e12 * 1e3)
+    assert fl["floor_arithmetic_ms"] == pytest.approx(want_flops / 1e13 * 1e3)
+    assert fl["floor_ms"] == pytest.approx(max(want_bytes / 1e12, want_flops / 1e13) * 1e3)
+
+
+def test_markdown_has_every_table():
+    result = bench.BenchResult(info={"machine": "m", "device": "cuda:0", "warp": "1", "gsplat": "1.5.3"})
+    result.render = [{"scene": "field", "splats": 5, "resolution": "64x48", "views": 512, "ours_ms": 10.0, "ours_views_per_s": 51200.0,
+                      "ours_loop_ms": 300.0, "gsplat_ms": 20.0, "gsplat_loop_ms": 200.0, "rgb_mean_abs_diff": 0.001}]  # fmt: skip
+    result.floor = {"views": 512, "splats": 5, "bytes": 2e6, "flops": 1e9, "floor_memory_ms": 0.001, "floor_arithmetic_ms": 0.02,
+                    "floor_ms": 0.02, "measured_ms": 10.0}  # fmt: skip
+    result.mpc = [{"N": 64, "K": 8, "views": 512, "prediction_voxel": None, "step_ms": 5.0, "render_describe_ms": 4.0}]
+    result.episodes = [{"task": "easy", "success": True, "steps": 4, "wall_s": 3.0, "setup_s": 2.0, "steps_s": 1.0, "step_s_mean": 0.25}]
+    md = bench.markdown(result)
+    assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | 20.00 | 2.00 | 200.0 | 0.0010 |" in md
+    assert "| 512 | 5 | 2.0 MB | 1.0 G | 0.001 | 0.020 | 0.020 | 10.00 | 500.0x |" in md
+    assert "| 64 | 8 | 512 | off | 5.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
