@@ -84,7 +84,10 @@ def test_vlad_and_dissimilarity_match_reference(device):
     cfg = VladConfig(patch=16, stride=4, cells=2, words=6)
     rgb = _images(rng, v=4)
     ref_desc = _reference_descriptors(rgb, cfg)
-    vocab = kmeans(ref_desc.reshape(-1, cfg.local_dim)[np.linalg.norm(ref_desc.reshape(-1, cfg.local_dim), axis=1) > 0], 6, 20, 0)
+    # the vocabulary from other images: fitted on these, a word's residual sum is near zero by construction
+    # (its centre is their mean) and its intra-normalisation then amplifies float32 rounding (2 % of seeds failed)
+    fit = _reference_descriptors(_images(rng, v=4), cfg).reshape(-1, cfg.local_dim)
+    vocab = kmeans(fit[np.linalg.norm(fit, axis=1) > 0], 6, 20, 0)
     ex = VladExtractor(vocab, cfg, device)
     vlad = ex.describe(wp.array(rgb, dtype=float, device=device))
     ref = _reference_vlad(ref_desc, vocab)
