@@ -62,9 +62,12 @@ def test_other_tile_sizes_match_reference(device, tile_size):
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     out, _, _ = _check_against_reference(scene, Camera.from_fov(70, 45, 80.0), _views(), device, RenderConfig(tile_size=tile_size))
     default = Renderer(scene, Camera.from_fov(70, 45, 80.0), device=device).render(_views())
-    # more, smaller tiles; a splat whose ellipse reaches a 16-px tile's rectangle but no 8-px one (it then
-    # covers no pixel centre: the image is the same) is kept by the first alone
-    assert 0.99 * default.num_records <= out.num_records <= default.num_records
+    # more, smaller tiles; a splat whose ellipse reaches one tiling's tile rectangle (over pixel centres) but
+    # none of the other's covers no pixel centre (the image is the same) and is kept by the first alone: 8-px
+    # tiles nest in 16-px ones (never more records), 12-px ones do not (either way, by a few)
+    assert abs(out.num_records - default.num_records) <= 0.01 * default.num_records
+    if 16 % tile_size == 0:
+        assert out.num_records <= default.num_records
     assert out.num_intersections > default.num_intersections
     with pytest.raises(ValueError, match="tile_size"):
         RenderConfig(tile_size=3)
