@@ -184,12 +184,16 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
     controls = np.zeros((n, k, 4))
     axis = rng.integers(0, 4, (n, k))
     np.put_along_axis(controls, axis[..., None], rng.uniform(-0.5, 0.5, (n, k, 1)), axis=2)
+    controls[0] = 0.0  # stays at the (free) start: no collision
+    controls[1] = [0.5, 0.0, 0.0, 0.0]  # leaves the search box at the last step: a collision
     states = np.cumsum(np.concatenate([controls[..., :3], np.zeros((n, k, 1))], -1), axis=1) + np.append(start, 0.0)
     dis = rng.uniform(0.0, 1.0, (n, k))
     masses = rng.dirichlet(np.ones(nx * ny)).reshape(nx, ny)
     to_go = rng.uniform(0.0, 8.0, (nx, ny))
     origin, voxel = np.array([-2.5, -2.0, 0.0]), 0.25
     occ = (rng.random((22, 18, 8)) < 0.15).astype(np.uint8)
+    centres = origin + voxel * (np.stack(np.meshgrid(*(np.arange(m) for m in occ.shape), indexing="ij"), -1) + 0.5)
+    occ[np.linalg.norm(centres - start, axis=-1) < 0.45] = 0  # free space around the start
     want, want_hits = _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, search_hi, occ, origin, voxel, to_go, cfg)
 
     costs = wp.empty(n, dtype=float, device=device)
