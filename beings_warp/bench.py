@@ -164,8 +164,7 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
         g = None
         if gsplat is not None:
             tdev = torch.device("cuda", device.ordinal)
-            g = {k: torch.as_tensor(getattr(scene, a), device=tdev) for k, a in
-                 (("means", "means"), ("quats", "quats"), ("scales", "scales"), ("opacities", "opacities"), ("colors", "sh"))}
+            g = gsplat_tensors(torch, scene, tdev)
             tsync = lambda: torch.cuda.synchronize(tdev)  # noqa: E731
         for res in cfg.resolutions:
             w, h = RESOLUTIONS[res]
@@ -209,12 +208,17 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
     return rows
 
 
-def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -> dict:
-    tdev = g["means"].device
+def gsplat_tensors(torch, scene, tdev) -> dict:
+    """The scene's Gaussians as torch tensors on `tdev`, named as gsplat's rasterization() takes them."""
+    names = (("means", "means"), ("quats", "quats"), ("scales", "scales"), ("opacities", "opacities"), ("colors", "sh"))
+    return {k: torch.as_tensor(getattr(scene, a), device=tdev) for k, a in names}
+
+
+def gsplat_caller(gsplat, torch, g: dict, scene, renderer):
+    """call(viewmats (C, 4, 4) tensor, packed, tile) -> gsplat's render of the same views with our renderer's
+    camera, near and far planes, SH degree and 0.3 px dilation."""
     cam = renderer.camera
-    k = torch.as_tensor(cam.intrinsics(), dtype=torch.float32, device=tdev)
-    vm = torch.as_tensor(mats, device=tdev)
-    v = len(mats)
+    k = torch.as_tensor(cam.intrinsics(), dtype=torch.float32, device=g["means"].device)
 
     def call(viewmats, packed: bool, tile: int):
         c = viewmats.shape[0]
@@ -223,19 +227,32 @@ def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -
             near_plane=renderer.config.near, far_plane=renderer.config.far, sh_degree=scene.sh_degree, packed=packed, eps2d=0.3, tile_size=tile,
         )
 
+    return call
+
+
+def gsplat_fastest(torch, call, vm, num_splats: int, tile_sizes, repeats: int, tsync) -> tuple[dict, tuple | None]:
+    """Time gsplat's batched call over packed/unpacked layouts and tile sizes: ({layout: ms}, (ms, packed, tile) of the fastest)."""
     row, best = {}, None
-    for tile in (16, 8):
+    for tile in tile_sizes:
         for packed in (True, False):
-            if not packed and v * scene.num_gaussians > 4e8:
+            if not packed and vm.shape[0] * num_splats > 4e8:
                 continue  # the unpacked layout holds (C, N) arrays
             try:
-                t = 1e3 * median_time(lambda: call(vm, packed, tile), tsync, cfg.repeats)
+                t = 1e3 * median_time(lambda: call(vm, packed, tile), tsync, repeats)
             except torch.OutOfMemoryError:
                 torch.cuda.empty_cache()
                 continue
             row[f"gsplat_{'packed' if packed else 'unpacked'}_tile{tile}_ms"] = t
             if best is None or t < best[0]:
                 best = (t, packed, tile)
+    return row, best
+
+
+def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -> dict:
+    vm = torch.as_tensor(mats, device=g["means"].device)
+    v = len(mats)
+    call = gsplat_caller(gsplat, torch, g, scene, renderer)
+    row, best = gsplat_fastest(torch, call, vm, scene.num_gaussians, (16, 8), cfg.repeats, tsync)
     if best is None:
         return row
     t, packed, tile = best
@@ -290,16 +307,18 @@ def bench_floor(cfg: BenchConfig, device, rows: list[dict], say=print) -> dict:
     if not device.is_cuda or not torch.cuda.is_available():
         return {}
     scene, poses = field_views(512, cfg.seed)
-    renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
-    vm = renderer.view_matrices(poses)
-    out = renderer.render(vm)
-    measured = next((r["ours_ms"] for r in rows if (r["scene"], r["resolution"], r["views"]) == ("field", "64x48", 512) and "ours_ms" in r), None)
-    if measured is None:
-        measured = 1e3 * median_time(lambda: renderer.render(vm), lambda: wp.synchronize_device(device), cfg.repeats)
+    row = next((r for r in rows if (r["scene"], r["resolution"], r["views"]) == ("field", "64x48", 512) and "ours_ms" in r), None)
+    if row is None:  # the sweep did not time this case: time it here
+        renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
+        vm = renderer.view_matrices(poses)
+        out = renderer.render(vm)
+        row = {"ours_ms": 1e3 * median_time(lambda: renderer.render(vm), lambda: wp.synchronize_device(device), cfg.repeats),
+               "records": out.num_records, "intersections": out.num_intersections}  # fmt: skip
     bw, rate = card_rates(torch, torch.device("cuda", device.ordinal))
-    res = {"views": 512, "splats": scene.num_gaussians, "records": out.num_records, "tile_pairs": out.num_intersections,
+    measured = row["ours_ms"]
+    res = {"views": 512, "splats": scene.num_gaussians, "records": row["records"], "tile_pairs": row["intersections"],
            "tile_size": cfg.tile_size, "measured_ms": measured}  # fmt: skip
-    res |= render_floor(scene, 512, 64 * 48, cfg.tile_size**2, out.num_intersections, bw, rate)
+    res |= render_floor(scene, 512, 64 * 48, cfg.tile_size**2, row["intersections"], bw, rate)
     say(f"floor, test field 512 views 64x48: {res['floor_ms']:.3f} ms (copy {bw / 1e12:.2f} TB/s, fp32 {rate / 1e12:.1f} TFLOP/s); "
         f"measured {measured:.2f} ms = {measured / res['floor_ms']:.1f}x")  # fmt: skip
     return res

@@ -127,6 +127,7 @@ class _Workspace:
 
 COMPOSITORS = ("auto", "pixels", "shared", "tiles", "rows")
 _MAX_PAIRS = 2**31 - 1
+_BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
 class _TooManyPairs(Exception):
@@ -343,7 +344,9 @@ class Renderer:
         pending = None
         if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
-            if num_pairs < 0 or num_pairs > self.pair_budget():  # (negative: the int32 scan overflowed)
+            # (negative: the int32 scan overflowed; without max_pairs, free memory is asked only for large batches)
+            over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
+            if num_pairs < 0 or over:
                 raise _TooManyPairs(num_pairs)
             ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs

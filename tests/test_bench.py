@@ -29,3 +29,26 @@ def test_markdown_has_every_table():
     assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | 20.00 | 2.00 | 200.0 | 0.0010 |" in md
     assert "| 512 | 5 | 2.0 MB | 1.0 G | 0.001 | 0.020 | 0.020 | 10.00 | 500.0x |" in md
     assert "| 64 | 8 | 512 | off | 5.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
+
+
+def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():
+    import time
+    import types
+
+    class OOM(Exception):
+        pass
+
+    fake_torch = types.SimpleNamespace(OutOfMemoryError=OOM, cuda=types.SimpleNamespace(empty_cache=lambda: None))
+    delays = {(True, 16): 0.004, (False, 16): 0.002, (True, 8): 0.001}
+
+    def call(vm, packed, tile):
+        if (packed, tile) not in delays:
+            raise OOM
+        time.sleep(delays[(packed, tile)])
+
+    vm = types.SimpleNamespace(shape=(4, 4, 4))
+    row, best = bench.gsplat_fastest(fake_torch, call, vm, 1000, (16, 8), 3, lambda: None)
+    assert set(row) == {"gsplat_packed_tile16_ms", "gsplat_unpacked_tile16_ms", "gsplat_packed_tile8_ms"}
+    assert best[1:] == (True, 8) and best[0] == row["gsplat_packed_tile8_ms"]
+    row, _ = bench.gsplat_fastest(fake_torch, call, vm, 10**9, (16,), 1, lambda: None)  # (C, N) unpacked arrays too large
+    assert set(row) == {"gsplat_packed_tile16_ms"}

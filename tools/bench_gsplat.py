@@ -33,7 +33,7 @@ from bench_render import RESOLUTIONS, random_poses, room_with  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
 from beings_warp.camera import as_view_matrices  # noqa: E402
-from beings_warp.bench import field_views, median_time  # noqa: E402
+from beings_warp.bench import field_views, gsplat_caller, gsplat_fastest, gsplat_tensors, median_time  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 
 
@@ -76,26 +76,12 @@ def main() -> None:
             scene, all_poses = room_with(1_000_000), random_poses(max_views)
         else:
             raise SystemExit(f"--scenes: unknown scene {scene_name!r} (field, room1m)")
-        g = {
-            "means": torch.as_tensor(scene.means, device=tdev),
-            "quats": torch.as_tensor(scene.quats, device=tdev),
-            "scales": torch.as_tensor(scene.scales, device=tdev),
-            "opacities": torch.as_tensor(scene.opacities, device=tdev),
-            "colors": torch.as_tensor(scene.sh, device=tdev),
-        }
+        g = gsplat_tensors(torch, scene, tdev)
         for res in args.resolutions:
             w, h = RESOLUTIONS[res]
             cam = Camera.from_fov(w, h, 90.0)
             renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=args.tile_size, compositor=args.compositor))
-            K = torch.as_tensor(cam.intrinsics(), dtype=torch.float32, device=tdev)
-
-            def gs(vm: torch.Tensor, packed: bool, tile: int = 16):
-                c = vm.shape[0]
-                return gsplat.rasterization(
-                    g["means"], g["quats"], g["scales"], g["opacities"], g["colors"], vm, K.expand(c, 3, 3), w, h,
-                    near_plane=renderer.config.near, far_plane=renderer.config.far, sh_degree=scene.sh_degree,
-                    packed=packed, eps2d=0.3, tile_size=tile,
-                )
+            gs = gsplat_caller(gsplat, torch, g, scene, renderer)
 
             for v in args.views:
                 poses = all_poses[:v]
@@ -105,22 +91,12 @@ def main() -> None:
                 row = {"scene": scene_name, "splats": scene.num_gaussians, "resolution": res, "views": v}
                 row["ours_ms"] = 1e3 * median_time(lambda: renderer.render(vm_wp), wsync, args.repeats)
                 ours = renderer.render(vm_wp).numpy()[0]
-                best, best_tile = None, 16
-                for tile in args.gsplat_tile_sizes:
-                    for packed in (True, False):
-                        if not packed and v * scene.num_gaussians > 4e8:
-                            continue  # the unpacked layout holds (C, N) arrays; too large
-                        try:
-                            t = 1e3 * median_time(lambda: gs(vm_t, packed, tile), tsync, args.repeats)
-                        except torch.OutOfMemoryError:
-                            torch.cuda.empty_cache()
-                            continue
-                        row[f"gsplat_{'packed' if packed else 'unpacked'}_tile{tile}_ms"] = t
-                        if best is None or t < best:
-                            best, best_tile = t, tile
+                timings, fastest = gsplat_fastest(torch, gs, vm_t, scene.num_gaussians, args.gsplat_tile_sizes, args.repeats, tsync)
+                row |= timings
+                best, best_tile = (fastest[0], fastest[2]) if fastest else (None, 16)
                 row["gsplat_ms"], row["gsplat_tile"] = best, best_tile
                 if best is not None:
-                    theirs = gs(vm_t, True, best_tile)[0].clamp(0, 1).cpu().numpy()
+                    theirs = gs(vm_t, fastest[1], best_tile)[0].clamp(0, 1).cpu().numpy()
                     diff = np.abs(ours - theirs)
                     row["rgb_mean_abs_diff"] = float(diff.mean())
                     row["rgb_p99_abs_diff"] = float(np.quantile(diff, 0.99))

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +30,7 @@ import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
-from beings_warp.bench import field_views  # noqa: E402
+from beings_warp.bench import field_views, time_call  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
@@ -40,15 +38,8 @@ from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 def profile(fn, device, repeats: int) -> dict:
     """Wall ms per call (median) and device ms per call by activity name."""
-    for _ in range(2):
-        fn()
-    wp.synchronize_device(device)
-    walls = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        walls.append(time.perf_counter() - t0)
+    fn()  # time_call adds the second warm-up
+    wall = time_call(fn, device, repeats)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     for _ in range(repeats):
         fn()
@@ -57,7 +48,7 @@ def profile(fn, device, repeats: int) -> dict:
     for r in results:
         by_name.setdefault(r.name, []).append(r.elapsed)
     acts = {k: {"calls": len(v) / repeats, "ms": sum(v) / repeats} for k, v in by_name.items()}
-    return {"wall_ms": statistics.median(walls) * 1e3, "device_ms": sum(a["ms"] for a in acts.values()), "activities": acts}
+    return {"wall_ms": wall * 1e3, "device_ms": sum(a["ms"] for a in acts.values()), "activities": acts}
 
 
 def graph_experiment(nav, state, device, repeats: int) -> dict:
@@ -74,15 +65,7 @@ def graph_experiment(nav, state, device, repeats: int) -> dict:
         return dissimilarity(nav.goal_descriptor, mpc.extractor.describe(views.rgb)), views
 
     def timed(fn) -> float:
-        fn()
-        wp.synchronize_device(device)
-        ts = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            wp.synchronize_device(device)
-            ts.append(time.perf_counter() - t0)
-        return statistics.median(ts) * 1e3
+        return time_call(fn, device, repeats) * 1e3
 
     res = {"counted_ms": timed(lambda: run(True)), "sync_free_ms": timed(lambda: run(False))}
     try:
