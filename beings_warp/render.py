@@ -51,8 +51,6 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.tile_size must be an integer in 4..64, got {self.tile_size!r}")
         if not (0.0 < self.near < self.far):
             raise ValueError(f"RenderConfig: need 0 < near < far, got near={self.near}, far={self.far}")
-        if self.far * splat.DEPTH_SCALE > splat.DEPTH_KEY_MAX:
-            raise ValueError(f"RenderConfig.far={self.far} exceeds the depth key range ({splat.DEPTH_KEY_MAX / splat.DEPTH_SCALE:.0f} m)")
         if self.chunk_size is not None and (not isinstance(self.chunk_size, int) or not 1 <= self.chunk_size <= 4096):
             raise ValueError(f"RenderConfig.chunk_size must be an integer in 1..4096 or None, got {self.chunk_size!r}")
         if self.max_pairs is not None and (not isinstance(self.max_pairs, int) or not 1 <= self.max_pairs <= _MAX_PAIRS // 2):
@@ -376,8 +374,9 @@ class Renderer:
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
                 wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles], outputs=[b["keys"], b["values"]], device=d)
             clock.lap("bin")
-            end_bit = 32 + max(1, int(num_tiles).bit_length())
-            wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, end_bit=end_bit)
+            tile_bits = max(1, int(num_tiles).bit_length())  # the spare tile num_tiles included
+            begin_bit = min(tile_bits, 32 - splat.DEPTH_KEY_BITS)  # the depth key's top 32 - begin_bit bits
+            wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, begin_bit=begin_bit, end_bit=32 + tile_bits)
             clock.lap("sort")
             wp.launch(
                 splat.tile_ranges,

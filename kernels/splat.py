@@ -13,9 +13,12 @@ arrays; the device is the caller's choice):
 2. An inclusive scan of those counts gives every kept pair its record slot and
    its run of sort keys; `write_splats`, dim (V, G), writes the record (with the
    SH colour) and one key per tile (16x16 by default) touched, key = (view * tiles + tile)
-   << 32 | depth_q. No atomics: the order, and so the image, is the same on
-   every device and every run.
-3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run.
+   << 32 | depth_q, depth_q = ln(t_z / near) / ln(far / near) * 4e9 (`depth_key`). No
+   atomics: the order, and so the image, is the same on every device and every run.
+3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run. The
+   sort reads only the top 32 - b bits of depth_q (b the bits of the tile number, at
+   most 16): four 8-bit passes instead of six for 512 views of 48 tiles, ties broken
+   by record order; the log key keeps the depth step relative (< 1.3e-4 t_z).
 4. Front-to-back alpha blending of each pixel over its tile's run,
        sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
        C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
@@ -46,8 +49,8 @@ those past the device's count to the spare tile.
 import warp as wp
 
 TILE_SIZE = 16
-DEPTH_SCALE = 1048576.0  # depth quantisation for the sort key: 2^20 steps per metre
-DEPTH_KEY_MAX = 4.0e9  # below 2^32 and exactly representable in float32
+DEPTH_KEY_MAX = 4.0e9  # the depth key's range: below 2^32 and exactly representable in float32
+DEPTH_KEY_BITS = 16  # the fewest of its top bits the sort may use (see depth_key)
 
 SH_C0 = wp.constant(0.28209479177387814)
 SH_C1 = wp.constant(0.4886025119029199)
@@ -324,6 +327,13 @@ def chunk_outside_view(centre: wp.vec3, radius: float, s_max: float, vm: wp.mat4
     return False
 
 
+@wp.func
+def depth_key(z: float, cam: Optics) -> wp.int64:
+    """ln(z / near) / ln(far / near) scaled to [0, DEPTH_KEY_MAX]: monotone in z, a relative step."""
+    q = wp.log(z / cam.near) * (DEPTH_KEY_MAX / wp.log(cam.far / cam.near))
+    return wp.int64(wp.clamp(q, 0.0, DEPTH_KEY_MAX))
+
+
 @wp.kernel
 def count_splats(
     means: wp.array(dtype=wp.vec3),
@@ -410,7 +420,7 @@ def write_splats(
         p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
             write_record(records, rec, p, opacities[g], sh_colour(sh, g, sh_degree, wp.normalize(mu - centre)))
-            depth_q = wp.int64(wp.min(p.depth * DEPTH_SCALE, DEPTH_KEY_MAX))
+            depth_q = depth_key(p.depth, cam)
             r = p.rect
             for ty in range(r[1], r[3] + 1):
                 for tx in range(r[0], r[2] + 1):
