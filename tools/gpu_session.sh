@@ -41,9 +41,9 @@ stage() {  # stage NAME SECONDS COMMAND...
 want() { [[ " ${STAGES:-tests profile bench headline gsplat mpc floor episodes render} " == *" $1 "* ]]; }
 
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
-want tests && stage tests 200 env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE \
+want tests && stage tests "${TESTS_LIMIT:-200}" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE \
     --junitxml="$OUT/pytest_cuda.xml"
-want profile && TAIL=80 stage profile 150 python3 tools/gpu_profile.py --device cuda ${PROFILE_ARGS:-} --out "$OUT/profile.json"
+want profile && TAIL=80 stage profile "${PROFILE_LIMIT:-150}" python3 tools/gpu_profile.py --device cuda ${PROFILE_ARGS:-} --out "$OUT/profile.json"
 if want bench; then  # the speed issue's one-run benchmark, with the compositor the profile found fastest at 8x8 tiles
     C=$(python3 -c "import json; d = json.load(open('${PROFILE:-$OUT/profile.json}')); print(min((r for r in d['render'] if r['tile'] == 8), key=lambda r: r['wall_ms'])['compositor'])" 2>/dev/null || echo auto)
     TAIL=60 stage bench "${BENCH_LIMIT:-300}" python3 -m beings_warp.cli bench --device cuda --compositor "$C" --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
