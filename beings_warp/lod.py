@@ -17,6 +17,8 @@ holding one Gaussian keeps it unchanged.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .scene import GaussianScene, quat_to_rotmat, rotmats_to_quats
@@ -71,3 +73,33 @@ def merge_voxels(scene: GaussianScene, voxel: float, max_opacity: float = 0.99, 
             arr[single] = orig[src]
         return GaussianScene.from_raw(*out, source=f"{scene.source} (merged at {voxel} m)")
     return GaussianScene.from_raw(mu, np.log(s_m), q_m, np.log(o_m / (1 - o_m)), sh, f"{scene.source} (merged at {voxel} m)")
+
+
+@dataclass(frozen=True)
+class LevelStack:
+    """The scene (level 0) and its merges per voxel v_l = v_1 2^(l-1), l = 1..L, each merged from the
+    level before (the voxels nest, and the merge weight o A is kept, so this equals merging the scene
+    at v_l up to the opacity clamp). Every level's Gaussians lie in the same cells of side C = v_L,
+    so a renderer can draw each cell at one level per view (`kernels.splat.LevelOfDetail`)."""
+
+    levels: tuple[GaussianScene, ...]
+    base_voxel: float
+
+    @property
+    def cell(self) -> float:
+        return self.base_voxel * 2 ** (len(self.levels) - 2)
+
+    def voxel(self, level: int) -> float:
+        return 0.0 if level == 0 else self.base_voxel * 2 ** (level - 1)
+
+
+def level_stack(scene: GaussianScene, base_voxel: float, merged_levels: int) -> LevelStack:
+    """`scene` and `merged_levels` merges of it at base_voxel, 2 base_voxel, 4 base_voxel, ..."""
+    if not base_voxel > 0:
+        raise ValueError(f"base_voxel must be > 0, got {base_voxel}")
+    if not isinstance(merged_levels, int) or merged_levels < 1:
+        raise ValueError(f"merged_levels must be an integer >= 1, got {merged_levels!r}")
+    levels = [scene]
+    for level in range(1, merged_levels + 1):
+        levels.append(merge_voxels(levels[-1], base_voxel * 2 ** (level - 1)))
+    return LevelStack(tuple(levels), float(base_voxel))

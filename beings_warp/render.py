@@ -24,6 +24,7 @@ import warp as wp
 from .camera import Camera, as_view_matrices
 from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
 from .kernels import splat
+from .lod import level_stack
 from .scene import GaussianScene
 
 
@@ -45,6 +46,12 @@ class RenderConfig:
     # The most (record, tile) pairs one pass sorts: a batch that needs more is rendered in view sub-batches
     # (the same images). None: as many as half the device's free memory holds (about 72 bytes a pair).
     max_pairs: int | None = None
+    # Screen-space level of detail (lod.LevelStack): each cell of side lod_voxel 2^(lod_levels-1) is drawn
+    # from the coarsest merge whose voxel projects to at most lod_pixels pixels there; None draws the
+    # scene as given. 1.0 at 64x48 keeps the image within ~0.03 mean |RGB| of it (tools/lod_quality.py).
+    lod_pixels: float | None = None
+    lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
+    lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -55,6 +62,12 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.chunk_size must be an integer in 1..4096 or None, got {self.chunk_size!r}")
         if self.max_pairs is not None and (not isinstance(self.max_pairs, int) or not 1 <= self.max_pairs <= _MAX_PAIRS // 2):
             raise ValueError(f"RenderConfig.max_pairs must be an integer in 1..{_MAX_PAIRS // 2} or None, got {self.max_pairs!r}")
+        if self.lod_pixels is not None and not (isinstance(self.lod_pixels, (int, float)) and 0 < self.lod_pixels < 1e3):
+            raise ValueError(f"RenderConfig.lod_pixels must be a number of pixels in (0, 1000) or None, got {self.lod_pixels!r}")
+        if not (isinstance(self.lod_voxel, (int, float)) and self.lod_voxel > 0):
+            raise ValueError(f"RenderConfig.lod_voxel must be > 0 (m), got {self.lod_voxel!r}")
+        if not isinstance(self.lod_levels, int) or not 1 <= self.lod_levels <= 8:
+            raise ValueError(f"RenderConfig.lod_levels must be an integer in 1..8, got {self.lod_levels!r}")
         if self.compositor not in COMPOSITORS:
             raise ValueError(f"RenderConfig.compositor must be one of {COMPOSITORS}, got {self.compositor!r}")
         if len(self.background) != 3:
@@ -166,18 +179,49 @@ def morton_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
     return np.argsort(code, kind="stable")
 
 
-def chunk_bounds(means: np.ndarray, s_max: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per chunk of `chunk` consecutive Gaussians: the centre and radius of a ball holding their means, and their largest scale."""
-    g = len(means)
-    c = max(1, -(-g // chunk))
-    pad = c * chunk - g
+def chunk_starts(group: np.ndarray, chunk: int) -> np.ndarray:
+    """Start indices (and the end) of chunks of at most `chunk` consecutive items, none spanning two groups
+    (group: one label per item, equal labels consecutive)."""
+    g = len(group)
     if g == 0:
+        return np.zeros(2, np.int32)  # one empty chunk
+    new_group = np.r_[True, group[1:] != group[:-1]]
+    first = np.flatnonzero(new_group)
+    pos = np.arange(g) - np.repeat(first, np.diff(np.r_[first, g]))  # index within its group
+    return np.r_[np.flatnonzero(pos % chunk == 0), g].astype(np.int32)
+
+
+def chunk_bounds(means: np.ndarray, s_max: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per chunk [starts[c], starts[c + 1]): the centre and radius of a ball holding its means, and its largest scale."""
+    if len(means) == 0:
         return np.zeros((1, 3), np.float32), np.full(1, -1.0, np.float32), np.zeros(1, np.float32)  # a ball nothing sees
-    m = np.concatenate([means, np.repeat(means[-1:], pad, axis=0)]).reshape(c, chunk, 3).astype(np.float64)
-    centre = 0.5 * (m.min(axis=1) + m.max(axis=1))
-    radius = np.linalg.norm(m - centre[:, None], axis=2).max(axis=1)
-    s = np.concatenate([s_max, np.repeat(s_max[-1:], pad)]).reshape(c, chunk).max(axis=1)
+    m = means.astype(np.float64)
+    first = starts[:-1]
+    centre = 0.5 * (np.minimum.reduceat(m, first) + np.maximum.reduceat(m, first))
+    owner = np.repeat(np.arange(len(first)), np.diff(starts))
+    radius = np.maximum.reduceat(np.linalg.norm(m - centre[owner], axis=1), first)
+    s = np.maximum.reduceat(s_max, first)
     return centre.astype(np.float32), (radius * (1 + 1e-6) + 1e-6).astype(np.float32), s.astype(np.float32)
+
+
+def chunk_layout(means: np.ndarray, level: np.ndarray, cell: float | None, chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(order, chunk starts, each chunk's cell centre) for Gaussians with these means and LOD levels: sorted
+    by level, then cell of side `cell` (cells in Morton order), then along a Morton curve, so chunks are
+    compact and none spans two levels or cells. cell None: one level, no cells (centres 0)."""
+    rank = np.empty(len(means), np.int64)
+    rank[morton_order(means)] = np.arange(len(means))
+    if cell is None:
+        return np.argsort(rank), chunk_starts(np.zeros(len(means), np.int8), chunk), None
+    ijk = np.floor(means / cell).astype(np.int64)
+    cells, inverse = np.unique(ijk, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    cell_rank = np.empty(len(cells), np.int64)
+    cell_rank[morton_order(cells.astype(np.float64))] = np.arange(len(cells))
+    order = np.lexsort((rank, cell_rank[inverse], level))
+    group = level[order].astype(np.int64) * len(cells) + cell_rank[inverse[order]]
+    starts = chunk_starts(group, chunk)
+    centres = ((cells[inverse[order[starts[:-1]]]] + 0.5) * cell).astype(np.float32)
+    return order, starts, centres
 
 
 class Renderer:
@@ -197,23 +241,42 @@ class Renderer:
         self.device = resolve_device(device)
         d = self.device
         self.chunk_size = config.chunk_size or (64 if d.is_cpu else 4)
-        order = morton_order(scene.means)  # chunks of consecutive Gaussians are then compact in space
-        means = np.ascontiguousarray(scene.means[order])
+        self._lod = splat.LevelOfDetail()
+        self._lod.levels, self._lod.per_metre, self._lod.reach = 1, 0.0, 0.0
+        if config.lod_pixels is not None and scene.num_gaussians > 0:  # every level's Gaussians, each cell drawn at one level per view
+            self.levels = level_stack(scene, config.lod_voxel, config.lod_levels)
+            parts = self.levels.levels
+            cell = self.levels.cell
+            self._lod.levels = len(parts)
+            self._lod.per_metre = float(config.lod_pixels / (max(camera.fx, camera.fy) * config.lod_voxel))
+            self._lod.reach = float(cell * np.sqrt(3.0) / 2.0)
+        else:
+            self.levels, parts, cell = None, (scene,), None
+        cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+        level = np.repeat(np.arange(len(parts), dtype=np.int32), [p.num_gaussians for p in parts])
+        # chunks of consecutive Gaussians are then compact in space (and of one level and cell)
+        order, starts, cells = chunk_layout(cat("means"), level, cell, self.chunk_size)
+        means = np.ascontiguousarray(cat("means")[order])
+        scales_np = cat("scales")[order]
         self._means = wp.array(means, dtype=wp.vec3, device=d)
-        quats = wp.array(scene.quats[order], dtype=wp.vec4, device=d)
-        scales = wp.array(scene.scales[order], dtype=wp.vec3, device=d)
-        self._opacities = wp.array(scene.opacities[order], dtype=float, device=d)
-        self._sh = wp.array(scene.sh[order], dtype=wp.vec3, device=d)
-        n = scene.num_gaussians
+        quats = wp.array(cat("quats")[order], dtype=wp.vec4, device=d)
+        scales = wp.array(scales_np, dtype=wp.vec3, device=d)
+        self._opacities = wp.array(cat("opacities")[order], dtype=float, device=d)
+        self._sh = wp.array(cat("sh")[order], dtype=wp.vec3, device=d)
+        n = len(means)
+        self.num_splats = n  # of every level
         self._cov_a = wp.empty(n, dtype=wp.vec3, device=d)
         self._cov_b = wp.empty(n, dtype=wp.vec3, device=d)
         self._s_max = wp.empty(n, dtype=float, device=d)
         if n > 0:
             wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales], outputs=[self._cov_a, self._cov_b, self._s_max], device=d)
-        centre, radius, s_max = chunk_bounds(means, np.abs(scene.scales[order]).max(axis=1), self.chunk_size)
+        centre, radius, s_max = chunk_bounds(means, np.abs(scales_np).max(axis=1), starts)
+        self._chunk_start = wp.array(starts, dtype=int, device=d)
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
         self._chunk_radius = wp.array(radius, dtype=float, device=d)
         self._chunk_s_max = wp.array(s_max, dtype=float, device=d)
+        self._chunk_level = wp.array(level[order][starts[:-1]] if n else np.zeros(1, np.int32), dtype=int, device=d)
+        self._chunk_cell = wp.array(cells if cells is not None else np.zeros((len(centre), 3), np.float32), dtype=wp.vec3, device=d)
         self._optics = splat.Optics()
         for name in ("fx", "fy", "cx", "cy"):
             setattr(self._optics, name, float(getattr(camera, name)))
@@ -333,8 +396,8 @@ class Renderer:
         ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i})
         b = ws.bufs
         counts, ends = b["counts"][: num_views * num_chunks], b["ends"][: num_views * num_chunks]
-        gaussians = [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self.chunk_size]
-        chunks = [self._chunk_centre, self._chunk_radius, self._chunk_s_max]
+        gaussians = [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self._chunk_start]
+        chunks = [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_level, self._chunk_cell, self._lod]
         wp.launch(
             splat.count_splats, dim=(num_views, num_chunks), inputs=[*gaussians, *chunks, viewmats, self._optics], outputs=[counts], device=d
         )

@@ -72,3 +72,66 @@ def test_merged_room_renders_like_the_room_at_low_resolution(one_device):
     lod = Renderer(merged, cam, device=one_device).render(poses).numpy()[0]
     assert np.abs(full - lod).mean() < 0.04
     assert np.abs(full.mean(axis=(1, 2)) - lod.mean(axis=(1, 2))).max() < 0.03  # same brightness per view
+
+
+def _levels_reference(stack, eye: np.ndarray, tau: float, f: float) -> list[np.ndarray]:
+    """float64 reference of the renderer's level choice: per level, the mask of its Gaussians drawn from `eye`
+    (each cell of side C from the coarsest level whose voxel projects to <= tau pixels at the cell's nearest
+    possible distance); also returns how close any cell came to a level boundary (relative)."""
+    cell, v1, n = stack.cell, stack.base_voxel, len(stack.levels)
+    masks, margin = [], np.inf
+    for level, s in enumerate(stack.levels):
+        centre = (np.floor(s.means.astype(np.float64) / cell) + 0.5) * cell
+        x = (np.linalg.norm(centre - eye, axis=1) - cell * np.sqrt(3) / 2) * tau / (f * v1)
+        want = np.where(x >= 1, np.minimum(np.floor(np.log2(np.maximum(x, 1e-300))) + 1, n - 1), 0)
+        masks.append(want == level)
+        edges = 2.0 ** np.arange(n - 1)  # x at which the choice changes
+        margin = min(margin, float(np.min(np.abs(x[:, None] / edges[None] - 1))))
+    return masks, margin
+
+
+def test_screen_space_lod_draws_each_cell_at_its_level(device):
+    """RenderConfig(lod_pixels=tau): every view equals the render of exactly the Gaussians the float64 rule picks
+    (per cell, one level), and near and far views use different levels."""
+    from beings_warp import RenderConfig
+    from beings_warp.lod import level_stack
+    from beings_warp.scene import GaussianScene
+
+    rng = np.random.default_rng()
+    scene = random_scene(3000, seed=int(rng.integers(1 << 30)), sh_degree=1, lo=(2.0, -1.0, -0.5), hi=(5.0, 1.0, 0.5), scale_range=(0.01, 0.06))
+    cam = Camera.from_fov(64, 48, 90.0)
+    tau, voxel, merges = 4.0, 0.25, 2  # per metre tau / (f v1) = 0.5: level 1 from ~2.4 m, level 2 from ~4.4 m
+    config = RenderConfig(lod_pixels=tau, lod_voxel=voxel, lod_levels=merges)
+    lod = Renderer(scene, cam, device=device, config=config)
+    assert lod.levels.cell == pytest.approx(0.5) and len(lod.levels.levels) == 3
+    assert lod.num_splats == sum(s.num_gaussians for s in lod.levels.levels) > scene.num_gaussians
+    stack = level_stack(scene, voxel, merges)
+    poses = np.array([[rng.uniform(-2.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3), rng.uniform(-0.4, 0.4)] for _ in range(6)])
+    poses[0] = [1.2, 0.0, 0.0, 0.0]  # near: mostly level 0
+    out = lod.render(poses)
+    got = out.rgb.numpy()
+    used, checked, records = set(), 0, 0
+    for v, pose in enumerate(poses):
+        masks, margin = _levels_reference(stack, pose[:3], tau, cam.fx)
+        used |= {level for level, m in enumerate(masks) if m.any()}
+        picked = GaussianScene.concatenate([s.subset(m) for s, m in zip(stack.levels, masks) if m.any()])
+        ref = Renderer(picked, cam, device=device).render(pose[None])
+        records += ref.num_records
+        if margin < 1e-4:  # a cell at a level boundary: float32 may pick the other side
+            continue
+        checked += 1
+        np.testing.assert_allclose(got[v], ref.rgb.numpy()[0], atol=2e-4)
+    assert checked >= 4
+    assert used == {0, 1, 2}
+    if checked == len(poses):
+        assert out.num_records == records
+    full = Renderer(scene, cam, device=device).render(poses)
+    assert out.num_records < 0.8 * full.num_records  # the far cells cost less
+
+
+def test_lod_options_are_checked():
+    from beings_warp import RenderConfig
+
+    for bad in ({"lod_pixels": 0.0}, {"lod_pixels": float("nan")}, {"lod_voxel": -0.1}, {"lod_levels": 0}, {"lod_levels": 2.5}):
+        with pytest.raises(ValueError, match="RenderConfig.lod_"):
+            RenderConfig(**bad)

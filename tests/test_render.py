@@ -287,7 +287,7 @@ def test_rect_min_quadratic_against_dense_sampling(device):
 
 
 def test_morton_order_and_chunk_bounds():
-    from beings_warp.render import chunk_bounds, morton_order
+    from beings_warp.render import chunk_bounds, chunk_starts, morton_order
 
     rng = np.random.default_rng(5)
     pts = rng.uniform(-3, 7, (1000, 3)).astype(np.float32)
@@ -296,12 +296,21 @@ def test_morton_order_and_chunk_bounds():
     step = np.linalg.norm(np.diff(pts[order], axis=0), axis=1).mean()
     assert step < 0.5 * np.linalg.norm(np.diff(pts, axis=0), axis=1).mean()  # neighbours in order are near in space
     s = rng.uniform(0.01, 0.2, 1000)
-    centre, radius, s_max = chunk_bounds(pts[order], s[order], 64)
+    starts = chunk_starts(np.zeros(1000, int), 64)
+    assert starts.tolist() == [*range(0, 1000, 64), 1000]
+    centre, radius, s_max = chunk_bounds(pts[order], s[order], starts)
     assert centre.shape == (16, 3) and radius.shape == (16,)
     for c in range(16):
         members = pts[order][c * 64 : (c + 1) * 64]
         assert np.all(np.linalg.norm(members - centre[c], axis=1) <= radius[c])
         assert s_max[c] == pytest.approx(s[order][c * 64 : (c + 1) * 64].max())
+    # chunks never span two groups, and hold at most `chunk` items
+    group = np.sort(rng.integers(0, 30, 1000))
+    starts = chunk_starts(group, 8)
+    assert starts[0] == 0 and starts[-1] == 1000 and np.all(np.diff(starts) >= 1) and np.all(np.diff(starts) <= 8)
+    for a, b in zip(starts[:-1], starts[1:]):
+        assert len(set(group[a:b].tolist())) == 1
+    assert len(starts) - 1 == sum(-(-n // 8) for n in np.bincount(group) if n)
 
 
 def test_sync_free_render_matches_and_reports_overflow(device):
