@@ -109,7 +109,8 @@ class BenchConfig:
     gsplat: bool = True  # compare with gsplat where it imports and the device is CUDA
     tile_size: int | None = None  # our rasteriser's tile side (default: the navigator's, 8 on CUDA, 16 on CPU)
     compositor: str = "auto"
-    prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); None: the command line's (0.12 CPU, off CUDA)
+    prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); 0: off
+    prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px CPU, off CUDA)
     seed: int = 0
 
     def resolved(self, device) -> "BenchConfig":
@@ -328,18 +329,17 @@ def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, sav
     """One full MPC step (sample, render N K views, describe, cost, resample), split into stages, on the test field (Hard)."""
     from . import scenes
     from .mpc import MPCConfig
-    from .navigator import Navigator, NavigatorConfig, prediction_voxel_for
+    from .navigator import Navigator, NavigatorConfig, prediction_for
 
     f = scenes.load("test-field")
     goal = f.goal_image("hard", device=str(device))
     state = np.array(f.task("hard").start)
-    voxel = prediction_voxel_for(device, cfg.prediction_voxel)
+    prediction = prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod)
     rows = [] if rows is None else rows
     for n in cfg.samples:
         for k in cfg.horizons:
             ncfg = NavigatorConfig(
-                mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, prediction_voxel=voxel,
-                compositor=cfg.compositor,
+                mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, compositor=cfg.compositor, **prediction,
             )
             nav = Navigator(f.splats("hard").scene, goal, f.camera, f.manifest.search_min, f.manifest.search_max, ncfg, device=str(device))
             plan = lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor)  # noqa: E731
@@ -349,7 +349,7 @@ def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, sav
             for _ in range(cfg.repeats):
                 for key, t in plan().timings.items():
                     stages.setdefault(key, []).append(t)
-            row = {"N": n, "K": k, "views": n * k, "prediction_voxel": voxel, "step_ms": step * 1e3} | {f"{s}_ms": statistics.median(t) * 1e3 for s, t in stages.items()}
+            row = {"N": n, "K": k, "views": n * k, **prediction, "step_ms": step * 1e3} | {f"{s}_ms": statistics.median(t) * 1e3 for s, t in stages.items()}
             rows.append(row)
             saved()
             say(f"MPC N={n:4d} K={k:3d}: {row['step_ms']:8.2f} ms  " + "  ".join(f"{s} {statistics.median(t) * 1e3:.2f}" for s, t in stages.items()))
@@ -360,12 +360,12 @@ def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None
     """One seeded 3DGS+BEINGS episode per task with the command line's defaults: wall time, steps, outcome."""
     from . import scenes
     from .mpc import MPCConfig
-    from .navigator import NavigatorConfig, prediction_voxel_for
+    from .navigator import NavigatorConfig, prediction_for
     from .sim import run_episode
 
     f = scenes.load("test-field")
     n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
-    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=prediction_voxel_for(device, None), compositor=cfg.compositor)
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, **prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod))
     rows = [] if rows is None else rows
     for task in cfg.tasks:
         t0 = time.perf_counter()
@@ -434,9 +434,9 @@ def markdown(result: BenchResult) -> str:
                   "|---|---|---|---|---|---|---|---|---|",
                   f"| {fl['views']} | {fl['splats']} | {fl['bytes'] / 1e6:.1f} MB | {fl['flops'] / 1e9:.1f} G | {fl['floor_memory_ms']:.3f} | "
                   f"{fl['floor_arithmetic_ms']:.3f} | {fl['floor_ms']:.3f} | {fl['measured_ms']:.2f} | {fl['measured_ms'] / fl['floor_ms']:.1f}x |"]  # fmt: skip
-    lines += ["", "| N | K | views | rollouts merged per | step ms | sample | render + describe | cost | resample |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| N | K | views | rollout views from | step ms | sample | render + describe | cost | resample |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result.mpc:
-        merged = f"{r['prediction_voxel']} m" if r["prediction_voxel"] else "off"
+        merged = f"merged per {r['prediction_voxel']} m" if r.get("prediction_voxel") else f"LOD {r['prediction_lod']} px" if r.get("prediction_lod") else "splats as given"
         lines.append(
             f"| {r['N']} | {r['K']} | {r['views']} | {merged} | {r['step_ms']:.2f} | {f(r.get('sample_ms'))} | {f(r.get('render_describe_ms'))} | "
             f"{f(r.get('cost_ms'))} | {f(r.get('resample_ms'))} |"

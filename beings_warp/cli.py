@@ -27,9 +27,13 @@ class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
-def _check_prediction_voxel(voxel: float | None) -> None:
+def _check_prediction(voxel: float | None, lod: float | None) -> None:
     if voxel is not None and voxel != 0 and not 0.01 <= voxel <= 1.0:
         raise CliError(f"--prediction-voxel must be 0 (off) or lie in [0.01, 1] m, got {voxel}")
+    if lod is not None and lod != 0 and not 0.1 <= lod <= 64.0:
+        raise CliError(f"--prediction-lod must be 0 (off) or lie in [0.1, 64] pixels, got {lod}")
+    if voxel and lod:
+        raise CliError(f"give --prediction-voxel or --prediction-lod, not both (got {voxel} and {lod})")
 
 
 @dataclass
@@ -235,8 +239,10 @@ class RunCommand:
     spacing: float | None = None
     """Build the scene's splats at this spacing (m) instead of the manifest's (coarser = faster on CPU)."""
     prediction_voxel: float | None = None
-    """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given.
-    Default: 0.12 on CPU (a step about 7x cheaper on the test field), 0 on CUDA."""
+    """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
+    prediction_lod: float | None = None
+    """Render them with the screen-space level of detail: each 0.24 m cell from the coarsest merge projecting to
+    at most this many pixels; 0: the splats as given. Default (neither option): 2 px on CPU, the splats on CUDA."""
 
     def main(self, say) -> None:
         import json as _json
@@ -244,7 +250,7 @@ class RunCommand:
 
         from .device import resolve_device
         from .mpc import MPCConfig
-        from .navigator import NavigatorConfig, prediction_voxel_for
+        from .navigator import NavigatorConfig, prediction_for
         from .scenes import load
         from .sim import CameraGap, run_episode
 
@@ -261,9 +267,8 @@ class RunCommand:
         methods.check([self.method])
         field = load(self.scene, spacing=self.spacing)
         field.task(self.task)
-        _check_prediction_voxel(self.prediction_voxel)
-        voxel = prediction_voxel_for(device, self.prediction_voxel)
-        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), prediction_voxel=voxel)
+        _check_prediction(self.prediction_voxel, self.prediction_lod)
+        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), **prediction_for(device, self.prediction_voxel, self.prediction_lod))
         logger = None
         if self.viewer or self.save is not None:
             from .viz import EpisodeLogger
@@ -329,8 +334,9 @@ class EvalCommand:
     spacing: float | None = None
     """Build the scene's splats at this spacing (m) instead of the manifest's (coarser = faster on CPU)."""
     prediction_voxel: float | None = None
-    """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given.
-    Default: 0.12 on CPU, 0 on CUDA."""
+    """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
+    prediction_lod: float | None = None
+    """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px on CPU, off on CUDA."""
 
     def main(self, say) -> None:
         import os
@@ -345,7 +351,7 @@ class EvalCommand:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
         if self.workers < 0:
             raise CliError(f"--workers must be >= 0, got {self.workers}")
-        _check_prediction_voxel(self.prediction_voxel)
+        _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
             if t not in ("easy", "medium", "hard"):
                 from .scenes import load
@@ -354,7 +360,7 @@ class EvalCommand:
         cfg = SweepConfig(
             scene=self.scene, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=self.trials,
             device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
-            prediction_voxel=self.prediction_voxel,
+            prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
         )
         device = resolve_device(self.device)
         workers = self.workers or ((os.cpu_count() or 1) if device.is_cpu else 1)
@@ -406,16 +412,19 @@ class BenchCommand:
     tile_size: int | None = None
     compositor: str = "auto"
     prediction_voxel: float | None = None
-    """MPC rollouts from splats merged per voxel (m); 0: off. Default as `beings run`: 0.12 on CPU, off on CUDA."""
+    """MPC rollouts from splats merged per voxel (m); 0: off."""
+    prediction_lod: float | None = None
+    """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px on CPU, off on CUDA."""
 
     def main(self, say) -> None:
         from . import bench
 
-        _check_prediction_voxel(self.prediction_voxel)
+        _check_prediction(self.prediction_voxel, self.prediction_lod)
         cfg = bench.BenchConfig(
             device=self.device, views=self.views, resolutions=self.resolutions, scenes=self.scenes, samples=self.samples,
             horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,
             tile_size=self.tile_size, compositor=self.compositor, prediction_voxel=self.prediction_voxel,
+            prediction_lod=self.prediction_lod,
         )
         result = bench.run(cfg, say, self.out)
         if self.out is not None:

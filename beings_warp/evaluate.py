@@ -40,7 +40,8 @@ class SweepConfig:
     horizon: int | None = None  # K
     max_steps: int = 50
     spacing: float | None = None  # splat spacing override (coarser = faster)
-    prediction_voxel: float | None = None  # rollout views from splats merged per voxel; None: 0.12 on CPU, off on CUDA; 0: off
+    prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
+    prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px on CPU, off on CUDA
     camera_gap: bool = True
 
     def __post_init__(self) -> None:
@@ -93,7 +94,7 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
 
 def _run_one(job: tuple[str, str, int]) -> dict:
     from .mpc import MPCConfig
-    from .navigator import NavigatorConfig, prediction_voxel_for
+    from .navigator import NavigatorConfig, prediction_for
     from .sim import CameraGap, run_episode
 
     method, task, seed = job
@@ -104,7 +105,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     k = cfg.horizon or (5 if on_cpu else 8)
     nav_cfg = NavigatorConfig(
         mpc=MPCConfig(num_samples=n, horizon=k), cpu_threads=_WORKER["cpu_threads"],
-        prediction_voxel=prediction_voxel_for(device, cfg.prediction_voxel),
+        **prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod),
     )  # workers share the cores
     t0 = time.perf_counter()
     rec = run_episode(
@@ -115,7 +116,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     row.pop("config", None)
     row.update(
         method=method, task=task, seed=seed, device=device, wall_seconds=time.perf_counter() - t0, samples=n, horizon=k,
-        prediction_voxel=nav_cfg.prediction_voxel,
+        prediction_voxel=nav_cfg.prediction_voxel, prediction_lod=nav_cfg.prediction_lod,
     )
     return row
 

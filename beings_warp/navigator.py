@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +62,8 @@ class NavigatorConfig:
     robot_radius: float = 0.25
     occupancy_voxel: float = 0.1
     prediction_voxel: float | None = None  # render the MPC's rollout views from the scene merged per voxel of this size (lod.py)
+    # or with the screen-space level of detail: each cell from the coarsest merge projecting to <= this many pixels
+    prediction_lod: float | None = None
     cpu_threads: int | None = None  # threads the CPU renderer splits views over (None: the core count, at most 8)
     tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: 16 on CPU, 8 on CUDA (faster at 64x48 there)
     compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
@@ -81,6 +83,10 @@ class NavigatorConfig:
             raise ValueError(f"NavigatorConfig view size must be at least 16x16, got {self.view_width}x{self.view_height}")
         if self.prediction_voxel is not None and not self.prediction_voxel > 0:
             raise ValueError(f"NavigatorConfig.prediction_voxel must be > 0 (or None), got {self.prediction_voxel}")
+        if self.prediction_lod is not None and not 0 < self.prediction_lod < 1e3:
+            raise ValueError(f"NavigatorConfig.prediction_lod must be a number of pixels in (0, 1000) (or None), got {self.prediction_lod}")
+        if self.prediction_voxel is not None and self.prediction_lod is not None:
+            raise ValueError("NavigatorConfig: give prediction_voxel or prediction_lod, not both")
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not self.arrival_slack >= 0.0 or self.arrival_retries < 0:
@@ -89,15 +95,18 @@ class NavigatorConfig:
             )
 
 
-CPU_PREDICTION_VOXEL = 0.12  # the command line's rollout merge on CPUs: a 32 x 5 step in ~0.3 s, 10/10 seeds on every task
+CPU_PREDICTION_LOD = 2.0  # the command line's rollout LOD on CPUs (pixels): a 32 x 5 step in ~0.3 s on the test field
 
 
-def prediction_voxel_for(device, requested: float | None) -> float | None:
-    """The command line's rule: requested None -> CPU_PREDICTION_VOXEL on a CPU, None (the splats as given) on a GPU;
-    0 -> None; anything else as given."""
-    if requested is None:
-        return CPU_PREDICTION_VOXEL if str(device).startswith("cpu") else None
-    return None if requested == 0 else float(requested)
+def prediction_for(device, voxel: float | None = None, lod: float | None = None) -> dict:
+    """The command line's rule for the MPC's rollout views, as NavigatorConfig fields: a voxel (m) merges the
+    splats per voxel, a lod (pixels) draws the screen-space level of detail, 0 means the splats as given;
+    neither given: the LOD at CPU_PREDICTION_LOD on a CPU, the splats as given on a GPU."""
+    if voxel is not None and lod is not None and voxel and lod:
+        raise ValueError(f"give a prediction voxel or a prediction LOD, not both (got {voxel} m and {lod} px)")
+    if voxel is None and lod is None:
+        return {"prediction_voxel": None, "prediction_lod": CPU_PREDICTION_LOD if str(device).startswith("cpu") else None}
+    return {"prediction_voxel": float(voxel) if voxel else None, "prediction_lod": float(lod) if lod else None}
 
 
 def as_rgb_image(image, what: str = "image") -> np.ndarray:
@@ -180,6 +189,9 @@ class Navigator:
 
             merged = merge_voxels(scene, config.prediction_voxel)
             self.rollout_renderer = Renderer(merged, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
+        elif config.prediction_lod is not None:
+            lod_config = replace(render_config, lod_pixels=float(config.prediction_lod))
+            self.rollout_renderer = Renderer(scene, self.view_camera, str(self.device), lod_config, cpu_threads=config.cpu_threads)
         rng_lo, rng_hi = self.search_lo, self.search_hi
 
         def sample_poses(n: int, seed: int) -> np.ndarray:

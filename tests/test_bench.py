@@ -23,12 +23,13 @@ def test_markdown_has_every_table():
                       "ours_loop_ms": 300.0, "gsplat_ms": 20.0, "gsplat_loop_ms": 200.0, "rgb_mean_abs_diff": 0.001}]  # fmt: skip
     result.floor = {"views": 512, "splats": 5, "bytes": 2e6, "flops": 1e9, "floor_memory_ms": 0.001, "floor_arithmetic_ms": 0.02,
                     "floor_ms": 0.02, "measured_ms": 10.0}  # fmt: skip
-    result.mpc = [{"N": 64, "K": 8, "views": 512, "prediction_voxel": None, "step_ms": 5.0, "render_describe_ms": 4.0}]
+    result.mpc = [{"N": 64, "K": 8, "views": 512, "prediction_voxel": None, "step_ms": 5.0, "render_describe_ms": 4.0},
+                  {"N": 32, "K": 5, "views": 160, "prediction_voxel": None, "prediction_lod": 2.0, "step_ms": 300.0}]
     result.episodes = [{"task": "easy", "success": True, "steps": 4, "wall_s": 3.0, "setup_s": 2.0, "steps_s": 1.0, "step_s_mean": 0.25}]
     md = bench.markdown(result)
     assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | 20.00 | 2.00 | 200.0 | 0.0010 |" in md
     assert "| 512 | 5 | 2.0 MB | 1.0 G | 0.001 | 0.020 | 0.020 | 10.00 | 500.0x |" in md
-    assert "| 64 | 8 | 512 | off | 5.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
+    assert "| 64 | 8 | 512 | splats as given | 5.00 |" in md and "| 32 | 5 | 160 | LOD 2.0 px | 300.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
 
 
 def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():

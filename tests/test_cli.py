@@ -57,14 +57,23 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
         assert main([*cmd, "--prediction-voxel", "-0.1", "--device", one_device]) == 2
         err = capsys.readouterr().err
         assert "--prediction-voxel must be 0 (off) or lie in [0.01, 1] m, got -0.1" in err and "Traceback" not in err
+        assert main([*cmd, "--prediction-lod", "100", "--device", one_device]) == 2
+        assert "--prediction-lod must be 0 (off) or lie in [0.1, 64] pixels, got 100" in capsys.readouterr().err
+        assert main([*cmd, "--prediction-lod", "2", "--prediction-voxel", "0.1", "--device", one_device]) == 2
+        assert "not both" in capsys.readouterr().err
 
 
-def test_prediction_voxel_defaults_by_device():
-    from beings_warp.navigator import CPU_PREDICTION_VOXEL, prediction_voxel_for
+def test_prediction_defaults_by_device():
+    from beings_warp.navigator import CPU_PREDICTION_LOD, prediction_for
 
-    assert prediction_voxel_for("cpu", None) == CPU_PREDICTION_VOXEL
-    assert prediction_voxel_for("cuda:0", None) is None
-    assert prediction_voxel_for("cpu", 0) is None and prediction_voxel_for("cuda", 0.08) == 0.08
+    assert prediction_for("cpu") == {"prediction_voxel": None, "prediction_lod": CPU_PREDICTION_LOD}
+    assert prediction_for("cuda:0") == {"prediction_voxel": None, "prediction_lod": None}
+    assert prediction_for("cpu", voxel=0) == {"prediction_voxel": None, "prediction_lod": None}  # 0: the splats as given
+    assert prediction_for("cpu", lod=0) == {"prediction_voxel": None, "prediction_lod": None}
+    assert prediction_for("cuda", voxel=0.08) == {"prediction_voxel": 0.08, "prediction_lod": None}
+    assert prediction_for("cuda", lod=1.5) == {"prediction_voxel": None, "prediction_lod": 1.5}
+    with pytest.raises(ValueError, match="not both"):
+        prediction_for("cpu", voxel=0.1, lod=2)
 
 
 def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):

@@ -1,5 +1,7 @@
 """Navigator input checks, an episode end to end on a coarse test field, and its Rerun recording."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -159,3 +161,12 @@ def test_merged_predictions_are_for_the_rollouts_only(one_device):
     assert nav.mpc.renderer is nav.rollout_renderer and nav.rollout_renderer.scene.num_gaussians < scene.num_gaussians / 2
     plan = nav.mpc.plan(np.array(field.task("easy").start), nav.belief, nav.goal_descriptor)
     assert np.isfinite(plan.costs).all() and plan.dissimilarity.shape == (config.mpc.num_samples, config.mpc.horizon)
+    # prediction_lod: the rollouts' renderer draws the scene's levels; the rest the scene as given
+    lod = Navigator(scene, field.goal_image("easy", one_device), field.camera, m.search_min, m.search_max,
+                    replace(config, prediction_voxel=None, prediction_lod=2.0), device=one_device)
+    assert lod.renderer.levels is None and lod.mpc.renderer is lod.rollout_renderer is not lod.renderer
+    assert lod.rollout_renderer.levels is not None and lod.rollout_renderer.config.lod_pixels == 2.0
+    plan = lod.mpc.plan(np.array(field.task("easy").start), lod.belief, lod.goal_descriptor)
+    assert np.isfinite(plan.costs).all()
+    with pytest.raises(ValueError, match="not both"):
+        NavigatorConfig(prediction_voxel=0.1, prediction_lod=2.0)

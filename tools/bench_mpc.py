@@ -41,6 +41,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--spacing", type=float, default=None, help="build the field at this splat spacing (m)")
     ap.add_argument("--prediction-voxel", type=float, default=None, help="render predictions from the scene merged per voxel (m)")
+    ap.add_argument("--prediction-lod", type=float, default=None, help="render predictions with the screen-space LOD at this many pixels")
     ap.add_argument("--tile-size", type=int, default=None, help="rasteriser tile side in pixels (default: the navigator's, 16 on CPU, 8 on CUDA)")
     ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per culling chunk (default: the renderer's choice)")
     ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles", "rows"])
@@ -65,14 +66,15 @@ def main() -> None:
     for n in args.samples:
         for k in args.horizon:
             cfg = NavigatorConfig(
-                mpc=MPCConfig(num_samples=n, horizon=k), view_width=args.width, view_height=args.height, prediction_voxel=args.prediction_voxel
+                mpc=MPCConfig(num_samples=n, horizon=k), view_width=args.width, view_height=args.height, prediction_voxel=args.prediction_voxel,
+                prediction_lod=args.prediction_lod,
             )
             nav = Navigator(field.splats(args.task).scene, goal, field.camera, m.search_min, m.search_max, cfg, device=str(device))
             if (args.tile_size, args.chunk_size, args.compositor) != (None, None, "auto"):  # the planner's renderer, other settings
                 from beings_warp import RenderConfig, Renderer
 
                 tile = args.tile_size or nav.mpc.renderer.config.tile_size
-                rc = RenderConfig(tile_size=tile, chunk_size=args.chunk_size, compositor=args.compositor)
+                rc = RenderConfig(tile_size=tile, chunk_size=args.chunk_size, compositor=args.compositor, lod_pixels=args.prediction_lod)
                 nav.mpc.renderer = Renderer(nav.mpc.renderer.scene, nav.view_camera, str(device), rc)
             nav.mpc.sync_timings = True
             state = np.array(task.start)
@@ -95,7 +97,7 @@ def main() -> None:
         print(f"| {r['N']} | {r['K']} | {r['views']} | {r['ms']:.2f} | {r.get('sample_ms', 0):.2f} | {r.get('render_describe_ms', 0):.2f} | {r.get('cost_ms', 0):.2f} | {r.get('resample_ms', 0):.2f} |")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"device": name, "splats": splats, "prediction_voxel": args.prediction_voxel, "rows": rows}, indent=1))
+        args.out.write_text(json.dumps({"device": name, "splats": splats, "prediction_voxel": args.prediction_voxel, "prediction_lod": args.prediction_lod, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":
