@@ -5,7 +5,8 @@
 Two cases, each after warm-up calls: (1) the renderer's headline batch (512 views
 at 64x48) of the test field (Hard, 215,670 splats) for each compositor and tile
 size; (2) one MPC step, N = 64, K = 8 at 64x48 on the test field, with the full
-splats and with the rollouts merged per 0.12 m voxel, eager and replayed as a
+splats, with the rollouts merged per 0.12 m voxel and with the screen-space LOD at
+1 and 2 pixels, eager and replayed as a
 CUDA graph, with the compositor that was fastest at 8x8 tiles in (1). For each: the wall time
 of a call (median of --repeats, device synchronised around it), and the device
 time of every kernel, copy and memset recorded by `wp.timing_begin` during
@@ -93,7 +94,8 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--compositors", nargs="+", default=["pixels", "shared", "rows"])
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=[8, 16])
-    ap.add_argument("--prediction-voxels", type=float, nargs="+", default=[0.0, 0.12], help="0 = full splats")
+    ap.add_argument("--prediction-voxels", type=float, nargs="*", default=[0.0, 0.12], help="0 = full splats")
+    ap.add_argument("--prediction-lods", type=float, nargs="*", default=[1.0, 2.0], help="screen-space LOD (pixels)")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--skip-render", action="store_true")
     ap.add_argument("--skip-mpc", action="store_true")
@@ -128,9 +130,11 @@ def main() -> None:
         goal = field.goal_image("hard", device=str(device))
         task = field.task("hard")
         best = min((r for r in out["render"] if r["tile"] == 8), key=lambda r: r["wall_ms"], default={"compositor": "auto"})["compositor"]
-        for voxel in args.prediction_voxels:
+        variants = [(v, None) for v in args.prediction_voxels] + [(None, p) for p in args.prediction_lods]
+        for voxel, lod in variants:
             cfg = NavigatorConfig(
-                mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None, compositor=best
+                mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None,
+                prediction_lod=lod, compositor=best,
             )
             nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
             state = np.array(task.start)
@@ -139,14 +143,15 @@ def main() -> None:
                 try:
                     p = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
                 except Exception as exc:  # report (e.g. a capture the device refuses) and go on
-                    print(f"\n## MPC step, voxel {voxel}, cuda_graph={graph}: failed: {type(exc).__name__}: {exc}", flush=True)
-                    out["mpc"].append({"prediction_voxel": voxel, "cuda_graph": graph, "error": f"{type(exc).__name__}: {exc}"})
+                    print(f"\n## MPC step, voxel {voxel}, LOD {lod}, cuda_graph={graph}: failed: {type(exc).__name__}: {exc}", flush=True)
+                    out["mpc"].append({"prediction_voxel": voxel, "prediction_lod": lod, "cuda_graph": graph, "error": f"{type(exc).__name__}: {exc}"})
                     save()
                     continue
-                label = (f"MPC step N=64 K=8 64x48, prediction voxel {voxel or 'off'} ({nav.mpc.renderer.scene.num_gaussians} splats), "
+                views = f"LOD {lod} px" if lod else f"merged per {voxel} m" if voxel else "splats as given"
+                label = (f"MPC step N=64 K=8 64x48, {views} ({nav.mpc.renderer.num_splats} splats), "
                          f"{'CUDA graph' if graph else 'eager'}, {nav.mpc.renderer.compositor}")
                 show(label, p)
-                out["mpc"].append({"prediction_voxel": voxel, "cuda_graph": graph, **p})
+                out["mpc"].append({"prediction_voxel": voxel, "prediction_lod": lod, "cuda_graph": graph, **p})
                 summary.append((label, p))
                 save()
             nav.mpc.cuda_graph = False
