@@ -274,7 +274,8 @@ class RunCommand:
             from .viz import EpisodeLogger
 
             logger = EpisodeLogger(field, self.task, save=self.save, spawn=self.viewer)
-        merged = f", rollouts from splats merged per {voxel} m" if voxel else ""
+        v, lod = config.prediction_voxel, config.prediction_lod
+        merged = f", rollouts from splats merged per {v} m" if v else f", rollouts with the {lod} px level of detail" if lod else ""
         say(
             f"{field.name} / {self.task} on {device}: {self.method}, N={n} rollouts x K={k} steps, "
             f"predicted views {config.view_width}x{config.view_height}{merged}, seed {self.seed}"

@@ -118,3 +118,19 @@ def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, mon
         bench.run(cfg, say=lambda m: None, out=out)
     data = json.loads(out.read_text())
     assert len(data["render"]) == 1 and data["render"][0]["ours_ms"] > 0 and data["mpc"] == []
+
+
+def test_run_goes_end_to_end_and_says_how_it_renders_the_rollouts(tmp_path, capsys, one_device):
+    import json
+
+    out = tmp_path / "episode.json"
+    argv = ["run", "--task", "easy", "--device", one_device, "--spacing", "0.15", "--max-steps", "2", "--samples", "8", "--horizon", "3"]
+    assert main([*argv, "--json", str(out)]) == 0
+    printed = "".join(capsys.readouterr())
+    assert "N=8 rollouts x K=3 steps" in printed
+    if one_device == "cpu":
+        assert "rollouts with the 2.0 px level of detail" in printed
+    record = json.loads(out.read_text())
+    assert 1 <= record["steps"] <= 2 and record["task"] == "easy"
+    assert main([*argv, "--prediction-voxel", "0.2"]) == 0
+    assert "rollouts from splats merged per 0.2 m" in "".join(capsys.readouterr())
