@@ -24,7 +24,7 @@
 set -u
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu}
 mkdir -p "$OUT"
-STAGES="tests" TEST_FILES="tests/test_render.py tests/test_mpc.py" TESTS_LIMIT=100 bash tools/gpu_session.sh
+STAGES="tests" TEST_FILES="tests/test_render.py tests/test_mpc.py tests/test_lod.py" TESTS_LIMIT=100 bash tools/gpu_session.sh
 mv "$OUT/log.txt" "$OUT/log_tests.txt"
 STAGES="profile" PROFILE_ARGS="--tile-sizes 8 --repeats 5" PROFILE_LIMIT=170 bash tools/gpu_session.sh
 cp "$OUT/profile.json" /tmp/profile.json 2>/dev/null
