@@ -20,7 +20,7 @@
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" &&
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
-# At most 8 files come back from $OUT: this writes 8. Limits: tests 100 s, profile 170, gsplat 80, bench 130, before 70.
+# At most 8 files come back from $OUT: this writes 8. Limits: tests 100 s, profile 170, gsplat 80, bench 110, before 110.
 set -u
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu}
 mkdir -p "$OUT"
@@ -33,13 +33,20 @@ echo "== gsplat, our compositor $C" | tee -a "$OUT/log.txt"
 timeout 80 python3 tools/bench_gsplat.py --device cuda --scenes field --views 512 --resolutions 64x48 --tile-size 8 --compositor "$C" \
     --repeats 5 --loop-views 4 --out "$OUT/gsplat.json" 2>&1 | grep -v "CUDA warning" | tee -a "$OUT/log.txt" | tail -4
 mv "$OUT/log.txt" "$OUT/log_first.txt"
-STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-130} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
+STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-110} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
     PROFILE=/tmp/profile.json bash tools/gpu_session.sh
 if [ -d .before/beings_warp ]; then
-    for v in "" "--prediction-voxel 0.12"; do
-        echo "== before (.before): MPC 64x8 $v"
-        BEINGS_CACHE_DIR=/tmp/bc-before timeout 35 python3 .before/tools/bench_mpc.py --device cuda --samples 64 --horizon 8 \
-            --tile-size 8 --chunk-size 4 --repeats 5 $v 2>&1 | grep -v "CUDA warning" | tail -3
-    done > "$OUT/before.txt" 2>&1
+    {
+        for tree in .before .; do  # the render alone, stage split: the sort-key, record and compositor changes since
+            echo "== headline render ($tree): 512 views 64x48, 200k room, 8x8 tiles, chunk 4, pixels"
+            timeout 25 python3 $tree/tools/bench_headline.py --device cuda --tile-size 8 --chunk-size 4 --compositor pixels \
+                --repeats 5 --stages 2>&1 | grep -v "CUDA warning" | tail -2
+        done
+        for v in "" "--prediction-voxel 0.12"; do
+            echo "== before (.before): MPC 64x8 $v"
+            BEINGS_CACHE_DIR=/tmp/bc-before timeout 30 python3 .before/tools/bench_mpc.py --device cuda --samples 64 --horizon 8 \
+                --tile-size 8 --chunk-size 4 --repeats 5 $v 2>&1 | grep -v "CUDA warning" | tail -3
+        done
+    } > "$OUT/before.txt" 2>&1
     cat "$OUT/before.txt"
 fi
