@@ -3,12 +3,13 @@
 # short still returns what it wrote under $OUT):
 #   1. CUDA tests of the renderer and the MPC (the shared compositor's real blocks, sync-free renders, graphs);
 #   2. tools/gpu_profile.py: the headline render per compositor (pixels, shared, rows = the pre-2026-12-15
-#      thread mapping), the MPC step N = 64, K = 8 full and merged per 0.12 m, eager and as a CUDA graph;
+#      thread mapping), the MPC step N = 64, K = 8 full, merged per 0.12 m and with the 1 and 2 px LOD, eager and
+#      as a CUDA graph;
 #   3. ours (the profile's fastest compositor) against gsplat at 512 views, 64x48, the test field;
-#   4. beings bench (render sweep with gsplat, MPC grid, episodes);
-#   5. the MPC step with older code for a before/after in the same sitting, if .before holds it
+#   4. the headline render and the MPC step with older code for a before/after in the same sitting, if .before holds it
 #      (here: git archive <commit> beings_warp kernels scenes tools pyproject.toml | tar -x -C .before;
-#      .before/ is listed in .git/info/exclude, so name it in carry).
+#      .before/ is listed in .git/info/exclude, so name it in carry);
+#   5. beings bench (render sweep with gsplat, MPC grid, episodes), last: a call cut short by its limit loses it first.
 #
 # Procedure on this project's device machine (warp-lang travels in two parts; a path not named in a call's
 # carry is removed there, so call 1 copies part a out of the tree):
@@ -33,8 +34,6 @@ echo "== gsplat, our compositor $C" | tee -a "$OUT/log.txt"
 timeout 80 python3 tools/bench_gsplat.py --device cuda --scenes field --views 512 --resolutions 64x48 --tile-size 8 --compositor "$C" \
     --repeats 5 --loop-views 4 --out "$OUT/gsplat.json" 2>&1 | grep -v "CUDA warning" | tee -a "$OUT/log.txt" | tail -4
 mv "$OUT/log.txt" "$OUT/log_first.txt"
-STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-110} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
-    PROFILE=/tmp/profile.json bash tools/gpu_session.sh
 if [ -d .before/beings_warp ]; then
     {
         for tree in .before .; do  # the render alone, stage split: the sort-key, record and compositor changes since
@@ -50,3 +49,5 @@ if [ -d .before/beings_warp ]; then
     } > "$OUT/before.txt" 2>&1
     cat "$OUT/before.txt"
 fi
+STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-110} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
+    PROFILE=/tmp/profile.json bash tools/gpu_session.sh
