@@ -346,7 +346,7 @@ class EvalCommand:
 
         from . import methods as registry
         from .device import resolve_device
-        from .evaluate import Sweep, SweepConfig, table_markdown, read_episodes, write_reports
+        from .evaluate import Sweep, SweepConfig, check_resumable, table_markdown, read_episodes, write_reports
 
         if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
@@ -365,6 +365,7 @@ class EvalCommand:
         )
         device = resolve_device(self.device)
         workers = self.workers or ((os.cpu_count() or 1) if device.is_cpu else 1)
+        check_resumable(cfg, self.out, device.is_cpu)  # before the first line of output
         sweep = Sweep(cfg, self.out)
         todo = len(sweep.jobs())
         done_before = len(read_episodes(self.out))

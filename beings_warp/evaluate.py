@@ -79,6 +79,40 @@ def _append(out: Path, row: dict) -> None:
         os.fsync(f.fileno())
 
 
+def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
+    """What the episodes of this sweep run with on this kind of device: N, K and the rollout views'
+    merge or level of detail (the defaults differ between CPUs and GPUs)."""
+    from .navigator import prediction_for
+
+    return {"samples": cfg.samples or (32 if on_cpu else 64), "horizon": cfg.horizon or (5 if on_cpu else 8),
+            **prediction_for("cpu" if on_cpu else "cuda", cfg.prediction_voxel, cfg.prediction_lod)}
+
+
+_RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap")  # sweep.json fields the episodes depend on
+
+
+def check_resumable(cfg: SweepConfig, out: Path, on_cpu: bool) -> None:
+    """Refuse to add episodes to `out` that would run with other settings than the ones already there
+    (the table would mix them): one ValueError naming the folder, the setting and both values."""
+    out = Path(out)
+    meta = out / "sweep.json"
+    if meta.is_file():
+        try:
+            before = json.loads(meta.read_text())
+        except json.JSONDecodeError:
+            before = {}
+        for key in _RESUME_FIELDS:
+            if key in before and before[key] != getattr(cfg, key):
+                raise ValueError(f"{meta}: its episodes ran with {key}={before[key]!r}, this run asks {key}={getattr(cfg, key)!r}; "
+                                 "use another --out or the same options")
+    now = episode_settings(cfg, on_cpu)
+    for row in read_episodes(out):
+        for key, value in now.items():
+            if row.get(key) != value:
+                raise ValueError(f"{out / EPISODES_FILE}: {row['method']} {row['task']} seed {row['seed']} ran with {key}={row.get(key)!r}, "
+                                 f"this run would use {key}={value!r}; use another --out or the same options")
+
+
 # ------------------------------------------------------------------ workers
 _WORKER: dict = {}
 
@@ -94,18 +128,17 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
 
 def _run_one(job: tuple[str, str, int]) -> dict:
     from .mpc import MPCConfig
-    from .navigator import NavigatorConfig, prediction_for
+    from .navigator import NavigatorConfig
     from .sim import CameraGap, run_episode
 
     method, task, seed = job
     cfg: SweepConfig = _WORKER["cfg"]
     device = _WORKER["device"]
-    on_cpu = device == "cpu"
-    n = cfg.samples or (32 if on_cpu else 64)
-    k = cfg.horizon or (5 if on_cpu else 8)
+    run = episode_settings(cfg, device == "cpu")
+    n, k = run["samples"], run["horizon"]
     nav_cfg = NavigatorConfig(
         mpc=MPCConfig(num_samples=n, horizon=k), cpu_threads=_WORKER["cpu_threads"],
-        **prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod),
+        prediction_voxel=run["prediction_voxel"], prediction_lod=run["prediction_lod"],
     )  # workers share the cores
     t0 = time.perf_counter()
     rec = run_episode(
@@ -140,12 +173,13 @@ class Sweep:
         """Run the missing episodes (one process per worker); returns how many ran."""
         from .device import resolve_device
 
+        device = resolve_device(self.config.device)
+        check_resumable(self.config, self.out, device.is_cpu)
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "sweep.json").write_text(json.dumps(asdict(self.config), indent=1))
         todo = self.jobs()
         if not todo:
             return 0
-        device = resolve_device(self.config.device)
         dev = "cpu" if device.is_cpu else str(device)
         workers = max(1, min(workers, len(todo)))
         threads = max(1, (os.cpu_count() or 1) // workers) if device.is_cpu else None

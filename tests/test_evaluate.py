@@ -42,6 +42,19 @@ def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
     if one_device == "cpu":
         assert again["poses"] == lost["poses"]  # same seed, same episode
 
+    # more trials extend the folder; other settings would mix two experiments in one table: refused
+    from dataclasses import replace
+
+    from beings_warp.evaluate import check_resumable
+
+    on_cpu = one_device == "cpu"
+    check_resumable(replace(cfg, trials=3, tasks=["easy", "hard"]), out, on_cpu)
+    for change, name in (({"prediction_lod": 1.0}, "prediction_lod"), ({"horizon": 3}, "horizon"), ({"spacing": 0.25}, "spacing")):
+        with pytest.raises(ValueError, match=f"{name}=") as err:
+            Sweep(replace(cfg, **change), out).run(workers=1)
+        assert str(out) in str(err.value)
+    assert len(read_episodes(out)) == 4
+
     written = write_reports(out)
     assert set(written) == {"table.md", "table.csv", "trajectories_easy.png", "bars.png"}
     assert all(p.stat().st_size > 0 for p in written.values())
