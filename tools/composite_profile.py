@@ -76,17 +76,20 @@ class _CpuClock:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--prediction-voxel", type=float, default=None)
+    ap.add_argument("--prediction-lod", type=float, default=None, help="screen-space LOD (pixels) for the rollout views")
     ap.add_argument("--tile-size", type=int, default=16)
     ap.add_argument("--compositor", default="tiles", choices=["pixels", "tiles"])
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     field = scenes.load("test-field")
     task, m = field.task("hard"), field.manifest
-    cfg = NavigatorConfig(mpc=MPCConfig(num_samples=32, horizon=5), prediction_voxel=args.prediction_voxel, cpu_threads=1)
+    cfg = NavigatorConfig(mpc=MPCConfig(num_samples=32, horizon=5), prediction_voxel=args.prediction_voxel, prediction_lod=args.prediction_lod,
+                          cpu_threads=1)
     nav = Navigator(field.splats("hard").scene, field.goal_image("hard", "cpu"), field.camera, m.search_min, m.search_max, cfg, device="cpu")
     states = nav.mpc.motion.rollout(np.array(task.start), nav.mpc._candidates()).reshape(-1, 4)
     cam = nav.view_camera
-    r = Renderer(nav.rollout_renderer.scene, cam, "cpu", RenderConfig(tile_size=args.tile_size, compositor=args.compositor), cpu_threads=1)
+    r = Renderer(nav.rollout_renderer.scene, cam, "cpu", RenderConfig(tile_size=args.tile_size, compositor=args.compositor, lod_pixels=args.prediction_lod),
+                 cpu_threads=1)
     vm = r.view_matrices(states)
     r.render(vm)
     best, stages = np.inf, {}
@@ -104,7 +107,7 @@ def main() -> None:
         nav.extractor.describe(rgb)
         desc.append(time.process_time() - t)
     print(
-        f"{len(states)} rollout views {cam.width}x{cam.height}, {r.scene.num_gaussians} splats, tiles {args.tile_size}, {args.compositor}: "
+        f"{len(states)} rollout views {cam.width}x{cam.height}, {r.num_splats} splats, tiles {args.tile_size}, {args.compositor}: "
         f"render {best * 1e3:.0f} ms CPU time (" + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items())
         + f"), {records} records, {keys} keys; VLAD {min(desc) * 1e3:.0f} ms (one thread)"
     )
