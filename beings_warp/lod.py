@@ -80,7 +80,7 @@ class LevelStack:
     """The scene (level 0) and its merges per voxel v_l = v_1 2^(l-1), l = 1..L, each merged from the
     level before (the voxels nest, and the merge weight o A is kept, so this equals merging the scene
     at v_l up to the opacity clamp). Every level's Gaussians lie in the same cells of side C = v_L,
-    so a renderer can draw each cell at one level per view (`kernels.splat.LevelOfDetail`)."""
+    so a renderer can draw each cell at one level per view (`distance_bands`, `kernels.splat.chunk_drawn`)."""
 
     levels: tuple[GaussianScene, ...]
     base_voxel: float
@@ -91,6 +91,19 @@ class LevelStack:
 
     def voxel(self, level: int) -> float:
         return 0.0 if level == 0 else self.base_voxel * 2 ** (level - 1)
+
+    def distance_bands(self, pixels: float, focal: float) -> np.ndarray:
+        """(levels, 2): the camera-to-cell-centre distances [near, far) at which each level is drawn. A cell is
+        drawn from the coarsest level whose voxel v_l = v_1 2^(l-1) projects to at most `pixels` px (focal
+        length `focal` px) at the cell's nearest possible distance d - r (r its half diagonal): level l >= 1
+        where focal v_l / (d - r) <= pixels, i.e. from d = r + focal v_l / pixels up to the next level's start
+        (the last level: on to infinity); level 0 below level 1's start (near = -1: from any distance)."""
+        n = len(self.levels)
+        reach = self.cell * np.sqrt(3.0) / 2.0
+        starts = [reach + focal * self.voxel(level) / pixels for level in range(1, n)]
+        near = np.array([-1.0, *starts])
+        far = np.array([*starts, np.inf])
+        return np.stack([near, far], axis=1)
 
 
 def level_stack(scene: GaussianScene, base_voxel: float, merged_levels: int) -> LevelStack:

@@ -241,17 +241,12 @@ class Renderer:
         self.device = resolve_device(device)
         d = self.device
         self.chunk_size = config.chunk_size or (64 if d.is_cpu else 4)
-        self._lod = splat.LevelOfDetail()
-        self._lod.levels, self._lod.per_metre, self._lod.reach = 1, 0.0, 0.0
         if config.lod_pixels is not None and scene.num_gaussians > 0:  # every level's Gaussians, each cell drawn at one level per view
             self.levels = level_stack(scene, config.lod_voxel, config.lod_levels)
-            parts = self.levels.levels
-            cell = self.levels.cell
-            self._lod.levels = len(parts)
-            self._lod.per_metre = float(config.lod_pixels / (max(camera.fx, camera.fy) * config.lod_voxel))
-            self._lod.reach = float(cell * np.sqrt(3.0) / 2.0)
+            parts, cell = self.levels.levels, self.levels.cell
+            bands = self.levels.distance_bands(config.lod_pixels, max(camera.fx, camera.fy))
         else:
-            self.levels, parts, cell = None, (scene,), None
+            self.levels, parts, cell, bands = None, (scene,), None, np.array([[-1.0, np.inf]])
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
         level = np.repeat(np.arange(len(parts), dtype=np.int32), [p.num_gaussians for p in parts])
         # chunks of consecutive Gaussians are then compact in space (and of one level and cell)
@@ -275,8 +270,10 @@ class Renderer:
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
         self._chunk_radius = wp.array(radius, dtype=float, device=d)
         self._chunk_s_max = wp.array(s_max, dtype=float, device=d)
-        self._chunk_level = wp.array(level[order][starts[:-1]] if n else np.zeros(1, np.int32), dtype=int, device=d)
+        chunk_level = level[order][starts[:-1]] if n else np.zeros(1, np.int32)
         self._chunk_cell = wp.array(cells if cells is not None else np.zeros((len(centre), 3), np.float32), dtype=wp.vec3, device=d)
+        range2 = np.where(bands < 0, -1.0, np.minimum(bands**2, 3.0e38))[chunk_level]  # squared, inf -> float32 max
+        self._chunk_range2 = wp.array(range2.astype(np.float32), dtype=wp.vec2, device=d)
         self._optics = splat.Optics()
         for name in ("fx", "fy", "cx", "cy"):
             setattr(self._optics, name, float(getattr(camera, name)))
@@ -397,7 +394,7 @@ class Renderer:
         b = ws.bufs
         counts, ends = b["counts"][: num_views * num_chunks], b["ends"][: num_views * num_chunks]
         gaussians = [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self._chunk_start]
-        chunks = [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_level, self._chunk_cell, self._lod]
+        chunks = [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_cell, self._chunk_range2]
         wp.launch(
             splat.count_splats, dim=(num_views, num_chunks), inputs=[*gaussians, *chunks, viewmats, self._optics], outputs=[counts], device=d
         )

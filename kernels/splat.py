@@ -140,35 +140,19 @@ class Optics:
     tile: int  # tile side in pixels (16 by default, as 3DGS)
 
 
-@wp.struct
-class LevelOfDetail:
-    """Screen-space level of detail over cells of side C (`beings_warp.lod.LevelStack`): level 0 is the
-    scene, level l >= 1 its Gaussians merged per voxel v_1 2^(l-1). A view draws each cell at one level:
-    the coarsest whose voxel projects to at most tau pixels at the cell's nearest possible distance
-    d = |centre - eye| - reach, i.e. l = clamp(floor(log2(d per_metre)) + 1, 0, levels - 1) with
-    per_metre = tau / (f v_1). levels = 1: no LOD (every chunk is level 0)."""
-
-    levels: int
-    per_metre: float
-    reach: float  # the cells' half diagonal, C sqrt(3) / 2
-
-
 @wp.func
-def chunk_drawn(level: int, cell: wp.vec3, vm: wp.mat44, lod: LevelOfDetail) -> bool:
-    """Whether a chunk of `level` in the cell centred at `cell` is drawn in view vm (always, without LOD)."""
-    if lod.levels <= 1:
-        return level == 0
+def chunk_drawn(cell: wp.vec3, range2: wp.vec2, vm: wp.mat44) -> bool:
+    """Level of detail: whether a chunk whose cell is centred at `cell` is drawn in view vm, i.e. whether the
+    squared distance from the camera centre to the cell lies in [range2.x, range2.y) (the renderer gives each
+    level of a cell the band of distances at which that level is the one drawn; (-1, inf) without LOD)."""
     # camera centre -R^T t
     eye = -wp.vec3(
         vm[0, 0] * vm[0, 3] + vm[1, 0] * vm[1, 3] + vm[2, 0] * vm[2, 3],
         vm[0, 1] * vm[0, 3] + vm[1, 1] * vm[1, 3] + vm[2, 1] * vm[2, 3],
         vm[0, 2] * vm[0, 3] + vm[1, 2] * vm[1, 3] + vm[2, 2] * vm[2, 3],
     )
-    x = (wp.length(cell - eye) - lod.reach) * lod.per_metre
-    want = int(0)
-    if x >= 1.0:
-        want = wp.min(int(wp.floor(wp.log2(x))) + 1, lod.levels - 1)
-    return level == want
+    d2 = wp.length_sq(cell - eye)
+    return d2 >= range2[0] and d2 < range2[1]
 
 
 @wp.struct
@@ -376,9 +360,8 @@ def count_splats(
     chunk_centre: wp.array(dtype=wp.vec3),
     chunk_radius: wp.array(dtype=float),
     chunk_s_max: wp.array(dtype=float),
-    chunk_level: wp.array(dtype=int),
     chunk_cell: wp.array(dtype=wp.vec3),
-    lod: LevelOfDetail,
+    chunk_range2: wp.array(dtype=wp.vec2),
     viewmats: wp.array(dtype=wp.mat44),
     cam: Optics,
     counts: wp.array(dtype=wp.vec2i),
@@ -387,14 +370,14 @@ def count_splats(
 
     Chunk c holds Gaussians [chunk_start[c], chunk_start[c + 1]) (the renderer
     orders them along a Morton curve so a chunk is compact); a chunk whose
-    bounding ball is out of view, or whose level the view does not draw in its
-    cell (`chunk_drawn`), is skipped whole."""
+    bounding ball is out of view, or whose level of detail the view does not draw
+    in its cell (`chunk_drawn`), is skipped whole."""
     v, c = wp.tid()
     n_chunks = chunk_centre.shape[0]
     vm = viewmats[v]
     shown = int(0)
     tiles = int(0)
-    if chunk_drawn(chunk_level[c], chunk_cell[c], vm, lod) and not chunk_outside_view(chunk_centre[c], chunk_radius[c], chunk_s_max[c], vm, cam):
+    if chunk_drawn(chunk_cell[c], chunk_range2[c], vm) and not chunk_outside_view(chunk_centre[c], chunk_radius[c], chunk_s_max[c], vm, cam):
         for g in range(chunk_start[c], chunk_start[c + 1]):
             p = project_one(means[g], cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
             if p.ntiles > 0:
