@@ -21,20 +21,21 @@
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" &&
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
+# Shorter sittings: TESTS_LIMIT, PROFILE_LIMIT, PROFILE_ARGS, GSPLAT_LIMIT, BENCH_LIMIT override; SKIP_BEFORE=1, SKIP_BENCH=1.
 # At most 8 files come back from $OUT: this writes 8. Limits: tests 100 s, profile 170, gsplat 80, bench 110, before 110.
 set -u
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu}
 mkdir -p "$OUT"
-STAGES="tests" TEST_FILES="tests/test_render.py tests/test_mpc.py tests/test_lod.py" TESTS_LIMIT=100 bash tools/gpu_session.sh
+STAGES="tests" TEST_FILES="tests/test_render.py tests/test_mpc.py tests/test_lod.py" TESTS_LIMIT=${TESTS_LIMIT:-100} bash tools/gpu_session.sh
 mv "$OUT/log.txt" "$OUT/log_tests.txt"
-STAGES="profile" PROFILE_ARGS="--tile-sizes 8 --repeats 5" PROFILE_LIMIT=170 bash tools/gpu_session.sh
+STAGES="profile" PROFILE_ARGS=${PROFILE_ARGS:-"--tile-sizes 8 --repeats 5"} PROFILE_LIMIT=${PROFILE_LIMIT:-170} bash tools/gpu_session.sh
 cp "$OUT/profile.json" /tmp/profile.json 2>/dev/null
 C=$(python3 -c "import json; d = json.load(open('/tmp/profile.json')); print(min(d['render'], key=lambda r: r['wall_ms'])['compositor'])" 2>/dev/null || echo auto)
 echo "== gsplat, our compositor $C" | tee -a "$OUT/log.txt"
-timeout 80 python3 tools/bench_gsplat.py --device cuda --scenes field --views 512 --resolutions 64x48 --tile-size 8 --compositor "$C" \
+timeout ${GSPLAT_LIMIT:-80} python3 tools/bench_gsplat.py --device cuda --scenes field --views 512 --resolutions 64x48 --tile-size 8 --compositor "$C" \
     --repeats 5 --loop-views 4 --out "$OUT/gsplat.json" 2>&1 | grep -v "CUDA warning" | tee -a "$OUT/log.txt" | tail -4
 mv "$OUT/log.txt" "$OUT/log_first.txt"
-if [ -d .before/beings_warp ]; then
+if [ -d .before/beings_warp ] && [ -z "${SKIP_BEFORE:-}" ]; then
     {
         for tree in .before .; do  # the render alone, stage split: the sort-key, record and compositor changes since
             echo "== headline render ($tree): 512 views 64x48, 200k room, 8x8 tiles, chunk 4, pixels"
@@ -49,5 +50,5 @@ if [ -d .before/beings_warp ]; then
     } > "$OUT/before.txt" 2>&1
     cat "$OUT/before.txt"
 fi
-STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-110} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
+[ -z "${SKIP_BENCH:-}" ] && STAGES="bench" BENCH_LIMIT=${BENCH_LIMIT:-110} BENCH_ARGS=${BENCH_ARGS:-"--views 512 2048 --resolutions 64x48 160x120"} \
     PROFILE=/tmp/profile.json bash tools/gpu_session.sh
