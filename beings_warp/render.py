@@ -213,8 +213,10 @@ def chunk_layout(means: np.ndarray, level: np.ndarray, cell: float | None, chunk
     if cell is None:
         return np.argsort(rank), chunk_starts(np.zeros(len(means), np.int8), chunk), None
     ijk = np.floor(means / cell).astype(np.int64)
-    cells, inverse = np.unique(ijk, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    lo, span = ijk.min(axis=0), np.ptp(ijk, axis=0) + 1
+    key = ((ijk[:, 0] - lo[0]) * span[1] + (ijk[:, 1] - lo[1])) * span[2] + (ijk[:, 2] - lo[2])  # one integer per cell
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    cells, inverse = ijk[first], inverse.reshape(-1)
     cell_rank = np.empty(len(cells), np.int64)
     cell_rank[morton_order(cells.astype(np.float64))] = np.arange(len(cells))
     order = np.lexsort((rank, cell_rank[inverse], level))
