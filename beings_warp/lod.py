@@ -36,8 +36,10 @@ def merge_voxels(scene: GaussianScene, voxel: float, max_opacity: float = 0.99, 
     means = scene.means.astype(np.float64)
     scales = scene.scales.astype(np.float64)
     opac = scene.opacities.astype(np.float64)
-    keys = np.floor(means / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    ijk = np.floor(means / voxel).astype(np.int64)
+    lo, span = ijk.min(axis=0), np.ptp(ijk, axis=0) + 1
+    keys = ((ijk[:, 0] - lo[0]) * span[1] + (ijk[:, 1] - lo[1])) * span[2] + (ijk[:, 2] - lo[2])  # lexicographic in (i, j, k)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     m = len(counts)
     area = _areas(scales)
