@@ -48,7 +48,8 @@ class RenderConfig:
     max_pairs: int | None = None
     # Screen-space level of detail (lod.LevelStack): each cell of side lod_voxel 2^(lod_levels-1) is drawn
     # from the coarsest merge whose voxel projects to at most lod_pixels pixels there; None draws the
-    # scene as given. 1.0 at 64x48 keeps the image within ~0.03 mean |RGB| of it (tools/lod_quality.py).
+    # scene as given. On the test field at 64x48, 2 px: mean |RGB| 0.036 from it with 15x fewer records;
+    # 1 px: 0.009 with 5x fewer (tools/lod_quality.py).
     lod_pixels: float | None = None
     lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
     lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1
