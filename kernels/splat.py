@@ -141,17 +141,18 @@ class Optics:
 
 
 @wp.func
+def camera_centre(vm: wp.mat44) -> wp.vec3:
+    """-R^T t of camera-from-world [R | t]."""
+    r_t = wp.mat33(vm[0, 0], vm[1, 0], vm[2, 0], vm[0, 1], vm[1, 1], vm[2, 1], vm[0, 2], vm[1, 2], vm[2, 2])
+    return -(r_t * wp.vec3(vm[0, 3], vm[1, 3], vm[2, 3]))
+
+
+@wp.func
 def chunk_drawn(cell: wp.vec3, range2: wp.vec2, vm: wp.mat44) -> bool:
     """Level of detail: whether a chunk whose cell is centred at `cell` is drawn in view vm, i.e. whether the
     squared distance from the camera centre to the cell lies in [range2.x, range2.y) (the renderer gives each
     level of a cell the band of distances at which that level is the one drawn; (-1, inf) without LOD)."""
-    # camera centre -R^T t
-    eye = -wp.vec3(
-        vm[0, 0] * vm[0, 3] + vm[1, 0] * vm[1, 3] + vm[2, 0] * vm[2, 3],
-        vm[0, 1] * vm[0, 3] + vm[1, 1] * vm[1, 3] + vm[2, 1] * vm[2, 3],
-        vm[0, 2] * vm[0, 3] + vm[1, 2] * vm[1, 3] + vm[2, 2] * vm[2, 3],
-    )
-    d2 = wp.length_sq(cell - eye)
+    d2 = wp.length_sq(cell - camera_centre(vm))
     return d2 >= range2[0] and d2 < range2[1]
 
 
@@ -428,9 +429,7 @@ def write_splats(
     off = e[1] - cnt[1]
     stop = wp.min(e[1], key_limit)
     base = v * tiles_per_view
-    # view-dependent colour along (mu - camera centre), camera centre = -R^T t
-    r_t = wp.mat33(vm[0, 0], vm[1, 0], vm[2, 0], vm[0, 1], vm[1, 1], vm[2, 1], vm[0, 2], vm[1, 2], vm[2, 2])
-    centre = -(r_t * wp.vec3(vm[0, 3], vm[1, 3], vm[2, 3]))
+    centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
     for g in range(chunk_start[c], chunk_start[c + 1]):
         mu = means[g]
         p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
