@@ -102,7 +102,7 @@ def prediction_for(device, voxel: float | None = None, lod: float | None = None)
     """The command line's rule for the MPC's rollout views, as NavigatorConfig fields: a voxel (m) merges the
     splats per voxel, a lod (pixels) draws the screen-space level of detail, 0 means the splats as given;
     neither given: the LOD at CPU_PREDICTION_LOD on a CPU, the splats as given on a GPU."""
-    if voxel is not None and lod is not None and voxel and lod:
+    if voxel and lod:
         raise ValueError(f"give a prediction voxel or a prediction LOD, not both (got {voxel} m and {lod} px)")
     if voxel is None and lod is None:
         return {"prediction_voxel": None, "prediction_lod": CPU_PREDICTION_LOD if str(device).startswith("cpu") else None}

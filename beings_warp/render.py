@@ -253,8 +253,9 @@ class Renderer:
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
         level = np.repeat(np.arange(len(parts), dtype=np.int32), [p.num_gaussians for p in parts])
         # chunks of consecutive Gaussians are then compact in space (and of one level and cell)
-        order, starts, cells = chunk_layout(cat("means"), level, cell, self.chunk_size)
-        means = np.ascontiguousarray(cat("means")[order])
+        all_means = cat("means")
+        order, starts, cells = chunk_layout(all_means, level, cell, self.chunk_size)
+        means = np.ascontiguousarray(all_means[order])
         scales_np = cat("scales")[order]
         self._means = wp.array(means, dtype=wp.vec3, device=d)
         quats = wp.array(cat("quats")[order], dtype=wp.vec4, device=d)
