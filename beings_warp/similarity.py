@@ -166,7 +166,7 @@ class VladExtractor:
             d = self.device
             self._local_into(rgb[a:b], desc[a:b])
             wp.launch(dk.assign_words, dim=(b - a, py * px), inputs=[desc[a:b], self._vocab], outputs=[words[a:b]], device=d)
-            wp.launch(dk.vlad_residuals, dim=(b - a, cfg.words, cfg.local_dim), inputs=[desc[a:b], self._vocab, words[a:b]], outputs=[vlad[a:b]], device=d)
+            wp.launch(dk.vlad_residuals, dim=(b - a, cfg.local_dim), inputs=[desc[a:b], self._vocab, words[a:b]], outputs=[vlad[a:b]], device=d)
             wp.launch(dk.intra_normalise, dim=(b - a, cfg.words), inputs=[vlad[a:b], cfg.local_dim], device=d)
             wp.launch(dk.normalise_rows, dim=b - a, inputs=[vlad[a:b]], device=d)
 

@@ -14,7 +14,7 @@
    texture in different tints differ. Patches with too little gradient
    energy are marked invalid (all zero).
 3. `assign_words`, dim (V, N): nearest visual word c_k of each valid descriptor.
-4. `vlad_residuals`, dim (V, K, dim): v_k = sum_{x: NN(x) = k} (x - c_k);
+4. `vlad_residuals`, dim (V, dim): v_k = sum_{x: NN(x) = k} (x - c_k);
    `intra_normalise`, dim (V, K): each v_k to unit L2 norm.
 5. `normalise_rows`, dim V: global L2 normalisation of each VLAD vector.
 6. `cosine_dissimilarity`, dim V: D = (1 - <g, v>) / 2, clipped to [0, 1].
@@ -177,6 +177,8 @@ def assign_words(
         for d in range(dim):
             diff = desc[v, n, d] - vocab[k, d]
             dist += diff * diff
+            if dist >= best_d:  # the partial sum only grows: word k cannot win (same choice, less work)
+                break
         if dist < best_d:
             best_d = dist
             best = k
@@ -190,13 +192,16 @@ def vlad_residuals(
     words: wp.array2d(dtype=int),
     vlad: wp.array2d(dtype=float),
 ):
-    """vlad[v, k * dim + d] = sum of residuals x_d - c_kd over the descriptors x assigned to word k; dim (V, K, dim)."""
-    v, k, d = wp.tid()
-    acc = float(0.0)
+    """vlad[v, k * dim + d] = sum of residuals x_d - c_kd over the descriptors x assigned to word k; dim (V, dim):
+    one thread per (view, descriptor dimension) walks the view's descriptors once, adding each to its word's block."""
+    v, d = wp.tid()
+    dim = desc.shape[2]
+    for k in range(vocab.shape[0]):
+        vlad[v, k * dim + d] = 0.0
     for n in range(desc.shape[1]):
-        if words[v, n] == k:
-            acc += desc[v, n, d] - vocab[k, d]
-    vlad[v, k * desc.shape[2] + d] = acc
+        k = words[v, n]
+        if k >= 0:
+            vlad[v, k * dim + d] += desc[v, n, d] - vocab[k, d]
 
 
 @wp.kernel
