@@ -6,8 +6,10 @@
 
 The kernels (beings_warp.kernels.splat) project every (view, Gaussian) pair,
 bin the kept ones into 16x16 tiles, radix-sort (view, tile, depth) keys and
-composite front to back; no Python loop runs over views. One host sync per
-call reads how many records and tile pairs there are, to size the sort.
+composite front to back; no Python loop runs over views. On a GPU, one host
+sync per call reads how many records and tile pairs there are, to size the
+sort; on a CPU one serial pass counts and writes them (sized from the last call
+of as many views, again at the exact size when that was too small).
 Buffers are kept and grown across calls, so a steady batch allocates nothing.
 """
 
@@ -39,7 +41,7 @@ class RenderConfig:
     # "pixels": one thread per pixel walks its tile's list (GPUs); "tiles": one thread per tile, each
     # splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48, tools/composite_profile.py); "auto" picks by device.
     compositor: str = "auto"
-    # Gaussians per chunk: the projection passes run one thread per (view, chunk) and skip chunks
+    # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
     # whose bounding ball is out of view; None picks 64 on CPUs and 4 on GPUs (H100, 512 views of 200k
     # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16; BENCHMARKS.md).
     chunk_size: int | None = None
@@ -387,18 +389,63 @@ class Renderer:
             records, pairs, a = records + r, pairs + p, b
         return records, pairs, None
 
-    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True) -> tuple:
-        """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
-        a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
+    def _gaussian_arrays(self) -> tuple[list, list]:
+        return (
+            [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self._chunk_start],
+            [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_cell, self._chunk_range2],
+        )
+
+    def _check_pairs(self, num_pairs: int) -> None:
+        """Raise _TooManyPairs past RenderConfig.max_pairs, or (without it, for large passes) the memory budget."""
+        cfg = self.config
+        over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
+        if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2 or over:
+            raise _TooManyPairs(num_pairs)
+
+    def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock) -> tuple[int, int]:
+        """CPUs: records and sort keys in one serial pass (`bin_splats_serial`), its buffers sized from the last call
+        with as many views (x headroom); a pass that finds them too small runs again at the exact size (the
+        first call of a batch size: a pass that only counts, then one that writes). (records, pairs)."""
+        num_views, d = viewmats.shape[0], self.device
+        gaussians, chunks = self._gaussian_arrays()
+        ws.ensure("totals", 2, {"totals": wp.int64})
+        totals = ws.bufs["totals"]
+        rec_cap = pair_cap = 0  # unknown: the first pass only counts
+        if num_views in ws.reserve:
+            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve[num_views])
+        while True:
+            ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
+            ws.ensure("keys", pair_cap, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
+            b = ws.bufs
+            wp.launch(
+                splat.bin_splats_serial,
+                dim=1,
+                inputs=[*gaussians, *chunks, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view,
+                        rec_cap, pair_cap],
+                outputs=[b["records"].reshape((-1, splat.REC_FIELDS)), b["keys"], b["values"], totals],
+                device=d,
+            )
+            num_records, num_pairs = (int(x) for x in totals.numpy())
+            self._check_pairs(num_pairs)
+            if num_records <= rec_cap and num_pairs <= pair_cap:
+                break
+            rec_cap, pair_cap = num_records, num_pairs
+        ws.reserve[num_views] = (num_records, num_pairs)
+        clock.lap("project+bin")
+        return num_records, num_pairs
+
+    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool) -> tuple:
+        """Records and sort keys in two parallel passes (GPUs): `count_splats` per (view, chunk), a scan, one host
+        sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
+        slots. (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False."""
         num_views = viewmats.shape[0]
-        cam, cfg, d = self.camera, self.config, self.device
-        h, w = cam.height, cam.width
+        d = self.device
         num_chunks = self._chunk_centre.shape[0]
+        num_tiles = num_views * self.tiles_per_view
         ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i})
         b = ws.bufs
         counts, ends = b["counts"][: num_views * num_chunks], b["ends"][: num_views * num_chunks]
-        gaussians = [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self._chunk_start]
-        chunks = [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_cell, self._chunk_range2]
+        gaussians, chunks = self._gaussian_arrays()
         wp.launch(
             splat.count_splats, dim=(num_views, num_chunks), inputs=[*gaussians, *chunks, viewmats, self._optics], outputs=[counts], device=d
         )
@@ -407,9 +454,7 @@ class Renderer:
         if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
             # (negative: the int32 scan overflowed; without max_pairs, free memory is asked only for large batches)
-            over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
-            if num_pairs < 0 or over:
-                raise _TooManyPairs(num_pairs)
+            self._check_pairs(num_pairs)
             ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed
@@ -417,27 +462,41 @@ class Renderer:
             num_records, num_pairs = -1, -1
             pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
-
-        num_tiles = num_views * self.tiles_per_view
-        ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
         ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
         ws.ensure("keys", pair_cap, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
-        records = b["records"].reshape((-1, splat.REC_FIELDS))
-        b["tile_start"].zero_()
-        b["tile_end"].zero_()
         if pair_cap > 0:
             wp.launch(
                 splat.write_splats,
                 dim=(num_views, num_chunks),
                 inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends,
                         rec_cap, pair_cap],
-                outputs=[records, b["keys"], b["values"]],
+                outputs=[b["records"].reshape((-1, splat.REC_FIELDS)), b["keys"], b["values"]],
                 device=d,
             )
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
                 wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles], outputs=[b["keys"], b["values"]], device=d)
             clock.lap("bin")
+        return num_records, num_pairs, pair_cap, pending
+
+    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True) -> tuple:
+        """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
+        a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
+        num_views = viewmats.shape[0]
+        cam, cfg, d = self.camera, self.config, self.device
+        h, w = cam.height, cam.width
+        num_tiles = num_views * self.tiles_per_view
+        ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
+        if d.is_cpu and sync:
+            num_records, num_pairs = self._bin_serial(viewmats, ws, clock)
+            pair_cap, pending = num_pairs, None
+        else:
+            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync)
+        b = ws.bufs
+        records = b["records"].reshape((-1, splat.REC_FIELDS))
+        b["tile_start"].zero_()
+        b["tile_end"].zero_()
+        if pair_cap > 0:
             tile_bits = max(1, int(num_tiles).bit_length())  # the spare tile num_tiles included
             begin_bit = min(tile_bits, 32 - splat.DEPTH_KEY_BITS)  # the depth key's top 32 - begin_bit bits
             wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, begin_bit=begin_bit, end_bit=32 + tile_bits)

@@ -15,6 +15,8 @@ arrays; the device is the caller's choice):
    SH colour) and one key per tile (16x16 by default) touched, key = (view * tiles + tile)
    << 32 | depth_q, depth_q = ln(t_z / near) / ln(far / near) * 4e9 (`depth_key`). No
    atomics: the order, and so the image, is the same on every device and every run.
+   On CPUs `bin_splats_serial` does steps 1 and 2 in one pass on one thread (a CPU
+   launch runs on one thread anyway), projecting each Gaussian once, into the same slots.
 3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run. The
    sort reads only the top 32 - b bits of depth_q (b the bits of the tile number, at
    most 16): four 8-bit passes instead of six for 512 views of 48 tiles, ties broken
@@ -449,6 +451,66 @@ def write_splats(
         keys[off] = spare
         values[off] = 0
         off += 1
+
+
+@wp.kernel
+def bin_splats_serial(
+    means: wp.array(dtype=wp.vec3),
+    cov_a: wp.array(dtype=wp.vec3),
+    cov_b: wp.array(dtype=wp.vec3),
+    s_max: wp.array(dtype=float),
+    opacities: wp.array(dtype=float),
+    chunk_start: wp.array(dtype=int),
+    chunk_centre: wp.array(dtype=wp.vec3),
+    chunk_radius: wp.array(dtype=float),
+    chunk_s_max: wp.array(dtype=float),
+    chunk_cell: wp.array(dtype=wp.vec3),
+    chunk_range2: wp.array(dtype=wp.vec2),
+    sh: wp.array2d(dtype=wp.vec3),
+    sh_degree: int,
+    viewmats: wp.array(dtype=wp.mat44),
+    cam: Optics,
+    tiles_x: int,
+    tiles_per_view: int,
+    record_limit: int,
+    key_limit: int,
+    records: wp.array2d(dtype=float),
+    keys: wp.array(dtype=wp.int64),
+    values: wp.array(dtype=int),
+    totals: wp.array(dtype=wp.int64),
+):
+    """`count_splats` and `write_splats` in one pass on one thread (CPUs, where a launch runs on one thread
+    anyway): every Gaussian is projected once, and its record and keys land where the two passes' scan puts
+    them (views in order, then chunks, then Gaussians). totals = (records, keys) needed, counted in full;
+    nothing is written at or past record_limit / key_limit (then the caller runs it again with larger buffers)."""
+    rec = wp.int64(0)
+    off = wp.int64(0)
+    for v in range(viewmats.shape[0]):
+        vm = viewmats[v]
+        base = v * tiles_per_view
+        centre = camera_centre(vm)
+        for c in range(chunk_centre.shape[0]):
+            if chunk_drawn(chunk_cell[c], chunk_range2[c], vm) and not chunk_outside_view(chunk_centre[c], chunk_radius[c], chunk_s_max[c], vm, cam):
+                for g in range(chunk_start[c], chunk_start[c + 1]):
+                    mu = means[g]
+                    p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
+                    if p.ntiles > 0:
+                        if rec < wp.int64(record_limit) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
+                            r_id = int(rec)
+                            write_record(records, r_id, p, opacities[g], sh_colour(sh, g, sh_degree, wp.normalize(mu - centre)))
+                            depth_q = depth_key(p.depth, cam)
+                            r = p.rect
+                            k = int(off)
+                            for ty in range(r[1], r[3] + 1):
+                                for tx in range(r[0], r[2] + 1):
+                                    if r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam):
+                                        keys[k] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
+                                        values[k] = r_id
+                                        k += 1
+                        rec += wp.int64(1)
+                        off += wp.int64(p.ntiles)
+    totals[0] = rec
+    totals[1] = off
 
 
 @wp.kernel

@@ -335,6 +335,35 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
+def test_serial_bin_equals_the_two_counted_passes(cpu_only):
+    """The CPU's one-pass binning (bin_splats_serial) writes the same records, keys and values, in the same
+    slots, as count_splats + scan + write_splats; with buffers too small (a reserve from sparser views) it
+    counts, grows them and runs again, to the same result."""
+    from beings_warp.render import _StageClock, _Workspace
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    renderer = Renderer(scene, Camera.from_fov(56, 40, 80.0), device="cpu", config=RenderConfig(tile_size=8, chunk_size=7), cpu_threads=1)
+    mats = renderer.view_matrices(_views())
+    clock = _StageClock(renderer.device, None)
+    counted, serial = _Workspace(renderer.device), _Workspace(renderer.device)
+    records, pairs, _, _ = renderer._bin_counted(mats, counted, clock, True)
+    assert 0 < records < scene.num_gaussians * len(_views()) and pairs > records, f"seed {seed}: views too empty to test"
+
+    def same_buffers():
+        for name, n in (("records", records * 12), ("keys", pairs), ("values", pairs)):
+            np.testing.assert_array_equal(serial.bufs[name].numpy()[:n], counted.bufs[name].numpy()[:n], err_msg=f"seed {seed}: {name}")
+
+    assert renderer._bin_serial(mats, serial, clock) == (records, pairs)  # first call: a counting pass, then a writing one
+    same_buffers()
+    serial.reserve[len(_views())] = (records // 3, pairs // 3)
+    serial.bufs = {k: v for k, v in serial.bufs.items() if k == "totals"}
+    serial.capacity = {k: v for k, v in serial.capacity.items() if k == "totals"}
+    assert renderer._bin_serial(mats, serial, clock) == (records, pairs)
+    same_buffers()
+    assert serial.reserve[len(_views())] == (records, pairs)
+
+
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
