@@ -110,7 +110,7 @@ class BenchConfig:
     tile_size: int | None = None  # our rasteriser's tile side (default: the navigator's, 8 on CUDA, 16 on CPU)
     compositor: str = "auto"
     prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); 0: off
-    prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px CPU, off CUDA)
+    prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px)
     seed: int = 0
 
     def resolved(self, device) -> "BenchConfig":
@@ -334,7 +334,7 @@ def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, sav
     f = scenes.load("test-field")
     goal = f.goal_image("hard", device=str(device))
     state = np.array(f.task("hard").start)
-    prediction = prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod)
+    prediction = prediction_for(cfg.prediction_voxel, cfg.prediction_lod)
     rows = [] if rows is None else rows
     for n in cfg.samples:
         for k in cfg.horizons:
@@ -365,7 +365,7 @@ def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None
 
     f = scenes.load("test-field")
     n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
-    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, **prediction_for(device, cfg.prediction_voxel, cfg.prediction_lod))
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, **prediction_for(cfg.prediction_voxel, cfg.prediction_lod))
     rows = [] if rows is None else rows
     for task in cfg.tasks:
         t0 = time.perf_counter()

@@ -242,7 +242,7 @@ class RunCommand:
     """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
     prediction_lod: float | None = None
     """Render them with the screen-space level of detail: each 0.24 m cell from the coarsest merge projecting to
-    at most this many pixels; 0: the splats as given. Default (neither option): 2 px on CPU, the splats on CUDA."""
+    at most this many pixels; 0: the splats as given. Default (neither option): 2 px."""
 
     def main(self, say) -> None:
         import json as _json
@@ -268,7 +268,7 @@ class RunCommand:
         field = load(self.scene, spacing=self.spacing)
         field.task(self.task)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
-        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), **prediction_for(device, self.prediction_voxel, self.prediction_lod))
+        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), **prediction_for(self.prediction_voxel, self.prediction_lod))
         logger = None
         if self.viewer or self.save is not None:
             from .viz import EpisodeLogger
@@ -337,7 +337,7 @@ class EvalCommand:
     prediction_voxel: float | None = None
     """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
     prediction_lod: float | None = None
-    """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px on CPU, off on CUDA."""
+    """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px."""
 
     def main(self, say) -> None:
         import os
@@ -416,7 +416,7 @@ class BenchCommand:
     prediction_voxel: float | None = None
     """MPC rollouts from splats merged per voxel (m); 0: off."""
     prediction_lod: float | None = None
-    """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px on CPU, off on CUDA."""
+    """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px."""
 
     def main(self, say) -> None:
         from . import bench

@@ -41,7 +41,7 @@ class SweepConfig:
     max_steps: int = 50
     spacing: float | None = None  # splat spacing override (coarser = faster)
     prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
-    prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px on CPU, off on CUDA
+    prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px
     camera_gap: bool = True
 
     def __post_init__(self) -> None:
@@ -81,11 +81,11 @@ def _append(out: Path, row: dict) -> None:
 
 def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """What the episodes of this sweep run with on this kind of device: N, K and the rollout views'
-    merge or level of detail (the defaults differ between CPUs and GPUs)."""
+    merge or level of detail (N and K default differently on CPUs and GPUs)."""
     from .navigator import prediction_for
 
     return {"samples": cfg.samples or (32 if on_cpu else 64), "horizon": cfg.horizon or (5 if on_cpu else 8),
-            **prediction_for("cpu" if on_cpu else "cuda", cfg.prediction_voxel, cfg.prediction_lod)}
+            **prediction_for(cfg.prediction_voxel, cfg.prediction_lod)}
 
 
 _RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap")  # sweep.json fields the episodes depend on

@@ -95,17 +95,20 @@ class NavigatorConfig:
             )
 
 
-CPU_PREDICTION_LOD = 2.0  # the command line's rollout LOD on CPUs (pixels): a 32 x 5 step in ~0.3 s on the test field
+# The command line's rollout views (pixels of the screen-space LOD) on any device: on the test field a 32 x 5
+# step in ~0.2 s on 2 CPU cores and a 64 x 8 step in 7.7 ms on an H100 (39.8 ms from the splats as given),
+# 30 of 30 episodes reached on the CPU (BENCHMARKS.md, RESULTS.md).
+PREDICTION_LOD = 2.0
 
 
-def prediction_for(device, voxel: float | None = None, lod: float | None = None) -> dict:
+def prediction_for(voxel: float | None = None, lod: float | None = None) -> dict:
     """The command line's rule for the MPC's rollout views, as NavigatorConfig fields: a voxel (m) merges the
     splats per voxel, a lod (pixels) draws the screen-space level of detail, 0 means the splats as given;
-    neither given: the LOD at CPU_PREDICTION_LOD on a CPU, the splats as given on a GPU."""
+    neither given: the LOD at PREDICTION_LOD."""
     if voxel and lod:
         raise ValueError(f"give a prediction voxel or a prediction LOD, not both (got {voxel} m and {lod} px)")
     if voxel is None and lod is None:
-        return {"prediction_voxel": None, "prediction_lod": CPU_PREDICTION_LOD if str(device).startswith("cpu") else None}
+        return {"prediction_voxel": None, "prediction_lod": PREDICTION_LOD}
     return {"prediction_voxel": float(voxel) if voxel else None, "prediction_lod": float(lod) if lod else None}
 
 

@@ -38,8 +38,11 @@ class RenderConfig:
     far: float = 1000.0  # and beyond far
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tile_size: int = splat.TILE_SIZE  # tile side in pixels: 16 as 3DGS; 8 composites fewer splats per pixel at low resolution
-    # "pixels": one thread per pixel walks its tile's list (GPUs); "tiles": one thread per tile, each
-    # splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48, tools/composite_profile.py); "auto" picks by device.
+    # "pixels": one thread per pixel walks its tile's list; "shared": the same, the list read in batches
+    # gathered into shared memory by the tile's block (GPUs, tiles up to 32x32: on an H100, 512 views of the
+    # test field at 64x48 with 8x8 tiles in 22.1 ms against 28.9, tools/gpu_profile.py); "tiles": one thread
+    # per tile, each splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48,
+    # tools/composite_profile.py); "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles).
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
     # whose bounding ball is out of view; None picks 64 on CPUs and 4 on GPUs (H100, 512 views of 200k
@@ -132,7 +135,7 @@ class _Workspace:
         if self.capacity.get(group, -1) >= n:
             return
         _Workspace.generation += 1
-        n = max(n, int(self.capacity.get(group, 0) * 1.25))
+        n = max(n, min(int(self.capacity.get(group, 0) * 1.25), _MAX_PAIRS // factor))  # grown, within Warp's 2^31 - 1 elements
         alloc = wp.zeros if zero else wp.empty
         for name, dtype in fields.items():
             self.bufs[name] = alloc(max(1, n) * factor, dtype=dtype, device=self.device)
@@ -142,6 +145,11 @@ class _Workspace:
 COMPOSITORS = ("auto", "pixels", "shared", "tiles", "rows")
 _MAX_PAIRS = 2**31 - 1
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
+
+
+def _records_view(buffer: wp.array) -> wp.array:
+    """The flat record buffer as the kernels' 2-D records array (splat.RECORD_LAYOUT: rows or fields)."""
+    return buffer.reshape((splat.REC_FIELDS, -1)) if splat.BY_FIELD else buffer.reshape((-1, splat.REC_FIELDS))
 
 
 class _TooManyPairs(Exception):
@@ -290,7 +298,10 @@ class Renderer:
         self.tiles_y = (camera.height + config.tile_size - 1) // config.tile_size
         # On "cpu" the views are split over `cpu_threads` Python threads (see cpu_thread_count).
         self.cpu_threads = cpu_thread_count(d, cpu_threads)
-        self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "pixels")
+        fits_a_block = config.tile_size <= 32  # the shared compositor runs a tile's pixels as one block (<= 1024 threads)
+        self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
+        if self.compositor == "shared" and not fits_a_block:
+            raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -395,11 +406,19 @@ class Renderer:
             [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_cell, self._chunk_range2],
         )
 
-    def _check_pairs(self, num_pairs: int) -> None:
-        """Raise _TooManyPairs past RenderConfig.max_pairs, or (without it, for large passes) the memory budget."""
+    def _reserved(self, counts: tuple[int, int]) -> tuple[int, int]:
+        """Buffer sizes (records, pairs) for a pass sized from an earlier one's counts: headroom x, within the array limits."""
+        records, pairs = counts
+        return min(int(records * self.headroom) + 64, _MAX_PAIRS // splat.REC_FIELDS), min(int(pairs * self.headroom) + 64, _MAX_PAIRS // 2)
+
+    def _check_sizes(self, num_records: int, num_pairs: int) -> None:
+        """Raise _TooManyPairs (the caller splits the views) past RenderConfig.max_pairs or, without it, the memory
+        budget (asked only for large passes), or where a buffer would pass 2^31 - 1 elements (Warp's array limit:
+        the records' REC_FIELDS floats each, the sort's double buffer), or the int32 scan overflowed (negative)."""
         cfg = self.config
         over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
-        if num_pairs < 0 or num_pairs > _MAX_PAIRS // 2 or over:
+        too_big = num_pairs > _MAX_PAIRS // 2 or num_records > _MAX_PAIRS // splat.REC_FIELDS
+        if num_pairs < 0 or num_records < 0 or too_big or over:
             raise _TooManyPairs(num_pairs)
 
     def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock) -> tuple[int, int]:
@@ -412,7 +431,7 @@ class Renderer:
         totals = ws.bufs["totals"]
         rec_cap = pair_cap = 0  # unknown: the first pass only counts
         if num_views in ws.reserve:
-            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve[num_views])
+            rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
         while True:
             ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
             ws.ensure("keys", pair_cap, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer
@@ -422,11 +441,11 @@ class Renderer:
                 dim=1,
                 inputs=[*gaussians, *chunks, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view,
                         rec_cap, pair_cap],
-                outputs=[b["records"].reshape((-1, splat.REC_FIELDS)), b["keys"], b["values"], totals],
+                outputs=[_records_view(b["records"]), b["keys"], b["values"], totals],
                 device=d,
             )
             num_records, num_pairs = (int(x) for x in totals.numpy())
-            self._check_pairs(num_pairs)
+            self._check_sizes(num_records, num_pairs)
             if num_records <= rec_cap and num_pairs <= pair_cap:
                 break
             rec_cap, pair_cap = num_records, num_pairs
@@ -454,11 +473,11 @@ class Renderer:
         if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
             # (negative: the int32 scan overflowed; without max_pairs, free memory is asked only for large batches)
-            self._check_pairs(num_pairs)
+            self._check_sizes(num_records, num_pairs)
             ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed
-            rec_cap, pair_cap = (min(int(x * self.headroom) + 64, _MAX_PAIRS // 2) for x in ws.reserve[num_views])
+            rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
             num_records, num_pairs = -1, -1
             pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
@@ -471,7 +490,7 @@ class Renderer:
                 dim=(num_views, num_chunks),
                 inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends,
                         rec_cap, pair_cap],
-                outputs=[b["records"].reshape((-1, splat.REC_FIELDS)), b["keys"], b["values"]],
+                outputs=[_records_view(b["records"]), b["keys"], b["values"]],
                 device=d,
             )
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
@@ -493,7 +512,7 @@ class Renderer:
         else:
             num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync)
         b = ws.bufs
-        records = b["records"].reshape((-1, splat.REC_FIELDS))
+        records = _records_view(b["records"])
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:

@@ -159,6 +159,7 @@ class VladExtractor:
         desc = wp.empty((v, py * px, cfg.local_dim), dtype=float, device=self.device)
         words = wp.empty((v, py * px), dtype=int, device=self.device)
         vlad = wp.empty((v, self.dim), dtype=float, device=self.device)
+        nonempty = wp.empty((v, cfg.words), dtype=int, device=self.device)
 
         def job(a: int, b: int) -> None:
             if b <= a:
@@ -167,8 +168,8 @@ class VladExtractor:
             self._local_into(rgb[a:b], desc[a:b])
             wp.launch(dk.assign_words, dim=(b - a, py * px), inputs=[desc[a:b], self._vocab], outputs=[words[a:b]], device=d)
             wp.launch(dk.vlad_residuals, dim=(b - a, cfg.local_dim), inputs=[desc[a:b], self._vocab, words[a:b]], outputs=[vlad[a:b]], device=d)
-            wp.launch(dk.intra_normalise, dim=(b - a, cfg.words), inputs=[vlad[a:b], cfg.local_dim], device=d)
-            wp.launch(dk.normalise_rows, dim=b - a, inputs=[vlad[a:b]], device=d)
+            wp.launch(dk.intra_normalise, dim=(b - a, cfg.words), inputs=[vlad[a:b], cfg.local_dim], outputs=[nonempty[a:b]], device=d)
+            wp.launch(dk.normalise_rows, dim=(b - a, self.dim), inputs=[vlad[a:b], nonempty[a:b]], device=d)
 
         self._in_parallel(job, v)
         return vlad

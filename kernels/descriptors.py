@@ -16,7 +16,8 @@
 3. `assign_words`, dim (V, N): nearest visual word c_k of each valid descriptor.
 4. `vlad_residuals`, dim (V, dim): v_k = sum_{x: NN(x) = k} (x - c_k);
    `intra_normalise`, dim (V, K): each v_k to unit L2 norm.
-5. `normalise_rows`, dim V: global L2 normalisation of each VLAD vector.
+5. `normalise_rows`, dim (V, K dim): global L2 normalisation of each VLAD vector (by sqrt of
+   its number of non-empty, now unit, word blocks).
 6. `cosine_dissimilarity`, dim V: D = (1 - <g, v>) / 2, clipped to [0, 1].
 """
 
@@ -205,29 +206,32 @@ def vlad_residuals(
 
 
 @wp.kernel
-def intra_normalise(vlad: wp.array2d(dtype=float), dim: int):
-    """Each word's block vlad[v, k * dim : (k + 1) * dim] to unit L2 norm (left at zero when empty); dim (V, K)."""
+def intra_normalise(vlad: wp.array2d(dtype=float), dim: int, nonempty: wp.array2d(dtype=int)):
+    """Each word's block vlad[v, k * dim : (k + 1) * dim] to unit L2 norm (left at zero when empty), and
+    nonempty[v, k] = 1 if it is not; dim (V, K)."""
     v, k = wp.tid()
     base = k * dim
     ss = float(0.0)
     for d in range(dim):
         ss += vlad[v, base + d] * vlad[v, base + d]
+    nonempty[v, k] = 0
     if ss > 0.0:
+        nonempty[v, k] = 1
         inv = 1.0 / wp.sqrt(ss)
         for d in range(dim):
             vlad[v, base + d] = vlad[v, base + d] * inv
 
 
 @wp.kernel
-def normalise_rows(x: wp.array2d(dtype=float)):
-    v = wp.tid()
-    ss = float(0.0)
-    for d in range(x.shape[1]):
-        ss += x[v, d] * x[v, d]
-    if ss > 0.0:
-        inv = 1.0 / wp.sqrt(ss)
-        for d in range(x.shape[1]):
-            x[v, d] = x[v, d] * inv
+def normalise_rows(x: wp.array2d(dtype=float), nonempty: wp.array2d(dtype=int)):
+    """x[v] / |x[v]| after `intra_normalise`: its n non-empty word blocks have unit norm, so |x[v]| = sqrt(n);
+    one thread per entry, dim (V, K dim) (a thread per row summing K dim squares left a GPU idle)."""
+    v, d = wp.tid()
+    n = int(0)
+    for k in range(nonempty.shape[1]):
+        n += nonempty[v, k]
+    if n > 0:
+        x[v, d] = x[v, d] / wp.sqrt(float(n))
 
 
 @wp.kernel

@@ -48,6 +48,8 @@ without the host sync sorts a reserved number of keys; `pad_keys` sends
 those past the device's count to the spare tile.
 """
 
+import os
+
 import warp as wp
 
 TILE_SIZE = 16
@@ -544,7 +546,13 @@ def tile_ranges(
             tile_end[tile] = k + 1
 
 
-# Packed record layout: one row of REC_FIELDS floats per (view, Gaussian) kept.
+# Packed records: REC_FIELDS floats per (view, Gaussian) kept, as rows of a (R, REC_FIELDS) array ("rows"), or
+# as columns of a (REC_FIELDS, R) array ("fields"; BEINGS_RECORD_LAYOUT=fields, read when this module is
+# imported, for timing the two against each other: the writes of neighbouring threads land closer together).
+RECORD_LAYOUT = os.environ.get("BEINGS_RECORD_LAYOUT", "rows")
+if RECORD_LAYOUT not in ("rows", "fields"):
+    raise ValueError(f"BEINGS_RECORD_LAYOUT must be 'rows' or 'fields', got {RECORD_LAYOUT!r}")
+BY_FIELD = RECORD_LAYOUT == "fields"
 REC_MEAN = 0  # mean2d x, y
 REC_CONIC = 2  # conic a, b, c
 REC_OPACITY = 5
@@ -556,19 +564,35 @@ REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
 
 
 @wp.func
+def rec_get(records: wp.array2d(dtype=float), r: int, f: int) -> float:
+    """Field f of record r (either layout)."""
+    if wp.static(BY_FIELD):
+        return records[f, r]
+    return records[r, f]
+
+
+@wp.func
+def rec_set(records: wp.array2d(dtype=float), r: int, f: int, x: float):
+    if wp.static(BY_FIELD):
+        records[f, r] = x
+    else:
+        records[r, f] = x
+
+
+@wp.func
 def write_record(records: wp.array2d(dtype=float), r: int, p: Splat2D, o: float, colour: wp.vec3):
-    records[r, 0] = p.mean2d[0]
-    records[r, 1] = p.mean2d[1]
-    records[r, 2] = p.conic[0]
-    records[r, 3] = p.conic[1]
-    records[r, 4] = p.conic[2]
-    records[r, 5] = o
-    records[r, 6] = colour[0]
-    records[r, 7] = colour[1]
-    records[r, 8] = colour[2]
-    records[r, 9] = p.depth
-    records[r, 10] = p.extent[0]
-    records[r, 11] = p.extent[1]
+    rec_set(records, r, 0, p.mean2d[0])
+    rec_set(records, r, 1, p.mean2d[1])
+    rec_set(records, r, 2, p.conic[0])
+    rec_set(records, r, 3, p.conic[1])
+    rec_set(records, r, 4, p.conic[2])
+    rec_set(records, r, 5, o)
+    rec_set(records, r, 6, colour[0])
+    rec_set(records, r, 7, colour[1])
+    rec_set(records, r, 8, colour[2])
+    rec_set(records, r, 9, p.depth)
+    rec_set(records, r, 10, p.extent[0])
+    rec_set(records, r, 11, p.extent[1])
 
 
 @wp.func
@@ -628,15 +652,18 @@ def blend_pixel(
     dep = float(0.0)
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        alpha = splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], px, py)
+        alpha = splat_alpha(
+            rec_get(records, p, 0), rec_get(records, p, 1), rec_get(records, p, 2), rec_get(records, p, 3), rec_get(records, p, 4),
+            rec_get(records, p, 5), px, py,
+        )
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)
         if next_trans < 0.0001:
             break
         weight = alpha * trans
-        col = col + weight * wp.vec3(records[p, 6], records[p, 7], records[p, 8])
-        dep = dep + weight * records[p, 9]
+        col = col + weight * wp.vec3(rec_get(records, p, 6), rec_get(records, p, 7), rec_get(records, p, 8))
+        dep = dep + weight * rec_get(records, p, 9)
         trans = next_trans
     finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
@@ -728,19 +755,29 @@ def composite_shared(batch: int):
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            rec = wp.tile_load_indexed(records, indices=ids, shape=(batch, REC_BLEND), offset=(0, 0), axis=0, storage="shared")
+            if wp.static(BY_FIELD):  # the batch as (field, record) or (record, field)
+                rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")
+            else:
+                rec = wp.tile_load_indexed(records, indices=ids, shape=(batch, REC_BLEND), offset=(0, 0), axis=0, storage="shared")
             n = wp.min(batch, end - s)
             if done == 0:
                 for k in range(n):
-                    alpha = splat_alpha(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], rec[k, 4], rec[k, 5], px, py)
+                    if wp.static(BY_FIELD):
+                        alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
+                    else:
+                        alpha = splat_alpha(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], rec[k, 4], rec[k, 5], px, py)
                     if alpha > 0.0:
                         next_trans = trans * (1.0 - alpha)
                         if next_trans < 0.0001:
                             done = 1
                             break
                         weight = alpha * trans
-                        col = col + weight * wp.vec3(rec[k, 6], rec[k, 7], rec[k, 8])
-                        dep = dep + weight * rec[k, 9]
+                        if wp.static(BY_FIELD):
+                            col = col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k])
+                            dep = dep + weight * rec[9, k]
+                        else:
+                            col = col + weight * wp.vec3(rec[k, 6], rec[k, 7], rec[k, 8])
+                            dep = dep + weight * rec[k, 9]
                         trans = next_trans
             finished = wp.tile_sum(wp.tile(done))
             if finished[0] == wp.block_dim():
@@ -793,16 +830,16 @@ def composite_tiles(
     tile = v * tiles_per_view + ty * tiles_x + tx
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        mx = records[p, 0]
-        my = records[p, 1]
-        qa = records[p, 2]
-        qb = records[p, 3]
-        qc = records[p, 4]
-        o = records[p, 5]
-        c = wp.vec3(records[p, 6], records[p, 7], records[p, 8])
-        z = records[p, 9]
-        ex = records[p, 10]
-        ey = records[p, 11]
+        mx = rec_get(records, p, 0)
+        my = rec_get(records, p, 1)
+        qa = rec_get(records, p, 2)
+        qb = rec_get(records, p, 3)
+        qc = rec_get(records, p, 4)
+        o = rec_get(records, p, 5)
+        c = wp.vec3(rec_get(records, p, 6), rec_get(records, p, 7), rec_get(records, p, 8))
+        z = rec_get(records, p, 9)
+        ex = rec_get(records, p, 10)
+        ey = rec_get(records, p, 11)
         # pixels of this tile whose centres lie in the support's box (1e-3 px of slack)
         a0 = wp.max(i0, int(wp.ceil(my - ey - 0.5 - 0.001)))
         a1 = wp.min(i1, int(wp.floor(my + ey - 0.5 + 0.001)))

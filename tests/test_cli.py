@@ -63,17 +63,16 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
         assert "not both" in capsys.readouterr().err
 
 
-def test_prediction_defaults_by_device():
-    from beings_warp.navigator import CPU_PREDICTION_LOD, prediction_for
+def test_prediction_defaults():
+    from beings_warp.navigator import PREDICTION_LOD, prediction_for
 
-    assert prediction_for("cpu") == {"prediction_voxel": None, "prediction_lod": CPU_PREDICTION_LOD}
-    assert prediction_for("cuda:0") == {"prediction_voxel": None, "prediction_lod": None}
-    assert prediction_for("cpu", voxel=0) == {"prediction_voxel": None, "prediction_lod": None}  # 0: the splats as given
-    assert prediction_for("cpu", lod=0) == {"prediction_voxel": None, "prediction_lod": None}
-    assert prediction_for("cuda", voxel=0.08) == {"prediction_voxel": 0.08, "prediction_lod": None}
-    assert prediction_for("cuda", lod=1.5) == {"prediction_voxel": None, "prediction_lod": 1.5}
+    assert prediction_for() == {"prediction_voxel": None, "prediction_lod": PREDICTION_LOD}
+    assert prediction_for(voxel=0) == {"prediction_voxel": None, "prediction_lod": None}  # 0: the splats as given
+    assert prediction_for(lod=0) == {"prediction_voxel": None, "prediction_lod": None}
+    assert prediction_for(voxel=0.08) == {"prediction_voxel": 0.08, "prediction_lod": None}
+    assert prediction_for(lod=1.5) == {"prediction_voxel": None, "prediction_lod": 1.5}
     with pytest.raises(ValueError, match="not both"):
-        prediction_for("cpu", voxel=0.1, lod=2)
+        prediction_for(voxel=0.1, lod=2)
 
 
 def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):

@@ -6,6 +6,7 @@ from reference_render import reference_render
 
 from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
 from beings_warp.camera import invert_rigid
+from beings_warp.kernels import splat
 from beings_warp.synthetic import random_scene
 
 POSES = np.array(
@@ -219,6 +220,10 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
             np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}")
     with pytest.raises(ValueError, match="compositor"):
         RenderConfig(compositor="scanline")
+    with pytest.raises(ValueError, match="at most 32x32"):
+        Renderer(scene, camera, device=device, config=RenderConfig(tile_size=48, compositor="shared"))
+    auto = {t: Renderer(scene, camera, device=device, config=RenderConfig(tile_size=t)).compositor for t in (8, 48)}
+    assert auto == ({8: "tiles", 48: "tiles"} if device == "cpu" else {8: "shared", 48: "pixels"})
 
 
 def test_chunk_culling_keeps_every_splat_that_shows(device):
@@ -413,3 +418,27 @@ def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
         Renderer(scene, camera, device=device, config=RenderConfig(max_pairs=1)).render(mats[:1])
     with pytest.raises(ValueError, match="max_pairs"):
         RenderConfig(max_pairs=0)
+
+
+def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, monkeypatch):
+    """The records buffer holds REC_FIELDS floats a record and Warp arrays stop at 2^31 - 1 elements: a batch
+    that would need more (on the GPU: 1,280 views of the 215k test field) is split into view sub-batches, with
+    the same images and counts (the limit is lowered here to a few views' records)."""
+    import beings_warp.render as render_module
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(48, 32, 80.0)
+    mats = _views()
+    whole = Renderer(scene, camera, device=device, cpu_threads=1).render(mats)
+    most = max(Renderer(scene, camera, device=device).render(m[None]).num_records for m in mats)
+    # a limit the (view, Gaussian) pre-split lets through whole, under the whole batch's records, over one view's
+    monkeypatch.setattr(render_module, "_MAX_PAIRS", max(scene.num_gaussians * len(mats), (most + 1) * splat.REC_FIELDS))
+    assert whole.num_records * splat.REC_FIELDS > render_module._MAX_PAIRS, f"seed {seed}: the batch should pass the limit"
+    for sync in (True, False):
+        renderer = Renderer(scene, camera, device=device, cpu_threads=1)
+        split = renderer.render(mats, sync=sync)
+        assert split.check() and (split.num_records, split.num_intersections) == (whole.num_records, whole.num_intersections)
+        assert max(renderer._workspaces[0].reserve) < len(mats), "rendered in sub-batches"
+        for x, y in zip(split.numpy(), whole.numpy()):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")

@@ -25,6 +25,7 @@ import warp as wp  # noqa: E402
 from beings_warp import RenderConfig, Renderer, scenes  # noqa: E402
 from beings_warp.kernels import splat  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
+from beings_warp.render import _records_view  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 
@@ -48,7 +49,10 @@ def walk_counts(
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
-        alpha = splat.splat_alpha(records[p, 0], records[p, 1], records[p, 2], records[p, 3], records[p, 4], records[p, 5], float(j) + 0.5, float(i) + 0.5)
+        alpha = splat.splat_alpha(
+            splat.rec_get(records, p, 0), splat.rec_get(records, p, 1), splat.rec_get(records, p, 2), splat.rec_get(records, p, 3),
+            splat.rec_get(records, p, 4), splat.rec_get(records, p, 5), float(j) + 0.5, float(i) + 0.5,
+        )
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)
@@ -116,7 +120,7 @@ def main() -> None:
     wp.launch(
         walk_counts,
         dim=(len(states), cam.height, cam.width),
-        inputs=[b["values"], b["tile_start"], b["tile_end"], b["records"].reshape((-1, splat.REC_FIELDS)), r.tiles_x, r.tiles_per_view, args.tile_size],
+        inputs=[b["values"], b["tile_start"], b["tile_end"], _records_view(b["records"]), r.tiles_x, r.tiles_per_view, args.tile_size],
         outputs=[stats],
         device="cpu",
     )
