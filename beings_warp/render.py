@@ -45,8 +45,9 @@ class RenderConfig:
     # tools/composite_profile.py); "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles).
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
-    # whose bounding ball is out of view; None picks 64 on CPUs and 4 on GPUs (H100, 512 views of 200k
-    # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16; BENCHMARKS.md).
+    # whose bounding ball is out of view; None picks 64 on CPUs, and on GPUs 4 (H100, 512 views of 200k
+    # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16) or 16 with the LOD, whose chunks never
+    # span a cell (MPC step 64 x 8: 6.5-7.0 ms with 16, 7.8 with 4; BENCHMARKS.md).
     chunk_size: int | None = None
     # The most (record, tile) pairs one pass sorts: a batch that needs more is rendered in view sub-batches
     # (the same images). None: as many as half the device's free memory holds (about 72 bytes a pair).
@@ -142,14 +143,14 @@ class _Workspace:
         self.capacity[group] = n
 
 
-COMPOSITORS = ("auto", "pixels", "shared", "tiles", "rows")
+COMPOSITORS = ("auto", "pixels", "shared", "tiles")
 _MAX_PAIRS = 2**31 - 1
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
 def _records_view(buffer: wp.array) -> wp.array:
-    """The flat record buffer as the kernels' 2-D records array (splat.RECORD_LAYOUT: rows or fields)."""
-    return buffer.reshape((splat.REC_FIELDS, -1)) if splat.BY_FIELD else buffer.reshape((-1, splat.REC_FIELDS))
+    """The flat record buffer as the kernels' (REC_FIELDS, R) records array."""
+    return buffer.reshape((splat.REC_FIELDS, -1))
 
 
 class _TooManyPairs(Exception):
@@ -253,7 +254,7 @@ class Renderer:
         self.config = config
         self.device = resolve_device(device)
         d = self.device
-        self.chunk_size = config.chunk_size or (64 if d.is_cpu else 4)
+        self.chunk_size = config.chunk_size or (64 if d.is_cpu else 16 if config.lod_pixels is not None else 4)
         if config.lod_pixels is not None and scene.num_gaussians > 0:  # every level's Gaussians, each cell drawn at one level per view
             self.levels = level_stack(scene, config.lod_voxel, config.lod_levels)
             parts, cell = self.levels.levels, self.levels.cell
@@ -502,8 +503,7 @@ class Renderer:
         """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
         a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
         num_views = viewmats.shape[0]
-        cam, cfg, d = self.camera, self.config, self.device
-        h, w = cam.height, cam.width
+        cfg, d = self.config, self.device
         num_tiles = num_views * self.tiles_per_view
         ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
         if d.is_cpu and sync:
@@ -535,8 +535,6 @@ class Renderer:
         elif self.compositor == "shared":
             kernel = splat.composite_shared(pixels)
             wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
-        elif self.compositor == "rows":
-            wp.launch(splat.composite_rows, dim=(num_views, h, w), inputs=args, outputs=out, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")

@@ -28,8 +28,7 @@ arrays; the device is the caller's choice):
    `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
    `composite_shared(batch)` (the same, the run read in batches gathered into
    shared memory by the tile's block), `composite_tiles` (one thread per tile,
-   splat-major, for CPUs); `composite_rows` is the old row-major mapping of
-   the first, kept for timing. Records are rows of REC_FIELDS floats.
+   splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array.
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
 alpha >= 1/255, i.e. inside the ellipse d^T conic d <= min(9, 2 ln(255 o)).
@@ -47,8 +46,6 @@ the two passes can never disagree about where a record's keys go. A render
 without the host sync sorts a reserved number of keys; `pad_keys` sends
 those past the device's count to the spare tile.
 """
-
-import os
 
 import warp as wp
 
@@ -546,13 +543,9 @@ def tile_ranges(
             tile_end[tile] = k + 1
 
 
-# Packed records: REC_FIELDS floats per (view, Gaussian) kept, as rows of a (R, REC_FIELDS) array ("rows"), or
-# as columns of a (REC_FIELDS, R) array ("fields"; BEINGS_RECORD_LAYOUT=fields, read when this module is
-# imported, for timing the two against each other: the writes of neighbouring threads land closer together).
-RECORD_LAYOUT = os.environ.get("BEINGS_RECORD_LAYOUT", "rows")
-if RECORD_LAYOUT not in ("rows", "fields"):
-    raise ValueError(f"BEINGS_RECORD_LAYOUT must be 'rows' or 'fields', got {RECORD_LAYOUT!r}")
-BY_FIELD = RECORD_LAYOUT == "fields"
+# Packed records: REC_FIELDS floats per (view, Gaussian) kept, one row per field of a (REC_FIELDS, R) array:
+# neighbouring threads of write_splats write neighbouring records, so a field's stores land together
+# (a record per row was 2.6 ms slower to write at 512 views of 200k splats on an H100, BENCHMARKS.md).
 REC_MEAN = 0  # mean2d x, y
 REC_CONIC = 2  # conic a, b, c
 REC_OPACITY = 5
@@ -564,35 +557,19 @@ REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
 
 
 @wp.func
-def rec_get(records: wp.array2d(dtype=float), r: int, f: int) -> float:
-    """Field f of record r (either layout)."""
-    if wp.static(BY_FIELD):
-        return records[f, r]
-    return records[r, f]
-
-
-@wp.func
-def rec_set(records: wp.array2d(dtype=float), r: int, f: int, x: float):
-    if wp.static(BY_FIELD):
-        records[f, r] = x
-    else:
-        records[r, f] = x
-
-
-@wp.func
 def write_record(records: wp.array2d(dtype=float), r: int, p: Splat2D, o: float, colour: wp.vec3):
-    rec_set(records, r, 0, p.mean2d[0])
-    rec_set(records, r, 1, p.mean2d[1])
-    rec_set(records, r, 2, p.conic[0])
-    rec_set(records, r, 3, p.conic[1])
-    rec_set(records, r, 4, p.conic[2])
-    rec_set(records, r, 5, o)
-    rec_set(records, r, 6, colour[0])
-    rec_set(records, r, 7, colour[1])
-    rec_set(records, r, 8, colour[2])
-    rec_set(records, r, 9, p.depth)
-    rec_set(records, r, 10, p.extent[0])
-    rec_set(records, r, 11, p.extent[1])
+    records[0, r] = p.mean2d[0]
+    records[1, r] = p.mean2d[1]
+    records[2, r] = p.conic[0]
+    records[3, r] = p.conic[1]
+    records[4, r] = p.conic[2]
+    records[5, r] = o
+    records[6, r] = colour[0]
+    records[7, r] = colour[1]
+    records[8, r] = colour[2]
+    records[9, r] = p.depth
+    records[10, r] = p.extent[0]
+    records[11, r] = p.extent[1]
 
 
 @wp.func
@@ -652,18 +629,15 @@ def blend_pixel(
     dep = float(0.0)
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        alpha = splat_alpha(
-            rec_get(records, p, 0), rec_get(records, p, 1), rec_get(records, p, 2), rec_get(records, p, 3), rec_get(records, p, 4),
-            rec_get(records, p, 5), px, py,
-        )
+        alpha = splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], px, py)
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)
         if next_trans < 0.0001:
             break
         weight = alpha * trans
-        col = col + weight * wp.vec3(rec_get(records, p, 6), rec_get(records, p, 7), rec_get(records, p, 8))
-        dep = dep + weight * rec_get(records, p, 9)
+        col = col + weight * wp.vec3(records[6, p], records[7, p], records[8, p])
+        dep = dep + weight * records[9, p]
         trans = next_trans
     finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
@@ -688,27 +662,6 @@ def composite_pixels(
     pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
     if pix[1] < alpha_out.shape[1] and pix[2] < alpha_out.shape[2]:
         blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
-
-
-@wp.kernel
-def composite_rows(
-    values: wp.array(dtype=int),
-    tile_start: wp.array(dtype=int),
-    tile_end: wp.array(dtype=int),
-    records: wp.array2d(dtype=float),
-    tiles_x: int,
-    tiles_per_view: int,
-    tile_size: int,
-    background: wp.vec3,
-    rgb: wp.array4d(dtype=float),
-    alpha_out: wp.array3d(dtype=float),
-    depth_out: wp.array3d(dtype=float),
-):
-    """The same with dim (V, H, W): image-row-major threads, a warp spanning several tiles (the mapping
-    before 2026-12-15, kept to time against `composite_pixels` on a GPU)."""
-    v, i, j = wp.tid()
-    tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
-    blend_pixel(v, i, j, tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
 
 
 _SHARED_KERNELS = {}
@@ -755,29 +708,19 @@ def composite_shared(batch: int):
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            if wp.static(BY_FIELD):  # the batch as (field, record) or (record, field)
-                rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")
-            else:
-                rec = wp.tile_load_indexed(records, indices=ids, shape=(batch, REC_BLEND), offset=(0, 0), axis=0, storage="shared")
+            rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
             n = wp.min(batch, end - s)
             if done == 0:
                 for k in range(n):
-                    if wp.static(BY_FIELD):
-                        alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
-                    else:
-                        alpha = splat_alpha(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], rec[k, 4], rec[k, 5], px, py)
+                    alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                     if alpha > 0.0:
                         next_trans = trans * (1.0 - alpha)
                         if next_trans < 0.0001:
                             done = 1
                             break
                         weight = alpha * trans
-                        if wp.static(BY_FIELD):
-                            col = col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k])
-                            dep = dep + weight * rec[9, k]
-                        else:
-                            col = col + weight * wp.vec3(rec[k, 6], rec[k, 7], rec[k, 8])
-                            dep = dep + weight * rec[k, 9]
+                        col = col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k])
+                        dep = dep + weight * rec[9, k]
                         trans = next_trans
             finished = wp.tile_sum(wp.tile(done))
             if finished[0] == wp.block_dim():
@@ -830,16 +773,16 @@ def composite_tiles(
     tile = v * tiles_per_view + ty * tiles_x + tx
     for k in range(tile_start[tile], tile_end[tile]):
         p = values[k]
-        mx = rec_get(records, p, 0)
-        my = rec_get(records, p, 1)
-        qa = rec_get(records, p, 2)
-        qb = rec_get(records, p, 3)
-        qc = rec_get(records, p, 4)
-        o = rec_get(records, p, 5)
-        c = wp.vec3(rec_get(records, p, 6), rec_get(records, p, 7), rec_get(records, p, 8))
-        z = rec_get(records, p, 9)
-        ex = rec_get(records, p, 10)
-        ey = rec_get(records, p, 11)
+        mx = records[0, p]
+        my = records[1, p]
+        qa = records[2, p]
+        qb = records[3, p]
+        qc = records[4, p]
+        o = records[5, p]
+        c = wp.vec3(records[6, p], records[7, p], records[8, p])
+        z = records[9, p]
+        ex = records[10, p]
+        ey = records[11, p]
         # pixels of this tile whose centres lie in the support's box (1e-3 px of slack)
         a0 = wp.max(i0, int(wp.ceil(my - ey - 0.5 - 0.001)))
         a1 = wp.min(i1, int(wp.floor(my + ey - 0.5 + 0.001)))

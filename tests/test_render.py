@@ -207,7 +207,7 @@ def _edge_scene(camera: Camera, wfc: np.ndarray, n: int, seed: int) -> GaussianS
     return GaussianScene.from_arrays(means, scales, quats / np.linalg.norm(quats, axis=1, keepdims=True), rng.uniform(0.05, 0.99, n), rng.uniform(0, 1, (n, 3)))
 
 
-@pytest.mark.parametrize("compositor", ["pixels", "shared", "tiles", "rows"])
+@pytest.mark.parametrize("compositor", ["pixels", "shared", "tiles"])
 def test_both_compositors_match_reference_and_each_other(device, compositor):
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))

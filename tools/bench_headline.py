@@ -27,7 +27,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--tile-size", type=int, default=16)
     ap.add_argument("--chunk-size", type=int, nargs="+", default=[None], help="one or more culling chunk sizes to time")
-    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles", "rows"])
+    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles"])
     ap.add_argument("--stages", action="store_true", help="also print the synchronised stage split (mean of 5 calls)")
     args = ap.parse_args()
     device = resolve_device(args.device)

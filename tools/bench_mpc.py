@@ -44,7 +44,7 @@ def main() -> None:
     ap.add_argument("--prediction-lod", type=float, default=None, help="render predictions with the screen-space LOD at this many pixels")
     ap.add_argument("--tile-size", type=int, default=None, help="rasteriser tile side in pixels (default: the navigator's, 16 on CPU, 8 on CUDA)")
     ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per culling chunk (default: the renderer's choice)")
-    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles", "rows"])
+    ap.add_argument("--compositor", default="auto", choices=["auto", "pixels", "shared", "tiles"])
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     device = resolve_device(args.device)

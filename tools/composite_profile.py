@@ -49,10 +49,7 @@ def walk_counts(
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
-        alpha = splat.splat_alpha(
-            splat.rec_get(records, p, 0), splat.rec_get(records, p, 1), splat.rec_get(records, p, 2), splat.rec_get(records, p, 3),
-            splat.rec_get(records, p, 4), splat.rec_get(records, p, 5), float(j) + 0.5, float(i) + 0.5,
-        )
+        alpha = splat.splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], float(j) + 0.5, float(i) + 0.5)
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)

@@ -48,7 +48,7 @@ if want bench; then  # the speed issue's one-run benchmark, with the compositor 
     C=$(python3 -c "import json; d = json.load(open('${PROFILE:-$OUT/profile.json}')); print(min((r for r in d['render'] if r['tile'] == 8), key=lambda r: r['wall_ms'])['compositor'])" 2>/dev/null || echo auto)
     TAIL=60 stage bench "${BENCH_LIMIT:-300}" python3 -m beings_warp.cli bench --device cuda --compositor "$C" --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
 fi
-want headline && stage headline 90 bash -c 'for c in rows pixels shared; do python3 tools/bench_headline.py --device cuda --tile-size 8 --compositor $c --stages; done'
+want headline && stage headline 90 bash -c 'for c in pixels shared; do python3 tools/bench_headline.py --device cuda --tile-size 8 --compositor $c --stages; done'
 if want gsplat && python3 -c "import gsplat" 2>/dev/null; then
     stage gsplat "${GSPLAT_LIMIT:-240}" python3 tools/bench_gsplat.py --device cuda --tile-size 8 --compositor "${COMPOSITOR:-auto}" \
         --views 512 2048 --resolutions 64x48 160x120 --repeats 5 --loop-views 16 --out "$OUT/gsplat.json"

@@ -2,8 +2,7 @@
 # The speed issue's measurements in ONE device call, most needed first (each stage time-limited; a call cut
 # short still returns what it wrote under $OUT):
 #   1. CUDA tests of the renderer and the MPC (the shared compositor's real blocks, sync-free renders, graphs);
-#   2. tools/gpu_profile.py: the headline render per compositor (pixels, shared, rows = the pre-2026-12-15
-#      thread mapping), the MPC step N = 64, K = 8 full, merged per 0.12 m and with the 1 and 2 px LOD, eager and
+#   2. tools/gpu_profile.py: the headline render per compositor (pixels, shared), the MPC step N = 64, K = 8 full, merged per 0.12 m and with the 1 and 2 px LOD, eager and
 #      as a CUDA graph;
 #   3. ours (the profile's fastest compositor) against gsplat at 512 views, 64x48, the test field;
 #   4. the headline render and the MPC step with older code for a before/after in the same sitting, if .before holds it
