@@ -192,6 +192,7 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
                 if g is not None:
                     try:
                         row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, out.rgb.numpy(), cfg, tsync)
+                        torch.cuda.empty_cache()  # torch's cached blocks are not free to Warp (a 2,048-view 1M-splat pass ran out)
                     except Exception as exc:  # e.g. gsplat's CUDA build failing on first use: keep our figures
                         row["gsplat_error"] = f"{type(exc).__name__}: {exc}"
                         say(f"gsplat failed ({row['gsplat_error']}); no more gsplat rows")

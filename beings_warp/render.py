@@ -362,26 +362,41 @@ class Renderer:
         num_records, num_pairs = (sum(c[k] for c in counts) for k in range(2))
         return RenderResult(rgb, alpha, depth, num_records, num_pairs)
 
+    def _free_bytes(self) -> int | None:
+        """The device's free memory (bytes; None where it cannot be read)."""
+        try:
+            if self.device.is_cuda:
+                return int(self.device.free_memory)
+            return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, ValueError, OSError):
+            return None
+
     def pair_budget(self) -> int:
         """The most (record, tile) pairs one pass may sort: RenderConfig.max_pairs, else what half the device's free
         memory holds at about 72 bytes a pair (double-buffered key and value, and the record)."""
         if self.config.max_pairs is not None:
             return self.config.max_pairs
-        free = None
-        try:
-            if self.device.is_cuda:
-                free = int(self.device.free_memory)
-            else:
-                free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (AttributeError, ValueError, OSError):
-            pass
+        free = self._free_bytes()
         return _MAX_PAIRS // 2 if not free else int(min(_MAX_PAIRS // 2, max(1 << 20, free // 2 // 72)))
+
+    def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
+        """The most of n views one pass takes: (view, Gaussian) pairs under 2^31, and on a GPU the per-(view, chunk)
+        counts and their scan (16 bytes a pair) within half the free memory plus what this workspace holds for them
+        (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
+        per = max(1, min(n, _MAX_PAIRS // max(1, self.scene.num_gaussians)))
+        bytes_per_view = 16 * self._chunk_centre.shape[0]
+        if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
+            free = self._free_bytes()
+            if free:
+                held = 16 * max(0, ws.capacity.get("pairs", 0))
+                per = max(1, min(per, (free // 2 + held) // bytes_per_view))
+        return per
 
     def _render_span(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool) -> tuple:
         """_render_views over `viewmats`, in consecutive view sub-batches (counted) when one pass would exceed
-        2^31 (view, Gaussian) pairs or the pair budget; (records, pairs, pending)."""
+        2^31 (view, Gaussian) pairs, the pair budget or the memory for its counts; (records, pairs, pending)."""
         n = viewmats.shape[0]
-        per = max(1, min(n, _MAX_PAIRS // max(1, self.scene.num_gaussians)))
+        per = self._views_per_pass(n, ws)
         if per == n:
             try:
                 return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync)

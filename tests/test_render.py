@@ -420,6 +420,27 @@ def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
         RenderConfig(max_pairs=0)
 
 
+def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch):
+    """On a GPU the per-(view, chunk) counts take 16 bytes a pair: with (pretend) little free memory, a batch is
+    rendered in view sub-batches sized to it, with the same images."""
+    if device == "cpu":
+        pytest.skip("the CPU bins in one serial pass, without count buffers")
+    import beings_warp.render as render_module
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(48, 32, 80.0)
+    mats = _views()
+    whole = Renderer(scene, camera, device=device).render(mats)
+    renderer = Renderer(scene, camera, device=device, config=RenderConfig(chunk_size=1))
+    monkeypatch.setattr(render_module, "_BUDGET_CHECK_FROM", 1)
+    monkeypatch.setattr(Renderer, "_free_bytes", lambda self: 2 * 16 * scene.num_gaussians * 2)  # half of it: two views' counts
+    split = renderer.render(mats)
+    assert max(renderer._workspaces[0].reserve) == 2
+    for x, y in zip(split.numpy(), whole.numpy()):
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+
+
 def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, monkeypatch):
     """The records buffer holds REC_FIELDS floats a record and Warp arrays stop at 2^31 - 1 elements: a batch
     that would need more (on the GPU: 1,280 views of the 215k test field) is split into view sub-batches, with
