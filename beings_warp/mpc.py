@@ -22,7 +22,7 @@ Each step, with N control sequences U^n of horizon K:
 
 On a GPU, steps 2-4 are enqueued without a host sync (the renderer's sync-free
 mode, its buffers sized from the previous step) and the step syncs once, when
-it reads J; `MonteCarloMPC.cuda_graph` replays that work as one captured CUDA
+it reads J; `MonteCarloMPC.cuda_graph` (on by default there) replays that work as one captured CUDA
 graph.
 
 Ablations: `monte_carlo=False` scores a fixed set of one-step motion primitives
@@ -130,8 +130,9 @@ class MonteCarloMPC:
         # everything and syncs once, when J is read; CPU kernels run synchronously anyway
         self.sync_free = not self.device.is_cpu
         # replay the step's uploads-to-J work as one captured CUDA graph (needs sync_free; recaptured when the
-        # inputs' shapes, the goal or the renderer's buffers change, or a reserve was short)
-        self.cuda_graph = False
+        # inputs' shapes, the goal or the renderer's buffers change, or a reserve was short): on by default on
+        # GPUs (H100, N = 64, K = 8 with the 2 px LOD: 5.7 ms a step against 6.6 eager, tools/gpu_profile.py)
+        self.cuda_graph = self.device.is_cuda
         self._inputs: dict | None = None
         self._graph = None
         self.last_views: np.ndarray | None = None
