@@ -306,6 +306,10 @@ def dissimilarity(goal_descriptor: wp.array, descriptors: wp.array) -> wp.array:
         g = g.reshape((1, g.shape[0]))
     if g.shape[1] != descriptors.shape[1]:
         raise ValueError(f"goal descriptor has {g.shape[1]} dims, views have {descriptors.shape[1]}")
-    out = wp.empty(descriptors.shape[0], dtype=float, device=descriptors.device)
-    wp.launch(dk.cosine_dissimilarity, dim=descriptors.shape[0], inputs=[g, descriptors], outputs=[out], device=descriptors.device)
+    v, d = descriptors.shape[0], descriptors.device
+    blocks = (descriptors.shape[1] + dk.DOT_BLOCK - 1) // dk.DOT_BLOCK
+    partial = wp.empty((v, max(1, blocks)), dtype=float, device=d)
+    out = wp.empty(v, dtype=float, device=d)
+    wp.launch(dk.partial_dots, dim=(v, blocks), inputs=[g, descriptors], outputs=[partial], device=d)
+    wp.launch(dk.cosine_dissimilarity, dim=v, inputs=[partial[:, :blocks]], outputs=[out], device=d)
     return out

@@ -18,7 +18,8 @@
    `intra_normalise`, dim (V, K): each v_k to unit L2 norm.
 5. `normalise_rows`, dim (V, K dim): global L2 normalisation of each VLAD vector (by sqrt of
    its number of non-empty, now unit, word blocks).
-6. `cosine_dissimilarity`, dim V: D = (1 - <g, v>) / 2, clipped to [0, 1].
+6. `partial_dots`, dim (V, blocks of 64 dims), then `cosine_dissimilarity`, dim V:
+   D = (1 - <g, v>) / 2, clipped to [0, 1].
 """
 
 import warp as wp
@@ -234,15 +235,25 @@ def normalise_rows(x: wp.array2d(dtype=float), nonempty: wp.array2d(dtype=int)):
         x[v, d] = x[v, d] / wp.sqrt(float(n))
 
 
+DOT_BLOCK = 64  # descriptor dims per partial dot product in `partial_dots`
+
+
 @wp.kernel
-def cosine_dissimilarity(
-    goal: wp.array2d(dtype=float),
-    x: wp.array2d(dtype=float),
-    out: wp.array(dtype=float),
-):
-    """D[v] = clip((1 - <goal[0], x[v]>) / 2, 0, 1) for unit (or zero) rows."""
+def partial_dots(goal: wp.array2d(dtype=float), x: wp.array2d(dtype=float), partial: wp.array2d(dtype=float)):
+    """partial[v, b] = sum of goal[0, d] x[v, d] over d in block b of DOT_BLOCK dims; dim (V, blocks)
+    (a thread per view walking all K dim dims left a GPU nearly idle)."""
+    v, b = wp.tid()
+    dot = float(0.0)
+    for d in range(b * DOT_BLOCK, wp.min((b + 1) * DOT_BLOCK, x.shape[1])):
+        dot += goal[0, d] * x[v, d]
+    partial[v, b] = dot
+
+
+@wp.kernel
+def cosine_dissimilarity(partial: wp.array2d(dtype=float), out: wp.array(dtype=float)):
+    """D[v] = clip((1 - <goal, x[v]>) / 2, 0, 1) for unit (or zero) rows, from the blocks' partial dots."""
     v = wp.tid()
     dot = float(0.0)
-    for d in range(x.shape[1]):
-        dot += goal[0, d] * x[v, d]
+    for b in range(partial.shape[1]):
+        dot += partial[v, b]
     out[v] = wp.clamp(0.5 * (1.0 - dot), 0.0, 1.0)
