@@ -388,6 +388,26 @@ def count_splats(
     counts[v * n_chunks + c] = wp.vec2i(shown, tiles)
 
 
+@wp.func
+def write_splat(
+    records: wp.array2d(dtype=float), keys: wp.array(dtype=wp.int64), values: wp.array(dtype=int), rec: int, off: int, stop: int,
+    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics,
+) -> int:
+    """Record `rec` of a shown splat, and one key (global tile << 32 | depth key) per tile its ellipse reaches from
+    slot `off` on (none at or past `stop`); returns the next free key slot."""
+    write_record(records, rec, p, o, colour)
+    depth_q = depth_key(p.depth, cam)
+    r = p.rect
+    k = off
+    for ty in range(r[1], r[3] + 1):
+        for tx in range(r[0], r[2] + 1):
+            if k < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
+                keys[k] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
+                values[k] = rec
+                k += 1
+    return k
+
+
 @wp.kernel
 def write_splats(
     means: wp.array(dtype=wp.vec3),
@@ -435,15 +455,8 @@ def write_splats(
         mu = means[g]
         p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
-            write_record(records, rec, p, opacities[g], sh_colour(sh, g, sh_degree, wp.normalize(mu - centre)))
-            depth_q = depth_key(p.depth, cam)
-            r = p.rect
-            for ty in range(r[1], r[3] + 1):
-                for tx in range(r[0], r[2] + 1):
-                    if off < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
-                        keys[off] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
-                        values[off] = rec
-                        off += 1
+            colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
+            off = write_splat(records, keys, values, rec, off, stop, p, opacities[g], colour, base, tiles_x, cam)
             rec += 1
     spare = wp.int64(viewmats.shape[0] * tiles_per_view) * wp.int64(4294967296)
     while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
@@ -495,17 +508,8 @@ def bin_splats_serial(
                     p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
                     if p.ntiles > 0:
                         if rec < wp.int64(record_limit) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            r_id = int(rec)
-                            write_record(records, r_id, p, opacities[g], sh_colour(sh, g, sh_degree, wp.normalize(mu - centre)))
-                            depth_q = depth_key(p.depth, cam)
-                            r = p.rect
-                            k = int(off)
-                            for ty in range(r[1], r[3] + 1):
-                                for tx in range(r[0], r[2] + 1):
-                                    if r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam):
-                                        keys[k] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
-                                        values[k] = r_id
-                                        k += 1
+                            colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, opacities[g], colour, base, tiles_x, cam)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec

@@ -344,7 +344,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only):
     """The CPU's one-pass binning (bin_splats_serial) writes the same records, keys and values, in the same
     slots, as count_splats + scan + write_splats; with buffers too small (a reserve from sparser views) it
     counts, grows them and runs again, to the same result."""
-    from beings_warp.render import _StageClock, _Workspace
+    from beings_warp.render import _records_view, _StageClock, _Workspace
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -356,8 +356,10 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only):
     assert 0 < records < scene.num_gaussians * len(_views()) and pairs > records, f"seed {seed}: views too empty to test"
 
     def same_buffers():
-        for name, n in (("records", records * 12), ("keys", pairs), ("values", pairs)):
-            np.testing.assert_array_equal(serial.bufs[name].numpy()[:n], counted.bufs[name].numpy()[:n], err_msg=f"seed {seed}: {name}")
+        as_records = lambda ws: _records_view(ws.bufs["records"]).numpy()[:, :records]  # noqa: E731 (capacities may differ)
+        np.testing.assert_array_equal(as_records(serial), as_records(counted), err_msg=f"seed {seed}: records")
+        for name in ("keys", "values"):
+            np.testing.assert_array_equal(serial.bufs[name].numpy()[:pairs], counted.bufs[name].numpy()[:pairs], err_msg=f"seed {seed}: {name}")
 
     assert renderer._bin_serial(mats, serial, clock) == (records, pairs)  # first call: a counting pass, then a writing one
     same_buffers()
