@@ -1,8 +1,11 @@
-"""Scaling plots from tools/bench_render.py JSON files: ms per call against views, splats and pixels.
+"""Scaling plots: ms per call against views, splats and pixels (tools/bench_render.py JSON files), or against
+views for ours and gsplat's batched call (a `beings bench` JSON).
 
     python tools/plot_scaling.py results/bench/render_cpu.json results/bench/render_h100.json --out docs/scaling.png
+    python tools/plot_scaling.py --bench results/bench/bench_h100.json --out docs/bench_h100.png
 
-One panel per sweep (log-log), one line per JSON file, labelled with the machine it names.
+One panel per sweep (log-log), one line per JSON file, labelled with the machine it names; with --bench one
+panel per scene, a line per renderer and resolution.
 """
 
 from __future__ import annotations
@@ -60,11 +63,37 @@ def panel(series: list[tuple[str, list[tuple[float, float]]]], xlabel: str, size
     return img
 
 
+def bench_panels(run: dict, resolutions=("64x48", "160x120")) -> list[np.ndarray]:
+    """One panel per scene of a `beings bench` run: ms against views, ours and gsplat's batched call."""
+    panels = []
+    for scene in dict.fromkeys(r["scene"] for r in run["render"]):
+        series = []
+        for res in resolutions:
+            rows = [r for r in run["render"] if r["scene"] == scene and r["resolution"] == res]
+            for who, key in (("ours", "ours_ms"), ("gsplat", "gsplat_ms")):
+                pts = [(float(r["views"]), r[key]) for r in rows if r.get(key)]
+                if pts:
+                    series.append((f"{who} {res}", pts))
+        if series:
+            splats = next(r["splats"] for r in run["render"] if r["scene"] == scene)
+            panels.append(panel(series, f"views ({scene}, {splats} splats)"))
+    return panels
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("results", type=Path, nargs="+", help="JSON files written by tools/bench_render.py --out")
+    ap.add_argument("results", type=Path, nargs="*", help="JSON files written by tools/bench_render.py --out")
+    ap.add_argument("--bench", type=Path, default=None, help="a `beings bench --out` JSON instead: ours against gsplat")
     ap.add_argument("--out", type=Path, default=Path("docs/scaling.png"))
     args = ap.parse_args()
+    if args.bench is not None:
+        panels = bench_panels(json.loads(args.bench.read_text()))
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(args.out), np.concatenate(panels, axis=1))
+        print(f"wrote {args.out}")
+        return
+    if not args.results:
+        ap.error("give bench_render.py JSON files, or --bench FILE")
     runs = [json.loads(p.read_text()) for p in args.results]
     panels = []
     for sweep, key, label in PANELS:
