@@ -190,22 +190,36 @@ class MonteCarloMPC:
         key = (n, k, tuple(belief.shape), to_go.shape)
         b = self._inputs
         if b is None or b["key"] != key:
-            b = self._inputs = {
-                "key": key,
-                "viewmats": wp.empty(n * k, dtype=wp.mat44, device=d),
-                "states": wp.empty((n, k), dtype=wp.vec4, device=d),
-                "controls": wp.empty((n, k), dtype=wp.vec4, device=d),
-                "masses": wp.empty(belief.masses.size, dtype=float, device=d),
-                "to_go": wp.empty(to_go.shape, dtype=float, device=d),
-                "step": wp.empty(4, dtype=float, device=d),
-            }
+            b = self._inputs = self._input_buffers(key, belief.masses.size, to_go.shape)
             self._graph = None
-        b["viewmats"].assign(as_view_matrices(states.reshape(-1, 4)).astype(np.float32))
-        b["states"].assign(states.astype(np.float32))
-        b["controls"].assign(controls.astype(np.float32))
-        b["masses"].assign(belief.masses.reshape(-1).astype(np.float32))
-        b["to_go"].assign(to_go)
-        b["step"].assign(np.array([*state[:3], belief.masses.max()], np.float32))
+        host = b["host"]  # numpy views of one staging buffer (pinned on a GPU): one copy to the device a step
+        host["viewmats"][:] = as_view_matrices(states.reshape(-1, 4)).reshape(-1)
+        host["states"][:] = states.reshape(-1)
+        host["controls"][:] = controls.reshape(-1)
+        host["masses"][:] = belief.masses.reshape(-1)
+        host["to_go"][:] = to_go.reshape(-1)
+        host["step"][:] = (*state[:3], belief.masses.max())
+        wp.copy(b["device"], b["staging"])
+        return b
+
+    def _input_buffers(self, key: tuple, num_masses: int, to_go_shape: tuple) -> dict:
+        """One float32 device buffer holding the step's inputs back to back, typed views into it (what the
+        kernels and a captured graph read), and a host staging buffer with numpy views of the same layout."""
+        d = self.device
+        n, k = key[:2]
+        layout = [("viewmats", wp.mat44, (n * k,), 16), ("states", wp.vec4, (n, k), 4), ("controls", wp.vec4, (n, k), 4),
+                  ("masses", float, (num_masses,), 1), ("to_go", float, to_go_shape, 1), ("step", float, (4,), 1)]
+        total = sum(int(np.prod(shape)) * width for _, _, shape, width in layout)
+        device_buf = wp.zeros(total, dtype=float, device=d)
+        staging = wp.zeros(total, dtype=float, device="cpu", pinned=d.is_cuda)
+        flat = staging.numpy()
+        b = {"key": key, "device": device_buf, "staging": staging, "host": {}}
+        offset = 0
+        for name, dtype, shape, width in layout:
+            count = int(np.prod(shape)) * width
+            b[name] = wp.array(ptr=device_buf.ptr + 4 * offset, dtype=dtype, shape=shape, device=d)
+            b["host"][name] = flat[offset : offset + count]
+            offset += count
         return b
 
     def _enqueue(self, b: dict, belief: GridBelief, goal_descriptor: wp.array, sync: bool):
