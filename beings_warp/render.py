@@ -289,6 +289,11 @@ class Renderer:
         self._chunk_cell = wp.array(cells if cells is not None else np.zeros((len(centre), 3), np.float32), dtype=wp.vec3, device=d)
         range2 = np.where(bands < 0, -1.0, np.minimum(bands**2, 3.0e38))[chunk_level]  # squared, inf -> float32 max
         self._chunk_range2 = wp.array(range2.astype(np.float32), dtype=wp.vec2, device=d)
+        self._splats = splat.Splats()  # what the binning kernels read
+        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "sh", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
+                     "chunk_cell", "chunk_range2"):
+            setattr(self._splats, name, getattr(self, "_" + name))
+        self._splats.sh_degree = int(scene.sh_degree)
         self._optics = splat.Optics()
         for name in ("fx", "fy", "cx", "cy"):
             setattr(self._optics, name, float(getattr(camera, name)))
@@ -380,10 +385,10 @@ class Renderer:
         return _MAX_PAIRS // 2 if not free else int(min(_MAX_PAIRS // 2, max(1 << 20, free // 2 // 72)))
 
     def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
-        """The most of n views one pass takes: (view, Gaussian) pairs under 2^31, and on a GPU the per-(view, chunk)
+        """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and on a GPU the per-(view, chunk)
         counts and their scan (16 bytes a pair) within half the free memory plus what this workspace holds for them
         (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
-        per = max(1, min(n, _MAX_PAIRS // max(1, self.scene.num_gaussians)))
+        per = max(1, min(n, _MAX_PAIRS // max(1, self.num_splats)))
         bytes_per_view = 16 * self._chunk_centre.shape[0]
         if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
             free = self._free_bytes()
@@ -416,12 +421,6 @@ class Renderer:
             records, pairs, a = records + r, pairs + p, b
         return records, pairs, None
 
-    def _gaussian_arrays(self) -> tuple[list, list]:
-        return (
-            [self._means, self._cov_a, self._cov_b, self._s_max, self._opacities, self._chunk_start],
-            [self._chunk_centre, self._chunk_radius, self._chunk_s_max, self._chunk_cell, self._chunk_range2],
-        )
-
     def _reserved(self, counts: tuple[int, int]) -> tuple[int, int]:
         """Buffer sizes (records, pairs) for a pass sized from an earlier one's counts: headroom x, within the array limits."""
         records, pairs = counts
@@ -442,7 +441,6 @@ class Renderer:
         with as many views (x headroom); a pass that finds them too small runs again at the exact size (the
         first call of a batch size: a pass that only counts, then one that writes). (records, pairs)."""
         num_views, d = viewmats.shape[0], self.device
-        gaussians, chunks = self._gaussian_arrays()
         ws.ensure("totals", 2, {"totals": wp.int64})
         totals = ws.bufs["totals"]
         rec_cap = pair_cap = 0  # unknown: the first pass only counts
@@ -455,8 +453,7 @@ class Renderer:
             wp.launch(
                 splat.bin_splats_serial,
                 dim=1,
-                inputs=[*gaussians, *chunks, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view,
-                        rec_cap, pair_cap],
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"], totals],
                 device=d,
             )
@@ -480,10 +477,7 @@ class Renderer:
         ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i})
         b = ws.bufs
         counts, ends = b["counts"][: num_views * num_chunks], b["ends"][: num_views * num_chunks]
-        gaussians, chunks = self._gaussian_arrays()
-        wp.launch(
-            splat.count_splats, dim=(num_views, num_chunks), inputs=[*gaussians, *chunks, viewmats, self._optics], outputs=[counts], device=d
-        )
+        wp.launch(splat.count_splats, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[counts], device=d)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
         if sync or num_views not in ws.reserve:
@@ -504,8 +498,7 @@ class Renderer:
             wp.launch(
                 splat.write_splats,
                 dim=(num_views, num_chunks),
-                inputs=[*gaussians, self._sh, self.scene.sh_degree, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends,
-                        rec_cap, pair_cap],
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends, rec_cap, pair_cap],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"]],
                 device=d,
             )

@@ -351,37 +351,54 @@ def depth_key(z: float, cam: Optics) -> wp.int64:
     return wp.int64(wp.clamp(q, 0.0, DEPTH_KEY_MAX))
 
 
+@wp.struct
+class Splats:
+    """A renderer's Gaussians (in chunk order: Morton, and level and cell with the LOD) as the binning kernels
+    read them: 3-D covariance rows (xx, xy, xz), (yy, yz, zz), largest scale, opacity, SH coefficients; and
+    chunk c = Gaussians [chunk_start[c], chunk_start[c + 1]), its bounding ball (centre, radius, largest
+    scale), its LOD cell centre and the band of squared camera distances at which it is drawn."""
+
+    means: wp.array(dtype=wp.vec3)
+    cov_a: wp.array(dtype=wp.vec3)
+    cov_b: wp.array(dtype=wp.vec3)
+    s_max: wp.array(dtype=float)
+    opacities: wp.array(dtype=float)
+    sh: wp.array2d(dtype=wp.vec3)
+    sh_degree: int
+    chunk_start: wp.array(dtype=int)
+    chunk_centre: wp.array(dtype=wp.vec3)
+    chunk_radius: wp.array(dtype=float)
+    chunk_s_max: wp.array(dtype=float)
+    chunk_cell: wp.array(dtype=wp.vec3)
+    chunk_range2: wp.array(dtype=wp.vec2)
+
+
+@wp.func
+def chunk_shown(s: Splats, c: int, vm: wp.mat44, cam: Optics) -> bool:
+    """Whether view vm draws chunk c at all: its level of detail is the one drawn in its cell (`chunk_drawn`)
+    and its bounding ball is not out of view (`chunk_outside_view`)."""
+    return chunk_drawn(s.chunk_cell[c], s.chunk_range2[c], vm) and not chunk_outside_view(s.chunk_centre[c], s.chunk_radius[c], s.chunk_s_max[c], vm, cam)
+
+
+@wp.func
+def project_member(s: Splats, g: int, vm: wp.mat44, cam: Optics) -> Splat2D:
+    return project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], vm, cam)
+
+
 @wp.kernel
-def count_splats(
-    means: wp.array(dtype=wp.vec3),
-    cov_a: wp.array(dtype=wp.vec3),
-    cov_b: wp.array(dtype=wp.vec3),
-    s_max: wp.array(dtype=float),
-    opacities: wp.array(dtype=float),
-    chunk_start: wp.array(dtype=int),
-    chunk_centre: wp.array(dtype=wp.vec3),
-    chunk_radius: wp.array(dtype=float),
-    chunk_s_max: wp.array(dtype=float),
-    chunk_cell: wp.array(dtype=wp.vec3),
-    chunk_range2: wp.array(dtype=wp.vec2),
-    viewmats: wp.array(dtype=wp.mat44),
-    cam: Optics,
-    counts: wp.array(dtype=wp.vec2i),
-):
+def count_splats(s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, counts: wp.array(dtype=wp.vec2i)):
     """counts[v C + c] = (Gaussians of chunk c shown in view v, tiles they touch).
 
-    Chunk c holds Gaussians [chunk_start[c], chunk_start[c + 1]) (the renderer
-    orders them along a Morton curve so a chunk is compact); a chunk whose
-    bounding ball is out of view, or whose level of detail the view does not draw
-    in its cell (`chunk_drawn`), is skipped whole."""
+    The renderer orders the Gaussians along a Morton curve so a chunk is compact;
+    a chunk the view does not draw (`chunk_shown`) is skipped whole."""
     v, c = wp.tid()
-    n_chunks = chunk_centre.shape[0]
+    n_chunks = s.chunk_centre.shape[0]
     vm = viewmats[v]
     shown = int(0)
     tiles = int(0)
-    if chunk_drawn(chunk_cell[c], chunk_range2[c], vm) and not chunk_outside_view(chunk_centre[c], chunk_radius[c], chunk_s_max[c], vm, cam):
-        for g in range(chunk_start[c], chunk_start[c + 1]):
-            p = project_one(means[g], cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
+    if chunk_shown(s, c, vm, cam):
+        for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
+            p = project_member(s, g, vm, cam)
             if p.ntiles > 0:
                 shown += 1
                 tiles += p.ntiles
@@ -410,14 +427,7 @@ def write_splat(
 
 @wp.kernel
 def write_splats(
-    means: wp.array(dtype=wp.vec3),
-    cov_a: wp.array(dtype=wp.vec3),
-    cov_b: wp.array(dtype=wp.vec3),
-    s_max: wp.array(dtype=float),
-    opacities: wp.array(dtype=float),
-    chunk_start: wp.array(dtype=int),
-    sh: wp.array2d(dtype=wp.vec3),
-    sh_degree: int,
+    s: Splats,
     viewmats: wp.array(dtype=wp.mat44),
     cam: Optics,
     tiles_x: int,
@@ -451,12 +461,11 @@ def write_splats(
     stop = wp.min(e[1], key_limit)
     base = v * tiles_per_view
     centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
-    for g in range(chunk_start[c], chunk_start[c + 1]):
-        mu = means[g]
-        p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
+    for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
+        p = project_member(s, g, vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
-            colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
-            off = write_splat(records, keys, values, rec, off, stop, p, opacities[g], colour, base, tiles_x, cam)
+            colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
+            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam)
             rec += 1
     spare = wp.int64(viewmats.shape[0] * tiles_per_view) * wp.int64(4294967296)
     while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
@@ -467,19 +476,7 @@ def write_splats(
 
 @wp.kernel
 def bin_splats_serial(
-    means: wp.array(dtype=wp.vec3),
-    cov_a: wp.array(dtype=wp.vec3),
-    cov_b: wp.array(dtype=wp.vec3),
-    s_max: wp.array(dtype=float),
-    opacities: wp.array(dtype=float),
-    chunk_start: wp.array(dtype=int),
-    chunk_centre: wp.array(dtype=wp.vec3),
-    chunk_radius: wp.array(dtype=float),
-    chunk_s_max: wp.array(dtype=float),
-    chunk_cell: wp.array(dtype=wp.vec3),
-    chunk_range2: wp.array(dtype=wp.vec2),
-    sh: wp.array2d(dtype=wp.vec3),
-    sh_degree: int,
+    s: Splats,
     viewmats: wp.array(dtype=wp.mat44),
     cam: Optics,
     tiles_x: int,
@@ -501,15 +498,14 @@ def bin_splats_serial(
         vm = viewmats[v]
         base = v * tiles_per_view
         centre = camera_centre(vm)
-        for c in range(chunk_centre.shape[0]):
-            if chunk_drawn(chunk_cell[c], chunk_range2[c], vm) and not chunk_outside_view(chunk_centre[c], chunk_radius[c], chunk_s_max[c], vm, cam):
-                for g in range(chunk_start[c], chunk_start[c + 1]):
-                    mu = means[g]
-                    p = project_one(mu, cov_a[g], cov_b[g], s_max[g], opacities[g], vm, cam)
+        for c in range(s.chunk_centre.shape[0]):
+            if chunk_shown(s, c, vm, cam):
+                for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
+                    p = project_member(s, g, vm, cam)
                     if p.ntiles > 0:
                         if rec < wp.int64(record_limit) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            colour = sh_colour(sh, g, sh_degree, wp.normalize(mu - centre))
-                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, opacities[g], colour, base, tiles_x, cam)
+                            colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
