@@ -20,10 +20,15 @@ Each step, with N control sequences U^n of horizon K:
 7. resample N sequences by systematic resampling of w, shift each by one step
    and append a fresh control.
 
-On a GPU, steps 2-4 are enqueued without a host sync (the renderer's sync-free
-mode, its buffers sized from the previous step) and the step syncs once, when
-it reads J; `MonteCarloMPC.cuda_graph` (on by default there) replays that work as one captured CUDA
-graph.
+The rollouts (step 2, F as kernels/mpc.py `rollout_states`, with the view
+matrices), the renders, D and J run on the device from one upload of the
+step's inputs (the controls, the robot's state, the belief's masses and V),
+and J, D, the collisions and the states come back in copies enqueued behind
+them. On a GPU all of it is enqueued without a host sync (the renderer's
+sync-free mode, its buffers sized from the previous step); while the device
+works the host draws the random numbers of this step's resampling and the
+next step's perturbation, then waits once. `MonteCarloMPC.cuda_graph` (on by
+default there) replays the device work as one captured CUDA graph.
 
 Ablations: `monte_carlo=False` scores a fixed set of one-step motion primitives
 (belief and similarity only, no sampling or resampling); `random=True` applies
@@ -42,7 +47,6 @@ from .belief import GridBelief
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
-from .camera import as_view_matrices
 from .render import RenderResult
 from .similarity import dissimilarity
 
@@ -83,15 +87,20 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.noise must lie in [0, 1], got {self.noise}")
 
 
-def systematic_resample(weights: np.ndarray, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-    """Indices drawn by systematic resampling: one uniform offset, n evenly spaced positions on the CDF."""
+def systematic_resample(weights: np.ndarray, rng: np.random.Generator | None, n: int | None = None, offset: float | None = None) -> np.ndarray:
+    """Indices drawn by systematic resampling: one uniform offset (drawn from rng, or given in [0, 1)), n evenly
+    spaced positions on the CDF."""
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or len(w) == 0 or np.any(w < 0) or not np.isfinite(w).all() or w.sum() <= 0:
         raise ValueError("weights must be a non-empty vector of finite, non-negative numbers with a positive sum")
     n = len(w) if n is None else n
     cdf = np.cumsum(w / w.sum())
     cdf[-1] = 1.0
-    positions = (rng.random() + np.arange(n)) / n
+    if offset is None:
+        offset = rng.random()
+    if not 0.0 <= offset < 1.0:
+        raise ValueError(f"systematic_resample: offset must lie in [0, 1), got {offset}")
+    positions = (offset + np.arange(n)) / n
     return np.searchsorted(cdf, positions, side="right").clip(0, len(w) - 1)
 
 
@@ -133,6 +142,9 @@ class MonteCarloMPC:
         # inputs' shapes, the goal or the renderer's buffers change, or a reserve was short): on by default on
         # GPUs (H100, N = 64, K = 8 with the 2 px LOD: 5.7 ms a step against 6.6 eager, tools/gpu_profile.py)
         self.cuda_graph = self.device.is_cuda
+        # F on the device (kernels/mpc.py rollout_states) unless the motion model brings its own step()
+        self.device_rollout = type(self.motion).step is BlimpModel.step and type(self.motion).rollout is BlimpModel.rollout
+        self._draws: dict | None = None  # random numbers drawn while the device worked, for the next perturbation
         self._inputs: dict | None = None
         self._graph = None
         self.last_views: np.ndarray | None = None
@@ -155,6 +167,15 @@ class MonteCarloMPC:
 
     def reset(self) -> None:
         self.sequences = None
+        self._draws = None
+
+    def _draw_ahead(self) -> dict:
+        """The random numbers of this step's resampling (the systematic offset, the appended controls) and of
+        the next step's perturbation (which controls are redrawn, and their fresh values), in this order."""
+        cfg, rng = self.config, self.rng
+        n, k = cfg.num_samples, cfg.horizon
+        return {"offset": rng.random(), "append": self.motion.sample(rng, (n, 1)),
+                "redraw": rng.random((n, k)) < cfg.noise, "fresh": self.motion.sample(rng, (n, k))}
 
     def _candidates(self) -> np.ndarray:
         cfg = self.config
@@ -164,10 +185,10 @@ class MonteCarloMPC:
             u = self.motion.sample(self.rng, (cfg.num_samples, cfg.horizon))
         else:
             u = self.sequences.copy()
-            redraw = self.rng.random(u.shape[:2]) < cfg.noise
+            draws = self._draws if self._draws is not None else self._draw_ahead()
+            redraw = draws["redraw"].copy()
             redraw[0] = False  # keep the shifted best sequence
-            fresh = self.motion.sample(self.rng, u.shape[:2])
-            u[redraw] = fresh[redraw]
+            u[redraw] = draws["fresh"][redraw]
         if cfg.straight_lines:
             lines = self.primitives()[1:]  # +-b_a on each movable axis
             m = min(len(lines), cfg.num_samples - 1)
@@ -176,10 +197,10 @@ class MonteCarloMPC:
 
     def _upload(self, state, states, controls, belief: GridBelief) -> dict:
         """This step's inputs in device buffers that persist while N, K and the belief grid stay the same
-        (a captured CUDA graph reads them there): view matrices, states, controls, masses, V, and
-        step = (robot x, y, z, largest mass)."""
+        (a captured CUDA graph reads them there): the robot's state, the states (None: the device rolls the
+        controls out), controls, masses, V, and step = (robot x, y, z, largest mass)."""
         cfg, d = self.config, self.device
-        n, k = states.shape[:2]
+        n, k = controls.shape[:2]
         if cfg.goal_weight != 0.0:
             if self.cost_to_go is None or self.cost_to_go.shape != tuple(belief.shape[:2]):
                 self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]))
@@ -193,8 +214,9 @@ class MonteCarloMPC:
             b = self._inputs = self._input_buffers(key, belief.masses.size, to_go.shape)
             self._graph = None
         host = b["host"]  # numpy views of one staging buffer (pinned on a GPU): one copy to the device a step
-        host["viewmats"][:] = as_view_matrices(states.reshape(-1, 4)).reshape(-1)
-        host["states"][:] = states.reshape(-1)
+        host["start"][:] = state
+        if states is not None:
+            host["states"][:] = states.reshape(-1)
         host["controls"][:] = controls.reshape(-1)
         host["masses"][:] = belief.masses.reshape(-1)
         host["to_go"][:] = to_go.reshape(-1)
@@ -204,10 +226,11 @@ class MonteCarloMPC:
 
     def _input_buffers(self, key: tuple, num_masses: int, to_go_shape: tuple) -> dict:
         """One float32 device buffer holding the step's inputs back to back, typed views into it (what the
-        kernels and a captured graph read), and a host staging buffer with numpy views of the same layout."""
+        kernels and a captured graph read), a host staging buffer with numpy views of the same layout; the
+        device's view matrices; and host mirrors (pinned on a GPU) that the step's results are copied into."""
         d = self.device
         n, k = key[:2]
-        layout = [("viewmats", wp.mat44, (n * k,), 16), ("states", wp.vec4, (n, k), 4), ("controls", wp.vec4, (n, k), 4),
+        layout = [("start", wp.vec4, (1,), 4), ("states", wp.vec4, (n, k), 4), ("controls", wp.vec4, (n, k), 4),
                   ("masses", float, (num_masses,), 1), ("to_go", float, to_go_shape, 1), ("step", float, (4,), 1)]
         total = sum(int(np.prod(shape)) * width for _, _, shape, width in layout)
         device_buf = wp.zeros(total, dtype=float, device=d)
@@ -220,12 +243,21 @@ class MonteCarloMPC:
             b[name] = wp.array(ptr=device_buf.ptr + 4 * offset, dtype=dtype, shape=shape, device=d)
             b["host"][name] = flat[offset : offset + count]
             offset += count
+        b["viewmats"] = wp.empty(n * k, dtype=wp.mat44, device=d)
+        pinned = d.is_cuda
+        b["out"] = {"costs": wp.empty(n, dtype=float, device="cpu", pinned=pinned),
+                    "collisions": wp.empty(n, dtype=int, device="cpu", pinned=pinned),
+                    "dissimilarity": wp.empty(n * k, dtype=float, device="cpu", pinned=pinned),
+                    "states": wp.empty((n, k), dtype=wp.vec4, device="cpu", pinned=pinned)}
         return b
 
     def _enqueue(self, b: dict, belief: GridBelief, goal_descriptor: wp.array, sync: bool):
-        """Render and describe the predicted views and launch the cost kernel into self._costs; (D, views)."""
+        """Roll the controls out (or take the uploaded states), render and describe the predicted views, launch the
+        cost kernel into self._costs and copy J, the collisions, D and the states back to b["out"]; (D, views)."""
         cfg, d, occ = self.config, self.device, self.occupancy
         n = b["key"][0]
+        wp.launch(mk.rollout_states, dim=n, inputs=[b["start"], b["controls"], int(self.device_rollout)],
+                  outputs=[b["states"], b["viewmats"]], device=d)
         views = self.renderer.render(b["viewmats"], sync=sync)
         dis = dissimilarity(goal_descriptor, self.extractor.describe(views.rgb))
         shape3 = tuple(belief.shape) + (1,) * (3 - belief.dims)
@@ -242,6 +274,10 @@ class MonteCarloMPC:
             outputs=[self._costs[:n], self._collisions[:n]],
             device=d,
         )  # fmt: skip
+        out = b["out"]  # copied back behind the work, without waiting: plan() waits once
+        for dest, src in ((out["costs"], self._costs[:n]), (out["collisions"], self._collisions[:n]), (out["dissimilarity"], dis),
+                          (out["states"], b["states"])):
+            wp.copy(dest, src)
         return dis, views
 
     def _score(self, state, states, controls, belief: GridBelief, goal_descriptor: wp.array, sync: bool, timings: dict, t1: float):
@@ -284,16 +320,20 @@ class MonteCarloMPC:
             u = self.motion.sample(self.rng, (1,))[0]
             return PlanResult(u, self.motion.rollout(state, u[None, None]), u[None, None], np.zeros(1), np.ones(1), np.zeros((1, 1)), np.zeros(1, int), 0, timings)
         controls = self._candidates()
-        states = self.motion.rollout(state, controls)  # (N, K, 4)
-        n, k = states.shape[:2]
+        n, k = controls.shape[:2]
+        states = None if self.device_rollout else self.motion.rollout(state, controls)  # else on the device
         timings["sample"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, not self.sync_free, timings, t1)
-        costs = self._costs[:n].numpy().astype(np.float64)  # the step's host sync
-        if not views.check():  # the sync-free render's buffers were too small (checked once J is read): score again, counted
+        if cfg.monte_carlo:
+            self._draws = self._draw_ahead()  # while the device works
+        wp.synchronize_device(self.device)  # the step's one wait: J, D, collisions and states are back in b["out"]
+        if not views.check():  # the sync-free render's buffers were too small: score again, counted
             self._graph = None
             dis, views, t2 = self._score(state, states, controls, belief, goal_descriptor, True, timings, time.perf_counter())
-            costs = self._costs[:n].numpy().astype(np.float64)
+            wp.synchronize_device(self.device)
+        out = self._inputs["out"]
+        costs = out["costs"].numpy().astype(np.float64)
         if self.keep_views:
             self.last_views = views.rgb.numpy()
         timings["cost"] = time.perf_counter() - t2
@@ -302,20 +342,19 @@ class MonteCarloMPC:
         w /= w.sum()
         best = int(np.argmin(costs))
         if cfg.monte_carlo:
-            idx = systematic_resample(w, self.rng)
+            idx = systematic_resample(w, None, offset=self._draws["offset"])
             nxt = controls[idx]
             nxt[0] = controls[best]
-            nxt = np.concatenate([nxt[:, 1:], self.motion.sample(self.rng, (n, 1))], axis=1)
-            self.sequences = nxt
+            self.sequences = np.concatenate([nxt[:, 1:], self._draws["append"]], axis=1)
         timings["resample"] = time.perf_counter() - t3
         return PlanResult(
             control=controls[best, 0].copy(),
-            states=states,
+            states=out["states"].numpy().astype(np.float64),
             controls=controls,
             costs=costs,
             weights=w,
-            dissimilarity=dis.numpy().reshape(n, k),
-            collisions=self._collisions[:n].numpy(),
+            dissimilarity=out["dissimilarity"].numpy().astype(np.float64).reshape(n, k),
+            collisions=out["collisions"].numpy().copy(),
             best=best,
             timings=timings,
         )

@@ -93,17 +93,20 @@ class RenderResult:
     depth: wp.array
     num_records: int = 0  # kept (view, Gaussian) pairs (-1 until `check()` when rendered with sync=False)
     num_intersections: int = 0  # (record, tile) pairs sorted (likewise)
-    # sync=False renders: per view chunk, the device scan's last entry (records, pairs), the reserve it was given, its workspace
+    # sync=False renders: per view chunk, the host copy of the device scan's last entry (records, pairs), the reserve
+    # it was given, its workspace and its number of views
     pending: list = field(default_factory=list)
     overflowed: bool = False  # after check(): a reserve was too small, the images are incomplete: render again with sync=True
 
     def check(self) -> bool:
-        """Read the record and pair counts of a sync=False render (one host sync) and size the renderer's
-        next reserves from them; True when the images are complete. Free for sync=True renders."""
+        """Read the record and pair counts of a sync=False render (waiting for the device: its counts come back
+        in the render's own copies) and size the renderer's next reserves from them; True when the images are
+        complete. Free for sync=True renders. Call it before the next sync=False render of the renderer."""
         if self.pending:
+            wp.synchronize_device(self.rgb.device)
             recs = pairs = 0
-            for ends_last, (rec_cap, pair_cap), ws, views in self.pending:
-                r, p = (int(x) for x in ends_last.numpy()[0])
+            for counted, (rec_cap, pair_cap), ws, views in self.pending:
+                r, p = (int(x) for x in counted.numpy()[0])
                 recs, pairs = recs + r, pairs + p
                 self.overflowed |= r > rec_cap or p > pair_cap
                 ws.reserve[views] = (r, p)
@@ -128,6 +131,8 @@ class _Workspace:
         self.capacity: dict[str, int] = {}
         # (records, pairs) of the last counted render of each batch size, for sync=False renders of that size
         self.reserve: dict[int, tuple[int, int]] = {}
+        # a sync=False render's (records, pairs) as counted on the device, copied back without waiting (pinned on GPUs)
+        self.counted = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -489,7 +494,8 @@ class Renderer:
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
             num_records, num_pairs = -1, -1
-            pending = (ends[ends.shape[0] - 1 :], (rec_cap, pair_cap), ws, num_views)
+            wp.copy(ws.counted, ends, src_offset=ends.shape[0] - 1, count=1)  # read back by check(), no wait here
+            pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
         ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
         ws.ensure("keys", pair_cap, {"keys": wp.int64, "values": int}, factor=2)  # radix sort double buffer

@@ -4,6 +4,13 @@
 r + 2 sigma_max of an opaque Gaussian's mean (r the robot radius), so a voxel
 lookup answers "would the robot, centred here, touch the scene?".
 
+`rollout_states`, dim N: the motion model F (beings_warp/motion.py, the blimp's kinematics) applied
+along each control sequence from the robot's state s_0,
+    x' = x + cos(yaw) vx - sin(yaw) vy,  y' = y + sin(yaw) vx + cos(yaw) vy,  z' = z + vz,
+    yaw' = wrap(yaw + omega),
+and the camera-from-world matrix of every predicted pose (the renderer's view matrices; camera x right,
+y down, z forward along the yaw, as beings_warp/camera.py).
+
 `rollout_costs`, dim N: for rollout n with states s_1..s_K (s_0 the robot),
     C_t = 50 |u_t|_translation + 1000 [collision on s_{t-1} -> s_t or s_t outside the search bounds]
     L_t = C_t / (max(P(s_t), floor) Q(s_t)),   Q = max(1 - D(render(s_t)), q_min)
@@ -94,6 +101,51 @@ def bilinear_cell_values(p: wp.vec3, values: wp.array2d(dtype=float), lo: wp.vec
     a = values[i0, j0] * (1.0 - ty) + values[i0, j1] * ty
     b = values[i1, j0] * (1.0 - ty) + values[i1, j1] * ty
     return a * (1.0 - tx) + b * tx
+
+
+@wp.func
+def wrap_angle(a: float) -> float:
+    """a into [-pi, pi)."""
+    return a - 2.0 * wp.pi * wp.floor((a + wp.pi) / (2.0 * wp.pi))
+
+
+@wp.func
+def pose_view_matrix(s: wp.vec4) -> wp.mat44:
+    """Camera-from-world [R^T | -R^T p] of pose (x, y, z, yaw), R's columns the camera axes in the world:
+    x = (sin yaw, -cos yaw, 0), y = (0, 0, -1), z = (cos yaw, sin yaw, 0)."""
+    c = wp.cos(s[3])
+    sn = wp.sin(s[3])
+    return wp.mat44(
+        sn, -c, 0.0, -(sn * s[0] - c * s[1]),
+        0.0, 0.0, -1.0, s[2],
+        c, sn, 0.0, -(c * s[0] + sn * s[1]),
+        0.0, 0.0, 0.0, 1.0,
+    )  # fmt: skip
+
+
+@wp.kernel
+def rollout_states(
+    start: wp.array(dtype=wp.vec4),
+    controls: wp.array2d(dtype=wp.vec4),
+    integrate: int,
+    states: wp.array2d(dtype=wp.vec4),
+    viewmats: wp.array(dtype=wp.mat44),
+):
+    """States s_1..s_K of sequence n from s_0 = start[0] under F (integrate = 1; 0: states are given, as
+    from a motion model of the caller's), and their view matrices viewmats[n K + t]."""
+    n = wp.tid()
+    horizon = controls.shape[1]
+    s = start[0]
+    for t in range(horizon):
+        if integrate != 0:
+            u = controls[n, t]
+            c = wp.cos(s[3])
+            sn = wp.sin(s[3])
+            s = wp.vec4(s[0] + c * u[0] - sn * u[1], s[1] + sn * u[0] + c * u[1], s[2] + u[2], wrap_angle(s[3] + u[3]))
+            states[n, t] = s
+        else:
+            s = states[n, t]
+        viewmats[n * horizon + t] = pose_view_matrix(s)
 
 
 @wp.kernel

@@ -23,6 +23,46 @@ def test_systematic_resampling_reproduces_weights():
     np.testing.assert_allclose(np.bincount(draws, minlength=20) / len(draws), w, atol=0.01)
     with pytest.raises(ValueError):
         systematic_resample(np.array([0.0, 0.0]), rng)
+    # an offset drawn ahead gives the indices the rng's own draw would
+    seed = int(rng.integers(1 << 30))
+    offset = float(np.random.default_rng(seed).random())
+    np.testing.assert_array_equal(systematic_resample(w, None, 64, offset=offset), systematic_resample(w, np.random.default_rng(seed), 64))
+    with pytest.raises(ValueError, match="offset"):
+        systematic_resample(w, None, offset=1.0)
+
+
+def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
+    """rollout_states: F along every sequence (yaw wrapping included) and the view matrices of the states,
+    against BlimpModel.rollout and camera_from_world in float64, on fresh random controls."""
+    import warp as wp
+
+    from beings_warp.camera import camera_from_world
+    from beings_warp.kernels import mpc as mk
+    from beings_warp.motion import BlimpModel
+
+    rng = np.random.default_rng()
+    n, k = 29, 9
+    model = BlimpModel()
+    controls = model.sample(rng, (n, k))
+    controls[0, :, 3] = model.max_rotation  # turns through +-pi
+    start = np.array([*rng.uniform(-3, 3, 2), rng.uniform(0.5, 2.0), rng.uniform(-np.pi, np.pi)])
+    want = model.rollout(start, controls)
+    wp_start = wp.array(start[None].astype(np.float32), dtype=wp.vec4, device=device)
+    wp_controls = wp.array(controls.astype(np.float32), dtype=wp.vec4, device=device)
+    states = wp.zeros((n, k), dtype=wp.vec4, device=device)
+    viewmats = wp.zeros(n * k, dtype=wp.mat44, device=device)
+    wp.launch(mk.rollout_states, dim=n, inputs=[wp_start, wp_controls, 1], outputs=[states, viewmats], device=device)
+    got = states.numpy()
+    np.testing.assert_allclose(got[..., :3], want[..., :3], atol=2e-5)
+    yaw_err = (got[..., 3] - want[..., 3] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(yaw_err).max() < 2e-5 and got[..., 3].min() >= -np.pi - 1e-6 and got[..., 3].max() < np.pi + 1e-6
+    np.testing.assert_allclose(viewmats.numpy(), camera_from_world(want.reshape(-1, 4)), atol=5e-5)
+    # integrate = 0: the given states are kept and only described by their view matrices
+    given = np.concatenate([rng.uniform(-3, 3, (n, k, 3)), rng.uniform(-np.pi, np.pi, (n, k, 1))], -1)
+    states = wp.array(given.astype(np.float32), dtype=wp.vec4, device=device)
+    wp.launch(mk.rollout_states, dim=n, inputs=[wp_start, wp_controls, 0], outputs=[states, viewmats], device=device)
+    np.testing.assert_array_equal(states.numpy(), given.astype(np.float32))
+    np.testing.assert_allclose(viewmats.numpy(), camera_from_world(given.reshape(-1, 4)), atol=5e-5)
 
 
 @pytest.fixture(scope="module")
@@ -234,3 +274,28 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
     assert want_hits.sum() > 0 and (want_hits == 0).sum() > 0  # both cases are exercised
     np.testing.assert_array_equal(hits.numpy(), want_hits)
     np.testing.assert_allclose(costs.numpy(), want, rtol=2e-4, atol=1e-3)
+
+
+def test_a_motion_model_with_its_own_step_is_rolled_out_by_it(room, one_device):
+    """The device rolls out the blimp's F; a motion model with its own step() is rolled out on the host by it,
+    and the step reports (and scores) those states."""
+    from dataclasses import dataclass
+
+    from beings_warp.motion import BlimpModel
+
+    @dataclass(frozen=True)
+    class Sluggish(BlimpModel):  # moves half of every control
+        def step(self, states, controls):
+            return super().step(states, 0.5 * np.asarray(controls))
+
+    config = MPCConfig(num_samples=12, horizon=3)
+    mpc, renderer, extractor, lo, hi = _planner(room, one_device, config)
+    assert mpc.device_rollout
+    own = MonteCarloMPC(renderer, extractor, mpc.occupancy, lo, hi, config, motion=Sluggish(), seed=0)
+    assert not own.device_rollout
+    goal_desc = extractor.describe(renderer.render(np.array([[-1.0, 0.5, 1.2, 0.3]])).rgb)
+    belief = GridBelief.uniform(lo, hi, 0.5)
+    state = np.array([-2.0, -0.5, 1.2, 1.6])
+    for planner in (mpc, own):
+        plan = planner.plan(state, belief, goal_desc)
+        np.testing.assert_allclose(plan.states, planner.motion.rollout(state, plan.controls), atol=2e-5)

@@ -2,9 +2,12 @@
 
     python tools/host_profile.py --device cpu --samples 64 --horizon 8 [--repeats 200]
 
-On the test field's Hard start with the command line's rollout settings: sampling the N x K controls and
-rolling them out, uploading the step's inputs (MonteCarloMPC._upload: view matrices, states, controls,
-masses, V and the step vector, synchronised), and resampling; median microseconds of --repeats calls each.
+On the test field's Hard start with the command line's rollout settings: sampling the N x K controls,
+uploading the step's inputs (MonteCarloMPC._upload: the robot's state, controls, masses, V and the step
+vector, synchronised; the device rolls them out), drawing the random numbers ahead (done while the device
+works) and resampling; median microseconds of --repeats calls each.
+Then whole steps (MonteCarloMPC.plan with the device's defaults): the wall time and the step's own stage
+clock (PlanResult.timings), medians of max(5, repeats / 10) steps.
 """
 
 from __future__ import annotations
@@ -59,19 +62,37 @@ def main() -> None:
     mpc.sequences = controls.copy()
     costs = np.random.default_rng(0).random(args.samples)
 
+    draws = mpc._draw_ahead()
+
     def resample():
         w = np.exp(-(costs - costs.min()) / mpc.config.temperature)
-        idx = systematic_resample(w / w.sum(), mpc.rng)
-        return np.concatenate([controls[idx][:, 1:], mpc.motion.sample(mpc.rng, (args.samples, 1))], axis=1)
+        idx = systematic_resample(w / w.sum(), None, offset=draws["offset"])
+        return np.concatenate([controls[idx][:, 1:], draws["append"]], axis=1)
 
+    host_states = None if mpc.device_rollout else states  # the device rolls the blimp's F out itself
     parts = {
-        "sample + rollout": lambda: mpc.motion.rollout(state, mpc._candidates()),
-        "upload": lambda: mpc._upload(state, states, controls, nav.belief),
+        "sample": mpc._candidates,
+        "upload": lambda: mpc._upload(state, host_states, controls, nav.belief),
+        "draw ahead": mpc._draw_ahead,  # while the device works, off the step's critical path
         "resample": resample,
     }
     print(f"# {machine_name(device)} ({device}), N = {args.samples}, K = {args.horizon}, median of {args.repeats}")
     for name, fn in parts.items():
         print(f"{name:18s} {median_us(fn, args.repeats, sync):8.1f} us")
+    # the whole step as an episode runs it (defaults: sync-free, a CUDA graph on GPUs), and its own stage clock
+    mpc.reset()
+    steps = [mpc.plan(state, nav.belief, nav.goal_descriptor) for _ in range(3)]
+    walls, stages = [], {}
+    for _ in range(max(5, args.repeats // 10)):
+        t = time.perf_counter()
+        res = mpc.plan(state, nav.belief, nav.goal_descriptor)
+        walls.append(time.perf_counter() - t)
+        for k, v in res.timings.items():
+            stages.setdefault(k, []).append(v)
+    del steps
+    print(f"{'plan() wall':18s} {statistics.median(walls) * 1e6:8.1f} us (cuda_graph={mpc.cuda_graph}, sync_free={mpc.sync_free})")
+    for k, v in stages.items():
+        print(f"  {k:16s} {statistics.median(v) * 1e6:8.1f} us")
 
 
 if __name__ == "__main__":
