@@ -138,9 +138,9 @@ class VladExtractor:
         energy = wp.empty((v, py * px, cells), dtype=float, device=d)
         colour = wp.empty((v, py * px, cells), dtype=wp.vec3, device=d)
         wp.launch(
-            dk.cell_histograms,
+            dk.cell_histograms(cfg.bins),
             dim=(v, py * px, cells),
-            inputs=[rgb, mag, ori_bin, ori_frac, self._window, cfg.stride, cfg.cells, cfg.bins, px],
+            inputs=[rgb, mag, ori_bin, ori_frac, self._window, cfg.stride, cfg.cells, px],
             outputs=[desc, energy, colour],
             device=d,
         )

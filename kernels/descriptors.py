@@ -4,7 +4,7 @@
    central differences -> magnitude m and orientation theta in [0, 2 pi),
    stored as its two nearest of B bins: b = theta B / (2 pi), bin floor(b) mod B
    with weight 1 - frac(b), the next with frac(b).
-2. `cell_histograms`, dim (V, Py Px, C^2), then `finish_patches`, dim (V, Py Px):
+2. `cell_histograms(B)`, dim (V, Py Px, C^2), then `finish_patches`, dim (V, Py Px):
    a SIFT-like descriptor per patch of P x P pixels on a stride-S grid:
    C x C spatial cells x B orientation bins, votes m * w (w the Gaussian
    window of sigma = P / 2, tabulated once by `gaussian_window`) split
@@ -69,52 +69,68 @@ def gaussian_window(patch: int, window: wp.array2d(dtype=float)):
     window[di, dj] = wp.exp(-(dx * dx + dy * dy) * inv_two_sigma2)
 
 
-@wp.kernel
-def cell_histograms(
-    rgb: wp.array4d(dtype=float),
-    magnitude: wp.array3d(dtype=float),
-    orientation_bin: wp.array3d(dtype=int),
-    orientation_frac: wp.array3d(dtype=float),
-    window: wp.array2d(dtype=float),
-    stride: int,
-    cells: int,
-    bins: int,
-    patches_x: int,
-    desc: wp.array3d(dtype=float),
-    cell_energy: wp.array3d(dtype=float),
-    cell_colour: wp.array3d(dtype=wp.vec3),
-):
-    """One thread per (view, patch n, cell c): the cell's B orientation bins desc[v, n, c B + b] (votes
-    m w split between the two nearest bins), its share of the patch's weighted gradient energy and of
-    its window-weighted colour sum. Patch n = py * patches_x + px; cell c = cy * cells + cx."""
-    v, n, c = wp.tid()
-    patch = window.shape[0]
-    size = patch // cells
-    py = n // patches_x
-    px = n - py * patches_x
-    cy = c // cells
-    cx = c - cy * cells
-    k0 = c * bins
-    for b in range(bins):
-        desc[v, n, k0 + b] = 0.0
-    energy = float(0.0)
-    mean = wp.vec3(0.0)
-    for di in range(cy * size, cy * size + size):
-        yy = py * stride + di
-        for dj in range(cx * size, cx * size + size):
-            xx = px * stride + dj
-            win = window[di, dj]
-            mean = mean + win * wp.vec3(rgb[v, yy, xx, 0], rgb[v, yy, xx, 1], rgb[v, yy, xx, 2])
-            m = magnitude[v, yy, xx]
-            if m > 0.0:
-                wgt = m * win
-                energy += wgt
-                b0 = orientation_bin[v, yy, xx]
-                frac = orientation_frac[v, yy, xx]
-                desc[v, n, k0 + b0] += wgt * (1.0 - frac)
-                desc[v, n, k0 + (b0 + 1) % bins] += wgt * frac
-    cell_energy[v, n, c] = energy
-    cell_colour[v, n, c] = mean
+_HISTOGRAM_KERNELS = {}
+
+
+def cell_histograms(bins: int):
+    """The kernel for B = `bins` orientation bins (a compile-time constant, so a cell's B bins add up in a
+    local vector, not in read-modify-writes of global memory: the same sums in the same order)."""
+    if bins in _HISTOGRAM_KERNELS:
+        return _HISTOGRAM_KERNELS[bins]
+    hist_t = wp.types.vector(length=bins, dtype=float)
+
+    def kernel(
+        rgb: wp.array4d(dtype=float),
+        magnitude: wp.array3d(dtype=float),
+        orientation_bin: wp.array3d(dtype=int),
+        orientation_frac: wp.array3d(dtype=float),
+        window: wp.array2d(dtype=float),
+        stride: int,
+        cells: int,
+        patches_x: int,
+        desc: wp.array3d(dtype=float),
+        cell_energy: wp.array3d(dtype=float),
+        cell_colour: wp.array3d(dtype=wp.vec3),
+    ):
+        """One thread per (view, patch n, cell c): the cell's B orientation bins desc[v, n, c B + b] (votes
+        m w split between the two nearest bins), its share of the patch's weighted gradient energy and of
+        its window-weighted colour sum. Patch n = py * patches_x + px; cell c = cy * cells + cx."""
+        v, n, c = wp.tid()
+        patch = window.shape[0]
+        size = patch // cells
+        py = n // patches_x
+        px = n - py * patches_x
+        cy = c // cells
+        cx = c - cy * cells
+        hist = hist_t()
+        energy = float(0.0)
+        mean = wp.vec3(0.0)
+        for di in range(cy * size, cy * size + size):
+            yy = py * stride + di
+            for dj in range(cx * size, cx * size + size):
+                xx = px * stride + dj
+                win = window[di, dj]
+                mean = mean + win * wp.vec3(rgb[v, yy, xx, 0], rgb[v, yy, xx, 1], rgb[v, yy, xx, 2])
+                m = magnitude[v, yy, xx]
+                if m > 0.0:
+                    wgt = m * win
+                    energy += wgt
+                    b0 = orientation_bin[v, yy, xx]
+                    frac = orientation_frac[v, yy, xx]
+                    b1 = b0 + 1
+                    if b1 == bins:
+                        b1 = 0
+                    hist[b0] = hist[b0] + wgt * (1.0 - frac)
+                    hist[b1] = hist[b1] + wgt * frac
+        k0 = c * bins
+        for b in range(bins):
+            desc[v, n, k0 + b] = hist[b]
+        cell_energy[v, n, c] = energy
+        cell_colour[v, n, c] = mean
+
+    kernel.__name__ = kernel.__qualname__ = f"cell_histograms_{bins}"
+    _HISTOGRAM_KERNELS[bins] = wp.kernel(kernel, module="unique")
+    return _HISTOGRAM_KERNELS[bins]
 
 
 @wp.kernel

@@ -68,9 +68,10 @@ def _images(rng, v=3, h=40, w=48):
     return np.clip(img, 0, 1).astype(np.float32)
 
 
-def test_patch_descriptors_match_reference(device):
+@pytest.mark.parametrize("bins", [8, 5])
+def test_patch_descriptors_match_reference(device, bins):
     rng = np.random.default_rng()
-    cfg = VladConfig(patch=16, stride=8, cells=2, words=4)
+    cfg = VladConfig(patch=16, stride=8, cells=2, words=4, bins=bins)
     ex = VladExtractor(np.zeros((4, cfg.local_dim)), cfg, device)
     rgb = _images(rng)
     desc = ex.local_descriptors(wp.array(rgb, dtype=float, device=device)).numpy()
