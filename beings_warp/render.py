@@ -391,14 +391,14 @@ class Renderer:
 
     def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
         """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and on a GPU the per-(view, chunk)
-        counts and their scan (16 bytes a pair) within half the free memory plus what this workspace holds for them
+        counts, their scan and the shown-member masks (20 bytes a pair) within half the free memory plus what this workspace holds for them
         (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
         per = max(1, min(n, _MAX_PAIRS // max(1, self.num_splats)))
-        bytes_per_view = 16 * self._chunk_centre.shape[0]
+        bytes_per_view = 20 * self._chunk_centre.shape[0]
         if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
             free = self._free_bytes()
             if free:
-                held = 16 * max(0, ws.capacity.get("pairs", 0))
+                held = 20 * max(0, ws.capacity.get("pairs", 0))
                 per = max(1, min(per, (free // 2 + held) // bytes_per_view))
         return per
 
@@ -479,10 +479,10 @@ class Renderer:
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
         num_tiles = num_views * self.tiles_per_view
-        ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i})
+        ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int})
         b = ws.bufs
-        counts, ends = b["counts"][: num_views * num_chunks], b["ends"][: num_views * num_chunks]
-        wp.launch(splat.count_splats, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[counts], device=d)
+        counts, ends, shown = (b[name][: num_views * num_chunks] for name in ("counts", "ends", "shown"))
+        wp.launch(splat.count_splats, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[counts, shown], device=d)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
         if sync or num_views not in ws.reserve:
@@ -504,7 +504,7 @@ class Renderer:
             wp.launch(
                 splat.write_splats,
                 dim=(num_views, num_chunks),
-                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, ends, rec_cap, pair_cap],
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, shown, ends, rec_cap, pair_cap],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"]],
                 device=d,
             )

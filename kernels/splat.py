@@ -386,8 +386,11 @@ def project_member(s: Splats, g: int, vm: wp.mat44, cam: Optics) -> Splat2D:
 
 
 @wp.kernel
-def count_splats(s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, counts: wp.array(dtype=wp.vec2i)):
-    """counts[v C + c] = (Gaussians of chunk c shown in view v, tiles they touch).
+def count_splats(
+    s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, counts: wp.array(dtype=wp.vec2i), shown_members: wp.array(dtype=int)
+):
+    """counts[v C + c] = (Gaussians of chunk c shown in view v, tiles they touch), and shown_members[v C + c]
+    the bit mask of which of its first 32 members are shown (`write_splats` projects only those).
 
     The renderer orders the Gaussians along a Morton curve so a chunk is compact;
     a chunk the view does not draw (`chunk_shown`) is skipped whole."""
@@ -396,13 +399,18 @@ def count_splats(s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, cou
     vm = viewmats[v]
     shown = int(0)
     tiles = int(0)
+    mask = int(0)
     if chunk_shown(s, c, vm, cam):
-        for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
+        first = s.chunk_start[c]
+        for g in range(first, s.chunk_start[c + 1]):
             p = project_member(s, g, vm, cam)
             if p.ntiles > 0:
                 shown += 1
                 tiles += p.ntiles
+                if g - first < 32:
+                    mask = mask | (1 << (g - first))
     counts[v * n_chunks + c] = wp.vec2i(shown, tiles)
+    shown_members[v * n_chunks + c] = mask
 
 
 @wp.func
@@ -433,6 +441,7 @@ def write_splats(
     tiles_x: int,
     tiles_per_view: int,
     counts: wp.array(dtype=wp.vec2i),
+    shown_members: wp.array(dtype=int),
     ends: wp.array(dtype=wp.vec2i),
     record_limit: int,
     key_limit: int,
@@ -442,6 +451,7 @@ def write_splats(
 ):
     """Write the records of chunk c's shown Gaussians in view v at its scanned slots, and one sort key per touched tile.
 
+    Only the members `count_splats` found shown are projected again (members past the 32nd always are).
     ends is the inclusive scan of counts, so the chunk's records go to
     [ends.x - counts.x, ends.x) and its keys to [ends.y - counts.y, ends.y).
     Key = global tile * 2^32 + quantised depth. Nothing is written at or past
@@ -461,7 +471,11 @@ def write_splats(
     stop = wp.min(e[1], key_limit)
     base = v * tiles_per_view
     centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
-    for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
+    first = s.chunk_start[c]
+    mask = shown_members[i]
+    for g in range(first, s.chunk_start[c + 1]):
+        if g - first < 32 and ((mask >> (g - first)) & 1) == 0:
+            continue
         p = project_member(s, g, vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
             colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))

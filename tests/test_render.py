@@ -340,15 +340,17 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
-def test_serial_bin_equals_the_two_counted_passes(cpu_only):
+@pytest.mark.parametrize("chunk_size", [7, 40])
+def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size):
     """The CPU's one-pass binning (bin_splats_serial) writes the same records, keys and values, in the same
-    slots, as count_splats + scan + write_splats; with buffers too small (a reserve from sparser views) it
-    counts, grows them and runs again, to the same result."""
+    slots, as count_splats + scan + write_splats (which projects again only the members count_splats found
+    shown, by a 32-bit mask: all of them past the 32nd of a chunk); with buffers too small (a reserve from
+    sparser views) it counts, grows them and runs again, to the same result."""
     from beings_warp.render import _records_view, _StageClock, _Workspace
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
-    renderer = Renderer(scene, Camera.from_fov(56, 40, 80.0), device="cpu", config=RenderConfig(tile_size=8, chunk_size=7), cpu_threads=1)
+    renderer = Renderer(scene, Camera.from_fov(56, 40, 80.0), device="cpu", config=RenderConfig(tile_size=8, chunk_size=chunk_size), cpu_threads=1)
     mats = renderer.view_matrices(_views())
     clock = _StageClock(renderer.device, None)
     counted, serial = _Workspace(renderer.device), _Workspace(renderer.device)
