@@ -62,7 +62,7 @@ def main() -> None:
     mpc.sequences = controls.copy()
     costs = np.random.default_rng(0).random(args.samples)
 
-    draws = mpc._draw_ahead()
+    draws = mpc._draws = mpc._draw_ahead()  # as a step leaves them for the next
 
     def resample():
         w = np.exp(-(costs - costs.min()) / mpc.config.temperature)
