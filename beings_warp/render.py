@@ -391,14 +391,14 @@ class Renderer:
 
     def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
         """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and on a GPU the per-(view, chunk)
-        counts, their scan and the shown-member masks (20 bytes a pair) within half the free memory plus what this workspace holds for them
+        counts, their scan, the shown-member masks and the drawn-pair list (32 bytes a pair) within half the free memory plus what this workspace holds for them
         (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
         per = max(1, min(n, _MAX_PAIRS // max(1, self.num_splats)))
-        bytes_per_view = 20 * self._chunk_centre.shape[0]
+        bytes_per_view = 32 * self._chunk_centre.shape[0]
         if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
             free = self._free_bytes()
             if free:
-                held = 20 * max(0, ws.capacity.get("pairs", 0))
+                held = 32 * max(0, ws.capacity.get("pairs", 0))
                 per = max(1, min(per, (free // 2 + held) // bytes_per_view))
         return per
 
@@ -472,17 +472,24 @@ class Renderer:
         return num_records, num_pairs
 
     def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool) -> tuple:
-        """Records and sort keys in two parallel passes (GPUs): `count_splats` per (view, chunk), a scan, one host
+        """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
+        (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
         slots. (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False."""
         num_views = viewmats.shape[0]
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
         num_tiles = num_views * self.tiles_per_view
-        ws.ensure("pairs", num_views * num_chunks, {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int})
+        ws.ensure("pairs", num_views * num_chunks,
+                  {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int})
         b = ws.bufs
-        counts, ends, shown = (b[name][: num_views * num_chunks] for name in ("counts", "ends", "shown"))
-        wp.launch(splat.count_splats, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[counts, shown], device=d)
+        n = num_views * num_chunks
+        counts, ends, shown, flags, drawn_ends, drawn = (b[name][:n] for name in ("counts", "ends", "shown", "drawn_flags", "drawn_ends", "drawn"))
+        # the drawn (view, chunk) pairs packed in order, counted, scanned: no host sync, threads past the last pair stop at once
+        wp.launch(splat.chunk_visibility, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[flags], device=d)
+        wp.utils.array_scan(flags, drawn_ends, inclusive=True)
+        wp.launch(splat.compact_drawn, dim=n, inputs=[flags, drawn_ends], outputs=[drawn], device=d)
+        wp.launch(splat.count_splats, dim=n, inputs=[self._splats, viewmats, self._optics, drawn, drawn_ends], outputs=[counts, shown], device=d)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
         if sync or num_views not in ws.reserve:
@@ -503,8 +510,9 @@ class Renderer:
         if pair_cap > 0:
             wp.launch(
                 splat.write_splats,
-                dim=(num_views, num_chunks),
-                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, counts, shown, ends, rec_cap, pair_cap],
+                dim=n,
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends, rec_cap,
+                        pair_cap],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"]],
                 device=d,
             )

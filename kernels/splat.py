@@ -3,7 +3,8 @@
 The pipeline for V views of G Gaussians (each kernel a pure function of its
 arrays; the device is the caller's choice):
 
-1. `count_splats`, dim (V, G): EWA splatting. For camera-space mean
+1. `chunk_visibility`, dim (V, C), and `compact_drawn`: the (view, chunk) pairs that may draw anything, packed
+   in order; `count_splats` over them: EWA splatting. For camera-space mean
    t = W mu + w and Jacobian J of the pinhole at t (t_x/t_z, t_y/t_z clamped to
    1.3x the frustum as in the Inria code),
        Sigma' = J W Sigma W^T J^T + 0.3 I,   conic = Sigma'^-1,
@@ -386,31 +387,64 @@ def project_member(s: Splats, g: int, vm: wp.mat44, cam: Optics) -> Splat2D:
 
 
 @wp.kernel
-def count_splats(
-    s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, counts: wp.array(dtype=wp.vec2i), shown_members: wp.array(dtype=int)
-):
-    """counts[v C + c] = (Gaussians of chunk c shown in view v, tiles they touch), and shown_members[v C + c]
-    the bit mask of which of its first 32 members are shown (`write_splats` projects only those).
-
-    The renderer orders the Gaussians along a Morton curve so a chunk is compact;
-    a chunk the view does not draw (`chunk_shown`) is skipped whole."""
+def chunk_visibility(s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, drawn_flags: wp.array(dtype=int)):
+    """drawn_flags[v C + c] = 1 where view v draws chunk c at all (`chunk_shown`), else 0; dim (V, C)."""
     v, c = wp.tid()
+    flag = int(0)
+    if chunk_shown(s, c, viewmats[v], cam):
+        flag = 1
+    drawn_flags[v * s.chunk_centre.shape[0] + c] = flag
+
+
+@wp.kernel
+def compact_drawn(drawn_flags: wp.array(dtype=int), drawn_ends: wp.array(dtype=int), drawn: wp.array(dtype=int)):
+    """drawn[j] = the j-th (view, chunk) pair v C + c with a flag, in order (drawn_ends: the flags' inclusive scan)."""
+    i = wp.tid()
+    if drawn_flags[i] != 0:
+        drawn[drawn_ends[i] - 1] = i
+
+
+@wp.kernel
+def count_splats(
+    s: Splats,
+    viewmats: wp.array(dtype=wp.mat44),
+    cam: Optics,
+    drawn: wp.array(dtype=int),
+    drawn_ends: wp.array(dtype=int),
+    counts: wp.array(dtype=wp.vec2i),
+    shown_members: wp.array(dtype=int),
+):
+    """counts[j] = (Gaussians shown, tiles they touch) of the j-th drawn (view, chunk) pair drawn[j] = v C + c, and
+    shown_members[j] the bit mask of which of its first 32 members are shown (`write_splats` projects only those);
+    (0, 0) past the last drawn pair. dim V C.
+
+    The renderer orders the Gaussians along a Morton curve so a chunk is compact; only the pairs
+    `chunk_visibility` found drawn are counted, packed at the front, so the threads of a GPU warp either all
+    project members or all stop at once (one thread per pair had 96 % of them stop at the chunk test with
+    the 2 px LOD, beside neighbours looping over their members)."""
+    j = wp.tid()
+    if j >= drawn_ends[drawn_ends.shape[0] - 1]:
+        counts[j] = wp.vec2i(0, 0)
+        shown_members[j] = 0
+        return
     n_chunks = s.chunk_centre.shape[0]
+    i = drawn[j]
+    v = i // n_chunks
+    c = i - v * n_chunks
     vm = viewmats[v]
     shown = int(0)
     tiles = int(0)
     mask = int(0)
-    if chunk_shown(s, c, vm, cam):
-        first = s.chunk_start[c]
-        for g in range(first, s.chunk_start[c + 1]):
-            p = project_member(s, g, vm, cam)
-            if p.ntiles > 0:
-                shown += 1
-                tiles += p.ntiles
-                if g - first < 32:
-                    mask = mask | (1 << (g - first))
-    counts[v * n_chunks + c] = wp.vec2i(shown, tiles)
-    shown_members[v * n_chunks + c] = mask
+    first = s.chunk_start[c]
+    for g in range(first, s.chunk_start[c + 1]):
+        p = project_member(s, g, vm, cam)
+        if p.ntiles > 0:
+            shown += 1
+            tiles += p.ntiles
+            if g - first < 32:
+                mask = mask | (1 << (g - first))
+    counts[j] = wp.vec2i(shown, tiles)
+    shown_members[j] = mask
 
 
 @wp.func
@@ -440,6 +474,8 @@ def write_splats(
     cam: Optics,
     tiles_x: int,
     tiles_per_view: int,
+    drawn: wp.array(dtype=int),
+    drawn_ends: wp.array(dtype=int),
     counts: wp.array(dtype=wp.vec2i),
     shown_members: wp.array(dtype=int),
     ends: wp.array(dtype=wp.vec2i),
@@ -449,7 +485,8 @@ def write_splats(
     keys: wp.array(dtype=wp.int64),
     values: wp.array(dtype=int),
 ):
-    """Write the records of chunk c's shown Gaussians in view v at its scanned slots, and one sort key per touched tile.
+    """Write the records of the j-th drawn (view v, chunk c) pair's shown Gaussians at its scanned slots, and one
+    sort key per touched tile; dim V C (threads past the last drawn pair return at once).
 
     Only the members `count_splats` found shown are projected again (members past the 32nd always are).
     ends is the inclusive scan of counts, so the chunk's records go to
@@ -458,13 +495,17 @@ def write_splats(
     record_limit / key_limit (the buffers' sizes; a render that needs more is
     incomplete and its caller renders again with larger buffers).
     """
-    v, c = wp.tid()
-    i = v * (counts.shape[0] // viewmats.shape[0]) + c
-    cnt = counts[i]
+    j = wp.tid()
+    if j >= drawn_ends[drawn_ends.shape[0] - 1]:
+        return
+    cnt = counts[j]
     if cnt[0] == 0:
         return
+    n_chunks = s.chunk_centre.shape[0]
+    v = drawn[j] // n_chunks
+    c = drawn[j] - v * n_chunks
     vm = viewmats[v]
-    e = ends[i]
+    e = ends[j]
     rec = e[0] - cnt[0]
     rec_stop = wp.min(e[0], record_limit)
     off = e[1] - cnt[1]
@@ -472,7 +513,7 @@ def write_splats(
     base = v * tiles_per_view
     centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
     first = s.chunk_start[c]
-    mask = shown_members[i]
+    mask = shown_members[j]
     for g in range(first, s.chunk_start[c + 1]):
         if g - first < 32 and ((mask >> (g - first)) & 1) == 0:
             continue
