@@ -10,9 +10,11 @@ arrays; the device is the caller's choice):
        Sigma' = J W Sigma W^T J^T + 0.3 I,   conic = Sigma'^-1,
        mu' = (f_x t_x / t_z + c_x, f_y t_y / t_z + c_y).
    A Gaussian is kept where t_z > near and its support (below) overlaps the
-   image; each pair writes (kept, tiles touched).
+   image; each drawn (view, chunk) pair writes (kept, tiles touched) and a mask of
+   its kept members.
 2. An inclusive scan of those counts gives every kept pair its record slot and
-   its run of sort keys; `write_splats`, dim (V, G), writes the record (with the
+   its run of sort keys; `write_splats`, over the same packed pairs, projects the
+   kept members again and writes the record (with the
    SH colour) and one key per tile (16x16 by default) touched, key = (view * tiles + tile)
    << 32 | depth_q, depth_q = ln(t_z / near) / ln(far / near) * 4e9 (`depth_key`). No
    atomics: the order, and so the image, is the same on every device and every run.
