@@ -1,25 +1,27 @@
 #!/usr/bin/env bash
 # Before/after on one card in one device call: tools/gpu_profile.py (the headline render with the shared
 # compositor at 8x8 tiles, and the MPC step N = 64, K = 8 with the 2 px LOD, eager and as a CUDA graph, kernel
-# by kernel) from an older tree and from this one, alternated ROUNDS times, then the MPC tests on CUDA.
+# by kernel) from one or more older trees and then from this one, alternated ROUNDS times, then the MPC tests
+# on CUDA. Several trees isolate the commits of a series (e.g. one per change) in one sitting.
 #
-#   here:   rm -rf .before && mkdir .before && git archive <commit> beings_warp kernels scenes tools pyproject.toml | tar -x -C .before
-#           (.before/ is in .git/info/exclude, so a device call must carry it)
+#   here:   for c in aec3277 1a58a0d; do rm -rf .ab/$c && mkdir -p .ab/$c && git archive $c beings_warp kernels scenes tools \
+#               pyproject.toml | tar -x -C .ab/$c; done     (add /.ab/ to .git/info/exclude; a device call must carry it)
 #   call 1, carry [".device-warp/a"]:  cp .device-warp/a/warp.part.00 /tmp/wp.part.00
-#   call 2 at once, carry [".device-warp/b", ".before"]:
+#   call 2 at once, carry [".device-warp/b", ".ab"]:
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
-#     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .before
+#     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d
 # Each profile compiles its tree's kernels first (tens of seconds on a fresh machine). Limits (s): PROFILE_LIMIT 75
 # per profile, TESTS_LIMIT 90; ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py).
 set -u
-before=${1:?usage: tools/gpu_ab.sh BEFORE_TREE}
+[ $# -ge 1 ] || { echo "usage: tools/gpu_ab.sh OLDER_TREE..." >&2; exit 2; }
 export PYTHONUNBUFFERED=1 BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache} OUT=${OUT:-/tmp/gpu-ab}
 mkdir -p "$OUT"
 { date -u; nvidia-smi -L; lscpu | grep "Model name"; } 2>&1 | tee "$OUT/card.txt"
 for i in $(seq "${ROUNDS:-1}"); do
-    for side in after before; do
-        dir=$PWD
-        [ "$side" = before ] && dir=$(cd "$before" && pwd)
+    for tree in "$@" .; do
+        dir=$(cd "$tree" && pwd)
+        side=$(basename "$dir")
+        [ "$tree" = . ] && side=this
         t0=$SECONDS
         (cd "$dir" && PYTHONPATH=/tmp/site:$dir timeout "${PROFILE_LIMIT:-75}" python3 tools/gpu_profile.py --device cuda --compositors shared \
             --tile-sizes 8 --prediction-voxels --prediction-lods 2 --repeats "${REPEATS:-7}" --out "$OUT/prof_${side}_$i.json" 2>&1 \
