@@ -199,7 +199,7 @@ class MonteCarloMPC:
         """This step's inputs in device buffers that persist while N, K and the belief grid stay the same
         (a captured CUDA graph reads them there): the robot's state, the states (None: the device rolls the
         controls out), controls, masses, V, and step = (robot x, y, z, largest mass)."""
-        cfg, d = self.config, self.device
+        cfg = self.config
         n, k = controls.shape[:2]
         if cfg.goal_weight != 0.0:
             if self.cost_to_go is None or self.cost_to_go.shape != tuple(belief.shape[:2]):
@@ -311,6 +311,20 @@ class MonteCarloMPC:
         wp.capture_launch(graph)
         return dis, RenderResult(rgb, alpha, depth, -1, -1, list(pending))
 
+    def _resample(self, controls: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, int]:
+        """Steps 5 and 7: the weights w and the best sequence of J; with Monte Carlo on, the next sequences
+        (systematic resampling with the offset drawn ahead, the best kept first, shifted, the drawn controls
+        appended). (w, best)."""
+        w = np.exp(-(costs - costs.min()) / self.config.temperature)
+        w /= w.sum()
+        best = int(np.argmin(costs))
+        if self.config.monte_carlo:
+            idx = systematic_resample(w, None, offset=self._draws["offset"])
+            nxt = controls[idx]
+            nxt[0] = controls[best]
+            self.sequences = np.concatenate([nxt[:, 1:], self._draws["append"]], axis=1)
+        return w, best
+
     def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
         cfg = self.config
         state = np.asarray(state, dtype=np.float64)
@@ -338,14 +352,7 @@ class MonteCarloMPC:
             self.last_views = views.rgb.numpy()
         timings["cost"] = time.perf_counter() - t2
         t3 = time.perf_counter()
-        w = np.exp(-(costs - costs.min()) / cfg.temperature)
-        w /= w.sum()
-        best = int(np.argmin(costs))
-        if cfg.monte_carlo:
-            idx = systematic_resample(w, None, offset=self._draws["offset"])
-            nxt = controls[idx]
-            nxt[0] = controls[best]
-            self.sequences = np.concatenate([nxt[:, 1:], self._draws["append"]], axis=1)
+        w, best = self._resample(controls, costs)
         timings["resample"] = time.perf_counter() - t3
         return PlanResult(
             control=controls[best, 0].copy(),

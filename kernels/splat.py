@@ -504,8 +504,9 @@ def write_splats(
     if cnt[0] == 0:
         return
     n_chunks = s.chunk_centre.shape[0]
-    v = drawn[j] // n_chunks
-    c = drawn[j] - v * n_chunks
+    i = drawn[j]
+    v = i // n_chunks
+    c = i - v * n_chunks
     vm = viewmats[v]
     e = ends[j]
     rec = e[0] - cnt[0]

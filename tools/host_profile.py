@@ -22,24 +22,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import warp as wp  # noqa: E402
 
 from beings_warp import scenes  # noqa: E402
-from beings_warp.bench import machine_name  # noqa: E402
+from beings_warp.bench import machine_name, time_call  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-from beings_warp.mpc import MPCConfig, systematic_resample  # noqa: E402
+from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig, prediction_for  # noqa: E402
-
-
-def median_us(fn, repeats: int, sync) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        sync()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1e6
 
 
 def main() -> None:
@@ -56,29 +44,23 @@ def main() -> None:
     nav = Navigator(field.splats("hard").scene, field.goal_image("hard", str(device)), field.camera, m.search_min, m.search_max, cfg,
                     device=str(device))
     mpc, state = nav.mpc, np.array(task.start)
-    sync = lambda: wp.synchronize_device(device)  # noqa: E731
     controls = mpc._candidates()
     states = mpc.motion.rollout(state, controls)
     mpc.sequences = controls.copy()
     costs = np.random.default_rng(0).random(args.samples)
 
-    draws = mpc._draws = mpc._draw_ahead()  # as a step leaves them for the next
-
-    def resample():
-        w = np.exp(-(costs - costs.min()) / mpc.config.temperature)
-        idx = systematic_resample(w / w.sum(), None, offset=draws["offset"])
-        return np.concatenate([controls[idx][:, 1:], draws["append"]], axis=1)
+    mpc._draws = mpc._draw_ahead()  # as a step leaves them for the next
 
     host_states = None if mpc.device_rollout else states  # the device rolls the blimp's F out itself
     parts = {
         "sample": mpc._candidates,
         "upload": lambda: mpc._upload(state, host_states, controls, nav.belief),
         "draw ahead": mpc._draw_ahead,  # while the device works, off the step's critical path
-        "resample": resample,
+        "resample": lambda: mpc._resample(controls, costs),
     }
     print(f"# {machine_name(device)} ({device}), N = {args.samples}, K = {args.horizon}, median of {args.repeats}")
     for name, fn in parts.items():
-        print(f"{name:18s} {median_us(fn, args.repeats, sync):8.1f} us")
+        print(f"{name:18s} {time_call(fn, device, args.repeats) * 1e6:8.1f} us")
     # the whole step as an episode runs it (defaults: sync-free, a CUDA graph on GPUs), and its own stage clock
     mpc.reset()
     steps = [mpc.plan(state, nav.belief, nav.goal_descriptor) for _ in range(3)]
