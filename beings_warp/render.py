@@ -150,6 +150,9 @@ class _Workspace:
 
 COMPOSITORS = ("auto", "pixels", "shared", "tiles")
 _MAX_PAIRS = 2**31 - 1
+# the GPU binning's per-(view, chunk) buffers: counts and their scan, shown-member masks, the drawn-pair flags, their scan and list
+_PAIR_FIELDS = {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int}
+_PAIR_BYTES = sum(wp.types.type_size_in_bytes(t) for t in _PAIR_FIELDS.values())
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -391,14 +394,14 @@ class Renderer:
 
     def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
         """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and on a GPU the per-(view, chunk)
-        counts, their scan, the shown-member masks and the drawn-pair list (32 bytes a pair) within half the free memory plus what this workspace holds for them
+        buffers of `_PAIR_FIELDS` (32 bytes a pair) within half the free memory plus what this workspace holds for them
         (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
         per = max(1, min(n, _MAX_PAIRS // max(1, self.num_splats)))
-        bytes_per_view = 32 * self._chunk_centre.shape[0]
+        bytes_per_view = _PAIR_BYTES * self._chunk_centre.shape[0]
         if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
             free = self._free_bytes()
             if free:
-                held = 32 * max(0, ws.capacity.get("pairs", 0))
+                held = _PAIR_BYTES * max(0, ws.capacity.get("pairs", 0))
                 per = max(1, min(per, (free // 2 + held) // bytes_per_view))
         return per
 
@@ -480,8 +483,7 @@ class Renderer:
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
         num_tiles = num_views * self.tiles_per_view
-        ws.ensure("pairs", num_views * num_chunks,
-                  {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int})
+        ws.ensure("pairs", num_views * num_chunks, _PAIR_FIELDS)
         b = ws.bufs
         n = num_views * num_chunks
         counts, ends, shown, flags, drawn_ends, drawn = (b[name][:n] for name in ("counts", "ends", "shown", "drawn_flags", "drawn_ends", "drawn"))
