@@ -422,7 +422,7 @@ def count_splats(
 
     The renderer orders the Gaussians along a Morton curve so a chunk is compact; only the pairs
     `chunk_visibility` found drawn are counted, packed at the front, so the threads of a GPU warp either all
-    project members or all stop at once (one thread per pair had 96 % of them stop at the chunk test with
+    project members or all stop at once (one thread per pair had 92 % of them stop at the chunk test with
     the 2 px LOD, beside neighbours looping over their members)."""
     j = wp.tid()
     if j >= drawn_ends[drawn_ends.shape[0] - 1]:

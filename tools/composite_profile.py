@@ -6,7 +6,8 @@ Renders the N x K rollout views of one MPC step (test field, Hard start, N = 32,
 thread, and prints (a) the CPU time of each stage (min of --repeats, process time, so a busy shared
 machine skews it less than wall time), the record and key counts, and VLAD description time; and
 (b) per pixel: how many entries of its tile's depth-sorted list a per-pixel compositor walks before
-it stops, how many of them contribute, and the list length.
+it stops, how many of them contribute, and the list length; (c) what the GPU's binning passes see: how many
+(view, chunk) pairs are drawn and how many members a drawn chunk shows.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import warp as wp  # noqa: E402
 from beings_warp import RenderConfig, Renderer, scenes  # noqa: E402
 from beings_warp.kernels import splat  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
-from beings_warp.render import _records_view  # noqa: E402
+from beings_warp.render import _records_view, _StageClock, _Workspace  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 
@@ -81,6 +82,7 @@ def main() -> None:
     ap.add_argument("--tile-size", type=int, default=16)
     ap.add_argument("--compositor", default="tiles", choices=["pixels", "tiles"])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per chunk (default: the CPU's; GPUs use 16 with the LOD)")
     args = ap.parse_args()
     field = scenes.load("test-field")
     task, m = field.task("hard"), field.manifest
@@ -89,7 +91,8 @@ def main() -> None:
     nav = Navigator(field.splats("hard").scene, field.goal_image("hard", "cpu"), field.camera, m.search_min, m.search_max, cfg, device="cpu")
     states = nav.mpc.motion.rollout(np.array(task.start), nav.mpc._candidates()).reshape(-1, 4)
     cam = nav.view_camera
-    r = Renderer(nav.rollout_renderer.scene, cam, "cpu", RenderConfig(tile_size=args.tile_size, compositor=args.compositor, lod_pixels=args.prediction_lod),
+    r = Renderer(nav.rollout_renderer.scene, cam, "cpu", RenderConfig(tile_size=args.tile_size, compositor=args.compositor, lod_pixels=args.prediction_lod,
+                                                                 chunk_size=args.chunk_size),
                  cpu_threads=1)
     vm = r.view_matrices(states)
     r.render(vm)
@@ -123,6 +126,14 @@ def main() -> None:
     )
     walked, used, length = stats.numpy() / (len(states) * cam.height * cam.width)
     print(f"per pixel: walks {walked:.0f} list entries, {used:.1f} contribute, list length {length:.0f}")
+    # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
+    ws = _Workspace(r.device)
+    r._bin_counted(vm, ws, _StageClock(r.device, None), True)
+    pairs = len(states) * r._chunk_centre.shape[0]
+    drawn = int(ws.bufs["drawn_ends"].numpy()[pairs - 1])
+    shown = int(ws.bufs["counts"].numpy()[:drawn, 0].sum())
+    print(f"binning: {r._chunk_centre.shape[0]} chunks of up to {r.chunk_size}; {drawn / len(states):.0f} drawn per view, "
+          f"{shown / max(drawn, 1):.1f} members shown per drawn chunk")
 
 
 if __name__ == "__main__":
