@@ -111,6 +111,7 @@ class BenchConfig:
     compositor: str = "auto"
     prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); 0: off
     prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px)
+    render_lods: tuple[float, ...] | None = None  # the same views also with the screen-space LOD at each (px); GPU: 0.5 1; CPU: none
     seed: int = 0
 
     def resolved(self, device) -> "BenchConfig":
@@ -123,6 +124,9 @@ class BenchConfig:
         out.samples = pick(self.samples, (32, 64, 128, 256), (32,))
         out.horizons = pick(self.horizons, (5, 8, 10), (5,))
         out.tile_size = self.tile_size or (8 if gpu else 16)
+        out.render_lods = pick(self.render_lods, (0.5, 1.0), ())
+        for tau in out.render_lods:
+            RenderConfig(lod_pixels=tau)  # a bad LOD fails here
         for r in out.resolutions:
             if r not in RESOLUTIONS:
                 raise ValueError(f"bench resolutions: unknown {r!r} (choose from {', '.join(RESOLUTIONS)})")
@@ -153,9 +157,17 @@ def _gsplat():
         return None, None
 
 
+def image_agreement(ours: np.ndarray, other: np.ndarray) -> dict:
+    """Mean |RGB| difference and PSNR = mean over views of 10 log10(1 / MSE_v) (RGB in [0, 1]) of (V, H, W, 3) renders."""
+    d = ours.astype(np.float64) - other.astype(np.float64)
+    mse = np.maximum((d**2).reshape(len(d), -1).mean(axis=1), 1e-12)
+    return {"rgb_mean_abs_diff": float(np.abs(d).mean()), "psnr_db": float(np.mean(10.0 * np.log10(1.0 / mse)))}
+
+
 def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
-    """Ours batched, ours one call per view, and gsplat batched and per view, on every scene x resolution x batch
-    (rows appended to `rows`, `saved()` called after each)."""
+    """Ours batched, ours one call per view, gsplat batched and per view, and ours with the screen-space LOD at each
+    of cfg.render_lods (its image against ours as given), on every scene x resolution x batch (rows appended to
+    `rows`, `saved()` called after each)."""
     gsplat, torch = _gsplat() if (cfg.gsplat and device.is_cuda) else (None, None)
     rows = [] if rows is None else rows
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
@@ -171,6 +183,8 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
             w, h = RESOLUTIONS[res]
             cam = Camera.from_fov(w, h, 90.0)
             renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
+            lod_renderers = {tau: Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor, lod_pixels=tau))
+                             for tau in cfg.render_lods}  # fmt: skip
             for v in cfg.views:
                 mats = as_view_matrices(poses[:v]).astype(np.float32)
                 row = {"scene": scene_name, "splats": scene.num_gaussians, "resolution": res, "views": v}
@@ -197,17 +211,34 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
                         row["gsplat_error"] = f"{type(exc).__name__}: {exc}"
                         say(f"gsplat failed ({row['gsplat_error']}); no more gsplat rows")
                         g = None
+                for tau, lod_renderer in lod_renderers.items():
+                    row |= _lod_row(lod_renderer, tau, mats, out.rgb.numpy(), sync, cfg.repeats, say)
                 rows.append(row)
                 saved()
                 gs = row.get("gsplat_ms")
                 say(
                     f"{scene_name} {scene.num_gaussians} {res} {v:5d} views: ours {row['ours_ms']:8.2f} ms ({row['ours_views_per_s']:8.0f} views/s)"
                     f"  one call per view {row['ours_loop_ms']:9.1f} ms" + (f"  gsplat {gs:8.2f} ms (gsplat/ours {gs / row['ours_ms']:.2f})" if gs else "")
+                    + "".join(f"  LOD {t:g} px {row[f'lod{t:g}_ms']:.2f} ms ({row[f'lod{t:g}_psnr_db']:.1f} dB)" for t in lod_renderers if f"lod{t:g}_ms" in row)
                 )
-            renderer = None  # free its buffers before the next resolution
+            renderer = lod_renderers = None  # free their buffers before the next resolution
             if torch is not None:
                 torch.cuda.empty_cache()
     return rows
+
+
+def _lod_row(renderer: Renderer, tau: float, mats: np.ndarray, full_rgb: np.ndarray, sync, repeats: int, say) -> dict:
+    """The same views through `renderer` (its lod_pixels = tau): time, records and image against the full render."""
+    key = f"lod{tau:g}"
+    vm = renderer.view_matrices(mats)
+    try:
+        ms = 1e3 * median_time(lambda: renderer.render(vm), sync, repeats)
+    except (ValueError, RuntimeError) as exc:
+        say(f"LOD {tau:g} px: n/a ({exc})")
+        return {f"{key}_error": str(exc)}
+    out = renderer.render(vm)
+    agree = image_agreement(full_rgb, out.rgb.numpy())
+    return {f"{key}_ms": ms, f"{key}_records": out.num_records, f"{key}_rgb_mean_abs_diff": agree["rgb_mean_abs_diff"], f"{key}_psnr_db": agree["psnr_db"]}
 
 
 def gsplat_tensors(torch, scene, tdev) -> dict:
@@ -265,6 +296,7 @@ def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -
         "gsplat_best": f"{'packed' if packed else 'unpacked'}, tile {tile}",
         "gsplat_views_per_s": v / t * 1e3,
         "rgb_mean_abs_diff": float(np.abs(ours_rgb - theirs).mean()),
+        "gsplat_psnr_db": image_agreement(ours_rgb, theirs)["psnr_db"],
         "gsplat_loop_ms": 1e3 * median_time(lambda: [call(vm[i : i + 1], True, tile) for i in range(lv)], tsync, max(1, cfg.repeats // 2)) * v / lv,
     }
     return row
@@ -429,6 +461,20 @@ def markdown(result: BenchResult) -> str:
             f"{f(r.get('ours_loop_ms'), '.1f')} | {f(gs)} | {f(gs / ours if gs and ours else None)} | {f(r.get('gsplat_loop_ms'), '.1f')} | "
             f"{f(r.get('rgb_mean_abs_diff'), '.4f')} |"
         )
+    lods = sorted({k[3:-3] for r in result.render for k in r if k.startswith("lod") and k.endswith("_ms")}, key=float)
+    if lods:
+        lines += ["", "| scene | resolution | views | LOD px | records | ms | x as given | gsplat / LOD | mean abs RGB diff | PSNR dB (to as given) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in result.render:
+            for t in lods:
+                ms = r.get(f"lod{t}_ms")
+                if ms is None:
+                    continue
+                ours, gs = r.get("ours_ms"), r.get("gsplat_ms")
+                lines.append(
+                    f"| {r['scene']} | {r['resolution']} | {r['views']} | {t} | {r[f'lod{t}_records']} | {ms:.2f} | {f(ours / ms if ours else None)} | "
+                    f"{f(gs / ms if gs else None)} | {r[f'lod{t}_rgb_mean_abs_diff']:.4f} | {r[f'lod{t}_psnr_db']:.1f} |"
+                )
     fl = result.floor
     if fl:
         lines += ["", "| floor: views | splats | bytes | flops | memory ms | arithmetic ms | floor ms | measured ms | measured / floor |",

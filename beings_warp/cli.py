@@ -417,6 +417,9 @@ class BenchCommand:
     """MPC rollouts from splats merged per voxel (m); 0: off."""
     prediction_lod: float | None = None
     """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px."""
+    render_lods: tuple[float, ...] | None = None
+    """Also render every batch with the screen-space LOD at each of these (pixels), its image compared with the
+    splats as given (default 0.5 1 on a GPU, none on a CPU; none: pass --render-lods with no value)."""
 
     def main(self, say) -> None:
         from . import bench
@@ -426,7 +429,7 @@ class BenchCommand:
             device=self.device, views=self.views, resolutions=self.resolutions, scenes=self.scenes, samples=self.samples,
             horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,
             tile_size=self.tile_size, compositor=self.compositor, prediction_voxel=self.prediction_voxel,
-            prediction_lod=self.prediction_lod,
+            prediction_lod=self.prediction_lod, render_lods=None if self.render_lods is None else tuple(self.render_lods),
         )
         result = bench.run(cfg, say, self.out)
         if self.out is not None:

@@ -1,5 +1,6 @@
 """The speed benchmark's pure parts: the render floor's arithmetic and the tables."""
 
+import numpy as np
 import pytest
 
 from beings_warp import bench
@@ -30,6 +31,24 @@ def test_markdown_has_every_table():
     assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | 20.00 | 2.00 | 200.0 | 0.0010 |" in md
     assert "| 512 | 5 | 2.0 MB | 1.0 G | 0.001 | 0.020 | 0.020 | 10.00 | 500.0x |" in md
     assert "| 64 | 8 | 512 | splats as given | 5.00 |" in md and "| 32 | 5 | 160 | LOD 2.0 px | 300.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
+
+
+def test_image_agreement_against_float64_by_hand():
+    rng = np.random.default_rng()
+    a, b = rng.random((3, 4, 5, 3)).astype(np.float32), rng.random((3, 4, 5, 3)).astype(np.float32)
+    got = bench.image_agreement(a, b)
+    d = a.astype(np.float64) - b
+    want_psnr = np.mean([10 * np.log10(1 / np.mean(d[v] ** 2)) for v in range(3)])
+    assert got["rgb_mean_abs_diff"] == pytest.approx(np.abs(d).mean()) and got["psnr_db"] == pytest.approx(want_psnr)
+    assert bench.image_agreement(a, a)["psnr_db"] == pytest.approx(120.0)  # MSE floored at 1e-12
+
+
+def test_markdown_lod_table():
+    result = bench.BenchResult(info={"machine": "m", "device": "cuda:0", "warp": "1", "gsplat": "1.5.3"})
+    result.render = [{"scene": "field", "splats": 5, "resolution": "64x48", "views": 512, "ours_ms": 10.0, "gsplat_ms": 20.0,
+                      "lod0.5_ms": 5.0, "lod0.5_records": 7, "lod0.5_rgb_mean_abs_diff": 0.003, "lod0.5_psnr_db": 41.26}]  # fmt: skip
+    md = bench.markdown(result)
+    assert "| field | 64x48 | 512 | 0.5 | 7 | 5.00 | 2.00 | 4.00 | 0.0030 | 41.3 |" in md
 
 
 def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():

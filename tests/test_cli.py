@@ -82,20 +82,25 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
 
     out = tmp_path / "bench.json"
     argv = ["bench", "--device", one_device, "--views", "4", "--samples", "4", "--horizons", "2", "--tasks", "easy",
-            "--repeats", "1", "--loop-views", "2", "--no-gsplat", "--out", str(out)]  # fmt: skip
+            "--repeats", "1", "--loop-views", "2", "--no-gsplat", "--render-lods", "2", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
     assert data["info"]["machine"] and data["info"]["warp"]
     (row,) = data["render"]
     assert row["views"] == 4 and row["ours_ms"] > 0 and row["ours_loop_ms"] > 0 and row["records"] > 0
+    # the same views with the 2 px LOD: fewer records, an image close to the full one (not the same)
+    assert row["lod2_ms"] > 0 and 0 < row["lod2_records"] < row["records"]
+    assert 0 < row["lod2_rgb_mean_abs_diff"] < 0.1 and 20 < row["lod2_psnr_db"] < 100
+    assert f"| field | 64x48 | 4 | 2 | {row['lod2_records']} |" in printed
     (step,) = data["mpc"]
     assert (step["N"], step["K"]) == (4, 2) and step["step_ms"] > 0 and step["render_describe_ms"] > 0
     assert data["episodes"][0]["task"] == "easy" and data["episodes"][0]["steps"] > 0
     assert f"| field | {row['splats']} | 64x48 | 4 |" in printed
     assert main(["bench", "--device", one_device, "--resolutions", "1x1"]) == 2
     assert "1x1" in capsys.readouterr().err
-    for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats")):
+    for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats"),
+                      (["--render-lods", "-1"], "lod_pixels")):  # fmt: skip
         assert main(["bench", "--device", one_device, *bad]) == 2
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1, err
