@@ -158,10 +158,11 @@ def _gsplat():
 
 
 def image_agreement(ours: np.ndarray, other: np.ndarray) -> dict:
-    """Mean |RGB| difference and PSNR = mean over views of 10 log10(1 / MSE_v) (RGB in [0, 1]) of (V, H, W, 3) renders."""
+    """Mean |RGB| difference and PSNR = 10 log10(1 / MSE) (RGB in [0, 1]; MSE over every view's pixels, floored at
+    1e-12, so views rendered identically do not make it infinite) of two (V, H, W, 3) renders."""
     d = ours.astype(np.float64) - other.astype(np.float64)
-    mse = np.maximum((d**2).reshape(len(d), -1).mean(axis=1), 1e-12)
-    return {"rgb_mean_abs_diff": float(np.abs(d).mean()), "psnr_db": float(np.mean(10.0 * np.log10(1.0 / mse)))}
+    mse = max(float(np.mean(d**2)), 1e-12)
+    return {"rgb_mean_abs_diff": float(np.abs(d).mean()), "psnr_db": 10.0 * np.log10(1.0 / mse)}
 
 
 def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:

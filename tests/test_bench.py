@@ -38,7 +38,7 @@ def test_image_agreement_against_float64_by_hand():
     a, b = rng.random((3, 4, 5, 3)).astype(np.float32), rng.random((3, 4, 5, 3)).astype(np.float32)
     got = bench.image_agreement(a, b)
     d = a.astype(np.float64) - b
-    want_psnr = np.mean([10 * np.log10(1 / np.mean(d[v] ** 2)) for v in range(3)])
+    want_psnr = 10 * np.log10(1 / (sum(float(x) ** 2 for x in d.ravel()) / d.size))
     assert got["rgb_mean_abs_diff"] == pytest.approx(np.abs(d).mean()) and got["psnr_db"] == pytest.approx(want_psnr)
     assert bench.image_agreement(a, a)["psnr_db"] == pytest.approx(120.0)  # MSE floored at 1e-12
 
