@@ -148,7 +148,7 @@ class _Workspace:
         self.capacity[group] = n
 
 
-COMPOSITORS = ("auto", "pixels", "shared", "tiles")
+COMPOSITORS = ("auto", "pixels", "shared", "masked", "tiles")
 _MAX_PAIRS = 2**31 - 1
 # the GPU binning's per-(view, chunk) buffers: counts and their scan, shown-member masks, the drawn-pair flags, their scan and list
 _PAIR_FIELDS = {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int}
@@ -316,6 +316,8 @@ class Renderer:
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
+        if self.compositor == "masked" and config.tile_size > 8:
+            raise ValueError(f"RenderConfig.compositor 'masked' needs tiles of at most 8x8 pixels (a 64-bit mask per record), got tile_size {config.tile_size}")
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -556,8 +558,8 @@ class Renderer:
         pixels = cfg.tile_size * cfg.tile_size
         if self.compositor == "tiles":
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
-        elif self.compositor == "shared":
-            kernel = splat.composite_shared(pixels)
+        elif self.compositor in ("shared", "masked"):
+            kernel = splat.composite_shared(pixels) if self.compositor == "shared" else splat.composite_masked(pixels)
             wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)

@@ -11,7 +11,8 @@
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d
 # Each profile compiles its tree's kernels first (tens of seconds on a fresh machine). Limits (s): PROFILE_LIMIT 75
-# per profile, TESTS_LIMIT 90; ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py).
+# per profile, TESTS_LIMIT 90; ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py);
+# THIS_COMPOSITORS (default shared): this tree's compositors (e.g. "shared masked"; its step takes the faster).
 set -u
 [ $# -ge 1 ] || { echo "usage: tools/gpu_ab.sh OLDER_TREE..." >&2; exit 2; }
 export PYTHONUNBUFFERED=1 BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache} OUT=${OUT:-/tmp/gpu-ab}
@@ -21,13 +22,14 @@ for i in $(seq "${ROUNDS:-1}"); do
     for tree in "$@" .; do
         dir=$(cd "$tree" && pwd)
         side=$(basename "$dir")
-        [ "$tree" = . ] && side=this
+        comps=shared
+        [ "$tree" = . ] && side=this && comps=${THIS_COMPOSITORS:-shared}
         t0=$SECONDS
-        (cd "$dir" && PYTHONPATH=/tmp/site:$dir timeout "${PROFILE_LIMIT:-75}" python3 tools/gpu_profile.py --device cuda --compositors shared \
+        (cd "$dir" && PYTHONPATH=/tmp/site:$dir timeout "${PROFILE_LIMIT:-75}" python3 tools/gpu_profile.py --device cuda --compositors $comps \
             --tile-sizes 8 --prediction-voxels --prediction-lods 2 --repeats "${REPEATS:-7}" --out "$OUT/prof_${side}_$i.json" 2>&1 \
             | grep -v "CUDA warning" > "$OUT/prof_${side}_$i.txt")
         echo "== $side $i ($((SECONDS - t0)) s)"
-        grep -E "^\| |render \+ describe|failed|Error" "$OUT/prof_${side}_$i.txt" | head -8
+        grep -E "^\| |render \+ describe|failed|Error" "$OUT/prof_${side}_$i.txt" | head -10
     done
 done
 t0=$SECONDS
