@@ -6,7 +6,8 @@ Renders the N x K rollout views of one MPC step (test field, Hard start, N = 32,
 thread, and prints (a) the CPU time of each stage (min of --repeats, process time, so a busy shared
 machine skews it less than wall time), the record and key counts, and VLAD description time; and
 (b) per pixel: how many entries of its tile's depth-sorted list a per-pixel compositor walks before
-it stops, how many of them contribute, and the list length; (c) what the GPU's binning passes see: how many
+it stops, how many of them contribute, the list length and, for tiles of at most 8x8, how many of the walked
+entries hold the pixel in their support box (all that composite_masked blends); (c) what the GPU's binning passes see: how many
 (view, chunk) pairs are drawn and how many members a drawn chunk shows.
 """
 
@@ -41,15 +42,24 @@ def walk_counts(
     tile_size: int,
     stats: wp.array(dtype=wp.int64),
 ):
-    """stats += (entries walked, entries contributing, list length) of pixel (v, i, j), as composite_pixels walks."""
+    """stats += (entries walked, entries contributing, list length, entries walked whose support box holds the
+    pixel) of pixel (v, i, j), as composite_pixels walks (the last: what composite_masked blends; tiles <= 8x8)."""
     v, i, j = wp.tid()
     tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
+    i0 = (i // tile_size) * tile_size
+    j0 = (j // tile_size) * tile_size
+    bit = wp.uint64((i - i0) * tile_size + j - j0)
     trans = float(1.0)
     walked = int(0)
     used = int(0)
+    boxed = int(0)
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
+        if tile_size <= 8:
+            m = splat.support_mask(records[0, p], records[1, p], records[10, p], records[11, p], i0, j0, tile_size)
+            if (m >> bit) & wp.uint64(1) != wp.uint64(0):
+                boxed += 1
         alpha = splat.splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], float(j) + 0.5, float(i) + 0.5)
         if alpha == 0.0:
             continue
@@ -61,6 +71,7 @@ def walk_counts(
     wp.atomic_add(stats, 0, wp.int64(walked))
     wp.atomic_add(stats, 1, wp.int64(used))
     wp.atomic_add(stats, 2, wp.int64(tile_end[tile] - tile_start[tile]))
+    wp.atomic_add(stats, 3, wp.int64(boxed))
 
 
 class _CpuClock:
@@ -116,7 +127,7 @@ def main() -> None:
         + f"), {records} records, {keys} keys; VLAD {min(desc) * 1e3:.0f} ms (one thread)"
     )
     b = r._workspaces[0].bufs
-    stats = wp.zeros(3, dtype=wp.int64, device="cpu")
+    stats = wp.zeros(4, dtype=wp.int64, device="cpu")
     wp.launch(
         walk_counts,
         dim=(len(states), cam.height, cam.width),
@@ -124,8 +135,10 @@ def main() -> None:
         outputs=[stats],
         device="cpu",
     )
-    walked, used, length = stats.numpy() / (len(states) * cam.height * cam.width)
-    print(f"per pixel: walks {walked:.0f} list entries, {used:.1f} contribute, list length {length:.0f}")
+    walked, used, length, boxed = stats.numpy() / (len(states) * cam.height * cam.width)
+    print(f"per pixel: walks {walked:.0f} list entries, {used:.1f} contribute, list length {length:.0f}"
+          + (f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%}: the records composite_masked blends)"
+             if args.tile_size <= 8 else ""))
     # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
     ws = _Workspace(r.device)
     r._bin_counted(vm, ws, _StageClock(r.device, None), True)
