@@ -42,6 +42,8 @@ class RenderConfig:
     # gathered into shared memory by the tile's block (GPUs, tiles up to 32x32: on an H100, 512 views of the
     # test field at 64x48 with 8x8 tiles in 22.1 ms against 28.9, tools/gpu_profile.py); "tiles": one thread
     # per tile, each splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48,
+    # tools/composite_profile.py); "masked": "shared" with each pixel blending only the records whose support
+    # box holds it (tiles up to 8x8: a 64-bit mask per record; 7 % of the entries a pixel walks at 64x48,
     # tools/composite_profile.py); "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles).
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
