@@ -561,7 +561,7 @@ class Renderer:
         if self.compositor == "tiles":
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor in ("shared", "masked"):
-            kernel = splat.composite_shared(pixels) if self.compositor == "shared" else splat.composite_masked(pixels)
+            kernel = splat.composite_shared(pixels, masked=self.compositor == "masked")
             wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)

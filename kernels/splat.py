@@ -723,75 +723,6 @@ def composite_pixels(
         blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
 
 
-_SHARED_KERNELS = {}
-
-
-def composite_shared(batch: int):
-    """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
-    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
-    (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
-    `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop the pixel index). On a CPU (block width 1) each thread gathers the
-    batches itself: the same sums in the same order."""
-    if batch in _SHARED_KERNELS:
-        return _SHARED_KERNELS[batch]
-
-    def kernel(
-        values: wp.array(dtype=int),
-        tile_start: wp.array(dtype=int),
-        tile_end: wp.array(dtype=int),
-        records: wp.array2d(dtype=float),
-        tiles_x: int,
-        tiles_per_view: int,
-        tile_size: int,
-        background: wp.vec3,
-        rgb: wp.array4d(dtype=float),
-        alpha_out: wp.array3d(dtype=float),
-        depth_out: wp.array3d(dtype=float),
-    ):
-        tile, lane = wp.tid()
-        pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
-        v = pix[0]
-        i = pix[1]
-        j = pix[2]
-        inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
-        px = float(j) + 0.5
-        py = float(i) + 0.5
-        trans = float(1.0)
-        col = wp.vec3(0.0)
-        dep = float(0.0)
-        done = int(1)
-        if inside:
-            done = 0
-        start = tile_start[tile]
-        end = tile_end[tile]
-        for b in range((end - start + batch - 1) // batch):
-            s = start + b * batch
-            ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
-            n = wp.min(batch, end - s)
-            if done == 0:
-                for k in range(n):
-                    alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
-                    if alpha > 0.0:
-                        next_trans = trans * (1.0 - alpha)
-                        if next_trans < 0.0001:
-                            done = 1
-                            break
-                        weight = alpha * trans
-                        col = col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k])
-                        dep = dep + weight * rec[9, k]
-                        trans = next_trans
-            finished = wp.tile_sum(wp.tile(done))
-            if finished[0] == wp.block_dim():
-                break
-        if inside:
-            finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
-
-    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}"
-    _SHARED_KERNELS[batch] = wp.kernel(kernel, module="unique")
-    return _SHARED_KERNELS[batch]
-
-
 @wp.func
 def support_mask(mx: float, my: float, ex: float, ey: float, i0: int, j0: int, tile_size: int) -> wp.uint64:
     """Bit r tile_size + c set for the pixels (i0 + r, j0 + c) of a tile of at most 64 pixels whose centres lie
@@ -809,22 +740,27 @@ def support_mask(mx: float, my: float, ex: float, ey: float, i0: int, j0: int, t
     return mask
 
 
-_MASKED_KERNELS: dict = {}
+_SHARED_KERNELS: dict = {}
 
 
-def composite_masked(batch: int):
-    """`composite_shared`'s blending for tiles of at most 64 pixels (batch = the tile's pixel count) with the
-    records that cannot reach a pixel skipped: per batch of the tile's run gathered into shared memory, each
-    thread writes its record's `support_mask`, each pixel collects the records whose mask holds it into a
-    64-bit word and blends only those, in run order (lowest bit first). Most of a run does not reach a given
-    pixel (at 64x48 with 8x8 tiles, 92 % of the (pixel, record) tests `composite_shared` makes fail), so the
-    exponential and blend run a few times per batch instead of once per record and warp. Same sums in the same
-    order as `composite_pixels`. Launch as `composite_shared`; on a CPU (block width 1) each thread also
-    writes every mask itself."""
-    if batch in _MASKED_KERNELS:
-        return _MASKED_KERNELS[batch]
-    if batch > 64:
-        raise ValueError(f"composite_masked takes tiles of at most 64 pixels (a 64-bit mask per record), got {batch}")
+def composite_shared(batch: int, masked: bool = False):
+    """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
+    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
+    (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
+    `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop the
+    pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
+
+    masked (tiles of at most 64 pixels): per batch each thread writes its record's `support_mask`, each pixel
+    collects the records whose mask holds it into a 64-bit word and blends only those, lowest bit (run order)
+    first. Most of a run cannot reach a given pixel (at 64x48 with 8x8 tiles, 93 % of the entries a pixel
+    walks, tools/composite_profile.py), so the exponential and the blend run a few times per batch instead of
+    once per record and warp. On a CPU thread-blocks of one, each thread writes every mask itself."""
+    key = (batch, masked)
+    if key in _SHARED_KERNELS:
+        return _SHARED_KERNELS[key]
+    if masked and batch > 64:
+        raise ValueError(f"the masked compositor takes tiles of at most 64 pixels (a 64-bit mask per record), got {batch}")
+    fields = REC_ALL if masked else REC_BLEND  # the extent too, for the masks
 
     def kernel(
         values: wp.array(dtype=int),
@@ -844,12 +780,9 @@ def composite_masked(batch: int):
         v = pix[0]
         i = pix[1]
         j = pix[2]
-        i0 = i - lane // tile_size
-        j0 = j - lane % tile_size
         inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
         px = float(j) + 0.5
         py = float(i) + 0.5
-        bit = wp.uint64(lane)
         trans = float(1.0)
         col = wp.vec3(0.0)
         dep = float(0.0)
@@ -858,27 +791,37 @@ def composite_masked(batch: int):
             done = 0
         start = tile_start[tile]
         end = tile_end[tile]
-        masks = wp.tile_zeros(shape=batch, dtype=wp.uint64, storage="shared")
+        if wp.static(masked):
+            i0 = i - lane // tile_size  # the tile's first pixel
+            j0 = j - lane % tile_size
+            bit = wp.uint64(lane)
+            masks = wp.tile_zeros(shape=batch, dtype=wp.uint64, storage="shared")
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_ALL, batch), offset=(0, 0), axis=1, storage="shared")
+            rec = wp.tile_load_indexed(records, indices=ids, shape=(fields, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
             n = wp.min(batch, end - s)
-            if wp.block_dim() == 1:  # a CPU thread is its own block: it writes every mask
-                for k in range(n):
-                    masks[k] = support_mask(rec[0, k], rec[1, k], rec[10, k], rec[11, k], i0, j0, tile_size)
-            else:
-                mine = wp.uint64(0)
-                if lane < n:
-                    mine = support_mask(rec[0, lane], rec[1, lane], rec[10, lane], rec[11, lane], i0, j0, tile_size)
-                wp.tile_assign(masks, wp.tile(mine))  # (synchronises the block)
+            if wp.static(masked):
+                if wp.block_dim() == 1:  # a CPU thread is its own block: it writes every mask
+                    for k in range(n):
+                        masks[k] = support_mask(rec[0, k], rec[1, k], rec[10, k], rec[11, k], i0, j0, tile_size)
+                else:
+                    mine = wp.uint64(0)
+                    if lane < n:
+                        mine = support_mask(rec[0, lane], rec[1, lane], rec[10, lane], rec[11, lane], i0, j0, tile_size)
+                    wp.tile_assign(masks, wp.tile(mine))  # (synchronises the block)
             if done == 0:
-                word = wp.uint64(0)
-                for k in range(n):
-                    word = word | (((masks[k] >> bit) & wp.uint64(1)) << wp.uint64(k))
-                while word != wp.uint64(0):
-                    k = wp.bit_count(word ^ (word - wp.uint64(1))) - 1  # the lowest set bit: the next record in run order
-                    word = word & (word - wp.uint64(1))
+                count = n
+                if wp.static(masked):
+                    word = wp.uint64(0)
+                    for k in range(n):
+                        word = word | (((masks[k] >> bit) & wp.uint64(1)) << wp.uint64(k))
+                    count = wp.bit_count(word)
+                for t in range(count):
+                    k = t
+                    if wp.static(masked):
+                        k = wp.bit_count(word ^ (word - wp.uint64(1))) - 1  # the lowest set bit: the next record in run order
+                        word = word & (word - wp.uint64(1))
                     alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                     if alpha > 0.0:
                         next_trans = trans * (1.0 - alpha)
@@ -895,9 +838,10 @@ def composite_masked(batch: int):
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_masked_{batch}"
-    _MASKED_KERNELS[batch] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch})  # wp.tile(mine) holds one mask a thread
-    return _MASKED_KERNELS[batch]
+    kernel.__name__ = kernel.__qualname__ = f"composite_{'masked' if masked else 'shared'}_{batch}"
+    # masked: wp.tile(mine) holds one mask a thread, so the module is built for blocks of `batch` threads
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch} if masked else None)
+    return _SHARED_KERNELS[key]
 
 
 @wp.kernel

@@ -7,7 +7,7 @@ thread, and prints (a) the CPU time of each stage (min of --repeats, process tim
 machine skews it less than wall time), the record and key counts, and VLAD description time; and
 (b) per pixel: how many entries of its tile's depth-sorted list a per-pixel compositor walks before
 it stops, how many of them contribute, the list length and, for tiles of at most 8x8, how many of the walked
-entries hold the pixel in their support box (all that composite_masked blends); (c) what the GPU's binning passes see: how many
+entries hold the pixel in their support box (all that the masked compositor blends); (c) what the GPU's binning passes see: how many
 (view, chunk) pairs are drawn and how many members a drawn chunk shows.
 """
 
@@ -43,7 +43,7 @@ def walk_counts(
     stats: wp.array(dtype=wp.int64),
 ):
     """stats += (entries walked, entries contributing, list length, entries walked whose support box holds the
-    pixel) of pixel (v, i, j), as composite_pixels walks (the last: what composite_masked blends; tiles <= 8x8)."""
+    pixel) of pixel (v, i, j), as composite_pixels walks (the last: what the masked compositor blends; tiles <= 8x8)."""
     v, i, j = wp.tid()
     tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
     i0 = (i // tile_size) * tile_size
@@ -137,7 +137,7 @@ def main() -> None:
     )
     walked, used, length, boxed = stats.numpy() / (len(states) * cam.height * cam.width)
     print(f"per pixel: walks {walked:.0f} list entries, {used:.1f} contribute, list length {length:.0f}"
-          + (f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%}: the records composite_masked blends)"
+          + (f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%}: the records the masked compositor blends)"
              if args.tile_size <= 8 else ""))
     # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
     ws = _Workspace(r.device)
