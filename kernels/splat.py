@@ -30,7 +30,8 @@ arrays; the device is the caller's choice):
    skipping alpha < 1/255 and stopping before T would fall below 1e-4:
    `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
    `composite_shared(batch)` (the same, the run read in batches gathered into
-   shared memory by the tile's block), `composite_tiles` (one thread per tile,
+   shared memory by the tile's block; with masked=True each pixel blends only
+   the records whose support box holds it), `composite_tiles` (one thread per tile,
    splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array.
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and

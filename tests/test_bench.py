@@ -43,6 +43,17 @@ def test_image_agreement_against_float64_by_hand():
     assert bench.image_agreement(a, a)["psnr_db"] == pytest.approx(120.0)  # MSE floored at 1e-12
 
 
+def test_render_lods_default_to_the_gpu_only_and_bad_ones_fail():
+    import types
+
+    gpu, cpu = types.SimpleNamespace(is_cuda=True), types.SimpleNamespace(is_cuda=False)
+    assert bench.BenchConfig().resolved(gpu).render_lods == (0.5, 1.0)
+    assert bench.BenchConfig().resolved(cpu).render_lods == ()
+    assert bench.BenchConfig(render_lods=(2,)).resolved(cpu).render_lods == (2,)
+    with pytest.raises(ValueError, match="lod_pixels"):
+        bench.BenchConfig(render_lods=(0.0,)).resolved(cpu)
+
+
 def test_markdown_lod_table():
     result = bench.BenchResult(info={"machine": "m", "device": "cuda:0", "warp": "1", "gsplat": "1.5.3"})
     result.render = [{"scene": "field", "splats": 5, "resolution": "64x48", "views": 512, "ours_ms": 10.0, "gsplat_ms": 20.0,
