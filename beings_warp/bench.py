@@ -200,20 +200,21 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
                     continue
                 row["ours_views_per_s"] = v / row["ours_ms"] * 1e3
                 out = renderer.render(vm)
+                full_rgb = out.rgb.numpy()  # what gsplat's and the LOD's images are compared with
                 row["records"], row["intersections"] = out.num_records, out.num_intersections
                 lv = min(v, cfg.loop_views)
                 singles = [renderer.view_matrices(mats[i : i + 1]) for i in range(lv)]
                 row["ours_loop_ms"] = 1e3 * median_time(lambda: [renderer.render(s) for s in singles], sync, max(1, cfg.repeats // 2)) * v / lv
                 if g is not None:
                     try:
-                        row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, out.rgb.numpy(), cfg, tsync)
+                        row |= _gsplat_row(gsplat, torch, g, scene, renderer, mats, full_rgb, cfg, tsync)
                         torch.cuda.empty_cache()  # torch's cached blocks are not free to Warp (a 2,048-view 1M-splat pass ran out)
                     except Exception as exc:  # e.g. gsplat's CUDA build failing on first use: keep our figures
                         row["gsplat_error"] = f"{type(exc).__name__}: {exc}"
                         say(f"gsplat failed ({row['gsplat_error']}); no more gsplat rows")
                         g = None
                 for tau, lod_renderer in lod_renderers.items():
-                    row |= _lod_row(lod_renderer, tau, mats, out.rgb.numpy(), sync, cfg.repeats, say)
+                    row |= _lod_row(lod_renderer, tau, mats, full_rgb, sync, cfg.repeats, say)
                 rows.append(row)
                 saved()
                 gs = row.get("gsplat_ms")

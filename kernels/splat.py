@@ -725,14 +725,25 @@ def composite_pixels(
 
 
 @wp.func
+def support_box(mx: float, my: float, ex: float, ey: float, i0: int, i1: int, j0: int, j1: int) -> wp.vec4i:
+    """(a0, a1, b0, b1): the rows a0..a1 and columns b0..b1 of pixels in [i0, i1] x [j0, j1] whose centres lie
+    in a record's support box (mean mx, my, half widths ex, ey, 1e-3 px of slack): every pixel its alpha can
+    reach (empty where a0 > a1 or b0 > b1)."""
+    return wp.vec4i(
+        wp.max(i0, int(wp.ceil(my - ey - 0.5 - 0.001))), wp.min(i1, int(wp.floor(my + ey - 0.5 + 0.001))),
+        wp.max(j0, int(wp.ceil(mx - ex - 0.5 - 0.001))), wp.min(j1, int(wp.floor(mx + ex - 0.5 + 0.001))),
+    )
+
+
+@wp.func
 def support_mask(mx: float, my: float, ex: float, ey: float, i0: int, j0: int, tile_size: int) -> wp.uint64:
-    """Bit r tile_size + c set for the pixels (i0 + r, j0 + c) of a tile of at most 64 pixels whose centres lie
-    in a record's support box (its half widths ex, ey, 1e-3 px of slack, as `composite_tiles` visits them):
-    every pixel its alpha can reach."""
-    a0 = wp.max(0, int(wp.ceil(my - ey - 0.5 - 0.001)) - i0)
-    a1 = wp.min(tile_size - 1, int(wp.floor(my + ey - 0.5 + 0.001)) - i0)
-    b0 = wp.max(0, int(wp.ceil(mx - ex - 0.5 - 0.001)) - j0)
-    b1 = wp.min(tile_size - 1, int(wp.floor(mx + ex - 0.5 + 0.001)) - j0)
+    """Bit r tile_size + c set for the pixels (i0 + r, j0 + c) of a tile of at most 64 pixels inside a record's
+    `support_box` (the pixels `composite_tiles` visits)."""
+    box = support_box(mx, my, ex, ey, i0, i0 + tile_size - 1, j0, j0 + tile_size - 1)
+    a0 = box[0] - i0
+    a1 = box[1] - i0
+    b0 = box[2] - j0
+    b1 = box[3] - j0
     mask = wp.uint64(0)
     if a0 <= a1 and b0 <= b1:
         row = ((wp.uint64(1) << wp.uint64(b1 - b0 + 1)) - wp.uint64(1)) << wp.uint64(b0)
@@ -895,13 +906,9 @@ def composite_tiles(
         z = records[9, p]
         ex = records[10, p]
         ey = records[11, p]
-        # pixels of this tile whose centres lie in the support's box (1e-3 px of slack)
-        a0 = wp.max(i0, int(wp.ceil(my - ey - 0.5 - 0.001)))
-        a1 = wp.min(i1, int(wp.floor(my + ey - 0.5 + 0.001)))
-        b0 = wp.max(j0, int(wp.ceil(mx - ex - 0.5 - 0.001)))
-        b1 = wp.min(j1, int(wp.floor(mx + ex - 0.5 + 0.001)))
-        for i in range(a0, a1 + 1):
-            for j in range(b0, b1 + 1):
+        box = support_box(mx, my, ex, ey, i0, i1, j0, j1)  # the pixels of this tile it can reach
+        for i in range(box[0], box[1] + 1):
+            for j in range(box[2], box[3] + 1):
                 trans = alpha_out[v, i, j]
                 if trans < 0.0:
                     continue
