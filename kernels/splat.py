@@ -755,7 +755,7 @@ def support_mask(mx: float, my: float, ex: float, ey: float, i0: int, j0: int, t
 _SHARED_KERNELS: dict = {}
 
 
-def composite_shared(batch: int, masked: bool = False):
+def composite_shared(batch: int, masked: bool = False, max_registers: int | None = None):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
     (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
@@ -852,7 +852,9 @@ def composite_shared(batch: int, masked: bool = False):
 
     kernel.__name__ = kernel.__qualname__ = f"composite_{'masked' if masked else 'shared'}_{batch}"
     # masked: wp.tile(mine) holds one mask a thread, so the module is built for blocks of `batch` threads
-    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch} if masked else None)
+    _SHARED_KERNELS[key] = wp.kernel(
+        kernel, module="unique", module_options={"block_dim": batch} if masked else None, cuda_max_registers=max_registers
+    )
     return _SHARED_KERNELS[key]
 
 

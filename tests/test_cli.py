@@ -82,7 +82,8 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
 
     out = tmp_path / "bench.json"
     argv = ["bench", "--device", one_device, "--views", "4", "--samples", "4", "--horizons", "2", "--tasks", "easy",
-            "--repeats", "1", "--loop-views", "2", "--no-gsplat", "--render-lods", "2", "--out", str(out)]  # fmt: skip
+            "--repeats", "1", "--loop-views", "2", "--no-gsplat", "--render-lods", "2", "--resolutions", "64x48", "--scenes", "field",
+            "--out", str(out)]  # fmt: skip (a GPU's defaults add resolutions and the room)
     assert main(argv) == 0
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
@@ -117,7 +118,8 @@ def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, mon
 
     monkeypatch.setattr(bench, "bench_mpc", interrupted)
     out = tmp_path / "bench.json"
-    cfg = bench.BenchConfig(device=one_device, views=(4,), samples=(4,), horizons=(2,), tasks=(), repeats=1, loop_views=2, gsplat=False)
+    cfg = bench.BenchConfig(device=one_device, views=(4,), samples=(4,), horizons=(2,), tasks=(), repeats=1, loop_views=2, gsplat=False,
+                            resolutions=("64x48",), scenes=("field",))
     with pytest.raises(KeyboardInterrupt):
         bench.run(cfg, say=lambda m: None, out=out)
     data = json.loads(out.read_text())

@@ -430,7 +430,7 @@ def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
 
 
 def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch):
-    """On a GPU the per-(view, chunk) counts take 16 bytes a pair: with (pretend) little free memory, a batch is
+    """On a GPU the per-(view, chunk) buffers take _PAIR_BYTES a pair: with (pretend) little free memory, a batch is
     rendered in view sub-batches sized to it, with the same images."""
     if device == "cpu":
         pytest.skip("the CPU bins in one serial pass, without count buffers")
@@ -443,7 +443,8 @@ def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch
     whole = Renderer(scene, camera, device=device).render(mats)
     renderer = Renderer(scene, camera, device=device, config=RenderConfig(chunk_size=1))
     monkeypatch.setattr(render_module, "_BUDGET_CHECK_FROM", 1)
-    monkeypatch.setattr(Renderer, "_free_bytes", lambda self: 2 * 16 * scene.num_gaussians * 2)  # half of it: two views' counts
+    # half of it: two views' buffers (one chunk a Gaussian)
+    monkeypatch.setattr(Renderer, "_free_bytes", lambda self: 2 * render_module._PAIR_BYTES * scene.num_gaussians * 2)
     split = renderer.render(mats)
     assert max(renderer._workspaces[0].reserve) == 2
     for x, y in zip(split.numpy(), whole.numpy()):

@@ -1,0 +1,134 @@
+"""CUDA register budgets of the render's heaviest kernels against their speed (Nsight Compute, H200: the
+shared compositor takes 122 registers a thread, so 16 warps an SM, 25 % occupancy; write_splats 96).
+
+    python tools/register_sweep.py --device cuda [--variants base c64 c80,w64 ...] [--repeats 7] [--out sweep.json]
+
+A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
+(e.g. `c64,w64`; `base` = the compiler's choice for all). For each: the headline render (512 views of the test
+field at 64x48, 8x8 tiles, the --compositor, shared by default) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
+per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
+activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
+allocation, so anything but 0 is a fault). The kernels are rebuilt per variant and swapped into kernels.splat,
+which the renderer reads at launch time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import warp as wp  # noqa: E402
+
+from bench_render import machine_name  # noqa: E402
+from gpu_profile import profile  # noqa: E402
+
+import kernels.splat as splat  # noqa: E402
+from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp.bench import field_views  # noqa: E402
+from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.mpc import MPCConfig  # noqa: E402
+from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
+
+KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared factory
+ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
+ORIGINAL_FACTORY = splat.composite_shared
+
+
+def parse_variant(text: str) -> dict[str, int]:
+    """`c64,w80` -> {"c": 64, "w": 80}; `base` -> {}."""
+    if text == "base":
+        return {}
+    out = {}
+    for part in text.split(","):
+        if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not c/n/w followed by a budget >= 16")
+        out[part[0]] = int(part[1:])
+    return out
+
+
+def install(budgets: dict[str, int]) -> None:
+    """Swap the budgeted kernels into kernels.splat (the others back to the originals)."""
+    for letter, name in KERNELS.items():
+        cap = budgets.get(letter)
+        kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
+        setattr(splat, name, kernel)
+    cap = budgets.get("c")
+    splat.composite_shared = lambda batch, masked=False: ORIGINAL_FACTORY(batch, masked, max_registers=cap)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--variants", nargs="+", default=["base", "c96", "c80", "c64", "c48", "n64", "n48", "w64", "w48", "c64,n64,w64"])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--compositor", default="shared", choices=["shared", "masked"], help="the render's (masked: 8x8 tiles only)")
+    ap.add_argument("--skip-mpc", action="store_true")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    variants = [(v, parse_variant(v)) for v in args.variants]
+    device = resolve_device(args.device)
+    print(f"# {machine_name(device)}, warp {wp.__version__}, {args.compositor} compositor, median of {args.repeats}", flush=True)
+    field = scenes.load("test-field")
+    scene = field.splats("hard").scene
+    _, poses = field_views(512)
+    goal = field.goal_image("hard", device=str(device))
+    state = np.array(field.task("hard").start)
+    out: dict = {"device": machine_name(device), "variants": []}
+    reference = None
+    rows = []
+    for label, budgets in variants:
+        install(budgets)
+        row: dict = {"variant": label, "budgets": budgets}
+        try:
+            r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=8, compositor=args.compositor))
+            vm = r.view_matrices(poses)
+            rgb = r.render(vm).rgb.numpy()
+            if reference is None:
+                reference = rgb
+            row["render_max_abs_diff"] = float(np.abs(rgb - reference).max())
+            row["render"] = profile(lambda: r.render(vm), device, args.repeats)
+            del r
+            if not args.skip_mpc:
+                cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_lod=2.0, compositor=args.compositor)
+                nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
+                nav.mpc.cuda_graph = True
+                row["mpc_graph"] = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
+                del nav
+        except Exception as exc:  # report (a budget the compiler refuses) and go on
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        out["variants"].append(row)
+        rows.append(row)
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(out, indent=1))
+        kern = {k: v["ms"] for k, v in row.get("render", {}).get("activities", {}).items()}
+        top = ", ".join(f"{k.split('_cuda')[0]} {v:.2f}" for k, v in sorted(kern.items(), key=lambda kv: -kv[1])[:4])
+        print(f"{label}: {row.get('error', '')} render {row.get('render', {}).get('wall_ms', float('nan')):.2f} ms ({top}); "
+              f"step {row.get('mpc_graph', {}).get('wall_ms', float('nan')):.2f} ms", flush=True)
+    install({})
+    print("\n| variant | render wall ms | render device ms | composite ms | write ms | count ms | MPC step (graph) ms | max abs RGB diff |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        if "error" in row:
+            print(f"| {row['variant']} | failed: {row['error'][:80]} | | | | | | |")
+            continue
+        acts = row["render"]["activities"]
+
+        def kernel_ms(prefix: str) -> float:
+            return sum(a["ms"] for k, a in acts.items() if k.startswith(prefix))
+
+        step = row.get("mpc_graph", {}).get("wall_ms", float("nan"))
+        print(f"| {row['variant']} | {row['render']['wall_ms']:.2f} | {row['render']['device_ms']:.2f} | {kernel_ms('composite_'):.2f} | "
+              f"{kernel_ms('write_splats'):.2f} | {kernel_ms('count_splats'):.2f} | {step:.2f} | {row['render_max_abs_diff']:.3g} |")
+    print(f"\n{machine_name(device)}")
+
+
+if __name__ == "__main__":
+    main()
