@@ -42,8 +42,6 @@ class RenderConfig:
     # gathered into shared memory by the tile's block (GPUs, tiles up to 32x32: on an H100, 512 views of the
     # test field at 64x48 with 8x8 tiles in 22.1 ms against 28.9, tools/gpu_profile.py); "tiles": one thread
     # per tile, each splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48,
-    # tools/composite_profile.py); "masked": "shared" with each pixel blending only the records whose support
-    # box holds it (tiles up to 8x8: a 64-bit mask per record; 7 % of the entries a pixel walks at 64x48,
     # tools/composite_profile.py); "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles).
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
@@ -150,7 +148,7 @@ class _Workspace:
         self.capacity[group] = n
 
 
-COMPOSITORS = ("auto", "pixels", "shared", "masked", "tiles")
+COMPOSITORS = ("auto", "pixels", "shared", "tiles")
 _MAX_PAIRS = 2**31 - 1
 # the GPU binning's per-(view, chunk) buffers: counts and their scan, shown-member masks, the drawn-pair flags, their scan and list
 _PAIR_FIELDS = {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int}
@@ -318,8 +316,6 @@ class Renderer:
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
-        if self.compositor == "masked" and config.tile_size > 8:
-            raise ValueError(f"RenderConfig.compositor 'masked' needs tiles of at most 8x8 pixels (a 64-bit mask per record), got tile_size {config.tile_size}")
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -560,8 +556,8 @@ class Renderer:
         pixels = cfg.tile_size * cfg.tile_size
         if self.compositor == "tiles":
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
-        elif self.compositor in ("shared", "masked"):
-            kernel = splat.composite_shared(pixels, masked=self.compositor == "masked")
+        elif self.compositor == "shared":
+            kernel = splat.composite_shared(pixels)
             wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)

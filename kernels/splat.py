@@ -30,8 +30,7 @@ arrays; the device is the caller's choice):
    skipping alpha < 1/255 and stopping before T would fall below 1e-4:
    `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
    `composite_shared(batch)` (the same, the run read in batches gathered into
-   shared memory by the tile's block; with masked=True each pixel blends only
-   the records whose support box holds it), `composite_tiles` (one thread per tile,
+   shared memory by the tile's block), `composite_tiles` (one thread per tile,
    splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array.
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
@@ -613,7 +612,6 @@ REC_DEPTH = 9
 REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
 REC_FIELDS = 12
 REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
-REC_ALL = wp.constant(REC_FIELDS)  # with the extent (the masked compositor)
 
 
 @wp.func
@@ -735,44 +733,21 @@ def support_box(mx: float, my: float, ex: float, ey: float, i0: int, i1: int, j0
     )
 
 
-@wp.func
-def support_mask(mx: float, my: float, ex: float, ey: float, i0: int, j0: int, tile_size: int) -> wp.uint64:
-    """Bit r tile_size + c set for the pixels (i0 + r, j0 + c) of a tile of at most 64 pixels inside a record's
-    `support_box` (the pixels `composite_tiles` visits)."""
-    box = support_box(mx, my, ex, ey, i0, i0 + tile_size - 1, j0, j0 + tile_size - 1)
-    a0 = box[0] - i0
-    a1 = box[1] - i0
-    b0 = box[2] - j0
-    b1 = box[3] - j0
-    mask = wp.uint64(0)
-    if a0 <= a1 and b0 <= b1:
-        row = ((wp.uint64(1) << wp.uint64(b1 - b0 + 1)) - wp.uint64(1)) << wp.uint64(b0)
-        for r in range(a0, a1 + 1):
-            mask = mask | (row << wp.uint64(r * tile_size))
-    return mask
-
-
 _SHARED_KERNELS: dict = {}
 
 
-def composite_shared(batch: int, masked: bool = False, max_registers: int | None = None):
+def composite_shared(batch: int, max_registers: int | None = None):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
     (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
     `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop the
     pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
 
-    masked (tiles of at most 64 pixels): per batch each thread writes its record's `support_mask`, each pixel
-    collects the records whose mask holds it into a 64-bit word and blends only those, lowest bit (run order)
-    first. Most of a run cannot reach a given pixel (at 64x48 with 8x8 tiles, 93 % of the entries a pixel
-    walks, tools/composite_profile.py), so the exponential and the blend run a few times per batch instead of
-    once per record and warp. On a CPU thread-blocks of one, each thread writes every mask itself."""
-    key = (batch, masked)
+    max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which trades
+    spills for resident blocks (tools/register_sweep.py measures it)."""
+    key = (batch, max_registers)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
-    if masked and batch > 64:
-        raise ValueError(f"the masked compositor takes tiles of at most 64 pixels (a 64-bit mask per record), got {batch}")
-    fields = REC_ALL if masked else REC_BLEND  # the extent too, for the masks
 
     def kernel(
         values: wp.array(dtype=int),
@@ -803,37 +778,12 @@ def composite_shared(batch: int, masked: bool = False, max_registers: int | None
             done = 0
         start = tile_start[tile]
         end = tile_end[tile]
-        if wp.static(masked):
-            i0 = i - lane // tile_size  # the tile's first pixel
-            j0 = j - lane % tile_size
-            bit = wp.uint64(lane)
-            masks = wp.tile_zeros(shape=batch, dtype=wp.uint64, storage="shared")
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            rec = wp.tile_load_indexed(records, indices=ids, shape=(fields, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
-            n = wp.min(batch, end - s)
-            if wp.static(masked):
-                if wp.block_dim() == 1:  # a CPU thread is its own block: it writes every mask
-                    for k in range(n):
-                        masks[k] = support_mask(rec[0, k], rec[1, k], rec[10, k], rec[11, k], i0, j0, tile_size)
-                else:
-                    mine = wp.uint64(0)
-                    if lane < n:
-                        mine = support_mask(rec[0, lane], rec[1, lane], rec[10, lane], rec[11, lane], i0, j0, tile_size)
-                    wp.tile_assign(masks, wp.tile(mine))  # (synchronises the block)
+            rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
             if done == 0:
-                count = n
-                if wp.static(masked):
-                    word = wp.uint64(0)
-                    for k in range(n):
-                        word = word | (((masks[k] >> bit) & wp.uint64(1)) << wp.uint64(k))
-                    count = wp.bit_count(word)
-                for t in range(count):
-                    k = t
-                    if wp.static(masked):
-                        k = wp.bit_count(word ^ (word - wp.uint64(1))) - 1  # the lowest set bit: the next record in run order
-                        word = word & (word - wp.uint64(1))
+                for k in range(wp.min(batch, end - s)):
                     alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                     if alpha > 0.0:
                         next_trans = trans * (1.0 - alpha)
@@ -850,11 +800,8 @@ def composite_shared(batch: int, masked: bool = False, max_registers: int | None
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_{'masked' if masked else 'shared'}_{batch}"
-    # masked: wp.tile(mine) holds one mask a thread, so the module is built for blocks of `batch` threads
-    _SHARED_KERNELS[key] = wp.kernel(
-        kernel, module="unique", module_options={"block_dim": batch} if masked else None, cuda_max_registers=max_registers
-    )
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "")
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", cuda_max_registers=max_registers)
     return _SHARED_KERNELS[key]
 
 

@@ -21,7 +21,7 @@ def _kernel_modules() -> dict[str, object]:
     mods = {m.__name__: m for m in (splat, descriptors, mpc)}
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
-    mods["composite_masked_64"] = splat.composite_shared(64, masked=True).module  # 8x8 tiles
+    mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 

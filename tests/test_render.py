@@ -207,12 +207,12 @@ def _edge_scene(camera: Camera, wfc: np.ndarray, n: int, seed: int) -> GaussianS
     return GaussianScene.from_arrays(means, scales, quats / np.linalg.norm(quats, axis=1, keepdims=True), rng.uniform(0.05, 0.99, n), rng.uniform(0, 1, (n, 3)))
 
 
-@pytest.mark.parametrize("compositor", ["pixels", "shared", "masked", "tiles"])
+@pytest.mark.parametrize("compositor", ["pixels", "shared", "tiles"])
 def test_both_compositors_match_reference_and_each_other(device, compositor):
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(70, 45, 80.0)
-    for tile in (8, 16) if compositor != "masked" else (8, 4):  # masked: tiles of at most 64 pixels
+    for tile in (8, 16):
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
         other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
@@ -395,11 +395,6 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
             b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
             assert (a[1] > 0.5).mean() > 0.1
             for x, y in zip(a, b):
-                np.testing.assert_array_equal(x, y)
-        for tile in (8, 4):  # the masked compositor: each thread writes one record's mask, the block reads them all
-            a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
-            c = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="masked")).render(poses).numpy()
-            for x, y in zip(a, c):
                 np.testing.assert_array_equal(x, y)
         print("ok")
     """)

@@ -6,8 +6,8 @@ Renders the N x K rollout views of one MPC step (test field, Hard start, N = 32,
 thread, and prints (a) the CPU time of each stage (min of --repeats, process time, so a busy shared
 machine skews it less than wall time), the record and key counts, and VLAD description time; and
 (b) per pixel: how many entries of its tile's depth-sorted list a per-pixel compositor walks before
-it stops, how many of them contribute, the list length and, for tiles of at most 8x8, how many of the walked
-entries hold the pixel in their support box (all that the masked compositor blends); (c) what the GPU's binning passes see: how many
+it stops, how many of them contribute, the list length and how many of the walked
+entries hold the pixel in their support box (all that a compositor skipping the others would blend); (c) what the GPU's binning passes see: how many
 (view, chunk) pairs are drawn and how many members a drawn chunk shows.
 """
 
@@ -43,12 +43,11 @@ def walk_counts(
     stats: wp.array(dtype=wp.int64),
 ):
     """stats += (entries walked, entries contributing, list length, entries walked whose support box holds the
-    pixel) of pixel (v, i, j), as composite_pixels walks (the last: what the masked compositor blends; tiles <= 8x8)."""
+    pixel) of pixel (v, i, j), as composite_pixels walks."""
     v, i, j = wp.tid()
     tile = v * tiles_per_view + (i // tile_size) * tiles_x + j // tile_size
     i0 = (i // tile_size) * tile_size
     j0 = (j // tile_size) * tile_size
-    bit = wp.uint64((i - i0) * tile_size + j - j0)
     trans = float(1.0)
     walked = int(0)
     used = int(0)
@@ -56,10 +55,9 @@ def walk_counts(
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
-        if tile_size <= 8:
-            m = splat.support_mask(records[0, p], records[1, p], records[10, p], records[11, p], i0, j0, tile_size)
-            if (m >> bit) & wp.uint64(1) != wp.uint64(0):
-                boxed += 1
+        box = splat.support_box(records[0, p], records[1, p], records[10, p], records[11, p], i0, i0 + tile_size - 1, j0, j0 + tile_size - 1)
+        if box[0] <= i and i <= box[1] and box[2] <= j and j <= box[3]:
+            boxed += 1
         alpha = splat.splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], float(j) + 0.5, float(i) + 0.5)
         if alpha == 0.0:
             continue
@@ -137,8 +135,7 @@ def main() -> None:
     )
     walked, used, length, boxed = stats.numpy() / (len(states) * cam.height * cam.width)
     print(f"per pixel: walks {walked:.0f} list entries, {used:.1f} contribute, list length {length:.0f}"
-          + (f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%}: the records the masked compositor blends)"
-             if args.tile_size <= 8 else ""))
+          + f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%})")
     # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
     ws = _Workspace(r.device)
     r._bin_counted(vm, ws, _StageClock(r.device, None), True)

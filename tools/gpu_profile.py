@@ -1,6 +1,6 @@
 """Where a GPU render and a GPU MPC step spend their time, kernel by kernel (Warp's CUDA activity timing).
 
-    python tools/gpu_profile.py --device cuda [--compositors pixels shared masked] [--tile-sizes 8 16] [--out prof.json]
+    python tools/gpu_profile.py --device cuda [--compositors pixels shared] [--tile-sizes 8 16] [--out prof.json]
 
 Two cases, each after warm-up calls: (1) the renderer's headline batch (512 views
 at 64x48) of the test field (Hard, 215,670 splats) for each compositor and tile
@@ -92,7 +92,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--views", type=int, default=512)
-    ap.add_argument("--compositors", nargs="+", default=["pixels", "shared", "masked"], help="masked: tiles of at most 8x8 (skipped above)")
+    ap.add_argument("--compositors", nargs="+", default=["pixels", "shared"])
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=[8, 16])
     ap.add_argument("--prediction-voxels", type=float, nargs="*", default=[0.0, 0.12], help="0 = full splats")
     ap.add_argument("--prediction-lods", type=float, nargs="*", default=[1.0, 2.0], help="screen-space LOD (pixels)")
@@ -117,8 +117,6 @@ def main() -> None:
         _, poses = field_views(args.views)
         for tile in args.tile_sizes:
             for comp in args.compositors:
-                if comp == "masked" and tile > 8:
-                    continue
                 r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=tile, compositor=comp))
                 vm = r.view_matrices(poses)
                 p = profile(lambda: r.render(vm), device, args.repeats)

@@ -2,8 +2,8 @@
 # Nsight Compute on the headline render's kernels (512 views of the test field, Hard, at 64x48, the GPU's defaults:
 # 8x8 tiles, the shared compositor, chunk 4): speed of light, occupancy, launch figures, warp stalls and memory of
 # each launch of chunk_visibility, compact_drawn, count_splats, write_splats and the compositor (COMPOSITOR: auto,
-# shared or masked) of two renders (the first also compiles: compare the second's). Needs ncu (CUDA toolkit) and warp on PYTHONPATH; writes $OUT/ncu_render.txt.
-#   [COMPOSITOR=masked] bash tools/ncu_render.sh [VIEWS]
+# shared or pixels) of two renders (the first also compiles: compare the second's). Needs ncu (CUDA toolkit) and warp on PYTHONPATH; writes $OUT/ncu_render.txt.
+#   [COMPOSITOR=pixels] bash tools/ncu_render.sh [VIEWS]
 set -u
 OUT=${OUT:-/tmp/ncu}; mkdir -p "$OUT"
 NCU=$(command -v ncu || ls /usr/local/cuda/bin/ncu 2>/dev/null | head -1)

@@ -5,7 +5,7 @@ shared compositor takes 122 registers a thread, so 16 warps an SM, 25 % occupanc
 
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
 (e.g. `c64,w64`; `base` = the compiler's choice for all). For each: the headline render (512 views of the test
-field at 64x48, 8x8 tiles, the --compositor, shared by default) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
+field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
 allocation, so anything but 0 is a fault). The kernels are rebuilt per variant and swapped into kernels.splat,
@@ -60,24 +60,24 @@ def install(budgets: dict[str, int]) -> None:
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
         setattr(splat, name, kernel)
     cap = budgets.get("c")
-    splat.composite_shared = lambda batch, masked=False: ORIGINAL_FACTORY(batch, masked, max_registers=cap)
+    splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "c96", "c80", "c64", "c48", "n64", "n48", "w64", "w48", "c64,n64,w64"])
+    ap.add_argument("--variants", nargs="+", default=["base", "c96", "c80", "c64", "n64", "w64", "w48", "c80,n64,w64"])
+    ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--compositor", default="shared", choices=["shared", "masked"], help="the render's (masked: 8x8 tiles only)")
     ap.add_argument("--skip-mpc", action="store_true")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     variants = [(v, parse_variant(v)) for v in args.variants]
     device = resolve_device(args.device)
-    print(f"# {machine_name(device)}, warp {wp.__version__}, {args.compositor} compositor, median of {args.repeats}", flush=True)
+    print(f"# {machine_name(device)}, warp {wp.__version__}, median of {args.repeats}", flush=True)
     field = scenes.load("test-field")
     scene = field.splats("hard").scene
-    _, poses = field_views(512)
+    _, poses = field_views(args.views)
     goal = field.goal_image("hard", device=str(device))
     state = np.array(field.task("hard").start)
     out: dict = {"device": machine_name(device), "variants": []}
@@ -87,7 +87,7 @@ def main() -> None:
         install(budgets)
         row: dict = {"variant": label, "budgets": budgets}
         try:
-            r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=8, compositor=args.compositor))
+            r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=8, compositor="shared"))
             vm = r.view_matrices(poses)
             rgb = r.render(vm).rgb.numpy()
             if reference is None:
@@ -96,7 +96,7 @@ def main() -> None:
             row["render"] = profile(lambda: r.render(vm), device, args.repeats)
             del r
             if not args.skip_mpc:
-                cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_lod=2.0, compositor=args.compositor)
+                cfg = NavigatorConfig(mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_lod=2.0, compositor="shared")
                 nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
                 nav.mpc.cuda_graph = True
                 row["mpc_graph"] = profile(lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor), device, args.repeats)
