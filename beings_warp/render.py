@@ -16,6 +16,7 @@ Buffers are kept and grown across calls, so a steady batch allocates nothing.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -153,6 +154,10 @@ _MAX_PAIRS = 2**31 - 1
 # the GPU binning's per-(view, chunk) buffers: counts and their scan, shown-member masks, the drawn-pair flags, their scan and list
 _PAIR_FIELDS = {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int}
 _PAIR_BYTES = sum(wp.types.type_size_in_bytes(t) for t in _PAIR_FIELDS.values())
+# Warp's CPU tile kernels share one shared-memory arena per process on x86-64 (a static pointer), so two
+# Python threads inside the shared compositor at once corrupt each other's tiles (the allocation counter
+# runs past the 256 KiB arena and the process aborts, or images differ): its CPU launches take turns.
+_CPU_TILE_KERNEL_LOCK = threading.Lock()
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -558,7 +563,11 @@ class Renderer:
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
             kernel = splat.composite_shared(pixels)
-            wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
+            if d.is_cpu:
+                with _CPU_TILE_KERNEL_LOCK:
+                    wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
+            else:
+                wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")

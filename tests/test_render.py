@@ -402,6 +402,36 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
 
 
+def test_shared_compositor_on_several_cpu_threads(cpu_only):
+    """Warp's CPU tile kernels share one arena per process: the shared compositor's launches from the
+    renderer's CPU threads take turns (without that, two threads corrupt each other's tiles and the process
+    aborts in Warp's arena check). In a fresh process, 32 views over 2 threads, four times: bit-equal to the per-pixel
+    compositor."""
+    import subprocess
+    import sys
+    import textwrap
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    script = textwrap.dedent(f"""
+        import numpy as np
+        from beings_warp import Camera, RenderConfig, Renderer
+        from beings_warp.synthetic import random_scene
+        scene = random_scene(3000, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+        cam = Camera.from_fov(64, 48, 80.0)
+        rng = np.random.default_rng({seed})
+        poses = np.column_stack([rng.uniform(-0.5, 0.5, (32, 2)), np.zeros(32), rng.uniform(-0.4, 0.4, 32)])
+        render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=2).render(poses).numpy()
+        a = render("pixels")
+        assert (a[1] > 0.5).mean() > 0.1
+        for _ in range(4):  # the threads overlap at random: several tries
+            for x, y in zip(a, render("shared")):
+                np.testing.assert_array_equal(x, y)
+        print("ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
+
+
 def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
     """A batch whose tile intersections exceed RenderConfig.max_pairs is split into view sub-batches: the same
     images and counts as one pass; a single view over the budget is refused in one clear error."""
