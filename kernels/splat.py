@@ -612,6 +612,7 @@ REC_DEPTH = 9
 REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
 REC_FIELDS = 12
 REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
+RecordBlend = wp.types.vector(length=10, dtype=float)  # one record's REC_BLEND fields
 
 
 @wp.func
@@ -736,18 +737,25 @@ def support_box(mx: float, my: float, ex: float, ey: float, i0: int, i1: int, j0
 _SHARED_KERNELS: dict = {}
 
 
-def composite_shared(batch: int, max_registers: int | None = None):
+def composite_shared(batch: int, max_registers: int | None = None, gather: str = "lanes"):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
-    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block
-    (`wp.tile_load_indexed`); a block stops when all its pixels are done. Launch with
-    `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop the
-    pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
+    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block; a block
+    stops when all its pixels are done. Launch with `wp.launch(dim=(tiles, batch), block_dim=batch)` (not
+    launch_tiled, whose CPU block width 1 would drop the pixel index). On a CPU (block width 1) each thread
+    gathers the batches itself: the same sums in the same order.
 
+    gather: "lanes" (lane k reads record k's REC_BLEND fields and the block stores them with one
+    `wp.tile_assign`) or "tile" (`wp.tile_load_indexed`, which checks both bounds of every element and, built
+    for 64-thread blocks, needs 122 registers a thread against 56: tools/cuda_registers.py). The same loads,
+    the same image.
     max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which trades
     spills for resident blocks (tools/register_sweep.py measures it)."""
-    key = (batch, max_registers)
+    key = (batch, max_registers, gather)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
+    if gather not in ("lanes", "tile"):
+        raise ValueError(f"composite_shared gather: 'lanes' or 'tile', got {gather!r}")
+    lanes = gather == "lanes"
 
     def kernel(
         values: wp.array(dtype=int),
@@ -778,10 +786,26 @@ def composite_shared(batch: int, max_registers: int | None = None):
             done = 0
         start = tile_start[tile]
         end = tile_end[tile]
+        if wp.static(lanes):
+            rec = wp.tile_zeros(shape=(REC_BLEND, batch), dtype=float, storage="shared")  # (field, k)
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
-            ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
-            rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")  # (field, k)
+            if wp.static(lanes):
+                if wp.block_dim() == 1:  # a CPU thread is its own block: it gathers the whole batch
+                    for k in range(wp.min(batch, end - s)):
+                        r = values[s + k]
+                        for f in range(REC_BLEND):
+                            rec[f, k] = records[f, r]
+                else:  # lane k gathers record k of the batch
+                    mine = RecordBlend()
+                    if lane < end - s:
+                        r = values[s + lane]
+                        for f in range(REC_BLEND):
+                            mine[f] = records[f, r]
+                    wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
+            else:
+                ids = wp.tile_load(values, shape=batch, offset=s, storage="shared")
+                rec = wp.tile_load_indexed(records, indices=ids, shape=(REC_BLEND, batch), offset=(0, 0), axis=1, storage="shared")
             if done == 0:
                 for k in range(wp.min(batch, end - s)):
                     alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
@@ -800,8 +824,11 @@ def composite_shared(batch: int, max_registers: int | None = None):
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "")
-    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", cuda_max_registers=max_registers)
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "") + ("" if lanes else "_tile")
+    # lanes: wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
+    _SHARED_KERNELS[key] = wp.kernel(
+        kernel, module="unique", module_options={"block_dim": batch} if lanes else None, cuda_max_registers=max_registers
+    )
     return _SHARED_KERNELS[key]
 
 

@@ -22,6 +22,7 @@ def _kernel_modules() -> dict[str, object]:
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
+    mods["composite_shared_64_tile"] = splat.composite_shared(64, gather="tile").module  # wp.tile_load_indexed
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -32,3 +33,24 @@ def test_kernels_compile_for_cuda(name):
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     paths = wp.compile_aot_module(_kernel_modules()[name], arch=ARCH, use_ptx=False)
     assert paths and all(p.exists() and p.stat().st_size > 1000 and p.name.endswith(f"sm{ARCH}.cubin") for p in paths), paths
+
+
+def test_shared_compositor_fits_32_warps_an_sm_without_spills():
+    """The shared compositor built for 8x8 tiles (blocks of 64 threads) as the GPU runs it: at most 64 registers
+    a thread and no local memory, so 32 warps an SM stay resident (with wp.tile_load_indexed's gather it
+    needed 122 registers: 16 warps, the occupancy Nsight Compute found limiting on an H200). Registers are
+    read from the cubin by tools/cuda_registers.py, whose figures matched Nsight Compute's."""
+    if ARCH not in _nvrtc_archs():
+        pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("cuda_registers", Path(__file__).resolve().parents[1] / "tools" / "cuda_registers.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    (lanes,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
+    (tile,) = tool.module_rows(splat.composite_shared(64, gather="tile").module, 64, ARCH)
+    assert lanes[0] == "composite_shared_64" and tile[0] == "composite_shared_64_tile"
+    assert 0 < lanes[2] <= 64 and lanes[3] == 0 and lanes[4] >= 32, lanes
+    assert tile[2] > lanes[2], (lanes, tile)
+    assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported

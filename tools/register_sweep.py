@@ -1,10 +1,11 @@
 """CUDA register budgets of the render's heaviest kernels against their speed (Nsight Compute, H200: the
-shared compositor takes 122 registers a thread, so 16 warps an SM, 25 % occupancy; write_splats 96).
+shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy; write_splats 96).
 
     python tools/register_sweep.py --device cuda [--variants base c64 c80,w64 ...] [--repeats 7] [--out sweep.json]
 
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
-(e.g. `c64,w64`; `base` = the compiler's choice for all). For each: the headline render (512 views of the test
+(e.g. `c64,w64`; `base` = the compiler's choice for all), and `tile` the compositor's batch gathered by
+wp.tile_load_indexed instead of one record a lane (122 registers a thread against 56, tools/cuda_registers.py). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
@@ -41,32 +42,35 @@ ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
 
 
-def parse_variant(text: str) -> dict[str, int]:
-    """`c64,w80` -> {"c": 64, "w": 80}; `base` -> {}."""
+def parse_variant(text: str) -> dict:
+    """`c64,w80` -> {"c": 64, "w": 80}; `tile` -> {"gather": "tile"}; `base` -> {}."""
     if text == "base":
         return {}
-    out = {}
+    out: dict = {}
     for part in text.split(","):
+        if part == "tile":
+            out["gather"] = "tile"
+            continue
         if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
-            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not c/n/w followed by a budget >= 16")
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'tile' or c/n/w followed by a budget >= 16")
         out[part[0]] = int(part[1:])
     return out
 
 
-def install(budgets: dict[str, int]) -> None:
+def install(budgets: dict) -> None:
     """Swap the budgeted kernels into kernels.splat (the others back to the originals)."""
     for letter, name in KERNELS.items():
         cap = budgets.get(letter)
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
         setattr(splat, name, kernel)
-    cap = budgets.get("c")
-    splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap)
+    cap, gather = budgets.get("c"), budgets.get("gather", "lanes")
+    splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, gather=gather)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "c96", "c80", "c64", "n64", "w64", "w48", "c80,n64,w64"])
+    ap.add_argument("--variants", nargs="+", default=["base", "tile", "tile,c80", "c48", "n64", "w64", "w48", "n64,w64"])
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
