@@ -545,8 +545,10 @@ class Renderer:
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:
+            # the tile and the depth key's top DEPTH_KEY_BITS bits, whatever the pass's size: a view's image is
+            # the same alone, in any batch, on any number of CPU threads (ties keep record order)
             tile_bits = max(1, int(num_tiles).bit_length())  # the spare tile num_tiles included
-            begin_bit = min(tile_bits, 32 - splat.DEPTH_KEY_BITS)  # the depth key's top 32 - begin_bit bits
+            begin_bit = 32 - splat.DEPTH_KEY_BITS
             wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, begin_bit=begin_bit, end_bit=32 + tile_bits)
             clock.lap("sort")
             wp.launch(

@@ -126,15 +126,25 @@ def test_splat_behind_camera_contributes_nothing(device):
     assert alpha.max() > 0.9
 
 
+def _dense_views(seed: int, n: int) -> tuple[GaussianScene, np.ndarray]:
+    """3,000 random Gaussians in a slab 20 um thick 2 m ahead, and n random poses before it: overlapping pairs
+    whose depths differ by less than the depth key's finer bits, so the sort's depth resolution decides their
+    order."""
+    scene = random_scene(3000, seed=seed, sh_degree=2, lo=(2.0, -3.0, -2.0), hi=(2.00002, 3.0, 2.0))
+    rng = np.random.default_rng(seed)
+    return scene, np.column_stack([rng.uniform(-0.5, 0.5, (n, 2)), np.zeros(n), rng.uniform(-0.4, 0.4, n)])
+
+
 def test_batch_equals_one_view_at_a_time(device):
-    scene = random_scene(300, seed=9, sh_degree=2)
-    camera = Camera.from_fov(40, 30, 90.0)
-    renderer = Renderer(scene, camera, device=device)
-    batch = renderer.render(POSES).numpy()
-    for v in range(len(POSES)):
-        single = renderer.render(POSES[v : v + 1]).numpy()
+    """The sort uses the same depth bits whatever the batch's size, so a view renders bit for bit the same alone."""
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene, poses = _dense_views(seed, 24)
+    renderer = Renderer(scene, Camera.from_fov(64, 48, 80.0), device=device)
+    batch = renderer.render(poses).numpy()
+    for v in range(0, len(poses), 5):
+        single = renderer.render(poses[v : v + 1]).numpy()
         for x, y in zip(batch, single):
-            np.testing.assert_array_equal(x[v : v + 1], y)
+            np.testing.assert_array_equal(x[v : v + 1], y, err_msg=f"seed {seed}, view {v}")
 
 
 def test_pose_and_matrix_inputs_agree(device):
@@ -176,14 +186,13 @@ def test_torch_view_is_zero_copy(device):
 
 
 def test_cpu_threads_give_the_same_bits(cpu_only):
-    scene = random_scene(300, seed=12, sh_degree=1)
-    camera = Camera.from_fov(40, 30, 90.0)
-    rng = np.random.default_rng(3)
-    poses = np.concatenate([rng.uniform(-0.5, 0.5, (13, 3)), rng.uniform(-0.6, 0.6, (13, 1))], axis=1)
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene, poses = _dense_views(seed, 33)
+    camera = Camera.from_fov(64, 48, 80.0)
     one = Renderer(scene, camera, device="cpu", cpu_threads=1).render(poses)
     three = Renderer(scene, camera, device="cpu", cpu_threads=3).render(poses)
     for x, y in zip(one.numpy(), three.numpy()):
-        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
     assert one.num_records == three.num_records and one.num_intersections == three.num_intersections
     with pytest.raises(ValueError, match="cpu_threads"):
         Renderer(scene, camera, device="cpu", cpu_threads=0)

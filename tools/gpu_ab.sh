@@ -6,7 +6,8 @@
 #
 #   here:   for c in aec3277 1a58a0d; do rm -rf .ab/$c && mkdir -p .ab/$c && git archive $c beings_warp kernels scenes tools \
 #               pyproject.toml | tar -x -C .ab/$c; done     (add /.ab/ to .git/info/exclude; a device call must carry it)
-#   call 1, carry [".device-warp/a"]:  cp .device-warp/a/warp.part.00 /tmp/wp.part.00
+#   call 1, carry [".device-warp/a", ".whl"]:  cp .device-warp/a/warp.part.00 /tmp/wp.part.00 && python3 -m pip install -q
+#     --no-index --no-deps --target /tmp/site .whl/plyfile-*.whl      (the scenes' PLY reader: the GPU image lacks it)
 #   call 2 at once, carry [".device-warp/b", ".ab"]:
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d
@@ -17,6 +18,7 @@ set -u
 [ $# -ge 1 ] || { echo "usage: tools/gpu_ab.sh OLDER_TREE..." >&2; exit 2; }
 export PYTHONUNBUFFERED=1 BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache} OUT=${OUT:-/tmp/gpu-ab}
 mkdir -p "$OUT"
+PYTHONPATH=/tmp/site python3 -c "import warp, plyfile" 2>/dev/null || { echo "gpu_ab.sh: warp or plyfile missing from /tmp/site (call 1 installs plyfile from .whl)" >&2; exit 2; }
 { date -u; nvidia-smi -L; lscpu | grep "Model name"; } 2>&1 | tee "$OUT/card.txt"
 for i in $(seq "${ROUNDS:-1}"); do
     for tree in "$@" .; do
