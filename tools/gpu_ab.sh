@@ -13,7 +13,7 @@
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d
 # Each profile compiles its tree's kernels first (tens of seconds on a fresh machine). Limits (s): PROFILE_LIMIT 75
 # per profile, TESTS_LIMIT 90; ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py);
-# THIS_COMPOSITORS (default "shared"): this tree's compositors (its step takes the fastest at 8x8).
+# Keeps JSON for this tree only (a device call sends back about 8 files). THIS_COMPOSITORS (default "shared"): this tree's compositors (its step takes the fastest at 8x8).
 set -u
 [ $# -ge 1 ] || { echo "usage: tools/gpu_ab.sh OLDER_TREE..." >&2; exit 2; }
 export PYTHONUNBUFFERED=1 BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache} OUT=${OUT:-/tmp/gpu-ab}
@@ -28,7 +28,7 @@ for i in $(seq "${ROUNDS:-1}"); do
         [ "$tree" = . ] && side=this && comps=${THIS_COMPOSITORS:-shared}
         t0=$SECONDS
         (cd "$dir" && PYTHONPATH=/tmp/site:$dir timeout "${PROFILE_LIMIT:-75}" python3 tools/gpu_profile.py --device cuda --compositors $comps \
-            --tile-sizes 8 --prediction-voxels --prediction-lods 2 --repeats "${REPEATS:-7}" --out "$OUT/prof_${side}_$i.json" 2>&1 \
+            --tile-sizes 8 --prediction-voxels --prediction-lods 2 --repeats "${REPEATS:-7}" $([ "$side" = this ] && echo --out "$OUT/prof_${side}_$i.json") 2>&1 \
             | grep -v "CUDA warning" > "$OUT/prof_${side}_$i.txt")
         echo "== $side $i ($((SECONDS - t0)) s)"
         grep -E "^\| |render \+ describe|failed|Error" "$OUT/prof_${side}_$i.txt" | head -10
