@@ -372,7 +372,7 @@ class Renderer:
         chunks = view_chunks(num_views, self.cpu_threads if timings is None else 1)
         workspace = {a: self._workspaces[i] for i, (a, _) in enumerate(chunks)}
         counts = run_chunks(
-            self._pool, lambda a, b: self._render_span(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync), chunks
+            self._pool, lambda a, b: self._render_span(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync, num_views), chunks
         )
         pending = [c[2] for c in counts if c[2] is not None]
         if pending:
@@ -410,14 +410,14 @@ class Renderer:
                 per = max(1, min(per, (free // 2 + held) // bytes_per_view))
         return per
 
-    def _render_span(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool) -> tuple:
+    def _render_span(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool, call_views: int) -> tuple:
         """_render_views over `viewmats`, in consecutive view sub-batches (counted) when one pass would exceed
         2^31 (view, Gaussian) pairs, the pair budget or the memory for its counts; (records, pairs, pending)."""
         n = viewmats.shape[0]
         per = self._views_per_pass(n, ws)
         if per == n:
             try:
-                return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync)
+                return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views)
             except _TooManyPairs:
                 per = max(1, n // 2)
         records = pairs = 0
@@ -425,7 +425,7 @@ class Renderer:
         while a < n:
             b = min(n, a + per)
             try:
-                r, p, _ = self._render_views(viewmats[a:b], ws, rgb[a:b], alpha[a:b], depth[a:b], clock, True)
+                r, p, _ = self._render_views(viewmats[a:b], ws, rgb[a:b], alpha[a:b], depth[a:b], clock, True, call_views)
             except _TooManyPairs as exc:
                 if b - a == 1:
                     raise ValueError(f"one view needs {exc.pairs} tile intersections, more than RenderConfig.max_pairs allows") from None
@@ -528,9 +528,10 @@ class Renderer:
             clock.lap("bin")
         return num_records, num_pairs, pair_cap, pending
 
-    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True) -> tuple:
+    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None) -> tuple:
         """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
-        a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws))."""
+        a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws)). call_views: the views of
+        the render() call this pass is part of (default: this pass's), which set the sort's depth bits."""
         num_views = viewmats.shape[0]
         cfg, d = self.config, self.device
         num_tiles = num_views * self.tiles_per_view
@@ -545,10 +546,11 @@ class Renderer:
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:
-            # the tile and the depth key's top DEPTH_KEY_BITS bits, whatever the pass's size: a view's image is
-            # the same alone, in any batch, on any number of CPU threads (ties keep record order)
+            # the tile and the depth key's top 32 - b bits, b the tile bits of the whole call (at most 16): however
+            # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
             tile_bits = max(1, int(num_tiles).bit_length())  # the spare tile num_tiles included
-            begin_bit = 32 - splat.DEPTH_KEY_BITS
+            call_tile_bits = max(1, int((call_views or num_views) * self.tiles_per_view).bit_length())
+            begin_bit = min(call_tile_bits, 32 - splat.DEPTH_KEY_BITS)
             wp.utils.radix_sort_pairs(b["keys"], b["values"], pair_cap, begin_bit=begin_bit, end_bit=32 + tile_bits)
             clock.lap("sort")
             wp.launch(

@@ -21,11 +21,12 @@ arrays; the device is the caller's choice):
    On CPUs `bin_splats_serial` does steps 1 and 2 in one pass on one thread (a CPU
    launch runs on one thread anyway), projecting each Gaussian once, into the same slots.
 3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run. The
-   sort reads the tile number and the top DEPTH_KEY_BITS = 16 bits of depth_q, whatever
-   the pass's size (so a view renders the same alone or in any batch): four 8-bit
-   passes instead of six for 512 views of 48 tiles, ties broken by record order; the
-   log key keeps the depth step relative (2^16 ln(far / near) / DEPTH_KEY_MAX: 1.4e-4 t_z
-   at near 0.2, far 1000).
+   sort reads the tile number and the top 32 - b bits of depth_q, b the bits of the
+   tile numbers of the whole render call (at most 32 - DEPTH_KEY_BITS = 16; the same for
+   every pass a call is split into, so a view renders the same on any number of CPU
+   threads): four 8-bit passes instead of six for 512 views of 48 tiles, ties broken by
+   record order; the log key keeps the depth step relative (at 16 bits 2^16 ln(far /
+   near) / DEPTH_KEY_MAX: 1.4e-4 t_z at near 0.2, far 1000).
 4. Front-to-back alpha blending of each pixel over its tile's run,
        sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
        C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
@@ -56,7 +57,7 @@ import warp as wp
 
 TILE_SIZE = 16
 DEPTH_KEY_MAX = 4.0e9  # the depth key's range: below 2^32 and exactly representable in float32
-DEPTH_KEY_BITS = 16  # the depth key's top bits the sort uses (see depth_key)
+DEPTH_KEY_BITS = 16  # the fewest of its top bits the sort may use (see depth_key)
 
 SH_C0 = wp.constant(0.28209479177387814)
 SH_C1 = wp.constant(0.4886025119029199)
