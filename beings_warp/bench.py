@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from .atomic import private_sibling, replace_from
 from .camera import Camera, as_view_matrices
 from .device import resolve_device
 from .render import RenderConfig, Renderer
@@ -503,6 +504,6 @@ def markdown(result: BenchResult) -> str:
 def write(result: BenchResult, path: Path) -> None:
     """All figures as JSON, written atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
+    tmp = private_sibling(path)
     tmp.write_text(json.dumps(asdict(result), indent=1))
-    os.replace(tmp, path)
+    replace_from(tmp, path)

@@ -13,6 +13,8 @@ from typing import Annotated, Union
 
 import numpy as np
 
+from .atomic import private_sibling, replace_from
+
 try:  # tyro is only needed to parse the command line; the dataclasses work without it
     from tyro.conf import Positional
     from tyro.conf import subcommand as _subcommand
@@ -304,9 +306,9 @@ class RunCommand:
         )
         if self.json is not None:
             self.json.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.json.with_name(self.json.name + ".part")
+            tmp = private_sibling(self.json)
             tmp.write_text(_json.dumps(rec.to_dict(), indent=1))
-            os.replace(tmp, self.json)
+            replace_from(tmp, self.json)
             say(f"wrote {self.json}")
         if self.save is not None:
             say(f"wrote {self.save}")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import private_sibling, replace_from
+
 
 def save_image(path: str | os.PathLike, rgb: np.ndarray) -> Path:
     """Write an (H, W, 3) float RGB image in [0, 1] (or uint8) to PNG/JPEG/..., by the suffix."""
@@ -21,12 +23,11 @@ def save_image(path: str | os.PathLike, rgb: np.ndarray) -> Path:
     if not path.suffix:
         raise ValueError(f"{path}: give the image file a suffix such as .png or .jpg")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.part{path.suffix}")
+    tmp = private_sibling(path, f".part{path.suffix}")  # OpenCV picks the format by the suffix
     try:
         ok = cv2.imwrite(str(tmp), np.ascontiguousarray(img[..., ::-1]))
     except cv2.error as exc:
         raise ValueError(f"{path}: OpenCV cannot write this format ({exc.msg.strip()})") from None
     if not ok:
         raise ValueError(f"{path}: OpenCV could not write the image")
-    os.replace(tmp, path)
-    return path
+    return replace_from(tmp, path)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import private_sibling, replace_from
 from .sh import rotate_sh, sh_degree_from_coeffs
 
 
@@ -355,8 +356,8 @@ class GaussianScene:
         for i, f in enumerate(fields):
             table[f] = cols[:, i]
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
+        tmp = private_sibling(path)
         PlyData([PlyElement.describe(table, "vertex")], text=False).write(str(tmp))
-        os.replace(tmp, path)
+        replace_from(tmp, path)
         return path
 

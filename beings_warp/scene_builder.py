@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import private_sibling, replace_from
 from .manifest import Box, Manifest, Material, object_table
 from .scene import GaussianScene, rotmat_to_quat
 from .sh import C0
@@ -244,8 +245,8 @@ def build_cached(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spaci
             pass  # a damaged cache entry is rebuilt below
     built = build_splats(manifest, boxes, spacing)
     ply.parent.mkdir(parents=True, exist_ok=True)
-    tmp = lab.with_name(lab.name + ".part.npz")
+    tmp = private_sibling(lab, ".part.npz")
     np.savez(tmp, labels=built.labels, names=np.array(built.names), classes=np.array(built.classes))
-    os.replace(tmp, lab)
+    replace_from(tmp, lab)
     built.scene.to_ply(ply)
     return built, ply, False

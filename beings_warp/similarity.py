@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 import warp as wp
 
+from .atomic import private_sibling, replace_from
 from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
 from .kernels import descriptors as dk
 
@@ -221,9 +222,9 @@ def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConf
             pass  # damaged entry: fit again
     extractor = VladExtractor.fit(renderer, sample_poses(config.fit_views, config.seed), config)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part.npy")
+    tmp = private_sibling(path, ".part.npy")
     np.save(tmp, extractor.vocabulary)
-    os.replace(tmp, path)
+    replace_from(tmp, path)
     return extractor
 
 
@@ -252,9 +253,9 @@ def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 2
             pass  # damaged entry: describe again
     desc = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part.npy")
+    tmp = private_sibling(path, ".part.npy")
     np.save(tmp, desc)
-    os.replace(tmp, path)
+    replace_from(tmp, path)
     return desc
 
 
