@@ -158,6 +158,9 @@ _PAIR_BYTES = sum(wp.types.type_size_in_bytes(t) for t in _PAIR_FIELDS.values())
 # Python threads inside the shared compositor at once corrupt each other's tiles (the allocation counter
 # runs past the 256 KiB arena and the process aborts, or images differ): its CPU launches take turns.
 _CPU_TILE_KERNEL_LOCK = threading.Lock()
+# Threads a block for count_splats and write_splats on a GPU (registers bound their resident warps: 79 and 96
+# registers, tools/cuda_registers.py; tools/register_sweep.py times other sizes)
+BINNING_BLOCK_DIM = 256
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -496,7 +499,8 @@ class Renderer:
         wp.launch(splat.chunk_visibility, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[flags], device=d)
         wp.utils.array_scan(flags, drawn_ends, inclusive=True)
         wp.launch(splat.compact_drawn, dim=n, inputs=[flags, drawn_ends], outputs=[drawn], device=d)
-        wp.launch(splat.count_splats, dim=n, inputs=[self._splats, viewmats, self._optics, drawn, drawn_ends], outputs=[counts, shown], device=d)
+        wp.launch(splat.count_splats, dim=n, inputs=[self._splats, viewmats, self._optics, drawn, drawn_ends], outputs=[counts, shown], device=d,
+                  block_dim=BINNING_BLOCK_DIM)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
         if sync or num_views not in ws.reserve:
@@ -522,6 +526,7 @@ class Renderer:
                         pair_cap],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"]],
                 device=d,
+                block_dim=BINNING_BLOCK_DIM,
             )
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
                 wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles], outputs=[b["keys"], b["values"]], device=d)

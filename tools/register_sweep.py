@@ -5,7 +5,8 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
 
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
 (e.g. `c64,w64`; `base` = the compiler's choice for all), and `tile` the compositor's batch gathered by
-wp.tile_load_indexed instead of one record a lane (122 registers a thread against 56, tools/cuda_registers.py). For each: the headline render (512 views of the test
+wp.tile_load_indexed instead of one record a lane (122 registers a thread against 56, tools/cuda_registers.py),
+and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
@@ -30,7 +31,8 @@ import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 from gpu_profile import profile  # noqa: E402
 
-import kernels.splat as splat  # noqa: E402
+import beings_warp.render as render_module  # noqa: E402
+from beings_warp.kernels import splat  # noqa: E402  (the module the renderer launches from)
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
 from beings_warp.bench import field_views  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
@@ -51,8 +53,11 @@ def parse_variant(text: str) -> dict:
         if part == "tile":
             out["gather"] = "tile"
             continue
+        if part[:1] == "b" and part[1:].isdigit() and int(part[1:]) in (32, 64, 128, 256, 512):
+            out["block"] = int(part[1:])
+            continue
         if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
-            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'tile' or c/n/w followed by a budget >= 16")
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'tile', b32..b512 or c/n/w followed by a budget >= 16")
         out[part[0]] = int(part[1:])
     return out
 
@@ -63,6 +68,7 @@ def install(budgets: dict) -> None:
         cap = budgets.get(letter)
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
         setattr(splat, name, kernel)
+    render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     cap, gather = budgets.get("c"), budgets.get("gather", "lanes")
     splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, gather=gather)
 
@@ -70,7 +76,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "tile", "tile,c80", "c48", "n64", "w64", "w48", "n64,w64"])
+    ap.add_argument("--variants", nargs="+", default=["base", "tile", "tile,c80", "c48", "b128", "b64", "w80", "n64,w64"])
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
