@@ -54,3 +54,35 @@ def test_shared_compositor_fits_32_warps_an_sm_without_spills():
     assert 0 < lanes[2] <= 64 and lanes[3] == 0 and lanes[4] >= 32, lanes
     assert tile[2] > lanes[2], (lanes, tile)
     assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported
+
+
+def test_register_sweep_swaps_reach_the_renderer():
+    """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat;
+    `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and `base`
+    puts everything back."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    from beings_warp import render
+
+    tools = Path(__file__).resolve().parents[1] / "tools"
+    factory = render.splat.composite_shared
+    sys.path.insert(0, str(tools))
+    try:
+        spec = importlib.util.spec_from_file_location("register_sweep", tools / "register_sweep.py")
+        sweep = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(sweep)
+        original = render.splat.write_splats
+        sweep.install(sweep.parse_variant("w64,c48,b128,tile"))
+        assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
+        assert render.splat.composite_shared(64).key == "composite_shared_64_r48_tile"
+        sweep.install(sweep.parse_variant("base"))
+        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
+        assert render.splat.composite_shared(64).key == "composite_shared_64"
+        with pytest.raises(SystemExit, match="x9"):
+            sweep.parse_variant("w64,x9")
+    finally:
+        sys.path.remove(str(tools))
+        render.splat.composite_shared = factory  # the sweep leaves a wrapper taking the batch only
+        render.BINNING_BLOCK_DIM = 256
