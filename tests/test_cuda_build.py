@@ -86,3 +86,24 @@ def test_register_sweep_swaps_reach_the_renderer():
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # the sweep leaves a wrapper taking the batch only
         render.BINNING_BLOCK_DIM = 256
+
+
+def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path):
+    """A script with the repo root on sys.path may `import kernels.splat`: it gets beings_warp.kernels.splat
+    itself, not a second copy whose kernels (or swaps of them) the renderer never sees."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    script = (
+        "import kernels.splat as a, beings_warp.kernels.splat as b\n"
+        "from kernels import descriptors, mpc\n"
+        "import beings_warp.kernels as k\n"
+        "assert a is b and descriptors is k.descriptors and mpc is k.mpc\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(root)},
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
