@@ -1,10 +1,12 @@
 """Where a GPU render and a GPU MPC step spend their time, kernel by kernel (Warp's CUDA activity timing).
 
-    python tools/gpu_profile.py --device cuda [--compositors pixels shared] [--tile-sizes 8 16] [--out prof.json]
+    python tools/gpu_profile.py --device cuda [--compositors pixels shared] [--tile-sizes 8 16] [--scene room1m]
+        [--render-lods 0.5] [--out prof.json]
 
 Two cases, each after warm-up calls: (1) the renderer's headline batch (512 views
-at 64x48) of the test field (Hard, 215,670 splats) for each compositor and tile
-size; (2) one MPC step, N = 64, K = 8 at 64x48 on the test field, with the full
+at 64x48) of the test field (Hard, 215,670 splats; --scene room1m: random views of
+the demo room at about 1M splats) for each compositor and tile size, and with the
+screen-space LOD at each --render-lods; (2) one MPC step, N = 64, K = 8 at 64x48 on the test field, with the full
 splats, with the rollouts merged per 0.12 m voxel and with the screen-space LOD at
 1 and 2 pixels, eager and replayed as a
 CUDA graph, with the compositor that was fastest at 8x8 tiles in (1). For each: the wall time
@@ -31,7 +33,7 @@ import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
-from beings_warp.bench import field_views, time_call  # noqa: E402
+from beings_warp.bench import field_views, random_poses, room_with, time_call  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
@@ -96,6 +98,8 @@ def main() -> None:
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=[8, 16])
     ap.add_argument("--prediction-voxels", type=float, nargs="*", default=[0.0, 0.12], help="0 = full splats")
     ap.add_argument("--prediction-lods", type=float, nargs="*", default=[1.0, 2.0], help="screen-space LOD (pixels)")
+    ap.add_argument("--scene", choices=["field", "room1m"], default="field", help="the render case's scene (room1m: the demo room at ~1M splats)")
+    ap.add_argument("--render-lods", type=float, nargs="*", default=[], help="the render case also with the screen-space LOD (pixels)")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--skip-render", action="store_true")
     ap.add_argument("--skip-mpc", action="store_true")
@@ -114,22 +118,28 @@ def main() -> None:
             args.out.write_text(json.dumps(out, indent=1))
 
     if not args.skip_render:
-        _, poses = field_views(args.views)
+        if args.scene == "room1m":
+            render_scene, poses = room_with(1_000_000), random_poses(args.views)
+        else:
+            render_scene, poses = scene, field_views(args.views)[1]
         for tile in args.tile_sizes:
             for comp in args.compositors:
-                r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=tile, compositor=comp))
-                vm = r.view_matrices(poses)
-                p = profile(lambda: r.render(vm), device, args.repeats)
-                label = f"render {args.views} views 64x48, {scene.num_gaussians} splats, tiles {tile}, {comp}, chunk {r.chunk_size}"
-                show(label, p)
-                out["render"].append({"tile": tile, "compositor": comp, **p})
-                summary.append((label, p))
-                save()
-                del r
+                for lod in [None, *args.render_lods]:
+                    cfg = RenderConfig(tile_size=tile, compositor=comp, lod_pixels=lod)
+                    r = Renderer(render_scene, Camera.from_fov(64, 48, 90.0), device=device, config=cfg)
+                    vm = r.view_matrices(poses)
+                    p = profile(lambda: r.render(vm), device, args.repeats)
+                    label = (f"render {args.views} views 64x48, {args.scene} {r.num_splats} splats, tiles {tile}, {comp}, chunk {r.chunk_size}"
+                             + (f", LOD {lod} px" if lod else ""))
+                    show(label, p)
+                    out["render"].append({"scene": args.scene, "tile": tile, "compositor": comp, "lod_pixels": lod, **p})
+                    summary.append((label, p))
+                    save()
+                    del r
     if not args.skip_mpc:
         goal = field.goal_image("hard", device=str(device))
         task = field.task("hard")
-        best = min((r for r in out["render"] if r["tile"] == 8), key=lambda r: r["wall_ms"], default={"compositor": "auto"})["compositor"]
+        best = min((r for r in out["render"] if r["tile"] == 8 and not r["lod_pixels"]), key=lambda r: r["wall_ms"], default={"compositor": "auto"})["compositor"]
         variants = [(v, None) for v in args.prediction_voxels] + [(None, p) for p in args.prediction_lods]
         for voxel, lod in variants:
             cfg = NavigatorConfig(
