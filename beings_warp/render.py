@@ -15,6 +15,7 @@ Buffers are kept and grown across calls, so a steady batch allocates nothing.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -572,10 +573,7 @@ class Renderer:
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
             kernel = splat.composite_shared(pixels)
-            if d.is_cpu:
-                with _CPU_TILE_KERNEL_LOCK:
-                    wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
-            else:
+            with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                 wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)

@@ -17,6 +17,17 @@ def _nvrtc_archs() -> set[int]:
     return set(getattr(getattr(context, "runtime", None), "nvrtc_supported_archs", ()) or ())
 
 
+def _tool(name: str):
+    """tools/<name>.py as a module (the tools are scripts, not part of the package)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _kernel_modules() -> dict[str, object]:
     mods = {m.__name__: m for m in (splat, descriptors, mpc)}
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
@@ -42,12 +53,7 @@ def test_shared_compositor_fits_32_warps_an_sm_without_spills():
     read from the cubin by tools/cuda_registers.py, whose figures matched Nsight Compute's."""
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("cuda_registers", Path(__file__).resolve().parents[1] / "tools" / "cuda_registers.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _tool("cuda_registers")
     (lanes,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
     (tile,) = tool.module_rows(splat.composite_shared(64, gather="tile").module, 64, ARCH)
     assert lanes[0] == "composite_shared_64" and tile[0] == "composite_shared_64_tile"
@@ -60,7 +66,6 @@ def test_register_sweep_swaps_reach_the_renderer():
     """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat;
     `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and `base`
     puts everything back."""
-    import importlib.util
     import sys
     from pathlib import Path
 
@@ -68,23 +73,21 @@ def test_register_sweep_swaps_reach_the_renderer():
 
     tools = Path(__file__).resolve().parents[1] / "tools"
     factory = render.splat.composite_shared
-    sys.path.insert(0, str(tools))
+    sys.path.insert(0, str(tools))  # the sweep imports its sibling tools
     try:
-        spec = importlib.util.spec_from_file_location("register_sweep", tools / "register_sweep.py")
-        sweep = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sweep)
+        sweep = _tool("register_sweep")
         original = render.splat.write_splats
         sweep.install(sweep.parse_variant("w64,c48,b128,tile"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
         assert render.splat.composite_shared(64).key == "composite_shared_64_r48_tile"
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
-        assert render.splat.composite_shared(64).key == "composite_shared_64"
+        assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
     finally:
         sys.path.remove(str(tools))
-        render.splat.composite_shared = factory  # the sweep leaves a wrapper taking the batch only
+        render.splat.composite_shared = factory  # also when an assertion above failed
         render.BINNING_BLOCK_DIM = 256
 
 

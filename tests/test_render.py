@@ -384,7 +384,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size):
 
 
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
-    """The shared-memory compositors' block logic (64 or 256 threads gathering each batch together, stopping
+    """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
     the per-pixel compositor. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
     import subprocess

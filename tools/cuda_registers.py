@@ -76,10 +76,16 @@ def resident_warps(registers: int, block_threads: int) -> int:
 
 def module_rows(module, block_threads: int, arch: int) -> list[tuple[str, int, int, int, int]]:
     """(kernel, block threads, registers, local bytes, resident warps) of a module's forward kernels, built
-    for blocks of `block_threads` (the tile functions are compiled for the block size)."""
+    for blocks of `block_threads` (the tile functions are compiled for the block size; the module's own option is
+    put back after)."""
+    own = module.options.get("block_dim")
     module.options["block_dim"] = block_threads
+    try:
+        paths = wp.compile_aot_module(module, arch=arch, use_ptx=False)
+    finally:
+        module.options["block_dim"] = own
     rows = []
-    for path in wp.compile_aot_module(module, arch=arch, use_ptx=False):
+    for path in paths:
         for symbol, res in sorted(kernel_resources(path.read_bytes()).items()):
             if "_cuda_kernel_forward" in symbol:
                 name = symbol.split("_cuda_kernel_forward")[0].rsplit("_", 1)[0]

@@ -63,14 +63,17 @@ def parse_variant(text: str) -> dict:
 
 
 def install(budgets: dict) -> None:
-    """Swap the budgeted kernels into kernels.splat (the others back to the originals)."""
+    """Swap the budgeted kernels into beings_warp.kernels.splat (the others, and with `base` all, back to the originals)."""
     for letter, name in KERNELS.items():
         cap = budgets.get(letter)
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     cap, gather = budgets.get("c"), budgets.get("gather", "lanes")
-    splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, gather=gather)
+    if cap is None and gather == "lanes":
+        splat.composite_shared = ORIGINAL_FACTORY
+    else:
+        splat.composite_shared = lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, gather=gather)
 
 
 def main() -> None:
