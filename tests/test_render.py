@@ -508,3 +508,24 @@ def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, mo
         assert max(renderer._workspaces[0].reserve) < len(mats), "rendered in sub-batches"
         for x, y in zip(split.numpy(), whole.numpy()):
             np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+
+
+def test_shared_compositor_masked_blend_matches_the_break(cpu_only, monkeypatch):
+    """composite_shared(blend="mask") (a saturated pixel stays in the loop, its updates masked) draws the same
+    image as the default blend, which leaves the loop: bit-equal, on a scene dense enough that most pixels
+    saturate (fresh seed)."""
+    from beings_warp.kernels import splat
+    from beings_warp.synthetic import random_scene
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    scene = random_scene(3000, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    cam = Camera.from_fov(64, 48, 80.0)
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.uniform(-0.5, 0.5, (4, 2)), np.zeros(4), rng.uniform(-0.4, 0.4, 4)])
+    render = lambda: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="shared"), cpu_threads=1).render(poses).numpy()  # noqa: E731
+    a = render()
+    assert (a[1] > 0.99).mean() > 0.3, f"seed {seed}: too few saturated pixels to test the exit"
+    factory = splat.composite_shared
+    monkeypatch.setattr(splat, "composite_shared", lambda batch: factory(batch, blend="mask"))
+    for x, y in zip(a, render()):
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")

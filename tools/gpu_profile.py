@@ -19,8 +19,10 @@ is what the host adds: Python, launches, syncs.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +102,7 @@ def main() -> None:
     ap.add_argument("--prediction-lods", type=float, nargs="*", default=[1.0, 2.0], help="screen-space LOD (pixels)")
     ap.add_argument("--scene", choices=["field", "room1m"], default="field", help="the render case's scene (room1m: the demo room at ~1M splats)")
     ap.add_argument("--render-lods", type=float, nargs="*", default=[], help="the render case also with the screen-space LOD (pixels)")
+    ap.add_argument("--chunk-sizes", type=int, nargs="*", default=[], help="Gaussians per chunk (RenderConfig.chunk_size) for every case; none: the renderer's choice")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--skip-render", action="store_true")
     ap.add_argument("--skip-mpc", action="store_true")
@@ -124,15 +127,15 @@ def main() -> None:
             render_scene, poses = scene, field_views(args.views)[1]
         for tile in args.tile_sizes:
             for comp in args.compositors:
-                for lod in [None, *args.render_lods]:
-                    cfg = RenderConfig(tile_size=tile, compositor=comp, lod_pixels=lod)
+                for lod, chunk in itertools.product([None, *args.render_lods], args.chunk_sizes or [None]):
+                    cfg = RenderConfig(tile_size=tile, compositor=comp, lod_pixels=lod, chunk_size=chunk)
                     r = Renderer(render_scene, Camera.from_fov(64, 48, 90.0), device=device, config=cfg)
                     vm = r.view_matrices(poses)
                     p = profile(lambda: r.render(vm), device, args.repeats)
                     label = (f"render {args.views} views 64x48, {args.scene} {r.num_splats} splats, tiles {tile}, {comp}, chunk {r.chunk_size}"
                              + (f", LOD {lod} px" if lod else ""))
                     show(label, p)
-                    out["render"].append({"scene": args.scene, "tile": tile, "compositor": comp, "lod_pixels": lod, **p})
+                    out["render"].append({"scene": args.scene, "tile": tile, "compositor": comp, "lod_pixels": lod, "chunk_size": r.chunk_size, **p})
                     summary.append((label, p))
                     save()
                     del r
@@ -141,12 +144,15 @@ def main() -> None:
         task = field.task("hard")
         best = min((r for r in out["render"] if r["tile"] == 8 and not r["lod_pixels"]), key=lambda r: r["wall_ms"], default={"compositor": "auto"})["compositor"]
         variants = [(v, None) for v in args.prediction_voxels] + [(None, p) for p in args.prediction_lods]
-        for voxel, lod in variants:
+        for (voxel, lod), chunk in itertools.product(variants, args.chunk_sizes or [None]):
             cfg = NavigatorConfig(
                 mpc=MPCConfig(num_samples=64, horizon=8), view_width=64, view_height=48, prediction_voxel=voxel or None,
                 prediction_lod=lod, compositor=best,
             )
             nav = Navigator(scene, goal, field.camera, field.manifest.search_min, field.manifest.search_max, cfg, device=str(device))
+            if chunk is not None:  # the rollout views' renderer with that chunk size
+                r = nav.mpc.renderer
+                nav.mpc.renderer = Renderer(r.scene, r.camera, str(device), replace(r.config, chunk_size=chunk))
             state = np.array(task.start)
             for graph in (False, True):
                 nav.mpc.cuda_graph = graph
@@ -158,10 +164,10 @@ def main() -> None:
                     save()
                     continue
                 views = f"LOD {lod} px" if lod else f"merged per {voxel} m" if voxel else "splats as given"
-                label = (f"MPC step N=64 K=8 64x48, {views} ({nav.mpc.renderer.num_splats} splats), "
+                label = (f"MPC step N=64 K=8 64x48, {views} ({nav.mpc.renderer.num_splats} splats, chunk {nav.mpc.renderer.chunk_size}), "
                          f"{'CUDA graph' if graph else 'eager'}, {nav.mpc.renderer.compositor}")
                 show(label, p)
-                out["mpc"].append({"prediction_voxel": voxel, "prediction_lod": lod, "cuda_graph": graph, **p})
+                out["mpc"].append({"prediction_voxel": voxel, "prediction_lod": lod, "cuda_graph": graph, "chunk_size": nav.mpc.renderer.chunk_size, **p})
                 summary.append((label, p))
                 save()
             nav.mpc.cuda_graph = False
