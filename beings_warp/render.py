@@ -48,8 +48,9 @@ class RenderConfig:
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
     # whose bounding ball is out of view; None picks 64 on CPUs, and on GPUs 4 (H100, 512 views of 200k
-    # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16) or 16 with the LOD, whose chunks never
-    # span a cell (MPC step 64 x 8: 6.5-7.0 ms with 16, 7.8 with 4; BENCHMARKS.md).
+    # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16), or 16 with an LOD of 2 px or coarser
+    # (H200, MPC step 64 x 8 at 2 px: 3.35 ms with 16, 4.09 with 8, 4.93 with 4; but 512 views of the 1M
+    # room at 0.5 px: 38.8 ms with 4, 67.2 with 16, write_splats walking every member of a drawn chunk).
     chunk_size: int | None = None
     # The most (record, tile) pairs one pass sorts: a batch that needs more is rendered in view sub-batches
     # (the same images). None: as many as half the device's free memory holds (about 72 bytes a pair).
@@ -271,7 +272,8 @@ class Renderer:
         self.config = config
         self.device = resolve_device(device)
         d = self.device
-        self.chunk_size = config.chunk_size or (64 if d.is_cpu else 16 if config.lod_pixels is not None else 4)
+        coarse_lod = config.lod_pixels is not None and config.lod_pixels >= 2.0
+        self.chunk_size = config.chunk_size or (64 if d.is_cpu else 16 if coarse_lod else 4)
         if config.lod_pixels is not None and scene.num_gaussians > 0:  # every level's Gaussians, each cell drawn at one level per view
             self.levels = level_stack(scene, config.lod_voxel, config.lod_levels)
             parts, cell = self.levels.levels, self.levels.cell

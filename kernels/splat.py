@@ -740,14 +740,7 @@ def support_box(mx: float, my: float, ex: float, ey: float, i0: int, i1: int, j0
 _SHARED_KERNELS: dict = {}
 
 
-SHARED_COMPOSITOR_REGISTERS = 48
-"""`composite_shared`'s default CUDA register budget: on an H200 (2026-12-15, tools/register_sweep.py) it
-blends 512 views of the test field at 8x8 tiles in 6.4 ms at 48 registers a thread, 18.5 ms at 56 (the
-compiler's own choice) or more, 6.6-6.8 ms at 32-40 (Nsight Compute: 14.5 of 32 lanes active an instruction
-at 48, 3.6 at 56)."""
-
-
-def composite_shared(batch: int, max_registers: int | None = SHARED_COMPOSITOR_REGISTERS, blend: str = "break"):
+def composite_shared(batch: int, max_registers: int | None = None):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
     loading record k's REC_BLEND fields; a block stops when all its pixels are done. Launch with
@@ -755,16 +748,15 @@ def composite_shared(batch: int, max_registers: int | None = SHARED_COMPOSITOR_R
     the pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the
     same order.
 
-    blend: "break" (a pixel leaves the batch's loop when T would fall below 1e-4) or "mask" (it stays in
-    the loop, its updates masked by selects: no divergent exit). The same image.
-    max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which trades
-    spills for resident blocks (tools/register_sweep.py measures it)."""
-    key = (batch, max_registers, blend)
+    A pixel whose T would fall below 1e-4 stays in the batch's loop with its updates masked by selects
+    rather than leaving it: a divergent `break` there made the compiled loop run a warp's lanes almost one
+    at a time (H200, Nsight Compute: 3.6 of 32 lanes active an instruction; 512 views of the test field
+    blended in 18.5 ms against 6.7 masked, tools/register_sweep.py, BENCHMARKS.md).
+    max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice, 56), which
+    trades spills for resident blocks (tools/register_sweep.py measures it)."""
+    key = (batch, max_registers)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
-    if blend not in ("break", "mask"):
-        raise ValueError(f"composite_shared blend: 'break' or 'mask', got {blend!r}")
-    masked = blend == "mask"
 
     def kernel(
         values: wp.array(dtype=int),
@@ -814,31 +806,21 @@ def composite_shared(batch: int, max_registers: int | None = SHARED_COMPOSITOR_R
                 for k in range(wp.min(batch, end - s)):
                     alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                     next_trans = trans * (1.0 - alpha)
-                    if wp.static(masked):
-                        live = done == 0 and alpha > 0.0
-                        if live and next_trans < 0.0001:
-                            done = 1
-                        take = live and done == 0
-                        weight = alpha * trans
-                        col = wp.where(take, col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k]), col)
-                        dep = wp.where(take, dep + weight * rec[9, k], dep)
-                        trans = wp.where(take, next_trans, trans)
-                    else:
-                        if alpha > 0.0:
-                            if next_trans < 0.0001:
-                                done = 1
-                                break
-                            weight = alpha * trans
-                            col = col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k])
-                            dep = dep + weight * rec[9, k]
-                            trans = next_trans
+                    live = done == 0 and alpha > 0.0
+                    if live and next_trans < 0.0001:
+                        done = 1
+                    take = live and done == 0
+                    weight = alpha * trans
+                    col = wp.where(take, col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k]), col)
+                    dep = wp.where(take, dep + weight * rec[9, k], dep)
+                    trans = wp.where(take, next_trans, trans)
             finished = wp.tile_sum(wp.tile(done))
             if finished[0] == wp.block_dim():
                 break
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "") + ("_mask" if masked else "")
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "")
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch}, cuda_max_registers=max_registers)
     return _SHARED_KERNELS[key]

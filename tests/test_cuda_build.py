@@ -33,7 +33,6 @@ def _kernel_modules() -> dict[str, object]:
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
-    mods["composite_shared_64_mask"] = splat.composite_shared(64, blend="mask").module  # the masked blend
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -46,22 +45,19 @@ def test_kernels_compile_for_cuda(name):
     assert paths and all(p.exists() and p.stat().st_size > 1000 and p.name.endswith(f"sm{ARCH}.cubin") for p in paths), paths
 
 
-def test_shared_compositor_keeps_its_register_budget():
-    """The shared compositor built for 8x8 tiles (blocks of 64 threads) as the GPU runs it: within
-    splat.SHARED_COMPOSITOR_REGISTERS a thread (48: 42 warps an SM by registers; an H200 blended 2.9x faster
-    at 48 than at the compiler's 56), and at the compiler's own choice still within 64 registers without
-    spills (the lane gather: wp.tile_load_indexed's needed 122, 16 warps, the occupancy Nsight Compute found
-    limiting on an H200). Registers are read from the cubin by tools/cuda_registers.py, whose figures
-    matched Nsight Compute's."""
+def test_shared_compositor_fits_32_warps_an_sm_without_spills():
+    """The shared compositor built for 8x8 tiles (blocks of 64 threads) as the GPU runs it: at most 64 registers
+    a thread and no local memory, so 32 warps an SM stay resident (with wp.tile_load_indexed's gather it
+    needed 122 registers: 16 warps, the occupancy Nsight Compute found limiting on an H200). Registers are
+    read from the cubin by tools/cuda_registers.py, whose figures matched Nsight Compute's."""
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     tool = _tool("cuda_registers")
-    budget = splat.SHARED_COMPOSITOR_REGISTERS
-    (default,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
-    (free,) = tool.module_rows(splat.composite_shared(64, max_registers=None).module, 64, ARCH)
-    assert default[0] == f"composite_shared_64_r{budget}" and free[0] == "composite_shared_64"
-    assert 0 < default[2] <= budget and default[4] >= 40, default
-    assert budget < free[2] <= 64 and free[3] == 0 and free[4] >= 32, free
+    (row,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
+    (budgeted,) = tool.module_rows(splat.composite_shared(64, max_registers=40).module, 64, ARCH)
+    assert row[0] == "composite_shared_64" and budgeted[0] == "composite_shared_64_r40"
+    assert 0 < row[2] <= 64 and row[3] == 0 and row[4] >= 32, row
+    assert budgeted[2] <= 40 and budgeted[4] > row[4], budgeted  # a budget is kept (and spills)
     assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported
 
 
@@ -80,11 +76,9 @@ def test_register_sweep_swaps_reach_the_renderer():
     try:
         sweep = _tool("register_sweep")
         original = render.splat.write_splats
-        sweep.install(sweep.parse_variant("w64,c40,b128,mask"))
+        sweep.install(sweep.parse_variant("w64,c40,b128"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
-        assert render.splat.composite_shared(64).key == "composite_shared_64_r40_mask"
-        sweep.install(sweep.parse_variant("c0"))
-        assert render.splat.composite_shared(64).key == "composite_shared_64"
+        assert render.splat.composite_shared(64).key == "composite_shared_64_r40"
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
         assert render.splat.composite_shared is factory

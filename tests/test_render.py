@@ -510,11 +510,10 @@ def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, mo
             np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
 
 
-def test_shared_compositor_masked_blend_matches_the_break(cpu_only, monkeypatch):
-    """composite_shared(blend="mask") (a saturated pixel stays in the loop, its updates masked) draws the same
-    image as the default blend, which leaves the loop: bit-equal, on a scene dense enough that most pixels
+def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
+    """The shared compositor keeps a saturated pixel in its loop with the updates masked (no divergent exit);
+    the per-pixel compositor leaves its loop at T < 1e-4. Bit-equal on a scene dense enough that most pixels
     saturate (fresh seed)."""
-    from beings_warp.kernels import splat
     from beings_warp.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -522,10 +521,8 @@ def test_shared_compositor_masked_blend_matches_the_break(cpu_only, monkeypatch)
     cam = Camera.from_fov(64, 48, 80.0)
     rng = np.random.default_rng(seed)
     poses = np.column_stack([rng.uniform(-0.5, 0.5, (4, 2)), np.zeros(4), rng.uniform(-0.4, 0.4, 4)])
-    render = lambda: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="shared"), cpu_threads=1).render(poses).numpy()  # noqa: E731
-    a = render()
+    render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
+    a = render("pixels")
     assert (a[1] > 0.99).mean() > 0.3, f"seed {seed}: too few saturated pixels to test the exit"
-    factory = splat.composite_shared
-    monkeypatch.setattr(splat, "composite_shared", lambda batch: factory(batch, blend="mask"))
-    for x, y in zip(a, render()):
+    for x, y in zip(a, render("shared")):
         np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
