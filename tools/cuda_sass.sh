@@ -7,7 +7,7 @@
 set -eu
 pattern=$1 out=$2
 bin=${CUDA_BIN:-/usr/local/cuda/bin}
-cache=$(python3 -c "import warp; warp.config.quiet = True; warp.init(); print(warp.config.kernel_cache_dir)")
+cache=$(python3 -c "import warp; warp.config.quiet = True; warp.init(); print(warp.config.kernel_cache_dir)" | tail -n 1)
 mkdir -p "$out"
 for ptx in "$cache"/*"$pattern"*/*.ptx; do
     [ -e "$ptx" ] || { echo "cuda_sass: no PTX matching *$pattern* under $cache" >&2; exit 1; }
