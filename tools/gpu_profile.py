@@ -56,6 +56,17 @@ def profile(fn, device, repeats: int) -> dict:
     return {"wall_ms": wall * 1e3, "device_ms": sum(a["ms"] for a in acts.values()), "activities": acts}
 
 
+def stage_ms(renderer, viewmats, repeats: int) -> dict:
+    """Median ms of each render stage (project / bin / sort / composite) with the device synchronised after
+    each (Renderer.render's `timings`): the sort (Warp's CUB radix sort) is not in Warp's activity timing."""
+    runs = []
+    for _ in range(repeats + 1):  # the first warms up
+        t: dict[str, float] = {}
+        renderer.render(viewmats, timings=t)
+        runs.append(t)
+    return {k: float(np.median([t[k] for t in runs[1:]])) * 1e3 for k in runs[-1]}
+
+
 def graph_experiment(nav, state, device, repeats: int) -> dict:
     """The step's render + describe + D three ways: counted (one host sync), sync-free, and replayed as a
     CUDA graph captured from the sync-free call (wall ms per call, median)."""
@@ -90,6 +101,8 @@ def show(label: str, p: dict) -> None:
     print(f"\n## {label}: wall {p['wall_ms']:.2f} ms, device {p['device_ms']:.2f} ms, host adds {p['wall_ms'] - p['device_ms']:.2f} ms")
     for name, a in sorted(p["activities"].items(), key=lambda kv: -kv[1]["ms"]):
         print(f"  {a['ms']:8.3f} ms  x{a['calls']:5.1f}  {name}")
+    if "stages_ms" in p:
+        print("  stages, synchronised after each: " + ", ".join(f"{k} {v:.3f} ms" for k, v in p["stages_ms"].items()))
 
 
 def main() -> None:
@@ -132,6 +145,7 @@ def main() -> None:
                     r = Renderer(render_scene, Camera.from_fov(64, 48, 90.0), device=device, config=cfg)
                     vm = r.view_matrices(poses)
                     p = profile(lambda: r.render(vm), device, args.repeats)
+                    p["stages_ms"] = stage_ms(r, vm, args.repeats)
                     label = (f"render {args.views} views 64x48, {args.scene} {r.num_splats} splats, tiles {tile}, {comp}, chunk {r.chunk_size}"
                              + (f", LOD {lod} px" if lod else ""))
                     show(label, p)
