@@ -126,8 +126,8 @@ def main() -> None:
             continue
         acts = row["render"]["activities"]
 
-        def kernel_ms(prefix: str) -> float:
-            return sum(a["ms"] for k, a in acts.items() if k.startswith(prefix))
+        def kernel_ms(prefix: str) -> float:  # activity names read "forward kernel <name>_<hash>"
+            return sum(a["ms"] for k, a in acts.items() if k.removeprefix("forward kernel ").startswith(prefix))
 
         step = row.get("mpc_graph", {}).get("wall_ms", float("nan"))
         print(f"| {row['variant']} | {row['render']['wall_ms']:.2f} | {row['render']['device_ms']:.2f} | {kernel_ms('composite_'):.2f} | "
