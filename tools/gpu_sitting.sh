@@ -2,7 +2,7 @@
 # The speed issue's measurements in ONE device call (at most 600 s), most needed first, each stage under its own
 # time limit (a call cut short still returns what it wrote under $OUT):
 #   1. the CUDA tests (the whole suite by default: TEST_FILES narrows it);
-#   1b. tools/register_sweep.py: the compositor's two gathers and register budgets, render and MPC step;
+#   1b. tools/register_sweep.py: register budgets and binning block sizes, render and MPC step;
 #   2. tools/gpu_profile.py: the headline render per compositor, the MPC step N = 64, K = 8 from the splats as
 #      given, merged per 0.12 m and with the 1 and 2 px LOD, eager and as a CUDA graph, kernel by kernel;
 #   3. beings bench: render sweep against gsplat and one call per view, floor, MPC grid, one episode per task;
