@@ -76,11 +76,11 @@ def test_register_sweep_swaps_reach_the_renderer():
     try:
         sweep = _tool("register_sweep")
         original = render.splat.write_splats
-        sweep.install(sweep.parse_variant("w64,c40,b128"))
-        assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
+        sweep.install(sweep.parse_variant("w64,c40,b128,m"))
+        assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128 and render.WRITE_PER_MEMBER
         assert render.splat.composite_shared(64).key == "composite_shared_64_r40"
         sweep.install(sweep.parse_variant("base"))
-        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
+        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
         assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
@@ -88,6 +88,7 @@ def test_register_sweep_swaps_reach_the_renderer():
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed
         render.BINNING_BLOCK_DIM = 256
+        render.WRITE_PER_MEMBER = False
 
 
 def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path):
