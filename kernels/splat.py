@@ -26,7 +26,9 @@ arrays; the device is the caller's choice):
    every pass a call is split into, so a view renders the same on any number of CPU
    threads): four 8-bit passes instead of six for 512 views of 48 tiles, ties broken by
    record order; the log key keeps the depth step relative (at 16 bits 2^16 ln(far /
-   near) / DEPTH_KEY_MAX: 1.4e-4 t_z at near 0.2, far 1000).
+   near) / DEPTH_KEY_MAX: 1.4e-4 t_z at near 0.2, far 1000). Keys are uint32,
+   tile << D | depth_q >> (32 - D) with D = 32 - b, where the call's tiles fit 16 bits, and
+   int64 (D = 32) past that: the same bits sorted either way (`sort_key`).
 4. Front-to-back alpha blending of each pixel over its tile's run,
        sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
        C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
@@ -52,6 +54,8 @@ the two passes can never disagree about where a record's keys go. A render
 without the host sync sorts a reserved number of keys; `pad_keys` sends
 those past the device's count to the spare tile.
 """
+
+from typing import Any
 
 import warp as wp
 
@@ -357,6 +361,18 @@ def depth_key(z: float, cam: Optics) -> wp.int64:
     return wp.int64(wp.clamp(q, 0.0, DEPTH_KEY_MAX))
 
 
+@wp.func
+def sort_key(keys: wp.array(dtype=Any), tile: int, depth_q: wp.int64, depth_bits: int):
+    """tile << D | depth_q >> (32 - D) in the keys' type, D = depth_bits (32 for int64 keys: tile * 2^32 + depth_q)."""
+    return (keys.dtype(tile) << keys.dtype(depth_bits)) | keys.dtype(depth_q >> wp.int64(32 - depth_bits))
+
+
+@wp.func
+def key_tile(keys: wp.array(dtype=Any), k: int, depth_bits: int) -> int:
+    """The tile of key k."""
+    return int(keys[k] >> keys.dtype(depth_bits))
+
+
 @wp.struct
 class Splats:
     """A renderer's Gaussians (in chunk order: Morton, and level and cell with the LOD) as the binning kernels
@@ -454,11 +470,11 @@ def count_splats(
 
 @wp.func
 def write_splat(
-    records: wp.array2d(dtype=float), keys: wp.array(dtype=wp.int64), values: wp.array(dtype=int), rec: int, off: int, stop: int,
-    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics,
+    records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), rec: int, off: int, stop: int,
+    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics, depth_bits: int,
 ) -> int:
-    """Record `rec` of a shown splat, and one key (global tile << 32 | depth key) per tile its ellipse reaches from
-    slot `off` on (none at or past `stop`); returns the next free key slot."""
+    """Record `rec` of a shown splat, and one key (`sort_key` of the global tile and the depth key) per tile its
+    ellipse reaches from slot `off` on (none at or past `stop`); returns the next free key slot."""
     write_record(records, rec, p, o, colour)
     depth_q = depth_key(p.depth, cam)
     r = p.rect
@@ -466,7 +482,7 @@ def write_splat(
     for ty in range(r[1], r[3] + 1):
         for tx in range(r[0], r[2] + 1):
             if k < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
-                keys[k] = wp.int64(base + ty * tiles_x + tx) * wp.int64(4294967296) + depth_q
+                keys[k] = sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits)
                 values[k] = rec
                 k += 1
     return k
@@ -486,8 +502,9 @@ def write_splats(
     ends: wp.array(dtype=wp.vec2i),
     record_limit: int,
     key_limit: int,
+    depth_bits: int,
     records: wp.array2d(dtype=float),
-    keys: wp.array(dtype=wp.int64),
+    keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
 ):
     """Write the records of the j-th drawn (view v, chunk c) pair's shown Gaussians at its scanned slots, and one
@@ -526,9 +543,9 @@ def write_splats(
         p = project_member(s, g, vm, cam)
         if p.ntiles > 0 and rec < rec_stop:
             colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam)
+            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits)
             rec += 1
-    spare = wp.int64(viewmats.shape[0] * tiles_per_view) * wp.int64(4294967296)
+    spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
     while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
         keys[off] = spare
         values[off] = 0
@@ -550,8 +567,9 @@ def write_splats_members(
     ends: wp.array(dtype=wp.vec2i),
     record_limit: int,
     key_limit: int,
+    depth_bits: int,
     records: wp.array2d(dtype=float),
-    keys: wp.array(dtype=wp.int64),
+    keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
 ):
     """`write_splats` with one thread per (drawn pair, member): thread t of dim (blocks, B) serves member
@@ -598,9 +616,9 @@ def write_splats_members(
         stop = wp.min(e[1], key_limit)
         if rec < wp.min(e[0], record_limit):
             colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - camera_centre(vm)))
-            write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, v * tiles_per_view, tiles_x, cam)
+            write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, v * tiles_per_view, tiles_x, cam, depth_bits)
         else:
-            spare = wp.int64(viewmats.shape[0] * tiles_per_view) * wp.int64(4294967296)
+            spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
             for k in range(off, wp.min(off + ntiles, stop)):
                 keys[k] = spare
                 values[k] = 0
@@ -615,8 +633,9 @@ def bin_splats_serial(
     tiles_per_view: int,
     record_limit: int,
     key_limit: int,
+    depth_bits: int,
     records: wp.array2d(dtype=float),
-    keys: wp.array(dtype=wp.int64),
+    keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
     totals: wp.array(dtype=wp.int64),
 ):
@@ -637,7 +656,7 @@ def bin_splats_serial(
                     if p.ntiles > 0:
                         if rec < wp.int64(record_limit) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
                             colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam)
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
@@ -645,33 +664,34 @@ def bin_splats_serial(
 
 
 @wp.kernel
-def pad_keys(ends: wp.array(dtype=wp.vec2i), num_tiles: int, keys: wp.array(dtype=wp.int64), values: wp.array(dtype=int)):
+def pad_keys(ends: wp.array(dtype=wp.vec2i), num_tiles: int, depth_bits: int, keys: wp.array(dtype=Any), values: wp.array(dtype=int)):
     """Keys at and past the scanned total (the last entry of ends) go to the spare tile `num_tiles`, which sorts last."""
     k = wp.tid()
     if k >= ends[ends.shape[0] - 1][1]:
-        keys[k] = wp.int64(num_tiles) * wp.int64(4294967296)
+        keys[k] = sort_key(keys, num_tiles, wp.int64(0), depth_bits)
         values[k] = 0
 
 
 @wp.kernel
 def tile_ranges(
-    keys: wp.array(dtype=wp.int64),
+    keys: wp.array(dtype=Any),
     count: int,
+    depth_bits: int,
     tile_start: wp.array(dtype=int),
     tile_end: wp.array(dtype=int),
 ):
     """[tile_start, tile_end) of each global tile in the sorted key list (both zeroed by the caller)."""
     k = wp.tid()
-    tile = int(keys[k] / wp.int64(4294967296))
+    tile = key_tile(keys, k, depth_bits)
     if k == 0:
         tile_start[tile] = 0
     else:
-        if int(keys[k - 1] / wp.int64(4294967296)) != tile:
+        if key_tile(keys, k - 1, depth_bits) != tile:
             tile_start[tile] = k
     if k == count - 1:
         tile_end[tile] = count
     else:
-        if int(keys[k + 1] / wp.int64(4294967296)) != tile:
+        if key_tile(keys, k + 1, depth_bits) != tile:
             tile_end[tile] = k + 1
 
 
@@ -973,3 +993,17 @@ def composite_tiles(
         for j in range(j0, j1 + 1):
             col = wp.vec3(rgb[v, i, j, 0], rgb[v, i, j, 1], rgb[v, i, j, 2])
             finish_pixel(v, i, j, col, depth_out[v, i, j], wp.abs(alpha_out[v, i, j]), background, rgb, alpha_out, depth_out)
+
+
+KEY_DTYPES = (wp.uint32, wp.int64)  # the sort keys' types (`sort_key`)
+
+
+def key_overloads(kernel):
+    """Register `kernel`'s overload for each sort-key type (its `keys` argument); returns the kernel."""
+    for dtype in KEY_DTYPES:
+        wp.overload(kernel, {"keys": wp.array(dtype=dtype)})
+    return kernel
+
+
+for _kernel in (write_splats, write_splats_members, bin_splats_serial, pad_keys, tile_ranges):
+    key_overloads(_kernel)

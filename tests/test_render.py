@@ -1,5 +1,7 @@
 """The batched Warp rasteriser against the NumPy float64 reference compositor."""
 
+from typing import Any
+
 import numpy as np
 import pytest
 from reference_render import reference_render
@@ -350,8 +352,9 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
+@pytest.mark.parametrize("keys", ["uint32", "int64"])
 @pytest.mark.parametrize("chunk_size", [7, 40])
-def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size):
+def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
     """The CPU's one-pass binning (bin_splats_serial) writes the same records, keys and values, in the same
     slots, as count_splats + scan + write_splats (which projects again only the members count_splats found
     shown, by a 32-bit mask: all of them past the 32nd of a chunk); with buffers too small (a reserve from
@@ -364,7 +367,11 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size):
     mats = renderer.view_matrices(_views())
     clock = _StageClock(renderer.device, None)
     counted, serial = _Workspace(renderer.device), _Workspace(renderer.device)
-    records, pairs, _, _ = renderer._bin_counted(mats, counted, clock, True)
+    import warp as wp
+
+    fmt = renderer._key_format(len(_views())) if keys == "uint32" else (wp.int64, 32)
+    assert fmt[0].__name__ == keys
+    records, pairs, _, _ = renderer._bin_counted(mats, counted, clock, True, *fmt)
     assert 0 < records < scene.num_gaussians * len(_views()) and pairs > records, f"seed {seed}: views too empty to test"
 
     def same_buffers():
@@ -373,12 +380,12 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size):
         for name in ("keys", "values"):
             np.testing.assert_array_equal(serial.bufs[name].numpy()[:pairs], counted.bufs[name].numpy()[:pairs], err_msg=f"seed {seed}: {name}")
 
-    assert renderer._bin_serial(mats, serial, clock) == (records, pairs)  # first call: a counting pass, then a writing one
+    assert renderer._bin_serial(mats, serial, clock, *fmt) == (records, pairs)  # first call: a counting pass, then a writing one
     same_buffers()
     serial.reserve[len(_views())] = (records // 3, pairs // 3)
     serial.bufs = {k: v for k, v in serial.bufs.items() if k == "totals"}
     serial.capacity = {k: v for k, v in serial.capacity.items() if k == "totals"}
-    assert renderer._bin_serial(mats, serial, clock) == (records, pairs)
+    assert renderer._bin_serial(mats, serial, clock, *fmt) == (records, pairs)
     same_buffers()
     assert serial.reserve[len(_views())] == (records, pairs)
 
@@ -576,3 +583,74 @@ def test_write_splats_per_member_writes_what_write_splats_writes(device):
     seed = int(np.random.SeedSequence().entropy % (2**31))
     out = subprocess.run([sys.executable, "-c", _PER_MEMBER_SCRIPT, device, str(seed)], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stdout[-500:]} {out.stderr[-2000:]}"
+
+
+def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
+    """uint32 sort keys (tile << D | depth_q >> (32 - D)) give the images of int64 keys bit for bit, counted
+    and sync-free, on several CPU threads, for Gaussians whose depths differ by less than the finest bits the
+    sort reads; a call whose tile numbers pass 16 bits keeps int64 keys (fresh seed)."""
+    import warp as wp
+
+    from beings_warp import render as render_module
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
+    cam = Camera.from_fov(64, 48, 80.0)
+    images = {}
+    for narrow in (True, False):
+        monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", narrow)
+        r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
+        assert r._key_format(12)[0] == (wp.uint32 if narrow else wp.int64)
+        counted = r.render(poses)
+        free = r.render(poses, sync=False)
+        assert free.check()
+        images[narrow] = (counted.numpy(), free.numpy())
+    assert (images[True][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
+    for a, b in zip(images[True], images[False]):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
+    r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8))
+    assert r.tiles_per_view == 48
+    assert r._key_format(65535 // 48) == (wp.uint32, 16) and r._key_format(65536 // 48 + 1) == (wp.int64, 32)
+
+
+def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
+    """splat.sort_key and render.sort_pairs on fresh random (tile, depth key) pairs in record order, for a call
+    of b tile bits: uint32 and int64 keys both give the stable order by (tile, depth_q >> b) with ties in record
+    order (NumPy lexsort), whatever b up to 16, and past 16 the int64 keys sort the top 16 depth bits; among
+    them same-tile pairs one lowest read bit apart in reverse record order, and pairs equal in the bits read."""
+    import warp as wp
+
+    from beings_warp.render import sort_pairs
+
+    @wp.kernel(module="unique")
+    def make_keys(tiles: wp.array(dtype=int), depth_q: wp.array(dtype=wp.int64), depth_bits: int, keys: wp.array(dtype=Any)):
+        i = wp.tid()
+        keys[i] = splat.sort_key(keys, tiles[i], depth_q[i], depth_bits)
+
+    for dtype in (wp.uint32, wp.int64):
+        wp.overload(make_keys, {"keys": wp.array(dtype=dtype)})
+    rng = np.random.default_rng()
+    n = 20_000
+    for call_bits, pass_bits in ((3, 3), (10, 9), (16, 16), (18, 17)):
+        tiles = rng.integers(0, 2**pass_bits - 1, n).astype(np.int32)
+        depth_q = rng.integers(0, 4_000_000_000, n).astype(np.int64)
+        shift = min(call_bits, 32 - splat.DEPTH_KEY_BITS)
+        # pairs (k, k + 1) of one tile whose depth keys differ only in the lowest bit the sort reads, the later
+        # record nearer (a sort that read fewer bits would keep record order), and pairs that differ only below it
+        k = np.arange(0, n - 1, 4)
+        tiles[k + 1] = tiles[k]
+        depth_q[k + 1] = (depth_q[k + 1] >> (shift + 2)) << (shift + 2)
+        depth_q[k] = depth_q[k + 1] + (1 << shift)
+        tiles[k + 3] = tiles[k + 2]
+        depth_q[k + 3] = depth_q[k + 2] ^ rng.integers(0, 1 << shift, len(k))
+        expected = np.lexsort((np.arange(n), depth_q >> shift, tiles))
+        formats = [(wp.int64, 32)] + ([(wp.uint32, 32 - call_bits)] if call_bits <= 16 else [])
+        for dtype, depth_bits in formats:
+            keys = wp.empty(2 * n, dtype=dtype, device=device)
+            values = wp.array(np.r_[np.arange(n), np.zeros(n)].astype(np.int32), dtype=int, device=device)
+            wp.launch(make_keys, dim=n, inputs=[wp.array(tiles, dtype=int, device=device), wp.array(depth_q, dtype=wp.int64, device=device), depth_bits],
+                      outputs=[keys[:n]], device=device)
+            sort_pairs(keys, values, n, depth_bits, call_bits, pass_bits)
+            np.testing.assert_array_equal(values.numpy()[:n], expected, err_msg=f"{dtype.__name__} keys, b = {call_bits}")

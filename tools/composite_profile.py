@@ -138,7 +138,7 @@ def main() -> None:
           + f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%})")
     # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
     ws = _Workspace(r.device)
-    r._bin_counted(vm, ws, _StageClock(r.device, None), True)
+    r._bin_counted(vm, ws, _StageClock(r.device, None), True, *r._key_format(vm.shape[0]))
     pairs = len(states) * r._chunk_centre.shape[0]
     drawn = int(ws.bufs["drawn_ends"].numpy()[pairs - 1])
     shown = int(ws.bufs["counts"].numpy()[:drawn, 0].sum())

@@ -66,6 +66,8 @@ def install(budgets: dict) -> None:
     for letter, name in KERNELS.items():
         cap = budgets.get(letter)
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
+        if cap is not None and name == "write_splats":  # generic over the sort keys' type
+            splat.key_overloads(kernel)
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.WRITE_PER_MEMBER = budgets.get("members", False)
