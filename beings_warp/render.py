@@ -560,7 +560,10 @@ class Renderer:
             group = self.chunk_size
             outputs = [_records_view(b["records"]), b["keys"], b["values"]]
             if self._writes_per_member(n):  # a thread per (drawn pair, member), in blocks of BINNING_BLOCK_DIM
-                blocks = -(-n * group // BINNING_BLOCK_DIM)
+                # counted: as many blocks as the drawn pairs need (their count: one more 4-byte copy after the sync
+                # above); sync-free: enough for every (view, chunk) pair, the blocks past the last stopping at once
+                served = n if pending is not None else int(drawn_ends[-1:].numpy()[0])
+                blocks = max(1, -(-served * group // BINNING_BLOCK_DIM))
                 with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                     wp.launch(splat.write_splats_members, dim=(blocks, BINNING_BLOCK_DIM),
                               inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, group, drawn, drawn_ends, counts,
