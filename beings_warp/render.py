@@ -21,6 +21,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import warp as wp
@@ -125,14 +126,29 @@ class RenderResult:
         return wp.to_torch(self.rgb), wp.to_torch(self.alpha), wp.to_torch(self.depth)
 
 
-def sort_pairs(keys: wp.array, values: wp.array, count: int, depth_bits: int, call_tile_bits: int, tile_bits: int) -> None:
-    """Radix-sort the first `count` (key, record) pairs (stable) by tile and the depth key's top 32 - min(b, 16)
-    bits, b = call_tile_bits: a uint32 key (tile << D | depth_q >> (32 - D), D = depth_bits = 32 - b) on all
-    its D + tile bits, an int64 key (tile << 32 | depth_q) from bit min(b, 16) up. tile_bits: this pass's."""
-    if keys.dtype == wp.uint32:
-        wp.utils.radix_sort_pairs(keys, values, count, begin_bit=0, end_bit=depth_bits + tile_bits)
-    else:
-        wp.utils.radix_sort_pairs(keys, values, count, begin_bit=min(call_tile_bits, 32 - splat.DEPTH_KEY_BITS), end_bit=32 + tile_bits)
+class KeyFormat(NamedTuple):
+    """The sort keys of a render call whose tile numbers take b bits (`splat.sort_key`: tile << D | depth_q >> (32 - D)):
+    uint32 with D = 32 - b where that leaves D >= DEPTH_KEY_BITS, sorted from bit 0; else int64 with D = 32, sorted
+    from bit min(b, 16). Either way the sort reads the tile and the depth key's top 32 - min(b, 16) bits."""
+
+    dtype: type
+    depth_bits: int  # D
+    begin_bit: int  # the lowest key bit the sort reads
+
+    @staticmethod
+    def for_call(call_tile_bits: int, narrow: bool = True) -> "KeyFormat":
+        if narrow and call_tile_bits <= 32 - splat.DEPTH_KEY_BITS:
+            return KeyFormat(wp.uint32, 32 - call_tile_bits, 0)
+        return KeyFormat(wp.int64, 32, min(call_tile_bits, 32 - splat.DEPTH_KEY_BITS))
+
+
+def sort_pairs(keys: wp.array, values: wp.array, count: int, fmt: KeyFormat, tile_bits: int) -> None:
+    """Radix-sort the first `count` (key, record) pairs (stable) on key bits [fmt.begin_bit, D + tile_bits), tile_bits
+    this pass's."""
+    wp.utils.radix_sort_pairs(keys, values, count, begin_bit=fmt.begin_bit, end_bit=fmt.depth_bits + tile_bits)
+
+
+_WARP_TYPE = {int: wp.int32, float: wp.float32}  # the array dtype Warp makes of a Python scalar type
 
 
 class _Workspace:
@@ -152,7 +168,7 @@ class _Workspace:
     def ensure(self, group: str, n: int, fields: dict, factor: int = 1, zero: bool = False) -> None:
         """Make the arrays of `group` hold at least n elements (times factor) of their fields' types, growing by 1.25x
         (a field whose type changes, such as the sort keys', is reallocated)."""
-        same_types = all(self.bufs[name].dtype == {int: wp.int32, float: wp.float32}.get(t, t) for name, t in fields.items() if name in self.bufs)
+        same_types = all(self.bufs[name].dtype == _WARP_TYPE.get(t, t) for name, t in fields.items() if name in self.bufs)
         if self.capacity.get(group, -1) >= n and same_types:
             return
         _Workspace.generation += 1
@@ -475,7 +491,7 @@ class Renderer:
         if num_pairs < 0 or num_records < 0 or too_big or over:
             raise _TooManyPairs(num_pairs)
 
-    def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock, key_dtype, depth_bits: int) -> tuple[int, int]:
+    def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock, keys: KeyFormat) -> tuple[int, int]:
         """CPUs: records and sort keys in one serial pass (`bin_splats_serial`), its buffers sized from the last call
         with as many views (x headroom); a pass that finds them too small runs again at the exact size (the
         first call of a batch size: a pass that only counts, then one that writes). (records, pairs)."""
@@ -487,12 +503,12 @@ class Renderer:
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
         while True:
             ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
-            ws.ensure("keys", pair_cap, {"keys": key_dtype, "values": int}, factor=2)  # radix sort double buffer
+            ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
             b = ws.bufs
             wp.launch(
                 splat.bin_splats_serial,
                 dim=1,
-                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, depth_bits],
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, keys.depth_bits],
                 outputs=[_records_view(b["records"]), b["keys"], b["values"], totals],
                 device=d,
             )
@@ -505,13 +521,9 @@ class Renderer:
         clock.lap("project+bin")
         return num_records, num_pairs
 
-    def _key_format(self, call_views: int) -> tuple:
-        """(key type, D) of the sort keys of a render call of call_views views (`splat.sort_key`): uint32 with
-        D = 32 - b where the call's b tile bits leave D >= DEPTH_KEY_BITS (and NARROW_SORT_KEYS is on), else int64, D = 32."""
-        call_tile_bits = max(1, int(call_views * self.tiles_per_view).bit_length())
-        if NARROW_SORT_KEYS and call_tile_bits <= 32 - splat.DEPTH_KEY_BITS:
-            return wp.uint32, 32 - call_tile_bits
-        return wp.int64, 32
+    def _key_format(self, call_views: int) -> KeyFormat:
+        """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
+        return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
 
     def _writes_per_member(self, pairs: int) -> bool:
         """Whether write_splats_members serves this pass (WRITE_PER_MEMBER on, chunks of at most 32 that divide the
@@ -520,7 +532,7 @@ class Renderer:
         blocks = self.device.is_cuda or bool(getattr(wp.config, "enable_cpu_blocks", False))
         return WRITE_PER_MEMBER and blocks and group <= 32 and BINNING_BLOCK_DIM % group == 0 and pairs * group < 2**31 - BINNING_BLOCK_DIM
 
-    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, key_dtype, depth_bits: int) -> tuple:
+    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat) -> tuple:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
@@ -554,7 +566,7 @@ class Renderer:
             pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
         ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
-        ws.ensure("keys", pair_cap, {"keys": key_dtype, "values": int}, factor=2)  # radix sort double buffer
+        ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
             group = self.chunk_size
@@ -567,15 +579,15 @@ class Renderer:
                 with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                     wp.launch(splat.write_splats_members, dim=(blocks, BINNING_BLOCK_DIM),
                               inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, group, drawn, drawn_ends, counts,
-                                      shown, ends, rec_cap, pair_cap, depth_bits],
+                                      shown, ends, rec_cap, pair_cap, keys.depth_bits],
                               outputs=outputs, device=d, block_dim=BINNING_BLOCK_DIM)
             else:
                 wp.launch(splat.write_splats, dim=n,
                           inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends,
-                                  rec_cap, pair_cap, depth_bits],
+                                  rec_cap, pair_cap, keys.depth_bits],
                           outputs=outputs, device=d, block_dim=BINNING_BLOCK_DIM)
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
-                wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, depth_bits], outputs=[b["keys"], b["values"]], device=d)
+                wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
             clock.lap("bin")
         return num_records, num_pairs, pair_cap, pending
 
@@ -589,25 +601,23 @@ class Renderer:
         ws.ensure("tiles", num_tiles + 1, {"tile_start": int, "tile_end": int})  # + the spare tile write_splats may use
         # the tile and the depth key's top 32 - b bits, b the tile bits of the whole call (at most 16): however
         # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
-        tile_bits = max(1, int(num_tiles).bit_length())  # the spare tile num_tiles included
-        call_tile_bits = max(1, int((call_views or num_views) * self.tiles_per_view).bit_length())
-        key_dtype, depth_bits = self._key_format(call_views or num_views)
+        keys = self._key_format(call_views or num_views)
         if d.is_cpu and sync:
-            num_records, num_pairs = self._bin_serial(viewmats, ws, clock, key_dtype, depth_bits)
+            num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys)
             pair_cap, pending = num_pairs, None
         else:
-            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, key_dtype, depth_bits)
+            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys)
         b = ws.bufs
         records = _records_view(b["records"])
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:
-            sort_pairs(b["keys"], b["values"], pair_cap, depth_bits, call_tile_bits, tile_bits)
+            sort_pairs(b["keys"], b["values"], pair_cap, keys, max(1, int(num_tiles).bit_length()))  # the spare tile num_tiles included
             clock.lap("sort")
             wp.launch(
                 splat.tile_ranges,
                 dim=pair_cap,
-                inputs=[b["keys"], pair_cap, depth_bits],
+                inputs=[b["keys"], pair_cap, keys.depth_bits],
                 outputs=[b["tile_start"], b["tile_end"]],
                 device=d,
             )

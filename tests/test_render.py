@@ -369,9 +369,11 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
     counted, serial = _Workspace(renderer.device), _Workspace(renderer.device)
     import warp as wp
 
-    fmt = renderer._key_format(len(_views())) if keys == "uint32" else (wp.int64, 32)
-    assert fmt[0].__name__ == keys
-    records, pairs, _, _ = renderer._bin_counted(mats, counted, clock, True, *fmt)
+    from beings_warp.render import KeyFormat
+
+    fmt = renderer._key_format(len(_views())) if keys == "uint32" else KeyFormat(wp.int64, 32, 0)
+    assert fmt.dtype.__name__ == keys
+    records, pairs, _, _ = renderer._bin_counted(mats, counted, clock, True, fmt)
     assert 0 < records < scene.num_gaussians * len(_views()) and pairs > records, f"seed {seed}: views too empty to test"
 
     def same_buffers():
@@ -380,12 +382,12 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
         for name in ("keys", "values"):
             np.testing.assert_array_equal(serial.bufs[name].numpy()[:pairs], counted.bufs[name].numpy()[:pairs], err_msg=f"seed {seed}: {name}")
 
-    assert renderer._bin_serial(mats, serial, clock, *fmt) == (records, pairs)  # first call: a counting pass, then a writing one
+    assert renderer._bin_serial(mats, serial, clock, fmt) == (records, pairs)  # first call: a counting pass, then a writing one
     same_buffers()
     serial.reserve[len(_views())] = (records // 3, pairs // 3)
     serial.bufs = {k: v for k, v in serial.bufs.items() if k == "totals"}
     serial.capacity = {k: v for k, v in serial.capacity.items() if k == "totals"}
-    assert renderer._bin_serial(mats, serial, clock, *fmt) == (records, pairs)
+    assert renderer._bin_serial(mats, serial, clock, fmt) == (records, pairs)
     same_buffers()
     assert serial.reserve[len(_views())] == (records, pairs)
 
@@ -600,7 +602,7 @@ def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
     for narrow in (True, False):
         monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", narrow)
         r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
-        assert r._key_format(12)[0] == (wp.uint32 if narrow else wp.int64)
+        assert r._key_format(12).dtype == (wp.uint32 if narrow else wp.int64)
         counted = r.render(poses)
         free = r.render(poses, sync=False)
         assert free.check()
@@ -612,7 +614,7 @@ def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
     monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
     r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8))
     assert r.tiles_per_view == 48
-    assert r._key_format(65535 // 48) == (wp.uint32, 16) and r._key_format(65536 // 48 + 1) == (wp.int64, 32)
+    assert r._key_format(65535 // 48)[:2] == (wp.uint32, 16) and r._key_format(65536 // 48 + 1)[:2] == (wp.int64, 32)
 
 
 def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
@@ -622,7 +624,7 @@ def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
     them same-tile pairs one lowest read bit apart in reverse record order, and pairs equal in the bits read."""
     import warp as wp
 
-    from beings_warp.render import sort_pairs
+    from beings_warp.render import KeyFormat, sort_pairs
 
     @wp.kernel(module="unique")
     def make_keys(tiles: wp.array(dtype=int), depth_q: wp.array(dtype=wp.int64), depth_bits: int, keys: wp.array(dtype=Any)):
@@ -646,11 +648,14 @@ def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
         tiles[k + 3] = tiles[k + 2]
         depth_q[k + 3] = depth_q[k + 2] ^ rng.integers(0, 1 << shift, len(k))
         expected = np.lexsort((np.arange(n), depth_q >> shift, tiles))
-        formats = [(wp.int64, 32)] + ([(wp.uint32, 32 - call_bits)] if call_bits <= 16 else [])
-        for dtype, depth_bits in formats:
+        formats = [KeyFormat.for_call(call_bits, narrow=False)] + ([KeyFormat.for_call(call_bits)] if call_bits <= 16 else [])
+        assert formats[0][:2] == (wp.int64, 32) and formats[-1][:2] == ((wp.uint32, 32 - call_bits) if call_bits <= 16 else (wp.int64, 32))
+        assert KeyFormat.for_call(call_bits)[:2] == formats[-1][:2]
+        for fmt in formats:
+            dtype, depth_bits = fmt.dtype, fmt.depth_bits
             keys = wp.empty(2 * n, dtype=dtype, device=device)
             values = wp.array(np.r_[np.arange(n), np.zeros(n)].astype(np.int32), dtype=int, device=device)
             wp.launch(make_keys, dim=n, inputs=[wp.array(tiles, dtype=int, device=device), wp.array(depth_q, dtype=wp.int64, device=device), depth_bits],
                       outputs=[keys[:n]], device=device)
-            sort_pairs(keys, values, n, depth_bits, call_bits, pass_bits)
+            sort_pairs(keys, values, n, fmt, pass_bits)
             np.testing.assert_array_equal(values.numpy()[:n], expected, err_msg=f"{dtype.__name__} keys, b = {call_bits}")

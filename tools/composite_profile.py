@@ -91,7 +91,7 @@ def main() -> None:
     ap.add_argument("--tile-size", type=int, default=16)
     ap.add_argument("--compositor", default="tiles", choices=["pixels", "tiles"])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per chunk (default: the CPU's; GPUs use 16 with the LOD)")
+    ap.add_argument("--chunk-size", type=int, default=None, help="Gaussians per chunk (default: the CPU's; GPUs use 16 with an LOD of 2 px or coarser)")
     args = ap.parse_args()
     field = scenes.load("test-field")
     task, m = field.task("hard"), field.manifest
@@ -138,7 +138,7 @@ def main() -> None:
           + f"; {boxed:.1f} of those walked hold it in their support box ({boxed / max(walked, 1e-9):.1%})")
     # what the GPU's binning passes see: (view, chunk) pairs drawn and members shown per drawn pair
     ws = _Workspace(r.device)
-    r._bin_counted(vm, ws, _StageClock(r.device, None), True, *r._key_format(vm.shape[0]))
+    r._bin_counted(vm, ws, _StageClock(r.device, None), True, r._key_format(vm.shape[0]))
     pairs = len(states) * r._chunk_centre.shape[0]
     drawn = int(ws.bufs["drawn_ends"].numpy()[pairs - 1])
     shown = int(ws.bufs["counts"].numpy()[:drawn, 0].sum())
