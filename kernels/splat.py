@@ -831,7 +831,23 @@ def support_box(mx: float, my: float, ex: float, ey: float, i0: int, i1: int, j0
 _SHARED_KERNELS: dict = {}
 
 
-def composite_shared(batch: int, max_registers: int | None = None):
+@wp.func
+def splat_alpha_select(mx: float, my: float, qa: float, qb: float, qc: float, o: float, px: float, py: float) -> float:
+    """`splat_alpha` without branches (exp always evaluated, the cut-offs as one select): the same value, bit
+    for bit; for the shared compositor, whose lanes would otherwise split on each cut-off."""
+    dx = px - mx
+    dy = py - my
+    sigma = 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
+    alpha = wp.min(0.99, o * wp.exp(-sigma))
+    return wp.where(sigma < 0.0 or sigma > 4.5 or alpha < 1.0 / 255.0, 0.0, alpha)
+
+
+REC_SHARED = 12  # the shared compositor's floats a record (REC_BLEND padded to 48 bytes: 16-byte aligned rows)
+RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's REC_BLEND fields, 2 unused
+SHARED_LAYOUTS = ("records", "fields")
+
+
+def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records"):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
     loading record k's REC_BLEND fields; a block stops when all its pixels are done. Launch with
@@ -839,15 +855,120 @@ def composite_shared(batch: int, max_registers: int | None = None):
     the pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the
     same order.
 
+    layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row, read
+    with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record with three
+    vector loads (two of 4 floats, one of 2; sm_90 PTX) and branches only to loop. "fields": a (10, batch)
+    tile, a field's batch in one row, ten scalar loads a record and `splat_alpha`'s branches (kept until a
+    GPU has timed the two: tools/register_sweep.py variant `L`).
+
     A pixel whose T would fall below 1e-4 stays in the batch's loop with its updates masked by selects
     rather than leaving it: a divergent `break` there made the compiled loop run a warp's lanes almost one
     at a time (H200, Nsight Compute: 3.6 of 32 lanes active an instruction; 512 views of the test field
     blended in 18.5 ms against 6.7 masked, tools/register_sweep.py, BENCHMARKS.md).
     max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice, 56), which
     trades spills for resident blocks (tools/register_sweep.py measures it)."""
-    key = (batch, max_registers)
+    if layout not in SHARED_LAYOUTS:
+        raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
+    key = (batch, max_registers, layout)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
+    by_record = layout == "records"
+
+    def kernel(
+        values: wp.array(dtype=int),
+        tile_start: wp.array(dtype=int),
+        tile_end: wp.array(dtype=int),
+        records: wp.array2d(dtype=float),
+        tiles_x: int,
+        tiles_per_view: int,
+        tile_size: int,
+        background: wp.vec3,
+        rgb: wp.array4d(dtype=float),
+        alpha_out: wp.array3d(dtype=float),
+        depth_out: wp.array3d(dtype=float),
+    ):
+        tile, lane = wp.tid()
+        pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
+        v = pix[0]
+        i = pix[1]
+        j = pix[2]
+        inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
+        px = float(j) + 0.5
+        py = float(i) + 0.5
+        trans = float(1.0)
+        col = wp.vec3(0.0)
+        dep = float(0.0)
+        done = int(1)
+        if inside:
+            done = 0
+        start = tile_start[tile]
+        end = tile_end[tile]
+        if wp.static(by_record):
+            rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
+        else:
+            rec = wp.tile_zeros(shape=(REC_BLEND, batch), dtype=float, storage="shared")  # (field, k)
+        for b in range((end - start + batch - 1) // batch):
+            s = start + b * batch
+            if wp.block_dim() == 1:  # a CPU thread is its own block: it gathers the whole batch
+                for k in range(wp.min(batch, end - s)):
+                    r = values[s + k]
+                    for f in range(REC_BLEND):
+                        if wp.static(by_record):
+                            rec[k, f] = records[f, r]
+                        else:
+                            rec[f, k] = records[f, r]
+            else:  # lane k gathers record k of the batch
+                if wp.static(by_record):
+                    mine = RecordShared()
+                    if lane < end - s:
+                        r = values[s + lane]
+                        for f in range(REC_BLEND):
+                            mine[f] = records[f, r]
+                    wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                else:
+                    mine = RecordBlend()
+                    if lane < end - s:
+                        r = values[s + lane]
+                        for f in range(REC_BLEND):
+                            mine[f] = records[f, r]
+                    wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
+            if done == 0:
+                for k in range(wp.min(batch, end - s)):
+                    if wp.static(by_record):
+                        # every field read up front, so the compiler merges the row into vector loads
+                        mx = rec[k, 0]
+                        my = rec[k, 1]
+                        qa = rec[k, 2]
+                        qb = rec[k, 3]
+                        qc = rec[k, 4]
+                        o = rec[k, 5]
+                        colour = wp.vec3(rec[k, 6], rec[k, 7], rec[k, 8])
+                        z = rec[k, 9]
+                        alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
+                    else:
+                        alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
+                        colour = wp.vec3(rec[6, k], rec[7, k], rec[8, k])
+                        z = rec[9, k]
+                    next_trans = trans * (1.0 - alpha)
+                    live = done == 0 and alpha > 0.0
+                    if live and next_trans < 0.0001:
+                        done = 1
+                    take = live and done == 0
+                    weight = alpha * trans
+                    col = wp.where(take, col + weight * colour, col)
+                    dep = wp.where(take, dep + weight * z, dep)
+                    trans = wp.where(take, next_trans, trans)
+            finished = wp.tile_sum(wp.tile(done))
+            if finished[0] == wp.block_dim():
+                break
+        if inside:
+            finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+    suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields")
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + suffix
+    # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch}, cuda_max_registers=max_registers)
+    return _SHARED_KERNELS[key]
 
     def kernel(
         values: wp.array(dtype=int),

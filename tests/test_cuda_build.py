@@ -33,6 +33,7 @@ def _kernel_modules() -> dict[str, object]:
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
+    mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -61,6 +62,32 @@ def test_shared_compositor_fits_32_warps_an_sm_without_spills():
     assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported
 
 
+def _forward_ptx(module, block_threads: int) -> str:
+    """The PTX of a module's forward kernels, built for blocks of `block_threads`."""
+    own = module.options.get("block_dim")
+    module.options["block_dim"] = block_threads
+    try:
+        (path,) = wp.compile_aot_module(module, arch=ARCH, use_ptx=True)
+    finally:
+        module.options["block_dim"] = own
+    text = path.read_text()
+    return text[text.index("_cuda_kernel_forward("): text.index("_cuda_kernel_backward(")]
+
+
+def test_shared_compositor_reads_a_record_with_vector_loads():
+    """The shared compositor's blend loop reads a record's 10 fields from its 48-byte row of shared memory in
+    three vector loads (4 + 4 + 2 floats), not the ten scalar loads of a field-per-row batch."""
+    import re
+
+    if ARCH not in _nvrtc_archs():
+        pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
+    rows = _forward_ptx(splat.composite_shared(64).module, 64)
+    fields = _forward_ptx(splat.composite_shared(64, layout="fields").module, 64)
+    assert len(re.findall(r"ld\.shared\.v4\.f32", rows)) == 2 and len(re.findall(r"ld\.shared\.v2\.f32", rows)) == 1, rows[:400]
+    assert not re.findall(r"ld\.shared\.f32", rows)  # no field read alone
+    assert len(re.findall(r"ld\.shared\.f32", fields)) == 10 and not re.findall(r"ld\.shared\.v4", fields)
+
+
 def test_register_sweep_swaps_reach_the_renderer():
     """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat;
     `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and `base`
@@ -79,6 +106,8 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("w64,c40,b128,m"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128 and render.WRITE_PER_MEMBER
         assert render.splat.composite_shared(64).key == "composite_shared_64_r40"
+        sweep.install(sweep.parse_variant("L"))
+        assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
         assert render.splat.composite_shared is factory

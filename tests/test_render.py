@@ -395,7 +395,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
+    the per-pixel compositor, in both shared layouts. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
     import textwrap
@@ -409,12 +409,16 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         scene = random_scene(600, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
         cam = Camera.from_fov(70, 45, 80.0)
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
-        for tile in (8, 16):
-            a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
-            b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
-            assert (a[1] > 0.5).mean() > 0.1
-            for x, y in zip(a, b):
-                np.testing.assert_array_equal(x, y)
+        from beings_warp.kernels import splat
+        factory = splat.composite_shared
+        for layout in splat.SHARED_LAYOUTS:  # a record a row (vector loads), a field a row
+            splat.composite_shared = lambda batch, layout=layout: factory(batch, layout=layout)
+            for tile in (8, 16):
+                a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
+                b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
+                assert (a[1] > 0.5).mean() > 0.1
+                for x, y in zip(a, b):
+                    np.testing.assert_array_equal(x, y, err_msg=layout)
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
