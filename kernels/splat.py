@@ -847,7 +847,7 @@ RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's R
 SHARED_LAYOUTS = ("records", "fields")
 
 
-def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records"):
+def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
     loading record k's REC_BLEND fields; a block stops when all its pixels are done. Launch with
@@ -866,10 +866,12 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
     at a time (H200, Nsight Compute: 3.6 of 32 lanes active an instruction; 512 views of the test field
     blended in 18.5 ms against 6.7 masked, tools/register_sweep.py, BENCHMARKS.md).
     max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice, 56), which
-    trades spills for resident blocks (tools/register_sweep.py measures it)."""
+    trades spills for resident blocks (tools/register_sweep.py measures it). fast_math: build with Warp's
+    fast_math (on CUDA `--use_fast_math`: exp as ex2.approx, not the exact expf's dozen instructions; the image
+    then differs from the other compositors' in the last bits; the sweep's variant `F`)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
-    key = (batch, max_registers, layout)
+    key = (batch, max_registers, layout, fast_math)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     by_record = layout == "records"
@@ -964,10 +966,11 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields")
+    suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
-    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch}, cuda_max_registers=max_registers)
+    options = {"block_dim": batch, "fast_math": fast_math}
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
     return _SHARED_KERNELS[key]
 
     def kernel(
@@ -1034,7 +1037,8 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
 
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + (f"_r{max_registers}" if max_registers else "")
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
-    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options={"block_dim": batch}, cuda_max_registers=max_registers)
+    options = {"block_dim": batch, "fast_math": fast_math}
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
     return _SHARED_KERNELS[key]
 
 
