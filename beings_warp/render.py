@@ -202,9 +202,10 @@ NARROW_SORT_KEYS = True
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
-def _records_view(buffer: wp.array) -> wp.array:
-    """The flat record buffer as the kernels' (REC_FIELDS, R) records array."""
-    return buffer.reshape((splat.REC_FIELDS, -1))
+def _records_view(buffer: wp.array, fields: int = splat.REC_FIELDS) -> wp.array:
+    """The flat record buffer as the kernels' (fields, R) records array (REC_FIELDS, or REC_BLEND_FIELDS without
+    the extent rows only the tile compositor reads)."""
+    return buffer.reshape((fields, -1))
 
 
 class _TooManyPairs(Exception):
@@ -363,6 +364,8 @@ class Renderer:
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
+        # floats a record: the extent's two rows only for the tile compositor (the others never read them: 1/6 less to write)
+        self.record_fields = splat.REC_FIELDS if self.compositor == "tiles" else splat.REC_BLEND_FIELDS
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -479,15 +482,15 @@ class Renderer:
     def _reserved(self, counts: tuple[int, int]) -> tuple[int, int]:
         """Buffer sizes (records, pairs) for a pass sized from an earlier one's counts: headroom x, within the array limits."""
         records, pairs = counts
-        return min(int(records * self.headroom) + 64, _MAX_PAIRS // splat.REC_FIELDS), min(int(pairs * self.headroom) + 64, _MAX_PAIRS // 2)
+        return min(int(records * self.headroom) + 64, _MAX_PAIRS // self.record_fields), min(int(pairs * self.headroom) + 64, _MAX_PAIRS // 2)
 
     def _check_sizes(self, num_records: int, num_pairs: int) -> None:
         """Raise _TooManyPairs (the caller splits the views) past RenderConfig.max_pairs or, without it, the memory
         budget (asked only for large passes), or where a buffer would pass 2^31 - 1 elements (Warp's array limit:
-        the records' REC_FIELDS floats each, the sort's double buffer), or the int32 scan overflowed (negative)."""
+        the records' record_fields floats each, the sort's double buffer), or the int32 scan overflowed (negative)."""
         cfg = self.config
         over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
-        too_big = num_pairs > _MAX_PAIRS // 2 or num_records > _MAX_PAIRS // splat.REC_FIELDS
+        too_big = num_pairs > _MAX_PAIRS // 2 or num_records > _MAX_PAIRS // self.record_fields
         if num_pairs < 0 or num_records < 0 or too_big or over:
             raise _TooManyPairs(num_pairs)
 
@@ -502,14 +505,14 @@ class Renderer:
         if num_views in ws.reserve:
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
         while True:
-            ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
+            ws.ensure("records", rec_cap, {"records": float}, factor=self.record_fields)
             ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
             b = ws.bufs
             wp.launch(
                 splat.bin_splats_serial,
                 dim=1,
                 inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, keys.depth_bits],
-                outputs=[_records_view(b["records"]), b["keys"], b["values"], totals],
+                outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"], totals],
                 device=d,
             )
             num_records, num_pairs = (int(x) for x in totals.numpy())
@@ -565,12 +568,12 @@ class Renderer:
             wp.copy(ws.counted, ends, src_offset=ends.shape[0] - 1, count=1)  # read back by check(), no wait here
             pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
-        ws.ensure("records", rec_cap, {"records": float}, factor=splat.REC_FIELDS)
+        ws.ensure("records", rec_cap, {"records": float}, factor=self.record_fields)
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
             group = self.chunk_size
-            outputs = [_records_view(b["records"]), b["keys"], b["values"]]
+            outputs = [_records_view(b["records"], self.record_fields), b["keys"], b["values"]]
             if self._writes_per_member(n):  # a thread per (drawn pair, member), in blocks of BINNING_BLOCK_DIM
                 # counted: as many blocks as the drawn pairs need (their count: one more 4-byte copy after the sync
                 # above); sync-free: enough for every (view, chunk) pair, the blocks past the last stopping at once
@@ -608,7 +611,7 @@ class Renderer:
         else:
             num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys)
         b = ws.bufs
-        records = _records_view(b["records"])
+        records = _records_view(b["records"], self.record_fields)
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:

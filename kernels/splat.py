@@ -706,6 +706,7 @@ REC_DEPTH = 9
 REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
 REC_FIELDS = 12
 REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
+REC_BLEND_FIELDS = 10  # (as a Python int) the rows a renderer without the tile compositor allocates
 RecordBlend = wp.types.vector(length=10, dtype=float)  # one record's REC_BLEND fields
 
 
@@ -721,8 +722,9 @@ def write_record(records: wp.array2d(dtype=float), r: int, p: Splat2D, o: float,
     records[7, r] = colour[1]
     records[8, r] = colour[2]
     records[9, r] = p.depth
-    records[10, r] = p.extent[0]
-    records[11, r] = p.extent[1]
+    if records.shape[0] > REC_EXTENT:  # only the tile compositor reads the extent (renderers of the others omit its rows)
+        records[10, r] = p.extent[0]
+        records[11, r] = p.extent[1]
 
 
 @wp.func

@@ -236,6 +236,8 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
         Renderer(scene, camera, device=device, config=RenderConfig(tile_size=48, compositor="shared"))
     auto = {t: Renderer(scene, camera, device=device, config=RenderConfig(tile_size=t)).compositor for t in (8, 48)}
     assert auto == ({8: "tiles", 48: "tiles"} if device == "cpu" else {8: "shared", 48: "pixels"})
+    # only the tile compositor reads a record's extent: the others' renderers write 10 floats a record, not 12
+    assert Renderer(scene, camera, device=device, config=RenderConfig(compositor=compositor)).record_fields == (12 if compositor == "tiles" else 10)
 
 
 def test_chunk_culling_keeps_every_splat_that_shows(device):
@@ -377,7 +379,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
     assert 0 < records < scene.num_gaussians * len(_views()) and pairs > records, f"seed {seed}: views too empty to test"
 
     def same_buffers():
-        as_records = lambda ws: _records_view(ws.bufs["records"]).numpy()[:, :records]  # noqa: E731 (capacities may differ)
+        as_records = lambda ws: _records_view(ws.bufs["records"], renderer.record_fields).numpy()[:, :records]  # noqa: E731 (capacities may differ)
         np.testing.assert_array_equal(as_records(serial), as_records(counted), err_msg=f"seed {seed}: records")
         for name in ("keys", "values"):
             np.testing.assert_array_equal(serial.bufs[name].numpy()[:pairs], counted.bufs[name].numpy()[:pairs], err_msg=f"seed {seed}: {name}")
@@ -500,7 +502,7 @@ def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch
 
 
 def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, monkeypatch):
-    """The records buffer holds REC_FIELDS floats a record and Warp arrays stop at 2^31 - 1 elements: a batch
+    """The records buffer holds record_fields floats a record and Warp arrays stop at 2^31 - 1 elements: a batch
     that would need more (on the GPU: 1,280 views of the 215k test field) is split into view sub-batches, with
     the same images and counts (the limit is lowered here to a few views' records)."""
     import beings_warp.render as render_module
@@ -509,11 +511,12 @@ def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, mo
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(48, 32, 80.0)
     mats = _views()
-    whole = Renderer(scene, camera, device=device, cpu_threads=1).render(mats)
+    first = Renderer(scene, camera, device=device, cpu_threads=1)
+    whole, fields = first.render(mats), first.record_fields  # floats a record: 12 with the tile compositor, else 10
     most = max(Renderer(scene, camera, device=device).render(m[None]).num_records for m in mats)
     # a limit the (view, Gaussian) pre-split lets through whole, under the whole batch's records, over one view's
-    monkeypatch.setattr(render_module, "_MAX_PAIRS", max(scene.num_gaussians * len(mats), (most + 1) * splat.REC_FIELDS))
-    assert whole.num_records * splat.REC_FIELDS > render_module._MAX_PAIRS, f"seed {seed}: the batch should pass the limit"
+    monkeypatch.setattr(render_module, "_MAX_PAIRS", max(scene.num_gaussians * len(mats), (most + 1) * fields))
+    assert whole.num_records * fields > render_module._MAX_PAIRS, f"seed {seed}: the batch should pass the limit"
     for sync in (True, False):
         renderer = Renderer(scene, camera, device=device, cpu_threads=1)
         split = renderer.render(mats, sync=sync)

@@ -103,6 +103,7 @@ def main() -> None:
     r = Renderer(nav.rollout_renderer.scene, cam, "cpu", RenderConfig(tile_size=args.tile_size, compositor=args.compositor, lod_pixels=args.prediction_lod,
                                                                  chunk_size=args.chunk_size),
                  cpu_threads=1)
+    r.record_fields = splat.REC_FIELDS  # the walk statistics below read the extent rows, which only "tiles" keeps otherwise
     vm = r.view_matrices(states)
     r.render(vm)
     best, stages = np.inf, {}
@@ -129,7 +130,7 @@ def main() -> None:
     wp.launch(
         walk_counts,
         dim=(len(states), cam.height, cam.width),
-        inputs=[b["values"], b["tile_start"], b["tile_end"], _records_view(b["records"]), r.tiles_x, r.tiles_per_view, args.tile_size],
+        inputs=[b["values"], b["tile_start"], b["tile_end"], _records_view(b["records"], r.record_fields), r.tiles_x, r.tiles_per_view, args.tile_size],
         outputs=[stats],
         device="cpu",
     )
