@@ -106,10 +106,10 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("w64,c40,b128,m"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128 and render.WRITE_PER_MEMBER
         assert render.splat.composite_shared(64).key == "composite_shared_64_r40"
-        sweep.install(sweep.parse_variant("L"))
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
+        sweep.install(sweep.parse_variant("L,X"))
+        assert render.splat.composite_shared(64).key == "composite_shared_64_fields" and not render.LEAN_RECORDS
         sweep.install(sweep.parse_variant("base"))
-        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
+        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER and render.LEAN_RECORDS
         assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
@@ -118,6 +118,7 @@ def test_register_sweep_swaps_reach_the_renderer():
         render.splat.composite_shared = factory  # also when an assertion above failed
         render.BINNING_BLOCK_DIM = 256
         render.WRITE_PER_MEMBER = False
+        render.LEAN_RECORDS = True
 
 
 def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path):
