@@ -199,15 +199,12 @@ WRITE_PER_MEMBER = False
 # less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
 # field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
 NARROW_SORT_KEYS = True
-# Records without the extent's two rows where the compositor is not "tiles" (the only one reading them): 10 floats a
-# record to write, not 12; untimed on a GPU until tools/register_sweep.py's variant `X` (the rows kept) has run.
-LEAN_RECORDS = True
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
 def _records_view(buffer: wp.array, fields: int = splat.REC_FIELDS) -> wp.array:
     """The flat record buffer as the kernels' (fields, R) records array (REC_FIELDS, or REC_BLEND_FIELDS without
-    the extent rows only the tile compositor reads)."""
+    the extent rows the per-pixel compositor does not read)."""
     return buffer.reshape((fields, -1))
 
 
@@ -367,8 +364,8 @@ class Renderer:
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
-        # floats a record: the extent's two rows only for the tile compositor (the others never read them: 1/6 less to write)
-        self.record_fields = splat.REC_FIELDS if self.compositor == "tiles" or not LEAN_RECORDS else splat.REC_BLEND_FIELDS
+        # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
+        self.record_fields = splat.REC_BLEND_FIELDS if self.compositor == "pixels" else splat.REC_FIELDS
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None

@@ -55,6 +55,7 @@ without the host sync sorts a reserved number of keys; `pad_keys` sends
 those past the device's count to the spare tile.
 """
 
+import math
 from typing import Any
 
 import warp as wp
@@ -844,38 +845,178 @@ def splat_alpha_select(mx: float, my: float, qa: float, qb: float, qc: float, o:
     return wp.where(sigma < 0.0 or sigma > 4.5 or alpha < 1.0 / 255.0, 0.0, alpha)
 
 
-REC_SHARED = 12  # the shared compositor's floats a record (REC_BLEND padded to 48 bytes: 16-byte aligned rows)
-RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's REC_BLEND fields, 2 unused
+REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
+RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's fields, in `shared_row`'s order
 SHARED_LAYOUTS = ("records", "fields")
 
 
-def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False):
+@wp.func
+def shared_row(records: wp.array2d(dtype=float), r: int) -> RecordShared:
+    """Record r as the shared compositor's row: (mean x, y, extent x, y | conic a, b, c, opacity | r, g, b, depth),
+    so the cull's four fields are one 16-byte load and the blend's the next two."""
+    return RecordShared(
+        records[0, r], records[1, r], records[10, r], records[11, r],
+        records[2, r], records[3, r], records[4, r], records[5, r],
+        records[6, r], records[7, r], records[8, r], records[9, r],
+    )
+
+
+@wp.func
+def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: float, y0: float, y1: float) -> bool:
+    """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 1 px against rounding
+    in the conic) misses every pixel centre of [x0, x1] x [y0, y1]: no pixel there can have alpha > 0."""
+    gx = ex * 1.01 + 1.0
+    gy = ey * 1.01 + 1.0
+    return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
+
+
+def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
-    loading record k's REC_BLEND fields; a block stops when all its pixels are done. Launch with
+    loading record k; a block stops when all its pixels are done. Launch with
     `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop
     the pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the
     same order.
 
-    layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row, read
-    with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record with three
-    vector loads (two of 4 floats, one of 2; sm_90 PTX) and branches only to loop. "fields": a (10, batch)
-    tile, a field's batch in one row, ten scalar loads a record and `splat_alpha`'s branches (kept until a
-    GPU has timed the two: tools/register_sweep.py variant `L`).
+    layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row
+    (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
+    with three 4-float vector loads (sm_90 PTX). With `cull`, each lane first tests the record's support box
+    against the pixel rows of its warp (lanes 32w .. 32w + 31: the same rows for the whole warp, so the branch
+    does not diverge) and the warp skips a record that reaches none of them: on the test field's views at
+    64x48 with 8x8 tiles, 46 % of the (record, warp) pairs a tile walks (one vector load, a few compares). A
+    skipped record has alpha 0 at every pixel of those rows, so the image is the same bit for bit.
+    "fields": a (10, batch) tile, a field's batch in one row, ten scalar loads a record, `splat_alpha`'s
+    branches, no cull (the previous layout, kept until a GPU has timed the two: tools/register_sweep.py
+    variant `L`; `U` is "records" without the cull).
 
     A pixel whose T would fall below 1e-4 stays in the batch's loop with its updates masked by selects
     rather than leaving it: a divergent `break` there made the compiled loop run a warp's lanes almost one
     at a time (H200, Nsight Compute: 3.6 of 32 lanes active an instruction; 512 views of the test field
     blended in 18.5 ms against 6.7 masked, tools/register_sweep.py, BENCHMARKS.md).
-    max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice, 56), which
+    max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which
     trades spills for resident blocks (tools/register_sweep.py measures it). fast_math: build with Warp's
     fast_math (on CUDA `--use_fast_math`: exp as ex2.approx, not the exact expf's dozen instructions; the image
     then differs from the other compositors' in the last bits; the sweep's variant `F`)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
-    key = (batch, max_registers, layout, fast_math)
+    by_record = layout == "records"
+    cull = bool(cull and by_record)
+    key = (batch, max_registers, layout, fast_math, cull)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
+    side = math.isqrt(batch)
+    if side * side != batch:
+        raise ValueError(f"composite_shared: batch must be a tile's pixel count (a square), got {batch}")
+    TILE_SIDE = wp.constant(side)
+    LAST_COLUMN = wp.constant(float(side - 1))
+    # rows a warp's 32 lanes span past its first: 32 / side - 1 where side divides 32, else at most 31 // side + 1
+    LAST_WARP_ROW = wp.constant(float(min(side - 1, 32 // side - 1 if 32 % side == 0 else 31 // side + 1)))
+
+    def kernel(
+        values: wp.array(dtype=int),
+        tile_start: wp.array(dtype=int),
+        tile_end: wp.array(dtype=int),
+        records: wp.array2d(dtype=float),
+        tiles_x: int,
+        tiles_per_view: int,
+        tile_size: int,
+        background: wp.vec3,
+        rgb: wp.array4d(dtype=float),
+        alpha_out: wp.array3d(dtype=float),
+        depth_out: wp.array3d(dtype=float),
+    ):
+        tile, lane = wp.tid()
+        pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
+        v = pix[0]
+        i = pix[1]
+        j = pix[2]
+        inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
+        px = float(j) + 0.5
+        py = float(i) + 0.5
+        # the pixel centres of this lane's warp: x0 .. x0 + LAST_COLUMN, y0 .. y0 + LAST_WARP_ROW (the tile's
+        # columns, the rows its 32 lanes cover; TILE_SIDE = sqrt(batch) = tile_size, a constant of this build)
+        x0 = float(j - lane % TILE_SIDE) + 0.5
+        y0 = float(i - lane // TILE_SIDE + ((lane // 32) * 32) // TILE_SIDE) + 0.5
+        trans = float(1.0)
+        col = wp.vec3(0.0)
+        dep = float(0.0)
+        done = int(1)
+        if inside:
+            done = 0
+        start = tile_start[tile]
+        end = tile_end[tile]
+        if wp.static(by_record):
+            rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
+        else:
+            rec = wp.tile_zeros(shape=(REC_BLEND, batch), dtype=float, storage="shared")  # (field, k)
+        for b in range((end - start + batch - 1) // batch):
+            s = start + b * batch
+            if wp.block_dim() == 1:  # a CPU thread is its own block: it gathers the whole batch
+                for k in range(wp.min(batch, end - s)):
+                    r = values[s + k]
+                    if wp.static(by_record):
+                        row = shared_row(records, r)
+                        for f in range(REC_SHARED):
+                            rec[k, f] = row[f]
+                    else:
+                        for f in range(REC_BLEND):
+                            rec[f, k] = records[f, r]
+            else:  # lane k gathers record k of the batch
+                if wp.static(by_record):
+                    mine = RecordShared()
+                    if lane < end - s:
+                        mine = shared_row(records, values[s + lane])
+                    wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                else:
+                    mine = RecordBlend()
+                    if lane < end - s:
+                        r = values[s + lane]
+                        for f in range(REC_BLEND):
+                            mine[f] = records[f, r]
+                    wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
+            if done == 0:
+                for k in range(wp.min(batch, end - s)):
+                    if wp.static(by_record):
+                        mx = rec[k, 0]
+                        my = rec[k, 1]
+                        skip = False
+                        if wp.static(cull):
+                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW)
+                        if not skip:
+                            alpha = splat_alpha_select(mx, my, rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
+                            next_trans = trans * (1.0 - alpha)
+                            live = done == 0 and alpha > 0.0
+                            if live and next_trans < 0.0001:
+                                done = 1
+                            take = live and done == 0
+                            weight = alpha * trans
+                            col = wp.where(take, col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), col)
+                            dep = wp.where(take, dep + weight * rec[k, 11], dep)
+                            trans = wp.where(take, next_trans, trans)
+                    else:
+                        alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
+                        next_trans = trans * (1.0 - alpha)
+                        live = done == 0 and alpha > 0.0
+                        if live and next_trans < 0.0001:
+                            done = 1
+                        take = live and done == 0
+                        weight = alpha * trans
+                        col = wp.where(take, col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k]), col)
+                        dep = wp.where(take, dep + weight * rec[9, k], dep)
+                        trans = wp.where(take, next_trans, trans)
+            finished = wp.tile_sum(wp.tile(done))
+            if finished[0] == wp.block_dim():
+                break
+        if inside:
+            finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+
+    suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
+    suffix += "" if cull or not by_record else "_nocull"
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + suffix
+    # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
+    options = {"block_dim": batch, "fast_math": fast_math}
+    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
+    return _SHARED_KERNELS[key]
     by_record = layout == "records"
 
     def kernel(

@@ -236,8 +236,8 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
         Renderer(scene, camera, device=device, config=RenderConfig(tile_size=48, compositor="shared"))
     auto = {t: Renderer(scene, camera, device=device, config=RenderConfig(tile_size=t)).compositor for t in (8, 48)}
     assert auto == ({8: "tiles", 48: "tiles"} if device == "cpu" else {8: "shared", 48: "pixels"})
-    # only the tile compositor reads a record's extent: the others' renderers write 10 floats a record, not 12
-    assert Renderer(scene, camera, device=device, config=RenderConfig(compositor=compositor)).record_fields == (12 if compositor == "tiles" else 10)
+    # the per-pixel compositor never reads a record's extent: its renderers write 10 floats a record, not 12
+    assert Renderer(scene, camera, device=device, config=RenderConfig(compositor=compositor)).record_fields == (10 if compositor == "pixels" else 12)
 
 
 def test_chunk_culling_keeps_every_splat_that_shows(device):

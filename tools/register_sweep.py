@@ -6,8 +6,8 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
 (e.g. `c64,w64`; `base` = the compiler's choice for all), `L` the compositor's old shared layout (a field's
 batch a row, ten scalar loads a record: `composite_shared(layout="fields")`), `F` the compositor built with
-fast math (exp as ex2.approx; its image differs in the last bits), `X` records with the extent rows the shared
-compositor never reads (12 floats a record, as before render.LEAN_RECORDS), `m` write_splats with a thread per (drawn pair,
+fast math (exp as ex2.approx; its image differs in the last bits), `U` the compositor without its warp cull
+(`composite_shared(cull=False)`), `m` write_splats with a thread per (drawn pair,
 member) (render.WRITE_PER_MEMBER: kernels.splat.write_splats_members), and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
@@ -48,7 +48,7 @@ ORIGINAL_FACTORY = splat.composite_shared
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `m` -> {"members": True}; `L` -> {"layout": "fields"};
-    `F` -> {"fast_math": True}; `X` -> {"extent_rows": True};
+    `F` -> {"fast_math": True}; `U` -> {"cull": False};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -63,14 +63,14 @@ def parse_variant(text: str) -> dict:
         if part == "F":
             out["fast_math"] = True
             continue
-        if part == "X":
-            out["extent_rows"] = True
+        if part == "U":
+            out["cull"] = False
             continue
         if part[:1] == "b" and part[1:].isdigit() and int(part[1:]) in (32, 64, 128, 256, 512):
             out["block"] = int(part[1:])
             continue
         if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
-            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'm', 'L', 'F', 'X', b32..b512 or c/n/w followed by a budget >= 16")
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'm', 'L', 'F', 'U', b32..b512 or c/n/w followed by a budget >= 16")
         out[part[0]] = int(part[1:])
     return out
 
@@ -85,16 +85,16 @@ def install(budgets: dict) -> None:
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.WRITE_PER_MEMBER = budgets.get("members", False)
-    render_module.LEAN_RECORDS = not budgets.get("extent_rows", False)
-    cap, layout, fast = budgets.get("c"), budgets.get("layout", "records"), budgets.get("fast_math", False)
-    plain = cap is None and layout == "records" and not fast
-    splat.composite_shared = ORIGINAL_FACTORY if plain else (lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, layout=layout, fast_math=fast))
+    cap, layout, fast, cull = budgets.get("c"), budgets.get("layout", "records"), budgets.get("fast_math", False), budgets.get("cull", True)
+    plain = cap is None and layout == "records" and not fast and cull
+    splat.composite_shared = ORIGINAL_FACTORY if plain else (
+        lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, layout=layout, fast_math=fast, cull=cull))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "L", "F", "X", "m", "L,X"])
+    ap.add_argument("--variants", nargs="+", default=["base", "L", "U", "F", "c64", "m"])
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
