@@ -863,10 +863,10 @@ def shared_row(records: wp.array2d(dtype=float), r: int) -> RecordShared:
 
 @wp.func
 def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: float, y0: float, y1: float) -> bool:
-    """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 1 px against rounding
+    """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 0.1 px against rounding
     in the conic) misses every pixel centre of [x0, x1] x [y0, y1]: no pixel there can have alpha > 0."""
-    gx = ex * 1.01 + 1.0
-    gy = ey * 1.01 + 1.0
+    gx = ex * 1.01 + 0.1
+    gy = ey * 1.01 + 0.1
     return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
 
 
@@ -882,9 +882,11 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
     (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
     with three 4-float vector loads (sm_90 PTX). With `cull`, each lane first tests the record's support box
     against the pixel rows of its warp (lanes 32w .. 32w + 31: the same rows for the whole warp, so the branch
-    does not diverge) and the warp skips a record that reaches none of them: on the test field's views at
-    64x48 with 8x8 tiles, 46 % of the (record, warp) pairs a tile walks (one vector load, a few compares). A
-    skipped record has alpha 0 at every pixel of those rows, so the image is the same bit for bit.
+    does not diverge) and the warp skips a record that reaches none of them: on 32 of the test field's
+    headline views at 64x48 with 8x8 tiles, 42 % of the (record, warp) pairs a tile walks (44 % with no margin,
+    24 % with 1 px; counted in NumPy over 300 tiles), for one vector load and a few compares. A skipped
+    record has alpha 0 at every pixel of those rows (the margin covers the conic's rounding), so the image is
+    the same bit for bit.
     "fields": a (10, batch) tile, a field's batch in one row, ten scalar loads a record, `splat_alpha`'s
     branches, no cull (the previous layout, kept until a GPU has timed the two: tools/register_sweep.py
     variant `L`; `U` is "records" without the cull).

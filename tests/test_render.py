@@ -544,6 +544,22 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
         np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
 
 
+def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
+    """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
+    misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
+    conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed)."""
+    from beings_warp.synthetic import random_scene
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    scene = random_scene(800, seed=seed, sh_degree=0, lo=(0.3, -2.0, -1.5), hi=(4.0, 2.0, 1.5), scale_range=(0.0003, 3.0))
+    cam = Camera.from_fov(64, 48, 80.0)
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.uniform(-0.3, 0.3, (3, 2)), np.zeros(3), rng.uniform(-0.4, 0.4, 3)])
+    render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
+    for x, y in zip(render("pixels"), render("shared")):
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+
+
 _PER_MEMBER_SCRIPT = """
 import sys, numpy as np, warp as wp
 wp.config.quiet = True
