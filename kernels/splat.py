@@ -870,7 +870,9 @@ def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: f
     return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
 
 
-def composite_shared(batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True):
+def composite_shared(
+    batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False
+):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
     (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
     loading record k; a block stops when all its pixels are done. Launch with
@@ -898,12 +900,16 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
     max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which
     trades spills for resident blocks (tools/register_sweep.py measures it). fast_math: build with Warp's
     fast_math (on CUDA `--use_fast_math`: exp as ex2.approx, not the exact expf's dozen instructions; the image
-    then differs from the other compositors' in the last bits; the sweep's variant `F`)."""
+    then differs from the other compositors' in the last bits; the sweep's variant `F`). branch_update: a
+    lane adds a record inside a branch taken only where alpha > 0 and it is not done, instead of through
+    selects (a warp with no such lane skips the update: 25 % of the (record, warp) pairs the cull keeps on
+    the headline views; the sweep's variant `B`; "records" only)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
     by_record = layout == "records"
     cull = bool(cull and by_record)
-    key = (batch, max_registers, layout, fast_math, cull)
+    branch_update = bool(branch_update and by_record)
+    key = (batch, max_registers, layout, fast_math, cull, branch_update)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(batch)
@@ -986,15 +992,26 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
                             skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW)
                         if not skip:
                             alpha = splat_alpha_select(mx, my, rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
-                            next_trans = trans * (1.0 - alpha)
-                            live = done == 0 and alpha > 0.0
-                            if live and next_trans < 0.0001:
-                                done = 1
-                            take = live and done == 0
-                            weight = alpha * trans
-                            col = wp.where(take, col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), col)
-                            dep = wp.where(take, dep + weight * rec[k, 11], dep)
-                            trans = wp.where(take, next_trans, trans)
+                            if wp.static(branch_update):  # lanes with nothing to add branch past the update
+                                if done == 0 and alpha > 0.0:
+                                    next_trans = trans * (1.0 - alpha)
+                                    if next_trans < 0.0001:
+                                        done = 1
+                                    else:
+                                        weight = alpha * trans
+                                        col = col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
+                                        dep = dep + weight * rec[k, 11]
+                                        trans = next_trans
+                            else:
+                                next_trans = trans * (1.0 - alpha)
+                                live = done == 0 and alpha > 0.0
+                                if live and next_trans < 0.0001:
+                                    done = 1
+                                take = live and done == 0
+                                weight = alpha * trans
+                                col = wp.where(take, col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), col)
+                                dep = wp.where(take, dep + weight * rec[k, 11], dep)
+                                trans = wp.where(take, next_trans, trans)
                     else:
                         alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                         next_trans = trans * (1.0 - alpha)
@@ -1013,7 +1030,7 @@ def composite_shared(batch: int, max_registers: int | None = None, layout: str =
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
-    suffix += "" if cull or not by_record else "_nocull"
+    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

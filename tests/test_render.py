@@ -397,7 +397,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor, in both shared layouts. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
+    the per-pixel compositor, in both shared layouts and with the update in a branch. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
     import textwrap
@@ -413,14 +413,15 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
         from beings_warp.kernels import splat
         factory = splat.composite_shared
-        for layout in splat.SHARED_LAYOUTS:  # a record a row (vector loads), a field a row
-            splat.composite_shared = lambda batch, layout=layout: factory(batch, layout=layout)
+        variants = [dict(layout="records"), dict(layout="records", branch_update=True), dict(layout="fields")]
+        for options in variants:  # a record a row (vector loads; the update by selects or a branch), a field a row
+            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for tile in (8, 16):
                 a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
                 b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
                 assert (a[1] > 0.5).mean() > 0.1
                 for x, y in zip(a, b):
-                    np.testing.assert_array_equal(x, y, err_msg=layout)
+                    np.testing.assert_array_equal(x, y, err_msg=str(options))
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
@@ -540,8 +541,16 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
     render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
     a = render("pixels")
     assert (a[1] > 0.99).mean() > 0.3, f"seed {seed}: too few saturated pixels to test the exit"
-    for x, y in zip(a, render("shared")):
-        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    from beings_warp.kernels import splat
+
+    factory = splat.composite_shared
+    try:
+        for options in ({}, {"branch_update": True}, {"layout": "fields"}):  # the update by selects, in a branch; a field a row
+            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
+            for x, y in zip(a, render("shared")):
+                np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
+    finally:
+        splat.composite_shared = factory
 
 
 def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):

@@ -7,7 +7,7 @@ A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = co
 (e.g. `c64,w64`; `base` = the compiler's choice for all), `L` the compositor's old shared layout (a field's
 batch a row, ten scalar loads a record: `composite_shared(layout="fields")`), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `U` the compositor without its warp cull
-(`composite_shared(cull=False)`), `m` write_splats with a thread per (drawn pair,
+(`composite_shared(cull=False)`), `B` its update in a branch (`branch_update=True`), `m` write_splats with a thread per (drawn pair,
 member) (render.WRITE_PER_MEMBER: kernels.splat.write_splats_members), and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
@@ -48,7 +48,7 @@ ORIGINAL_FACTORY = splat.composite_shared
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `m` -> {"members": True}; `L` -> {"layout": "fields"};
-    `F` -> {"fast_math": True}; `U` -> {"cull": False};
+    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -66,11 +66,14 @@ def parse_variant(text: str) -> dict:
         if part == "U":
             out["cull"] = False
             continue
+        if part == "B":
+            out["branch_update"] = True
+            continue
         if part[:1] == "b" and part[1:].isdigit() and int(part[1:]) in (32, 64, 128, 256, 512):
             out["block"] = int(part[1:])
             continue
         if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
-            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'm', 'L', 'F', 'U', b32..b512 or c/n/w followed by a budget >= 16")
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'm', 'L', 'F', 'U', 'B', b32..b512 or c/n/w followed by a budget >= 16")
         out[part[0]] = int(part[1:])
     return out
 
@@ -85,16 +88,16 @@ def install(budgets: dict) -> None:
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.WRITE_PER_MEMBER = budgets.get("members", False)
-    cap, layout, fast, cull = budgets.get("c"), budgets.get("layout", "records"), budgets.get("fast_math", False), budgets.get("cull", True)
-    plain = cap is None and layout == "records" and not fast and cull
-    splat.composite_shared = ORIGINAL_FACTORY if plain else (
-        lambda batch: ORIGINAL_FACTORY(batch, max_registers=cap, layout=layout, fast_math=fast, cull=cull))
+    options = {"max_registers": budgets.get("c"), "layout": budgets.get("layout", "records"), "fast_math": budgets.get("fast_math", False),
+               "cull": budgets.get("cull", True), "branch_update": budgets.get("branch_update", False)}
+    plain = options == {"max_registers": None, "layout": "records", "fast_math": False, "cull": True, "branch_update": False}
+    splat.composite_shared = ORIGINAL_FACTORY if plain else (lambda batch: ORIGINAL_FACTORY(batch, **options))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "L", "U", "F", "c64", "m"])
+    ap.add_argument("--variants", nargs="+", default=["base", "L", "U", "F", "B", "m"])
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
