@@ -886,7 +886,7 @@ def composite_shared(
     against the pixel rows of its warp (lanes 32w .. 32w + 31: the same rows for the whole warp, so the branch
     does not diverge) and the warp skips a record that reaches none of them: on 32 of the test field's
     headline views at 64x48 with 8x8 tiles, 42 % of the (record, warp) pairs a tile walks (44 % with no margin,
-    24 % with 1 px; counted in NumPy over 300 tiles), for one vector load and a few compares. A skipped
+    24 % with 1 px; `python tools/cull_stats.py`), for one vector load and a few compares. A skipped
     record has alpha 0 at every pixel of those rows (the margin covers the conic's rounding), so the image is
     the same bit for bit.
     "fields": a (10, batch) tile, a field's batch in one row, ten scalar loads a record, `splat_alpha`'s
@@ -902,8 +902,8 @@ def composite_shared(
     fast_math (on CUDA `--use_fast_math`: exp as ex2.approx, not the exact expf's dozen instructions; the image
     then differs from the other compositors' in the last bits; the sweep's variant `F`). branch_update: a
     lane adds a record inside a branch taken only where alpha > 0 and it is not done, instead of through
-    selects (a warp with no such lane skips the update: 25 % of the (record, warp) pairs the cull keeps on
-    the headline views; the sweep's variant `B`; "records" only)."""
+    selects (a warp with no such lane skips the update: 24 % of all (record, warp) pairs on the headline
+    views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
     by_record = layout == "records"

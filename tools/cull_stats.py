@@ -1,0 +1,93 @@
+"""How much of a tile's list the shared compositor's warps can skip: for sampled tiles of the test field's
+headline views (64x48, 8x8 tiles, the splats as given), walk each depth-sorted list front to back in NumPy
+(float64) as the compositor does, until every pixel of the tile is done, and count per (record, warp) pair
+(a warp = 32 consecutive pixels, 4 rows of an 8x8 tile):
+
+- box skips: the record's support box, widened by `rel` x the half width + `abs` pixels, misses the warp's
+  pixel rows (`kernels.splat.box_misses_rows`, the compositor's cull); "violations" counts skipped pairs in
+  which some pixel of the warp had alpha > 0 (any would change the image; the margin is there for rounding);
+- no live lane: no pixel of the warp has alpha > 0 and is not yet done (what a branch around the update skips);
+- warp done: every pixel of the warp is done (the rest of its batch is wasted work).
+
+    python tools/cull_stats.py [--views 32] [--tiles 300] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp.bench import field_views  # noqa: E402
+
+MARGINS = [(0.0, 0.0), (1e-3, 0.01), (1e-2, 0.1), (1e-2, 0.5), (1e-2, 1.0)]  # (rel, abs px); the compositor uses (1e-2, 0.1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--views", type=int, default=32, help="every (512 / views)-th of the 512 headline views")
+    ap.add_argument("--tiles", type=int, default=300, help="tiles sampled")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    scene = scenes.load("test-field").splats("hard").scene
+    poses = field_views(512)[1][:: max(1, 512 // args.views)]
+    side = 8
+    r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device="cpu", config=RenderConfig(tile_size=side, compositor="tiles"), cpu_threads=1)
+    r.render(r.view_matrices(poses))
+    b = r._workspaces[0].bufs
+    values, starts, ends = b["values"].numpy(), b["tile_start"].numpy(), b["tile_end"].numpy()
+    rec = b["records"].numpy().reshape(r.record_fields, -1).astype(np.float64)
+    rng = np.random.default_rng(args.seed)
+    tiles = rng.choice(r.tiles_per_view * len(poses), min(args.tiles, r.tiles_per_view * len(poses)), replace=False)
+    skips, violations = np.zeros(len(MARGINS)), np.zeros(len(MARGINS))
+    pairs = no_live = warp_done = walked = listed = 0
+    rows_per_warp = 32 // side
+    for t in tiles:
+        s, e = starts[t], ends[t]
+        listed += e - s
+        local = t % r.tiles_per_view
+        ty, tx = divmod(local, r.tiles_x)
+        ys, xs = np.mgrid[ty * side: ty * side + side, tx * side: tx * side + side]
+        px, py = xs.ravel() + 0.5, ys.ravel() + 0.5
+        trans, done = np.ones(side * side), np.zeros(side * side, bool)
+        for k in range(s, e):
+            m = rec[:, values[k]]
+            dx, dy = px - m[0], py - m[1]
+            sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
+            alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
+            alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
+            live = ~done & (alpha > 0)
+            for w in range(side * side // 32):
+                lanes = slice(32 * w, 32 * w + 32)
+                pairs += 1
+                x0, y0 = tx * side + 0.5, ty * side + w * rows_per_warp + 0.5
+                x1, y1 = x0 + side - 1, y0 + rows_per_warp - 1
+                for i, (rel, pad) in enumerate(MARGINS):
+                    gx, gy = m[10] * (1 + rel) + pad, m[11] * (1 + rel) + pad
+                    miss = m[0] + gx < x0 or m[0] - gx > x1 or m[1] + gy < y0 or m[1] - gy > y1
+                    skips[i] += miss
+                    violations[i] += miss and bool((alpha[lanes] > 0).any())
+                no_live += not live[lanes].any()
+                warp_done += done[lanes].all()
+            walked += 1
+            next_trans = trans * (1 - alpha)
+            stop = live & (next_trans < 1e-4)
+            done |= stop
+            trans = np.where(live & ~stop, next_trans, trans)
+            if done.all():
+                break
+    print(f"# {len(poses)} views of the test field at 64x48, {side}x{side} tiles, {len(tiles)} tiles sampled: "
+          f"{walked} of {listed} list entries walked ({walked / max(1, listed):.0%}), {pairs} (record, warp) pairs\n")
+    print("| box margin | pairs skipped by the box | violations |\n|---|---|---|")
+    for (rel, pad), n, v in zip(MARGINS, skips, violations):
+        print(f"| {rel:g} x half width + {pad:g} px | {n / pairs:.1%} | {int(v)} |")
+    print(f"\nno live lane: {no_live / pairs:.1%}; every pixel of the warp done: {warp_done / pairs:.1%}")
+
+
+if __name__ == "__main__":
+    main()
