@@ -296,17 +296,24 @@ class MonteCarloMPC:
 
     def _replay(self, b: dict, belief: GridBelief, goal_descriptor: wp.array):
         """Launch the captured graph of `_enqueue`, capturing it first (after one counted render, which sizes
-        the renderer's reserve) when there is none for these inputs, this goal and the renderer's buffers."""
+        the renderer's reserve) when there is none for these inputs, this goal and the renderer's buffers. Where
+        the views need more than one render pass (each counted, so each syncs), nothing is captured and the
+        step runs eagerly."""
         key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
         if self._graph is None or self._graph[0] != key:
             self._enqueue(b, belief, goal_descriptor, True)  # loads every kernel and counts: sizes the reserve
-            self._enqueue(b, belief, goal_descriptor, False)  # grows the renderer's buffers to it, outside the capture
+            dis, views = self._enqueue(b, belief, goal_descriptor, False)  # grows the renderer's buffers to it, outside the capture
             key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
+            if not views.pending:  # the views took counted sub-batches (memory, max_pairs), which sync: no graph for them
+                self._graph = (key, None)
+                return dis, views
             with wp.ScopedCapture(self.device) as capture:
                 dis, views = self._enqueue(b, belief, goal_descriptor, False)
             if self.renderer.buffers_generation != key[2]:
                 raise RuntimeError("the renderer reallocated its buffers while the MPC step was being captured")
             self._graph = (key, capture.graph, dis, views.rgb, views.alpha, views.depth, list(views.pending))
+        if self._graph[1] is None:
+            return self._enqueue(b, belief, goal_descriptor, False)
         _, graph, dis, rgb, alpha, depth, pending = self._graph
         wp.capture_launch(graph)
         return dis, RenderResult(rgb, alpha, depth, -1, -1, list(pending))

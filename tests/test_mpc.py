@@ -113,15 +113,18 @@ def test_mpc_lowers_the_cost(room, one_device):
 
 def test_sync_free_step_equals_the_counted_step(room, device):
     """The GPU's sync-free step (renderer buffers sized from the last step, checked when J is read) plans
-    exactly as the counted one, including when the buffers were too small and the step is scored again."""
+    exactly as the counted one, including when the buffers were too small and the step is scored again, and
+    when the step's views need several counted passes (no CUDA graph can hold those: the step runs eagerly)."""
     config = MPCConfig(num_samples=16, horizon=3)
     plans = []
-    variants = [(False, False, False), (True, False, False), (True, True, False)]
-    if device.startswith("cuda"):  # the step replayed as a captured CUDA graph, also after a short reserve
-        variants += [(True, False, True), (True, True, True)]
-    for sync_free, shrink, graph in variants:
+    variants = [(False, False, False, False), (True, False, False, False), (True, True, False, False), (True, False, False, True)]
+    if device.startswith("cuda"):  # the step replayed as a captured CUDA graph, also after a short reserve and when split
+        variants += [(True, False, True, False), (True, True, True, False), (True, False, True, True)]
+    for sync_free, shrink, graph, split in variants:
         mpc, renderer, extractor, lo, hi = _planner(room, device, config)
         goal_desc = extractor.describe(renderer.render(np.array([[-1.0, 0.5, 1.2, 0.3]])).rgb)
+        if split:  # passes of at most 5 views (as memory would force): the step's views render in counted sub-batches, which sync
+            renderer._views_per_pass = lambda n, ws: min(n, 5)
         belief = GridBelief.uniform(lo, hi, 0.5)
         mpc.sync_free, mpc.cuda_graph = sync_free, graph
         state, steps = np.array([-2.0, -0.5, 1.2, 1.6]), []
