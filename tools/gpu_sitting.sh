@@ -43,7 +43,7 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
 TAIL=6 stage tests "${TESTS_LIMIT:-170}" "$OUT/tests.txt" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider \
     ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE
-[ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-240}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5
+[ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-240}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 --out "$OUT/sweep.json"
 TAIL=5 stage sort-keys "${SORT_KEYS_LIMIT:-60}" /tmp/sort_keys.txt python3 tools/sort_keys_ab.py --device cuda --views 512 --lod 0 --tile-size 8 --repeats 3
 cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null
 TAIL=14 stage profile "${PROFILE_LIMIT:-60}" "$OUT/profile.txt" python3 tools/gpu_profile.py --device cuda --tile-sizes 8 --repeats 5 \
