@@ -224,7 +224,7 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(70, 45, 80.0)
-    for tile in (8, 16):
+    for tile in (8, 16) if compositor != "shared" else (5, 8, 12, 16):  # the shared one's warp rows also where 32 % tile != 0
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
         other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
