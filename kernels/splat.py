@@ -988,8 +988,8 @@ def composite_shared(
                         mx = rec[k, 0]
                         my = rec[k, 1]
                         skip = False
-                        if wp.static(cull):
-                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW)
+                        if wp.static(cull):  # (a done lane skips too: a warp done mid-batch stops blending at once)
+                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or done != 0
                         if not skip:
                             alpha = splat_alpha_select(mx, my, rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
                             if wp.static(branch_update):  # lanes with nothing to add branch past the update
