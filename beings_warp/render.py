@@ -203,7 +203,7 @@ _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (
 
 
 def _records_view(buffer: wp.array, fields: int = splat.REC_FIELDS) -> wp.array:
-    """The flat record buffer as the kernels' (fields, R) records array (REC_FIELDS, or REC_BLEND_FIELDS without
+    """The flat record buffer as the kernels' (fields, R) records array (REC_FIELDS, or REC_BLEND without
     the extent rows the per-pixel compositor does not read)."""
     return buffer.reshape((fields, -1))
 
@@ -365,7 +365,7 @@ class Renderer:
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
-        self.record_fields = splat.REC_BLEND_FIELDS if self.compositor == "pixels" else splat.REC_FIELDS
+        self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None

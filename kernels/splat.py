@@ -706,8 +706,7 @@ REC_COLOUR = 6  # r, g, b
 REC_DEPTH = 9
 REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
 REC_FIELDS = 12
-REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent)
-REC_BLEND_FIELDS = 10  # (as a Python int) the rows a renderer without the tile compositor allocates
+REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent; the per-pixel compositor's renderers keep only these rows)
 RecordBlend = wp.types.vector(length=10, dtype=float)  # one record's REC_BLEND fields
 
 
@@ -843,6 +842,20 @@ def splat_alpha_select(mx: float, my: float, qa: float, qb: float, qc: float, o:
     sigma = 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
     alpha = wp.min(0.99, o * wp.exp(-sigma))
     return wp.where(sigma < 0.0 or sigma > 4.5 or alpha < 1.0 / 255.0, 0.0, alpha)
+
+
+@wp.func
+def masked_blend(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float, trans: float, done: int):
+    """One front-to-back step by selects (no branch): C += alpha T c, depth += alpha T z, T *= 1 - alpha where
+    alpha > 0 and the pixel is not done; done once T would fall below 1e-4 (that record not added).
+    (col, dep, trans, done) after it."""
+    next_trans = trans * (1.0 - alpha)
+    live = done == 0 and alpha > 0.0
+    stop = live and next_trans < 0.0001
+    take = live and not stop
+    weight = alpha * trans
+    return (wp.where(take, col + weight * colour, col), wp.where(take, dep + weight * z, dep), wp.where(take, next_trans, trans),
+            wp.where(stop, 1, done))
 
 
 REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
@@ -1003,26 +1016,10 @@ def composite_shared(
                                         dep = dep + weight * rec[k, 11]
                                         trans = next_trans
                             else:
-                                next_trans = trans * (1.0 - alpha)
-                                live = done == 0 and alpha > 0.0
-                                if live and next_trans < 0.0001:
-                                    done = 1
-                                take = live and done == 0
-                                weight = alpha * trans
-                                col = wp.where(take, col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), col)
-                                dep = wp.where(take, dep + weight * rec[k, 11], dep)
-                                trans = wp.where(take, next_trans, trans)
+                                col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
                     else:
                         alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
-                        next_trans = trans * (1.0 - alpha)
-                        live = done == 0 and alpha > 0.0
-                        if live and next_trans < 0.0001:
-                            done = 1
-                        take = live and done == 0
-                        weight = alpha * trans
-                        col = wp.where(take, col + weight * wp.vec3(rec[6, k], rec[7, k], rec[8, k]), col)
-                        dep = wp.where(take, dep + weight * rec[9, k], dep)
-                        trans = wp.where(take, next_trans, trans)
+                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[6, k], rec[7, k], rec[8, k]), rec[9, k], col, dep, trans, done)
             finished = wp.tile_sum(wp.tile(done))
             if finished[0] == wp.block_dim():
                 break
