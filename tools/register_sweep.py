@@ -44,6 +44,9 @@ from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared factory
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
+# one-letter variants: write_splats per member, and composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
+FLAGS = {"m": ("members", True), "L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True)}
+COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update")
 
 
 def parse_variant(text: str) -> dict:
@@ -54,26 +57,14 @@ def parse_variant(text: str) -> dict:
         return {}
     out: dict = {}
     for part in text.split(","):
-        if part == "m":
-            out["members"] = True
-            continue
-        if part == "L":
-            out["layout"] = "fields"
-            continue
-        if part == "F":
-            out["fast_math"] = True
-            continue
-        if part == "U":
-            out["cull"] = False
-            continue
-        if part == "B":
-            out["branch_update"] = True
+        if part in FLAGS:
+            out.update([FLAGS[part]])
             continue
         if part[:1] == "b" and part[1:].isdigit() and int(part[1:]) in (32, 64, 128, 256, 512):
             out["block"] = int(part[1:])
             continue
         if part[:1] not in ("c", *KERNELS) or not part[1:].isdigit() or int(part[1:]) < 16:
-            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not 'm', 'L', 'F', 'U', 'B', b32..b512 or c/n/w followed by a budget >= 16")
+            raise SystemExit(f"register_sweep: variant {text!r}: {part!r} is not one of {sorted(FLAGS)}, b32..b512 or c/n/w followed by a budget >= 16")
         out[part[0]] = int(part[1:])
     return out
 
@@ -88,10 +79,10 @@ def install(budgets: dict) -> None:
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.WRITE_PER_MEMBER = budgets.get("members", False)
-    options = {"max_registers": budgets.get("c"), "layout": budgets.get("layout", "records"), "fast_math": budgets.get("fast_math", False),
-               "cull": budgets.get("cull", True), "branch_update": budgets.get("branch_update", False)}
-    plain = options == {"max_registers": None, "layout": "records", "fast_math": False, "cull": True, "branch_update": False}
-    splat.composite_shared = ORIGINAL_FACTORY if plain else (lambda batch: ORIGINAL_FACTORY(batch, **options))
+    options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
+    if "c" in budgets:
+        options["max_registers"] = budgets["c"]
+    splat.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch: ORIGINAL_FACTORY(batch, **options))
 
 
 def main() -> None:
