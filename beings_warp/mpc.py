@@ -51,6 +51,18 @@ from .render import RenderResult
 from .similarity import dissimilarity
 
 
+@dataclass
+class _CapturedStep:
+    """The step's device work (`MonteCarloMPC._enqueue`) captured as one CUDA graph for the inputs, goal and
+    renderer buffers named by `key`, with the arrays it writes (D and the views); graph None: these inputs
+    render in counted passes, which sync, so they run eagerly."""
+
+    key: tuple
+    graph: object | None = None
+    dis: wp.array | None = None
+    views: RenderResult | None = None
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     num_samples: int = 64  # N control sequences
@@ -146,7 +158,7 @@ class MonteCarloMPC:
         self.device_rollout = type(self.motion).step is BlimpModel.step and type(self.motion).rollout is BlimpModel.rollout
         self._draws: dict | None = None  # random numbers drawn while the device worked, for the next perturbation
         self._inputs: dict | None = None
-        self._graph = None
+        self._graph: _CapturedStep | None = None
         self.last_views: np.ndarray | None = None
         self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0
         self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
@@ -300,23 +312,24 @@ class MonteCarloMPC:
         the views need more than one render pass (each counted, so each syncs), nothing is captured and the
         step runs eagerly."""
         key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
-        if self._graph is None or self._graph[0] != key:
+        if self._graph is None or self._graph.key != key:
             self._enqueue(b, belief, goal_descriptor, True)  # loads every kernel and counts: sizes the reserve
             dis, views = self._enqueue(b, belief, goal_descriptor, False)  # grows the renderer's buffers to it, outside the capture
             key = (id(b["viewmats"]), goal_descriptor.ptr, self.renderer.buffers_generation)
             if not views.pending:  # the views took counted sub-batches (memory, max_pairs), which sync: no graph for them
-                self._graph = (key, None)
+                self._graph = _CapturedStep(key)
                 return dis, views
             with wp.ScopedCapture(self.device) as capture:
                 dis, views = self._enqueue(b, belief, goal_descriptor, False)
             if self.renderer.buffers_generation != key[2]:
                 raise RuntimeError("the renderer reallocated its buffers while the MPC step was being captured")
-            self._graph = (key, capture.graph, dis, views.rgb, views.alpha, views.depth, list(views.pending))
-        if self._graph[1] is None:
+            self._graph = _CapturedStep(key, capture.graph, dis, views)
+        step = self._graph
+        if step.graph is None:
             return self._enqueue(b, belief, goal_descriptor, False)
-        _, graph, dis, rgb, alpha, depth, pending = self._graph
-        wp.capture_launch(graph)
-        return dis, RenderResult(rgb, alpha, depth, -1, -1, list(pending))
+        wp.capture_launch(step.graph)
+        v = step.views
+        return step.dis, RenderResult(v.rgb, v.alpha, v.depth, -1, -1, list(v.pending))
 
     def _resample(self, controls: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, int]:
         """Steps 5 and 7: the weights w and the best sequence of J; with Monte Carlo on, the next sequences
