@@ -9,7 +9,15 @@ headline views (64x48, 8x8 tiles, the splats as given), walk each depth-sorted l
 - no live lane: no pixel of the warp has alpha > 0 and is not yet done (what a branch around the update skips);
 - warp done: every pixel of the warp is done (the rest of its batch is wasted work).
 
+With --edges, instead: how far beyond its support box a thin splat's float32 conic still gives alpha > 0,
+the case the box's margin is for. For 2-D covariances R diag(lambda, 0) R^T + 0.3 I (the projection's
+dilation; lambda up to 1e6 px^2, a 3-sigma half length of 3,000 px) at 40 angles, the conic and the half
+widths are computed in float32 as kernels/splat.py's projection does, and sigma in float32 as `splat_alpha`
+does over a dense grid just inside and beyond the box; it prints the largest overshoot, |d| / half width - 1,
+of a point with 0 <= sigma <= 4.5.
+
     python tools/cull_stats.py [--views 32] [--tiles 300] [--seed 1]
+    python tools/cull_stats.py --edges
 """
 
 from __future__ import annotations
@@ -28,12 +36,41 @@ from beings_warp.bench import field_views  # noqa: E402
 MARGINS = [(0.0, 0.0), (1e-3, 0.01), (1e-2, 0.1), (1e-2, 0.5), (1e-2, 1.0)]  # (rel, abs px); the compositor uses (1e-2, 0.1)
 
 
+def edge_overshoot(lam: float, theta: float, axis: int, samples: int = 4001) -> float:
+    """The largest |d_axis| / half width - 1 over grid points with 0 <= sigma <= 4.5 (float32, as the kernels)."""
+    f32 = np.float32
+    c, s = np.cos(theta), np.sin(theta)
+    cov = np.array([[c, -s], [s, c]]) @ np.diag([lam, 0.0]) @ np.array([[c, s], [-s, c]])
+    a, b, cc = f32(cov[0, 0] + 0.3), f32(cov[0, 1]), f32(cov[1, 1] + 0.3)
+    det = f32(a * cc - b * b)
+    qa, qb, qc = f32(cc / det), f32(-b / det), f32(a / det)
+    half = np.sqrt(f32(9.0) * np.array([a, cc], np.float32))
+    across = np.linspace(-half[1 - axis], half[1 - axis], samples).astype(f32)
+    along = (half[axis] * np.linspace(0.999, 1.01, 111)).astype(f32)
+    u, v = np.meshgrid(along, across, indexing="ij")
+    dx, dy = (u, v) if axis == 0 else (v, u)
+    sigma = f32(0.5) * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
+    inside = (sigma >= 0) & (sigma <= 4.5)
+    return float((np.abs(u[inside]) / half[axis]).max() - 1.0) if inside.any() else -1e-3
+
+
+def edges() -> None:
+    print("| lambda (px^2) | 3-sigma half length (px) | largest overshoot of alpha > 0 beyond the box |\n|---|---|---|")
+    for lam in [1e2, 1e3, 1e4, 1e5, 1e6]:
+        worst = max(edge_overshoot(lam, th, axis) for th in np.linspace(0.01, np.pi / 2 - 0.01, 40) for axis in (0, 1))
+        print(f"| {lam:g} | {3 * np.sqrt(lam):.0f} | {max(worst, 0.0):.2e} x half width |")
+    print("\nthe compositor's box margin: 1e-2 x half width + 0.1 px")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--views", type=int, default=32, help="every (512 / views)-th of the 512 headline views")
     ap.add_argument("--tiles", type=int, default=300, help="tiles sampled")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--edges", action="store_true", help="the float32 overshoot of thin splats beyond their box instead")
     args = ap.parse_args()
+    if args.edges:
+        return edges()
     scene = scenes.load("test-field").splats("hard").scene
     poses = field_views(512)[1][:: max(1, 512 // args.views)]
     side = 8
