@@ -88,7 +88,8 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "L", "U", "F", "B", "m", "c64"])
+    ap.add_argument("--variants", nargs="+", default=["base", "L", "m", "U", "B", "F", "c64", "base"],
+                    help="variants in order (the default ends with base again: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
