@@ -9,6 +9,7 @@
 #   3. beings bench: render sweep against gsplat and one call per view, floor, MPC grid, one episode per task;
 #   4. a short GPU eval of 3DGS+BEINGS with the defaults (EVAL_TRIALS seeds per task).
 #
+# Here first (a new checkout has neither): bash ../shared/device/prepare-warp.sh; bash tools/device_wheels.sh.
 # Procedure on this project's device machine (warp-lang travels in two parts; a path not named in a call's
 # carry is removed there, so call 1 copies part a out of the tree):
 #   call 1, carry [".device-warp/a", ".whl"]:
@@ -23,7 +24,8 @@
 # machine took four more calls this way, each within 30 s of the last).
 # Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 240, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
 # (880 s in all: more than one call's 600 s, so a sitting splits them, e.g. SKIP_BENCH=1 SKIP_EVAL=1 in call 2 and
-# SKIP_TESTS=1 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 in call 3); SKIP_<STAGE>=1 leaves a stage out.
+# SKIP_TESTS=1 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 in call 3); SKIP_<STAGE>=1 leaves a stage out;
+# BENCH_ARGS narrows the bench, e.g. "--views 64 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --tasks".
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 set -u
@@ -50,7 +52,7 @@ cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null
 [ -z "${SKIP_PROFILE:-}" ] && TAIL=14 stage profile "${PROFILE_LIMIT:-60}" "$OUT/profile.txt" python3 tools/gpu_profile.py --device cuda --tile-sizes 8 --repeats 5 \
     --out "$OUT/profile.json"
 [ -z "${SKIP_BENCH:-}" ] && TAIL=70 stage bench "${BENCH_LIMIT:-250}" "$OUT/bench.txt" python3 -m beings_warp.cli bench --device cuda \
-    --repeats 3 --loop-views 8 --out "$OUT/bench.json"
+    --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
 [ -z "${SKIP_EVAL:-}" ] && TAIL=6 stage eval "${EVAL_LIMIT:-100}" /tmp/eval.txt python3 -m beings_warp.cli eval --device cuda \
     --methods 3DGS+BEINGS --trials "${EVAL_TRIALS:-3}" --out /tmp/eval-cuda
 cp /tmp/eval-cuda/table.md "$OUT/eval_table.md" 2>/dev/null
