@@ -16,6 +16,7 @@ scaled to the batch (the paper's reference code renders one view per call).
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import platform
@@ -244,6 +245,14 @@ def _lod_row(renderer: Renderer, tau: float, mats: np.ndarray, full_rgb: np.ndar
     return {f"{key}_ms": ms, f"{key}_records": out.num_records, f"{key}_rgb_mean_abs_diff": agree["rgb_mean_abs_diff"], f"{key}_psnr_db": agree["psnr_db"]}
 
 
+def _installed(dist: str) -> str | None:
+    """The installed version of a distribution without importing it (None where it is not installed)."""
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
 def gsplat_tensors(torch, scene, tdev) -> dict:
     """The scene's Gaussians as torch tensors on `tdev`, named as gsplat's rasterization() takes them."""
     names = (("means", "means"), ("quats", "quats"), ("scales", "scales"), ("opacities", "opacities"), ("colors", "sh"))
@@ -430,7 +439,7 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
     gsplat, torch = _gsplat() if device.is_cuda else (None, None)
     info = {
         "machine": machine_name(device), "device": str(device), "warp": wp.__version__, "python": platform.python_version(),
-        "gsplat": getattr(gsplat, "__version__", None), "torch": getattr(torch, "__version__", None), "config": asdict(cfg),
+        "gsplat": getattr(gsplat, "__version__", None), "torch": getattr(torch, "__version__", None) or _installed("torch"), "config": asdict(cfg),
         "command": " ".join(sys.argv), "cpu_count": os.cpu_count(),
     }  # fmt: skip
     if device.is_cuda:
