@@ -47,13 +47,17 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
 [ -z "${SKIP_TESTS:-}" ] && TAIL=6 stage tests "${TESTS_LIMIT:-170}" "$OUT/tests.txt" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider \
     ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE
 [ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-240}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 --out "$OUT/sweep.json"
-[ -z "${SKIP_SORT_KEYS:-}" ] && TAIL=5 stage sort-keys "${SORT_KEYS_LIMIT:-60}" /tmp/sort_keys.txt python3 tools/sort_keys_ab.py --device cuda --views 512 --lod 0 --tile-size 8 --repeats 3
-cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null
+if [ -z "${SKIP_SORT_KEYS:-}" ]; then  # its log joins sweep.txt (a call returns about 8 files)
+    TAIL=5 stage sort-keys "${SORT_KEYS_LIMIT:-60}" /tmp/sort_keys.txt python3 tools/sort_keys_ab.py --device cuda --views 512 --lod 0 --tile-size 8 --repeats 3
+    cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null
+fi
 [ -z "${SKIP_PROFILE:-}" ] && TAIL=14 stage profile "${PROFILE_LIMIT:-60}" "$OUT/profile.txt" python3 tools/gpu_profile.py --device cuda --tile-sizes 8 --repeats 5 \
     --out "$OUT/profile.json"
 [ -z "${SKIP_BENCH:-}" ] && TAIL=70 stage bench "${BENCH_LIMIT:-250}" "$OUT/bench.txt" python3 -m beings_warp.cli bench --device cuda \
     --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
-[ -z "${SKIP_EVAL:-}" ] && TAIL=6 stage eval "${EVAL_LIMIT:-100}" /tmp/eval.txt python3 -m beings_warp.cli eval --device cuda \
-    --methods 3DGS+BEINGS --trials "${EVAL_TRIALS:-3}" --out /tmp/eval-cuda
-cp /tmp/eval-cuda/table.md "$OUT/eval_table.md" 2>/dev/null
+if [ -z "${SKIP_EVAL:-}" ]; then
+    TAIL=6 stage eval "${EVAL_LIMIT:-100}" /tmp/eval.txt python3 -m beings_warp.cli eval --device cuda \
+        --methods 3DGS+BEINGS --trials "${EVAL_TRIALS:-3}" --out /tmp/eval-cuda
+    cp /tmp/eval-cuda/table.md "$OUT/eval_table.md" 2>/dev/null
+fi
 true
