@@ -12,9 +12,9 @@ headline views (64x48, 8x8 tiles, the splats as given), walk each depth-sorted l
 With --edges, instead: how far beyond its support box a thin splat's float32 conic still gives alpha > 0,
 the case the box's margin is for. For 2-D covariances R diag(lambda, 0) R^T + 0.3 I (the projection's
 dilation; lambda up to 1e6 px^2, a 3-sigma half length of 3,000 px) at 40 angles, the conic and the half
-widths are computed in float32 as kernels/splat.py's projection does, and sigma in float32 as `splat_alpha`
-does over a dense grid just inside and beyond the box; it prints the largest overshoot, |d| / half width - 1,
-of a point with 0 <= sigma <= 4.5.
+widths are computed in float32 as kernels/splat.py's projection does, and alpha in float32 as `splat_alpha`
+does over a dense grid just inside and beyond the box, at opacities 0.99, 0.2 and 0.02 (the support cut at
+3 sigma, and by alpha >= 1/255); it prints the largest overshoot, |d| / half width - 1, of a point with alpha > 0.
 
     python tools/cull_stats.py [--views 32] [--tiles 300] [--seed 1]
     python tools/cull_stats.py --edges
@@ -36,28 +36,36 @@ from beings_warp.bench import field_views  # noqa: E402
 MARGINS = [(0.0, 0.0), (1e-3, 0.01), (1e-2, 0.1), (1e-2, 0.5), (1e-2, 1.0)]  # (rel, abs px); the compositor uses (1e-2, 0.1)
 
 
-def edge_overshoot(lam: float, theta: float, axis: int, samples: int = 4001) -> float:
-    """The largest |d_axis| / half width - 1 over grid points with 0 <= sigma <= 4.5 (float32, as the kernels)."""
+OPACITIES = (0.99, 0.2, 0.02)  # 0.99: the support is 3 sigma (r2 = 9); below 0.354 alpha >= 1/255 sets it (r2 < 9)
+
+
+def edge_overshoot(lam: float, theta: float, axis: int, opacity: float = 0.99, samples: int = 4001) -> float:
+    """The largest |d_axis| / half width - 1 over grid points where `splat_alpha` is > 0 (float32, as the kernels:
+    half widths sqrt(r2 Sigma'_ii) with r2 = min(9, 2 ln(255 o)); alpha 0 where sigma < 0, sigma > 4.5 or
+    min(0.99, o exp(-sigma)) < 1/255)."""
     f32 = np.float32
     c, s = np.cos(theta), np.sin(theta)
     cov = np.array([[c, -s], [s, c]]) @ np.diag([lam, 0.0]) @ np.array([[c, s], [-s, c]])
     a, b, cc = f32(cov[0, 0] + 0.3), f32(cov[0, 1]), f32(cov[1, 1] + 0.3)
     det = f32(a * cc - b * b)
     qa, qb, qc = f32(cc / det), f32(-b / det), f32(a / det)
-    half = np.sqrt(f32(9.0) * np.array([a, cc], np.float32))
+    o = f32(opacity)
+    r2 = np.minimum(f32(9.0), f32(2.0) * np.log(f32(255.0) * o))
+    half = np.sqrt(r2 * np.array([a, cc], np.float32))
     across = np.linspace(-half[1 - axis], half[1 - axis], samples).astype(f32)
     along = (half[axis] * np.linspace(0.999, 1.01, 111)).astype(f32)
     u, v = np.meshgrid(along, across, indexing="ij")
     dx, dy = (u, v) if axis == 0 else (v, u)
     sigma = f32(0.5) * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
-    inside = (sigma >= 0) & (sigma <= 4.5)
+    alpha = np.minimum(f32(0.99), o * np.exp(-sigma))
+    inside = (sigma >= 0) & (sigma <= 4.5) & (alpha >= f32(1.0 / 255.0))
     return float((np.abs(u[inside]) / half[axis]).max() - 1.0) if inside.any() else -1e-3
 
 
 def edges() -> None:
     print("| lambda (px^2) | 3-sigma half length (px) | largest overshoot of alpha > 0 beyond the box |\n|---|---|---|")
     for lam in [1e2, 1e3, 1e4, 1e5, 1e6]:
-        worst = max(edge_overshoot(lam, th, axis) for th in np.linspace(0.01, np.pi / 2 - 0.01, 40) for axis in (0, 1))
+        worst = max(edge_overshoot(lam, th, axis, o) for th in np.linspace(0.01, np.pi / 2 - 0.01, 40) for axis in (0, 1) for o in OPACITIES)
         print(f"| {lam:g} | {3 * np.sqrt(lam):.0f} | {max(worst, 0.0):.2e} x half width |")
     print("\nthe compositor's box margin: 1e-2 x half width + 0.1 px")
 
