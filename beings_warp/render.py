@@ -631,8 +631,9 @@ class Renderer:
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
             kernel = splat.composite_shared(pixels)
+            threads = kernel.shared_threads  # a tile's block: its pixels, or half of them with two a lane
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
-                wp.launch(kernel, dim=(num_tiles, pixels), inputs=args, outputs=out, block_dim=pixels, device=d)
+                wp.launch(kernel, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")

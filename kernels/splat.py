@@ -884,14 +884,20 @@ def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: f
 
 
 def composite_shared(
-    batch: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False
+    pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
+    lane_pixels: int = 1,
 ):
-    """The per-pixel blending of `composite_pixels` with the tile's list read in batches of `batch` records
-    (the tile's pixel count, a compile-time constant) gathered into shared memory by the whole block, lane k
-    loading record k; a block stops when all its pixels are done. Launch with
-    `wp.launch(dim=(tiles, batch), block_dim=batch)` (not launch_tiled, whose CPU block width 1 would drop
-    the pixel index). On a CPU (block width 1) each thread gathers the batches itself: the same sums in the
-    same order.
+    """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
+    memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
+    pixel count, a compile-time constant) and a batch of as many records, lane k loading record k; a block
+    stops when all its pixels are done. Launch with `wp.launch(dim=(tiles, kernel.shared_threads),
+    block_dim=kernel.shared_threads)` (not launch_tiled, whose CPU block width 1 would drop the pixel index).
+    On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
+
+    lane_pixels 2: lane l blends pixels l and l + threads (on 8x8 tiles one warp, the tile's rows 0-3 and
+    4-7), two independent chains a lane for each record it reads from shared memory once; its cull tests
+    the record against each half's rows (each test the same for the whole warp). Each pixel's sums are
+    those of lane_pixels 1, bit for bit ("records" layout, the update by selects only).
 
     layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row
     (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
@@ -919,19 +925,33 @@ def composite_shared(
     views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
+    if lane_pixels not in (1, 2):
+        raise ValueError(f"composite_shared: lane_pixels must be 1 or 2, got {lane_pixels!r}")
     by_record = layout == "records"
     cull = bool(cull and by_record)
     branch_update = bool(branch_update and by_record)
-    key = (batch, max_registers, layout, fast_math, cull, branch_update)
+    two = lane_pixels == 2
+    if two and (not by_record or branch_update):
+        raise ValueError("composite_shared: lane_pixels 2 needs layout 'records' with the update by selects (branch_update False)")
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
-    side = math.isqrt(batch)
-    if side * side != batch:
-        raise ValueError(f"composite_shared: batch must be a tile's pixel count (a square), got {batch}")
+    side = math.isqrt(pixels)
+    if side * side != pixels:
+        raise ValueError(f"composite_shared: pixels must be a tile's pixel count (a square), got {pixels}")
+    batch = -(-pixels // lane_pixels)  # the block's threads, and the records a batch
     TILE_SIDE = wp.constant(side)
+    PIXELS = wp.constant(pixels)
+    THREADS = wp.constant(batch)
     LAST_COLUMN = wp.constant(float(side - 1))
-    # rows a warp's 32 lanes span past its first: 32 / side - 1 where side divides 32, else at most 31 // side + 1
-    LAST_WARP_ROW = wp.constant(float(min(side - 1, 32 // side - 1 if 32 % side == 0 else 31 // side + 1)))
+
+    def last_warp_row(first_aligned: bool) -> float:
+        """Rows past its first that 32 consecutive pixel indices span: 32 / side - 1 where side divides 32 and
+        the first index, else at most 31 // side + 1 (never more than the tile's side - 1)."""
+        return float(min(side - 1, 32 // side - 1 if 32 % side == 0 and first_aligned else 31 // side + 1))
+
+    LAST_WARP_ROW = wp.constant(last_warp_row(True))  # a warp's first pixels start at 32 w
+    LAST_WARP_ROW_B = wp.constant(last_warp_row(batch % side == 0))  # its second ones at threads + 32 w
 
     def kernel(
         values: wp.array(dtype=int),
@@ -955,15 +975,41 @@ def composite_shared(
         px = float(j) + 0.5
         py = float(i) + 0.5
         # the pixel centres of this lane's warp: x0 .. x0 + LAST_COLUMN, y0 .. y0 + LAST_WARP_ROW (the tile's
-        # columns, the rows its 32 lanes cover; TILE_SIDE = sqrt(batch) = tile_size, a constant of this build)
+        # columns, the rows its 32 lanes cover; TILE_SIDE = sqrt(pixels) = tile_size, a constant of this build)
+        top = i - lane // TILE_SIDE  # the tile's first row
         x0 = float(j - lane % TILE_SIDE) + 0.5
-        y0 = float(i - lane // TILE_SIDE + ((lane // 32) * 32) // TILE_SIDE) + 0.5
+        y0 = float(top + ((lane // 32) * 32) // TILE_SIDE) + 0.5
         trans = float(1.0)
         col = wp.vec3(0.0)
         dep = float(0.0)
         done = int(1)
         if inside:
             done = 0
+        # lane_pixels 2: the lane's second pixel, index lane + THREADS of the tile (done from the start where
+        # there is none), and its warp's rows y0b .. y0b + LAST_WARP_ROW_B
+        trans_b = float(1.0)
+        col_b = wp.vec3(0.0)
+        dep_b = float(0.0)
+        done_b = int(1)
+        inside_b = False
+        vb = int(0)
+        ib = int(0)
+        jb = int(0)
+        pxb = float(0.0)
+        pyb = float(0.0)
+        y0b = float(0.0)
+        if wp.static(two):
+            if lane + THREADS < PIXELS:
+                pix_b = tile_pixel(tile, lane + THREADS, tiles_x, tiles_per_view, tile_size)
+                vb = pix_b[0]
+                ib = pix_b[1]
+                jb = pix_b[2]
+                inside_b = ib < alpha_out.shape[1] and jb < alpha_out.shape[2]
+            pxb = float(jb) + 0.5
+            pyb = float(ib) + 0.5
+            y0b = float(top + (THREADS + (lane // 32) * 32) // TILE_SIDE) + 0.5
+            if inside_b:
+                done_b = 0
         start = tile_start[tile]
         end = tile_end[tile]
         if wp.static(by_record):
@@ -995,9 +1041,30 @@ def composite_shared(
                         for f in range(REC_BLEND):
                             mine[f] = records[f, r]
                     wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
-            if done == 0:
+            if done == 0 or done_b == 0:
                 for k in range(wp.min(batch, end - s)):
-                    if wp.static(by_record):
+                    if wp.static(two):  # both pixels from one read of the record
+                        mx = rec[k, 0]
+                        my = rec[k, 1]
+                        skip = done != 0
+                        skip_b = done_b != 0
+                        if wp.static(cull):
+                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or skip
+                            skip_b = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0b, y0b + LAST_WARP_ROW_B) or skip_b
+                        if not (skip and skip_b):
+                            qa = rec[k, 4]
+                            qb = rec[k, 5]
+                            qc = rec[k, 6]
+                            o = rec[k, 7]
+                            colour = wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
+                            z = rec[k, 11]
+                            if not skip:
+                                alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
+                                col, dep, trans, done = masked_blend(alpha, colour, z, col, dep, trans, done)
+                            if not skip_b:
+                                alpha_b = splat_alpha_select(mx, my, qa, qb, qc, o, pxb, pyb)
+                                col_b, dep_b, trans_b, done_b = masked_blend(alpha_b, colour, z, col_b, dep_b, trans_b, done_b)
+                    elif wp.static(by_record):
                         mx = rec[k, 0]
                         my = rec[k, 1]
                         skip = False
@@ -1020,19 +1087,24 @@ def composite_shared(
                     else:
                         alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                         col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[6, k], rec[7, k], rec[8, k]), rec[9, k], col, dep, trans, done)
-            finished = wp.tile_sum(wp.tile(done))
+            finished = wp.tile_sum(wp.tile(wp.min(done, done_b)))
             if finished[0] == wp.block_dim():
                 break
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
+        if wp.static(two):
+            if inside_b:
+                finish_pixel(vb, ib, jb, col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
-    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "")
-    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{batch}" + suffix
+    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "")
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}
-    _SHARED_KERNELS[key] = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
-    return _SHARED_KERNELS[key]
+    built = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
+    built.shared_threads = batch  # the launch's threads a tile (its block)
+    _SHARED_KERNELS[key] = built
+    return built
 
 
 @wp.kernel

@@ -7,7 +7,8 @@ A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = co
 (e.g. `c64,w64`; `base` = the compiler's choice for all), `L` the compositor's old shared layout (a field's
 batch a row, ten scalar loads a record: `composite_shared(layout="fields")`), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `U` the compositor without its warp cull
-(`composite_shared(cull=False)`), `B` its update in a branch (`branch_update=True`), `m` write_splats with a thread per (drawn pair,
+(`composite_shared(cull=False)`), `B` its update in a branch (`branch_update=True`), `P` two pixels a lane (`lane_pixels=2`: blocks of half
+a tile's pixels, each record read from shared memory once for both), `m` write_splats with a thread per (drawn pair,
 member) (render.WRITE_PER_MEMBER: kernels.splat.write_splats_members), and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
@@ -45,13 +46,14 @@ KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared 
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: write_splats per member, and composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
-FLAGS = {"m": ("members", True), "L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True)}
-COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update")
+FLAGS = {"m": ("members", True), "L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
+         "P": ("lane_pixels", 2)}
+COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `m` -> {"members": True}; `L` -> {"layout": "fields"};
-    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True};
+    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -88,7 +90,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "L", "m", "U", "B", "F", "c64", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "L", "P", "m", "U", "B", "F", "P,F", "base"],
                     help="variants in order (the default ends with base again: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
