@@ -34,6 +34,7 @@ def _kernel_modules() -> dict[str, object]:
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
     mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
+    mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -111,11 +112,18 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
         sweep.install(sweep.parse_variant("U,F"))
         assert render.splat.composite_shared(64).key == "composite_shared_64_fast_nocull"
+        sweep.install(sweep.parse_variant("P,F"))  # two pixels a lane: blocks of half a tile's pixels
+        assert render.splat.composite_shared(64).key == "composite_shared_64_fast_x2" and render.splat.composite_shared(64).shared_threads == 32
+        assert render.splat.composite_shared(25).shared_threads == 13
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
         assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
+        with pytest.raises(ValueError, match="lane_pixels must be 1 or 2, got 3"):
+            factory(64, lane_pixels=3)
+        with pytest.raises(ValueError, match="lane_pixels 2 needs layout 'records'"):
+            factory(64, layout="fields", lane_pixels=2)
     finally:
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed

@@ -397,7 +397,8 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor, in both shared layouts and with the update in a branch. (Without CPU blocks each thread is its own block; the other tests cover that.)"""
+    the per-pixel compositor, in both shared layouts, with the update in a branch and with two pixels a lane (blocks of half a
+    tile). (Without CPU blocks each thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
     import textwrap
@@ -413,10 +414,11 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
         from beings_warp.kernels import splat
         factory = splat.composite_shared
-        variants = [dict(layout="records"), dict(layout="records", branch_update=True), dict(layout="fields")]
-        for options in variants:  # a record a row (vector loads; the update by selects or a branch), a field a row
+        variants = [dict(layout="records"), dict(layout="records", branch_update=True), dict(layout="fields"), dict(lane_pixels=2),
+                    dict(lane_pixels=2, cull=False)]
+        for options in variants:  # a record a row (vector loads; the update by selects or a branch), a field a row, two pixels a lane
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
-            for tile in (8, 16):
+            for tile in (8, 16) if "lane_pixels" not in options else (5, 8, 16):  # 5: a pixel short of two a lane, rows not warp-aligned
                 a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
                 b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
                 assert (a[1] > 0.5).mean() > 0.1
@@ -545,7 +547,7 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 
     factory = splat.composite_shared
     try:
-        for options in ({}, {"branch_update": True}, {"layout": "fields"}):  # the update by selects, in a branch; a field a row
+        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}):  # selects, a branch; a field a row; two pixels a lane
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
@@ -556,7 +558,8 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
     misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
-    conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed)."""
+    conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
+    one pixel a lane and two (8x8 tiles, and 5x5 whose warps' rows do not start at a row's first pixel)."""
     from beings_warp.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -564,9 +567,18 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     cam = Camera.from_fov(64, 48, 80.0)
     rng = np.random.default_rng(seed)
     poses = np.column_stack([rng.uniform(-0.3, 0.3, (3, 2)), np.zeros(3), rng.uniform(-0.4, 0.4, 3)])
-    render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
-    for x, y in zip(render("pixels"), render("shared")):
-        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    render = lambda c, tile=8: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
+    from beings_warp.kernels import splat
+
+    factory = splat.composite_shared
+    try:
+        for options in ({}, {"lane_pixels": 2}):  # one pixel a lane; two (the cull per half of the tile's rows)
+            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
+            for tile in (8, 5):
+                for x, y in zip(render("pixels", tile), render("shared", tile)):
+                    np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, {options}")
+    finally:
+        splat.composite_shared = factory
 
 
 _PER_MEMBER_SCRIPT = """

@@ -103,9 +103,11 @@ def main() -> None:
     rows = []
     for module in (splat, descriptors, mpc):  # launched with Warp's default block of 256 threads
         rows += module_rows(wp.get_module(module.__name__), 256, args.arch)
-    for pixels in (64, 256):  # the shared compositor runs one block per tile (8x8, 16x16)
+    for pixels in (64, 256):  # the shared compositor runs one block per tile (8x8, 16x16), of half its pixels with two a lane
         for cap in [None, *args.max_registers]:
-            rows += module_rows(splat.composite_shared(pixels, max_registers=cap).module, pixels, args.arch)
+            for lanes in (1, 2):
+                kernel = splat.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
+                rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
     print(f"sm_{args.arch}, warp {wp.__version__} (NVRTC cubin)\n")
     print("| kernel | block threads | registers | local (spill) bytes | resident warps / SM (registers alone) |\n|---|---|---|---|---|")
