@@ -78,7 +78,8 @@ def _forward_ptx(module, block_threads: int) -> str:
 
 def test_shared_compositor_reads_a_record_with_vector_loads():
     """The shared compositor's blend loop reads a record's 12 fields from its 48-byte row of shared memory in
-    three 4-float vector loads, not the ten scalar loads of a field-per-row batch."""
+    three 4-float vector loads, not the ten scalar loads of a field-per-row batch; built with two pixels a lane, the same three
+    loads serve both pixels (two exps a record)."""
     import re
 
     if ARCH not in _nvrtc_archs():
@@ -88,6 +89,10 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
     assert len(re.findall(r"ld\.shared\.v4\.f32", rows)) == 3, rows[:400]
     assert not re.findall(r"ld\.shared\.f32", rows)  # no field read alone
     assert len(re.findall(r"ld\.shared\.f32", fields)) == 10 and not re.findall(r"ld\.shared\.v4", fields)
+    # two pixels a lane: the same three loads a record serve both pixels' exps
+    two = _forward_ptx(splat.composite_shared(64, lane_pixels=2).module, 32)
+    assert len(re.findall(r"ld\.shared\.v4\.f32", two)) == 3 and not re.findall(r"ld\.shared\.f32", two)
+    assert len(re.findall(r"ex2\.approx", two)) == 2 * len(re.findall(r"ex2\.approx", rows)) > 0
 
 
 def test_register_sweep_swaps_reach_the_renderer():
