@@ -25,7 +25,7 @@
 # Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
 # (910 s in all: more than one call's 600 s, so a sitting splits them, e.g. SKIP_BENCH=1 SKIP_EVAL=1 in call 2 and
 # SKIP_TESTS=1 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 in call 3); SKIP_<STAGE>=1 leaves a stage out;
-# BENCH_ARGS narrows the bench, e.g. "--views 64 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --tasks".
+# SWEEP_ARGS names the sweep's variants (e.g. "--variants base P base"); BENCH_ARGS narrows the bench, e.g. "--views 64 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --tasks".
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 set -u
@@ -46,7 +46,7 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
 [ -z "${SKIP_TESTS:-}" ] && TAIL=6 stage tests "${TESTS_LIMIT:-170}" "$OUT/tests.txt" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider \
     ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE
-[ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-270}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 --out "$OUT/sweep.json"
+[ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-270}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 ${SWEEP_ARGS:-} --out "$OUT/sweep.json"
 if [ -z "${SKIP_SORT_KEYS:-}" ]; then  # its log joins sweep.txt (a call returns about 8 files)
     TAIL=5 stage sort-keys "${SORT_KEYS_LIMIT:-60}" /tmp/sort_keys.txt python3 tools/sort_keys_ab.py --device cuda --views 512 --lod 0 --tile-size 8 --repeats 3
     cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null
