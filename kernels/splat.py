@@ -771,6 +771,12 @@ def tile_pixel(tile: int, lane: int, tiles_x: int, tiles_per_view: int, tile_siz
 
 
 @wp.func
+def in_image(pix: wp.vec3i, image: wp.array3d(dtype=float)) -> bool:
+    """Whether pixel (view, row, column) lies inside a (V, H, W) image (a tile's last row or column may not)."""
+    return pix[1] < image.shape[1] and pix[2] < image.shape[2]
+
+
+@wp.func
 def blend_pixel(
     v: int, i: int, j: int, tile: int,
     values: wp.array(dtype=int), tile_start: wp.array(dtype=int), tile_end: wp.array(dtype=int), records: wp.array2d(dtype=float),
@@ -815,7 +821,7 @@ def composite_pixels(
     warp walks one list in step."""
     tile, lane = wp.tid()
     pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
-    if pix[1] < alpha_out.shape[1] and pix[2] < alpha_out.shape[2]:
+    if in_image(pix, alpha_out):
         blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
 
 
@@ -971,7 +977,7 @@ def composite_shared(
         v = pix[0]
         i = pix[1]
         j = pix[2]
-        inside = i < alpha_out.shape[1] and j < alpha_out.shape[2]
+        inside = in_image(pix, alpha_out)
         px = float(j) + 0.5
         py = float(i) + 0.5
         # the pixel centres of this lane's warp: x0 .. x0 + LAST_COLUMN, y0 .. y0 + LAST_WARP_ROW (the tile's
@@ -991,25 +997,18 @@ def composite_shared(
         col_b = wp.vec3(0.0)
         dep_b = float(0.0)
         done_b = int(1)
+        pix_b = wp.vec3i(0)
         inside_b = False
-        vb = int(0)
-        ib = int(0)
-        jb = int(0)
-        pxb = float(0.0)
-        pyb = float(0.0)
         y0b = float(0.0)
         if wp.static(two):
             if lane + THREADS < PIXELS:
                 pix_b = tile_pixel(tile, lane + THREADS, tiles_x, tiles_per_view, tile_size)
-                vb = pix_b[0]
-                ib = pix_b[1]
-                jb = pix_b[2]
-                inside_b = ib < alpha_out.shape[1] and jb < alpha_out.shape[2]
-            pxb = float(jb) + 0.5
-            pyb = float(ib) + 0.5
+                inside_b = in_image(pix_b, alpha_out)
             y0b = float(top + (THREADS + (lane // 32) * 32) // TILE_SIDE) + 0.5
             if inside_b:
                 done_b = 0
+        pxb = float(pix_b[2]) + 0.5
+        pyb = float(pix_b[1]) + 0.5
         start = tile_start[tile]
         end = tile_end[tile]
         if wp.static(by_record):
@@ -1094,7 +1093,7 @@ def composite_shared(
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
         if wp.static(two):
             if inside_b:
-                finish_pixel(vb, ib, jb, col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
+                finish_pixel(pix_b[0], pix_b[1], pix_b[2], col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "")
