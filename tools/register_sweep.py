@@ -90,8 +90,9 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "L", "P", "m", "U", "B", "F", "P,F", "base"],
-                    help="variants in order (the default ends with base again: how far the card drifts over the sweep)")
+    ap.add_argument("--variants", nargs="+", default=["base", "P", "F", "P,F", "m", "L", "U", "B", "base"],
+                    help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
+                         "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
