@@ -889,9 +889,33 @@ def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: f
     return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
 
 
+@wp.func
+def reach_bits(mx: float, my: float, ex: float, ey: float, k: int, x0: float, x1: float, y0: float, y1: float, y0b: float, y1b: float) -> wp.uint64:
+    """Bit k (record k of a batch may reach a pixel centre of rows y0..y1) | bit 32 + k (of rows y0b..y1b), both
+    over the columns x0..x1: `box_misses_rows` negated, as the shared compositor's record masks."""
+    bits = wp.uint64(0)
+    if not box_misses_rows(mx, my, ex, ey, x0, x1, y0, y1):
+        bits = wp.uint64(1) << wp.uint64(k)
+    if not box_misses_rows(mx, my, ex, ey, x0, x1, y0b, y1b):
+        bits = bits | (wp.uint64(1) << wp.uint64(32 + k))
+    return bits
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __ffs(static_cast<int>(m)) - 1;
+#else
+return __builtin_ctz(m);
+#endif
+""")
+def lowest_set_bit(m: wp.uint32) -> int:
+    """The index of the lowest set bit of m (m != 0): CUDA's __ffs - 1, a CPU's count of trailing zeros."""
+    ...
+
+
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1,
+    lane_pixels: int = 1, record_masks: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -904,6 +928,12 @@ def composite_shared(
     4-7), two independent chains a lane for each record it reads from shared memory once; its cull tests
     the record against each half's rows (each test the same for the whole warp). Each pixel's sums are
     those of lane_pixels 1, bit for bit ("records" layout, the update by selects only).
+
+    record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5; with the cull):
+    the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
+    against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), one block sum ORs the
+    distinct bits, and the blend loop visits only the set bits (lowest first: depth order), so a record that
+    reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
 
     layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row
     (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
@@ -939,7 +969,11 @@ def composite_shared(
     two = lane_pixels == 2
     if two and (not by_record or branch_update):
         raise ValueError("composite_shared: lane_pixels 2 needs layout 'records' with the update by selects (branch_update False)")
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels)
+    masks = bool(record_masks)
+    if masks and (not cull or branch_update or -(-pixels // lane_pixels) > 32):
+        raise ValueError("composite_shared: record_masks needs the cull, the update by selects and blocks of at most 32 threads "
+                         f"(one warp), got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, branch_update {branch_update}")
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1017,22 +1051,30 @@ def composite_shared(
             rec = wp.tile_zeros(shape=(REC_BLEND, batch), dtype=float, storage="shared")  # (field, k)
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
+            n = wp.min(batch, end - s)
+            bits = wp.uint64(0)  # record_masks: bit k / 32 + k, record k may reach the first / second pixels' rows
             if wp.block_dim() == 1:  # a CPU thread is its own block: it gathers the whole batch
-                for k in range(wp.min(batch, end - s)):
+                for k in range(n):
                     r = values[s + k]
                     if wp.static(by_record):
                         row = shared_row(records, r)
                         for f in range(REC_SHARED):
                             rec[k, f] = row[f]
+                        if wp.static(masks):
+                            bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     else:
                         for f in range(REC_BLEND):
                             rec[f, k] = records[f, r]
             else:  # lane k gathers record k of the batch
                 if wp.static(by_record):
                     mine = RecordShared()
-                    if lane < end - s:
+                    if lane < n:
                         mine = shared_row(records, values[s + lane])
+                        if wp.static(masks):
+                            bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                    if wp.static(masks):
+                        bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
                 else:
                     mine = RecordBlend()
                     if lane < end - s:
@@ -1040,8 +1082,34 @@ def composite_shared(
                         for f in range(REC_BLEND):
                             mine[f] = records[f, r]
                     wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
-            if done == 0 or done_b == 0:
-                for k in range(wp.min(batch, end - s)):
+            if wp.static(masks):  # only the records that reach a live half's rows, lowest bit (nearest) first
+                mask_a = wp.uint32(bits & wp.uint64(0xFFFFFFFF))
+                mask_b = wp.uint32(0)
+                if wp.static(two):
+                    mask_b = wp.uint32(bits >> wp.uint64(32))
+                left = mask_a | mask_b
+                while left != wp.uint32(0):  # the same for the whole block (no divergent exit: see above)
+                    k = lowest_set_bit(left)
+                    left = left & (left - wp.uint32(1))
+                    skip = done != 0 or ((mask_a >> wp.uint32(k)) & wp.uint32(1)) == wp.uint32(0)
+                    skip_b = done_b != 0 or ((mask_b >> wp.uint32(k)) & wp.uint32(1)) == wp.uint32(0)
+                    mx = rec[k, 0]
+                    my = rec[k, 1]
+                    qa = rec[k, 4]
+                    qb = rec[k, 5]
+                    qc = rec[k, 6]
+                    o = rec[k, 7]
+                    colour = wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
+                    z = rec[k, 11]
+                    if not skip:
+                        alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
+                        col, dep, trans, done = masked_blend(alpha, colour, z, col, dep, trans, done)
+                    if wp.static(two):
+                        if not skip_b:
+                            alpha_b = splat_alpha_select(mx, my, qa, qb, qc, o, pxb, pyb)
+                            col_b, dep_b, trans_b, done_b = masked_blend(alpha_b, colour, z, col_b, dep_b, trans_b, done_b)
+            elif done == 0 or done_b == 0:
+                for k in range(n):
                     if wp.static(two):  # both pixels from one read of the record
                         mx = rec[k, 0]
                         my = rec[k, 1]
@@ -1096,7 +1164,7 @@ def composite_shared(
                 finish_pixel(pix_b[0], pix_b[1], pix_b[2], col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
-    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "")
+    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

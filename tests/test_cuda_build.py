@@ -35,6 +35,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
     mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
     mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
+    mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -120,6 +121,8 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("P,F"))  # two pixels a lane: blocks of half a tile's pixels
         assert render.splat.composite_shared(64).key == "composite_shared_64_fast_x2" and render.splat.composite_shared(64).shared_threads == 32
         assert render.splat.composite_shared(25).shared_threads == 13
+        sweep.install(sweep.parse_variant("P,V"))  # and the cull as record masks (one warp a tile)
+        assert render.splat.composite_shared(64).key == "composite_shared_64_x2_masks" and render.splat.composite_shared(64).shared_threads == 32
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
         assert render.splat.composite_shared is factory
@@ -129,6 +132,9 @@ def test_register_sweep_swaps_reach_the_renderer():
             factory(64, lane_pixels=3)
         with pytest.raises(ValueError, match="lane_pixels 2 needs layout 'records'"):
             factory(64, layout="fields", lane_pixels=2)
+        for pixels, options in ((64, dict()), (64, dict(lane_pixels=2, cull=False)), (25, dict(branch_update=True))):  # 64 threads; no cull; a branch
+            with pytest.raises(ValueError, match="record_masks needs the cull, the update by selects and blocks of at most 32 threads"):
+                factory(pixels, record_masks=True, **options)
     finally:
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed

@@ -397,8 +397,9 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor, in both shared layouts, with the update in a branch and with two pixels a lane (blocks of half a
-    tile). (Without CPU blocks each thread is its own block; the other tests cover that.)"""
+    the per-pixel compositor, in both shared layouts, with the update in a branch, with two pixels a lane (blocks of half a
+    tile) and with the cull as record masks (a lane's test of its record, one block sum). (Without CPU blocks each
+    thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
     import textwrap
@@ -414,11 +415,15 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
         from beings_warp.kernels import splat
         factory = splat.composite_shared
-        variants = [dict(layout="records"), dict(layout="records", branch_update=True), dict(layout="fields"), dict(lane_pixels=2),
-                    dict(lane_pixels=2, cull=False)]
-        for options in variants:  # a record a row (vector loads; the update by selects or a branch), a field a row, two pixels a lane
+        # (options, tiles): a record a row (vector loads; the update by selects or a branch), a field a row; two
+        # pixels a lane (5: a pixel short of two a lane, rows not warp-aligned); the cull as record masks (one-warp
+        # blocks: two pixels a lane up to 8x8 tiles, one up to 5x5)
+        variants = [(dict(layout="records"), (8, 16)), (dict(layout="records", branch_update=True), (8, 16)), (dict(layout="fields"), (8, 16)),
+                    (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
+                    (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5))]
+        for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
-            for tile in (8, 16) if "lane_pixels" not in options else (5, 8, 16):  # 5: a pixel short of two a lane, rows not warp-aligned
+            for tile in tiles:
                 a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
                 b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
                 assert (a[1] > 0.5).mean() > 0.1
@@ -547,7 +552,8 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 
     factory = splat.composite_shared
     try:
-        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}):  # selects, a branch; a field a row; two pixels a lane
+        # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks
+        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}):
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
@@ -559,7 +565,8 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
     misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
     conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
-    one pixel a lane and two (8x8 tiles, and 5x5 whose warps' rows do not start at a row's first pixel)."""
+    one pixel a lane and two, with the cull per record or as record masks (8x8 tiles, and 5x5 whose warps' rows do not
+    start at a row's first pixel)."""
     from beings_warp.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -572,7 +579,8 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
 
     factory = splat.composite_shared
     try:
-        for options in ({}, {"lane_pixels": 2}):  # one pixel a lane; two (the cull per half of the tile's rows)
+        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks
+        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}):
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):
