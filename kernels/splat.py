@@ -1090,9 +1090,10 @@ def composite_shared(
                 left = mask_a | mask_b
                 while left != wp.uint32(0):  # the same for the whole block (no divergent exit: see above)
                     k = lowest_set_bit(left)
-                    left = left & (left - wp.uint32(1))
-                    skip = done != 0 or ((mask_a >> wp.uint32(k)) & wp.uint32(1)) == wp.uint32(0)
-                    skip_b = done_b != 0 or ((mask_b >> wp.uint32(k)) & wp.uint32(1)) == wp.uint32(0)
+                    bit = left & (wp.uint32(0) - left)  # the lowest set bit alone
+                    left = left ^ bit
+                    skip = done != 0 or (mask_a & bit) == wp.uint32(0)
+                    skip_b = done_b != 0 or (mask_b & bit) == wp.uint32(0)
                     mx = rec[k, 0]
                     my = rec[k, 1]
                     qa = rec[k, 4]
