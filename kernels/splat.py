@@ -913,6 +913,19 @@ def lowest_set_bit(m: wp.uint32) -> int:
     ...
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return false;
+#else
+return dim == 1;
+#endif
+""")
+def thread_alone(dim: int) -> bool:
+    """Whether a thread is its own block (`dim`: wp.block_dim()): a CPU launch without cooperative blocks; false
+    in a CUDA build, where the compiler then drops the single-thread path."""
+    ...
+
+
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
     lane_pixels: int = 1, record_masks: bool = False,
@@ -1053,7 +1066,7 @@ def composite_shared(
             s = start + b * batch
             n = wp.min(batch, end - s)
             bits = wp.uint64(0)  # record_masks: bit k / 32 + k, record k may reach the first / second pixels' rows
-            if wp.block_dim() == 1:  # a CPU thread is its own block: it gathers the whole batch
+            if thread_alone(wp.block_dim()):  # a CPU thread is its own block: it gathers the whole batch
                 for k in range(n):
                     r = values[s + k]
                     if wp.static(by_record):
