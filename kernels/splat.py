@@ -864,6 +864,32 @@ def masked_blend(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: flo
             wp.where(stop, 1, done))
 
 
+@wp.func
+def blend_shared_pair(
+    rec: Any, k: int, skip: bool, skip_b: bool, px: float, py: float, pxb: float, pyb: float,
+    col: wp.vec3, dep: float, trans: float, done: int, col_b: wp.vec3, dep_b: float, trans_b: float, done_b: int,
+):
+    """`masked_blend` of record k of the shared compositor's (batch, 12) tile `rec` (`shared_row`'s order) into a lane's
+    first pixel (centre px, py) unless skip and its second (pxb, pyb) unless skip_b, from one read of the record.
+    (col, dep, trans, done, col_b, dep_b, trans_b, done_b) after it."""
+    if not (skip and skip_b):
+        mx = rec[k, 0]
+        my = rec[k, 1]
+        qa = rec[k, 4]
+        qb = rec[k, 5]
+        qc = rec[k, 6]
+        o = rec[k, 7]
+        colour = wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
+        z = rec[k, 11]
+        if not skip:
+            alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
+            col, dep, trans, done = masked_blend(alpha, colour, z, col, dep, trans, done)
+        if not skip_b:
+            alpha_b = splat_alpha_select(mx, my, qa, qb, qc, o, pxb, pyb)
+            col_b, dep_b, trans_b, done_b = masked_blend(alpha_b, colour, z, col_b, dep_b, trans_b, done_b)
+    return col, dep, trans, done, col_b, dep_b, trans_b, done_b
+
+
 REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
 RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's fields, in `shared_row`'s order
 SHARED_LAYOUTS = ("records", "fields")
@@ -1090,7 +1116,7 @@ def composite_shared(
                         bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
                 else:
                     mine = RecordBlend()
-                    if lane < end - s:
+                    if lane < n:
                         r = values[s + lane]
                         for f in range(REC_BLEND):
                             mine[f] = records[f, r]
@@ -1106,22 +1132,9 @@ def composite_shared(
                     bit = left & (wp.uint32(0) - left)  # the lowest set bit alone
                     left = left ^ bit
                     skip = done != 0 or (mask_a & bit) == wp.uint32(0)
-                    skip_b = done_b != 0 or (mask_b & bit) == wp.uint32(0)
-                    mx = rec[k, 0]
-                    my = rec[k, 1]
-                    qa = rec[k, 4]
-                    qb = rec[k, 5]
-                    qc = rec[k, 6]
-                    o = rec[k, 7]
-                    colour = wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
-                    z = rec[k, 11]
-                    if not skip:
-                        alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
-                        col, dep, trans, done = masked_blend(alpha, colour, z, col, dep, trans, done)
-                    if wp.static(two):
-                        if not skip_b:
-                            alpha_b = splat_alpha_select(mx, my, qa, qb, qc, o, pxb, pyb)
-                            col_b, dep_b, trans_b, done_b = masked_blend(alpha_b, colour, z, col_b, dep_b, trans_b, done_b)
+                    skip_b = done_b != 0 or (mask_b & bit) == wp.uint32(0)  # (always in the one-pixel build: done_b 1)
+                    col, dep, trans, done, col_b, dep_b, trans_b, done_b = blend_shared_pair(
+                        rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
             elif done == 0 or done_b == 0:
                 for k in range(n):
                     if wp.static(two):  # both pixels from one read of the record
@@ -1132,19 +1145,8 @@ def composite_shared(
                         if wp.static(cull):
                             skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or skip
                             skip_b = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0b, y0b + LAST_WARP_ROW_B) or skip_b
-                        if not (skip and skip_b):
-                            qa = rec[k, 4]
-                            qb = rec[k, 5]
-                            qc = rec[k, 6]
-                            o = rec[k, 7]
-                            colour = wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
-                            z = rec[k, 11]
-                            if not skip:
-                                alpha = splat_alpha_select(mx, my, qa, qb, qc, o, px, py)
-                                col, dep, trans, done = masked_blend(alpha, colour, z, col, dep, trans, done)
-                            if not skip_b:
-                                alpha_b = splat_alpha_select(mx, my, qa, qb, qc, o, pxb, pyb)
-                                col_b, dep_b, trans_b, done_b = masked_blend(alpha_b, colour, z, col_b, dep_b, trans_b, done_b)
+                        col, dep, trans, done, col_b, dep_b, trans_b, done_b = blend_shared_pair(
+                            rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
                     elif wp.static(by_record):
                         mx = rec[k, 0]
                         my = rec[k, 1]
