@@ -9,6 +9,17 @@ headline views (64x48, 8x8 tiles, the splats as given), walk each depth-sorted l
 - no live lane: no pixel of the warp has alpha > 0 and is not yet done (what a branch around the update skips);
 - warp done: every pixel of the warp is done (the rest of its batch is wasted work).
 
+With --loops, instead: the blend loop's length under each shared-compositor design, over the same walks (a
+batch = 32 records, one gathered a lane; a record counts for a warp while some pixel of it is not done):
+
+- per warp (the default, blocks of two warps, a pixel a lane): the records whose box (the compositor's margin)
+  reaches the warp's rows, summed over the tile's two warps;
+- record masks (`lane_pixels=2, record_masks=True`, one warp, two pixels a lane: rows 0-3 and 4-7): the records
+  whose box reaches either half;
+- per-pixel masks (not built; what a lane's own mask over the batch would give): the batch's largest count,
+  over its 32 lanes, of records whose box holds one of the lane's two pixel centres, against the lanes' mean
+  (the loop's divergence), and the useful blends: pixels with alpha > 0 not yet done, a record.
+
 With --edges, instead: how far beyond its support box a thin splat's float32 conic still gives alpha > 0,
 the case the box's margin is for. For 2-D covariances R diag(lambda, 0) R^T + 0.3 I (the projection's
 dilation; lambda up to 1e6 px^2, a 3-sigma half length of 3,000 px) at 40 angles, the conic and the half
@@ -18,6 +29,7 @@ does over a dense grid just inside and beyond the box, at opacities 0.99, 0.2 an
 
     python tools/cull_stats.py [--views 32] [--tiles 300] [--seed 1]
     python tools/cull_stats.py --edges
+    python tools/cull_stats.py --loops [--views 32] [--tiles 300]
 """
 
 from __future__ import annotations
@@ -70,12 +82,70 @@ def edges() -> None:
     print("\nthe compositor's box margin: 1e-2 x half width + 0.1 px")
 
 
+def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int, side: int = 8) -> dict:
+    """Loop lengths of one 8x8 tile's depth-sorted list `order` (record indices) walked as `main` walks it."""
+    ys, xs = np.mgrid[ty * side: ty * side + side, tx * side: tx * side + side]
+    px, py = xs.ravel() + 0.5, ys.ravel() + 0.5
+    trans, done = np.ones(side * side), np.zeros(side * side, bool)
+    out = dict(records=0, useful=0, per_warp=0, record_masks=0, pixel_masks=0, pixel_masks_mean=0.0)
+    for b0 in range(0, len(order), 32):
+        lane_count = np.zeros(32, int)
+        finished = False
+        for r in order[b0: b0 + 32]:
+            m = rec[:, r]
+            gx, gy = m[10] * 1.01 + 0.1, m[11] * 1.01 + 0.1  # the compositor's box margin
+            inbox = (np.abs(px - m[0]) <= gx) & (np.abs(py - m[1]) <= gy)
+            # rows 0-3 and 4-7 (the two warps, or the two halves), each while some pixel of it is not done
+            first, second = inbox[:32].any() and not done[:32].all(), inbox[32:].any() and not done[32:].all()
+            inbox &= ~done  # a lane's own mask: pixels not yet done
+            out["per_warp"] += int(first) + int(second)
+            out["record_masks"] += int(first or second)
+            lane_count += inbox[:32] | inbox[32:]
+            dx, dy = px - m[0], py - m[1]
+            sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
+            alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
+            alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
+            live = ~done & (alpha > 0)
+            out["useful"] += int(live.sum())
+            out["records"] += 1
+            next_trans = trans * (1 - alpha)
+            stop = live & (next_trans < 1e-4)
+            done |= stop
+            trans = np.where(live & ~stop, next_trans, trans)
+            if done.all():
+                finished = True
+                break
+        out["pixel_masks"] += int(lane_count.max())
+        out["pixel_masks_mean"] += float(lane_count.mean())
+        if finished:
+            break
+    return out
+
+
+def loops(rec: np.ndarray, values: np.ndarray, starts: np.ndarray, ends: np.ndarray, tiles: np.ndarray, tiles_x: int, tiles_per_view: int) -> None:
+    total: dict = {}
+    for t in tiles:
+        ty, tx = divmod(int(t) % tiles_per_view, tiles_x)
+        for k, v in walk_loops(rec, values[starts[t]: ends[t]], tx, ty).items():
+            total[k] = total.get(k, 0) + v
+    n = total["records"]
+    print(f"# {len(tiles)} tiles of 8x8 sampled, {n} list entries walked, {total['useful']} useful blends "
+          f"({total['useful'] / max(1, n):.2f} pixels a record)\n")
+    print("| design | warp loop iterations | pixels a lane an iteration | pixel slots | useful blends / slots |\n|---|---|---|---|---|")
+    for name, key, lanes in (("per warp (the default)", "per_warp", 1), ("record masks (P,V)", "record_masks", 2), ("per-pixel masks (largest lane)", "pixel_masks", 2)):
+        slots = total[key] * 32 * lanes
+        print(f"| {name} | {total[key]} | {lanes} | {slots} | {total['useful'] / max(1, slots):.1%} |")
+    print(f"\nper-pixel masks: the lanes' mean {total['pixel_masks_mean']:.0f} iterations against the largest lane's "
+          f"{total['pixel_masks']} ({total['pixel_masks'] / max(1e-9, total['pixel_masks_mean']):.1f}x: the loop's divergence)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--views", type=int, default=32, help="every (512 / views)-th of the 512 headline views")
     ap.add_argument("--tiles", type=int, default=300, help="tiles sampled")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--edges", action="store_true", help="the float32 overshoot of thin splats beyond their box instead")
+    ap.add_argument("--loops", action="store_true", help="the blend loop's length under each shared-compositor design instead")
     args = ap.parse_args()
     if args.edges:
         return edges()
@@ -89,6 +159,8 @@ def main() -> None:
     rec = b["records"].numpy().reshape(r.record_fields, -1).astype(np.float64)
     rng = np.random.default_rng(args.seed)
     tiles = rng.choice(r.tiles_per_view * len(poses), min(args.tiles, r.tiles_per_view * len(poses)), replace=False)
+    if args.loops:
+        return loops(rec, values, starts, ends, tiles, r.tiles_x, r.tiles_per_view)
     skips, violations = np.zeros(len(MARGINS)), np.zeros(len(MARGINS))
     pairs = no_live = warp_done = walked = listed = 0
     rows_per_warp = 32 // side
