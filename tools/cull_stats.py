@@ -17,8 +17,11 @@ batch = 32 records, one gathered a lane; a record counts for a warp while some p
 - record masks (`lane_pixels=2, record_masks=True`, one warp, two pixels a lane: rows 0-3 and 4-7): the records
   whose box reaches either half;
 - per-pixel masks (not built; what a lane's own mask over the batch would give): the batch's largest count,
-  over its 32 lanes, of records whose box holds one of the lane's two pixel centres, against the lanes' mean
-  (the loop's divergence), and the useful blends: pixels with alpha > 0 not yet done, a record.
+  over a warp's 32 lanes, of records whose box holds a not-done pixel centre of the lane (two pixels a lane
+  and batches of 32, or a pixel a lane, two warps and batches of 64), against the lanes' mean (the loop's
+  divergence);
+- the useful blends (pixels with alpha > 0 not yet done), and every (not-done pixel, box holding it) pair
+  spread evenly over the lanes: the bound for any design that evaluates only inside the boxes.
 
 With --edges, instead: how far beyond its support box a thin splat's float32 conic still gives alpha > 0,
 the case the box's margin is for. For 2-D covariances R diag(lambda, 0) R^T + 0.3 I (the projection's
@@ -87,37 +90,40 @@ def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int, side: int =
     ys, xs = np.mgrid[ty * side: ty * side + side, tx * side: tx * side + side]
     px, py = xs.ravel() + 0.5, ys.ravel() + 0.5
     trans, done = np.ones(side * side), np.zeros(side * side, bool)
-    out = dict(records=0, useful=0, per_warp=0, record_masks=0, pixel_masks=0, pixel_masks_mean=0.0)
-    for b0 in range(0, len(order), 32):
-        lane_count = np.zeros(32, int)
-        finished = False
-        for r in order[b0: b0 + 32]:
-            m = rec[:, r]
-            gx, gy = m[10] * 1.01 + 0.1, m[11] * 1.01 + 0.1  # the compositor's box margin
-            inbox = (np.abs(px - m[0]) <= gx) & (np.abs(py - m[1]) <= gy)
-            # rows 0-3 and 4-7 (the two warps, or the two halves), each while some pixel of it is not done
-            first, second = inbox[:32].any() and not done[:32].all(), inbox[32:].any() and not done[32:].all()
-            inbox &= ~done  # a lane's own mask: pixels not yet done
-            out["per_warp"] += int(first) + int(second)
-            out["record_masks"] += int(first or second)
-            lane_count += inbox[:32] | inbox[32:]
-            dx, dy = px - m[0], py - m[1]
-            sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
-            alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
-            alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
-            live = ~done & (alpha > 0)
-            out["useful"] += int(live.sum())
-            out["records"] += 1
-            next_trans = trans * (1 - alpha)
-            stop = live & (next_trans < 1e-4)
-            done |= stop
-            trans = np.where(live & ~stop, next_trans, trans)
-            if done.all():
-                finished = True
-                break
-        out["pixel_masks"] += int(lane_count.max())
-        out["pixel_masks_mean"] += float(lane_count.mean())
-        if finished:
+    out = dict(records=0, useful=0, in_box=0, per_warp=0, record_masks=0, pixel_masks_x2=0, pixel_masks_x2_mean=0.0, pixel_masks_x1=0)
+    pair_count, pixel_count = np.zeros(32, int), np.zeros(64, int)  # a batch's per-lane counts: 32 records, 64 records
+    for i, r in enumerate(order):
+        m = rec[:, r]
+        gx, gy = m[10] * 1.01 + 0.1, m[11] * 1.01 + 0.1  # the compositor's box margin
+        inbox = (np.abs(px - m[0]) <= gx) & (np.abs(py - m[1]) <= gy)
+        # rows 0-3 and 4-7 (the two warps, or the two halves), each while some pixel of it is not done
+        first, second = inbox[:32].any() and not done[:32].all(), inbox[32:].any() and not done[32:].all()
+        out["per_warp"] += int(first) + int(second)
+        out["record_masks"] += int(first or second)
+        inbox &= ~done  # a lane's own mask: pixels not yet done
+        out["in_box"] += int(inbox.sum())
+        pair_count += inbox[:32] | inbox[32:]
+        pixel_count += inbox
+        dx, dy = px - m[0], py - m[1]
+        sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
+        alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
+        alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
+        live = ~done & (alpha > 0)
+        out["useful"] += int(live.sum())
+        out["records"] += 1
+        next_trans = trans * (1 - alpha)
+        stop = live & (next_trans < 1e-4)
+        done |= stop
+        trans = np.where(live & ~stop, next_trans, trans)
+        last = bool(done.all()) or i == len(order) - 1
+        if i % 32 == 31 or last:  # a 32-record batch ends: one warp, two pixels a lane
+            out["pixel_masks_x2"] += int(pair_count.max())
+            out["pixel_masks_x2_mean"] += float(pair_count.mean())
+            pair_count[:] = 0
+        if i % 64 == 63 or last:  # a 64-record batch ends: two warps, a pixel a lane
+            out["pixel_masks_x1"] += int(pixel_count[:32].max() + pixel_count[32:].max())
+            pixel_count[:] = 0
+        if done.all():
             break
     return out
 
@@ -130,13 +136,18 @@ def loops(rec: np.ndarray, values: np.ndarray, starts: np.ndarray, ends: np.ndar
             total[k] = total.get(k, 0) + v
     n = total["records"]
     print(f"# {len(tiles)} tiles of 8x8 sampled, {n} list entries walked, {total['useful']} useful blends "
-          f"({total['useful'] / max(1, n):.2f} pixels a record)\n")
+          f"({total['useful'] / max(1, n):.2f} pixels a record), {total['in_box']} (pixel not done, box holds it) pairs\n")
     print("| design | warp loop iterations | pixels a lane an iteration | pixel slots | useful blends / slots |\n|---|---|---|---|---|")
-    for name, key, lanes in (("per warp (the default)", "per_warp", 1), ("record masks (P,V)", "record_masks", 2), ("per-pixel masks (largest lane)", "pixel_masks", 2)):
+    rows = (("per warp (the default: 2 warps, a pixel a lane)", "per_warp", 1), ("record masks (P,V: 1 warp, 2 pixels a lane)", "record_masks", 2),
+            ("per-pixel masks, 1 warp, 2 pixels a lane (not built)", "pixel_masks_x2", 2),
+            ("per-pixel masks, 2 warps, a pixel a lane, batches of 64 (not built)", "pixel_masks_x1", 1))
+    for name, key, lanes in rows:
         slots = total[key] * 32 * lanes
         print(f"| {name} | {total[key]} | {lanes} | {slots} | {total['useful'] / max(1, slots):.1%} |")
-    print(f"\nper-pixel masks: the lanes' mean {total['pixel_masks_mean']:.0f} iterations against the largest lane's "
-          f"{total['pixel_masks']} ({total['pixel_masks'] / max(1e-9, total['pixel_masks_mean']):.1f}x: the loop's divergence)")
+    print(f"| every (pixel, box) pair spread evenly over 32 lanes (a bound) | {total['in_box'] / 32:.0f} | 1 | {total['in_box']} | "
+          f"{total['useful'] / max(1, total['in_box']):.1%} |")
+    print(f"\nper-pixel masks, two pixels a lane: the lanes' mean {total['pixel_masks_x2_mean']:.0f} iterations against the largest "
+          f"lane's {total['pixel_masks_x2']} ({total['pixel_masks_x2'] / max(1e-9, total['pixel_masks_x2_mean']):.1f}x: the loop's divergence)")
 
 
 def main() -> None:
