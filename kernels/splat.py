@@ -941,6 +941,44 @@ def lowest_set_bit(m: wp.uint32) -> int:
 
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
+return __ffsll(static_cast<long long>(m)) - 1;
+#else
+return __builtin_ctzll(m);
+#endif
+""")
+def lowest_set_bit64(m: wp.uint64) -> int:
+    """`lowest_set_bit` of a 64-bit m (m != 0)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __popcll(m);
+#else
+return __builtin_popcountll(m);
+#endif
+""")
+def bit_count64(m: wp.uint64) -> int:
+    """How many bits of m are set."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 800
+return static_cast<int>(__reduce_max_sync(__activemask(), static_cast<unsigned int>(c)));
+#else
+return c;
+#endif
+""")
+def warp_max(c: int) -> int:
+    """The largest c (>= 0) over the converged lanes of the calling thread's warp (CUDA, sm_80 and later: one
+    redux.sync); a CPU thread's, or an older GPU's, own c. A loop run this many times by every lane of a warp, each lane masking the runs
+    past its own c, does what each lane's own c runs would, with the warp's lanes in step."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
 return false;
 #else
 return dim == 1;
@@ -954,7 +992,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False,
+    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -973,6 +1011,14 @@ def composite_shared(
     against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), one block sum ORs the
     distinct bits, and the blend loop visits only the set bits (lowest first: depth order), so a record that
     reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
+
+    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): each lane
+    tests every record of the batch against its own pixel centre (the cull's widened box: the same test a record
+    as the warp cull, against a point instead of the warp's rows) into a 64-bit mask, and blends only its set
+    bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
+    masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
+    cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
+    record has alpha 0 at the pixel, so the image is the same bit for bit.
 
     layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row
     (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
@@ -1012,7 +1058,12 @@ def composite_shared(
     if masks and (not cull or branch_update or -(-pixels // lane_pixels) > 32):
         raise ValueError("composite_shared: record_masks needs the cull, the update by selects and blocks of at most 32 threads "
                          f"(one warp), got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, branch_update {branch_update}")
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks)
+    own = bool(pixel_masks)
+    if own and (not cull or branch_update or two or masks or pixels > 64):
+        raise ValueError("composite_shared: pixel_masks needs the cull, the update by selects, one pixel a lane, no record_masks and "
+                         f"tiles of at most 64 pixels, got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, "
+                         f"branch_update {branch_update}, record_masks {masks}")
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1135,6 +1186,22 @@ def composite_shared(
                     skip_b = done_b != 0 or (mask_b & bit) == wp.uint32(0)  # (always in the one-pixel build: done_b 1)
                     col, dep, trans, done, col_b, dep_b, trans_b, done_b = blend_shared_pair(
                         rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
+            elif wp.static(own):  # the lane's own mask over the batch, its set bits blended in depth order
+                mine_bits = wp.uint64(0)
+                if done == 0:
+                    for k in range(n):
+                        if not box_misses_rows(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], px, px, py, py):
+                            mine_bits = mine_bits | (wp.uint64(1) << wp.uint64(k))
+                for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
+                    skip = mine_bits == wp.uint64(0) or done != 0
+                    k = int(0)
+                    if not skip:
+                        k = lowest_set_bit64(mine_bits)
+                        mine_bits = mine_bits & (mine_bits - wp.uint64(1))
+                    alpha = splat_alpha_select(rec[k, 0], rec[k, 1], rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
+                    if skip:
+                        alpha = 0.0
+                    col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
             elif done == 0 or done_b == 0:
                 for k in range(n):
                     if wp.static(two):  # both pixels from one read of the record
@@ -1181,6 +1248,7 @@ def composite_shared(
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
+    suffix += "_own" if own else ""
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

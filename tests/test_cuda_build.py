@@ -36,6 +36,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
     mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
     mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
+    mods["composite_shared_64_own"] = splat.composite_shared(64, pixel_masks=True).module  # each lane's own mask
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -123,6 +124,8 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.splat.composite_shared(25).shared_threads == 13
         sweep.install(sweep.parse_variant("P,V"))  # and the cull as record masks (one warp a tile)
         assert render.splat.composite_shared(64).key == "composite_shared_64_x2_masks" and render.splat.composite_shared(64).shared_threads == 32
+        sweep.install(sweep.parse_variant("X,F"))  # each lane's own mask (a pixel a lane: blocks of the tile's pixels)
+        assert render.splat.composite_shared(64).key == "composite_shared_64_fast_own" and render.splat.composite_shared(64).shared_threads == 64
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
         assert render.splat.composite_shared is factory
@@ -135,6 +138,9 @@ def test_register_sweep_swaps_reach_the_renderer():
         for pixels, options in ((64, dict()), (64, dict(lane_pixels=2, cull=False)), (25, dict(branch_update=True))):  # 64 threads; no cull; a branch
             with pytest.raises(ValueError, match="record_masks needs the cull, the update by selects and blocks of at most 32 threads"):
                 factory(pixels, record_masks=True, **options)
+        for pixels, options in ((256, dict()), (64, dict(lane_pixels=2)), (64, dict(cull=False)), (64, dict(branch_update=True))):
+            with pytest.raises(ValueError, match="pixel_masks needs the cull, the update by selects, one pixel a lane"):
+                factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane; no cull; a branch
     finally:
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed

@@ -417,10 +417,11 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         factory = splat.composite_shared
         # (options, tiles): a record a row (vector loads; the update by selects or a branch), a field a row; two
         # pixels a lane (5: a pixel short of two a lane, rows not warp-aligned); the cull as record masks (one-warp
-        # blocks: two pixels a lane up to 8x8 tiles, one up to 5x5)
+        # blocks: two pixels a lane up to 8x8 tiles, one up to 5x5); each lane's own mask (tiles up to 8x8)
         variants = [(dict(layout="records"), (8, 16)), (dict(layout="records", branch_update=True), (8, 16)), (dict(layout="fields"), (8, 16)),
                     (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
-                    (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5))]
+                    (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
+                    (dict(pixel_masks=True), (4, 5, 8))]
         for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for tile in tiles:
@@ -552,8 +553,9 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 
     factory = splat.composite_shared
     try:
-        # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks
-        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}):
+        # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks; a lane's own mask
+        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
+                        {"pixel_masks": True}):
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
@@ -565,8 +567,8 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
     misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
     conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
-    one pixel a lane and two, with the cull per record or as record masks (8x8 tiles, and 5x5 whose warps' rows do not
-    start at a row's first pixel)."""
+    one pixel a lane and two, with the cull per record, as record masks or as each lane's own mask (8x8 tiles, and
+    5x5 whose warps' rows do not start at a row's first pixel)."""
     from beings_warp.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -579,8 +581,8 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
 
     factory = splat.composite_shared
     try:
-        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks
-        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}):
+        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask
+        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}):
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):

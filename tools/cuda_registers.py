@@ -108,8 +108,9 @@ def main() -> None:
             for lanes in (1, 2):
                 kernel = splat.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
                 rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
-    kernel = splat.composite_shared(64, lane_pixels=2, record_masks=True)  # the cull as record masks (one-warp blocks)
-    rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
+    for kernel in (splat.composite_shared(64, lane_pixels=2, record_masks=True),  # the cull as record masks (one-warp blocks)
+                   splat.composite_shared(64, pixel_masks=True)):  # each lane's own mask
+        rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
     print(f"sm_{args.arch}, warp {wp.__version__} (NVRTC cubin)\n")
     print("| kernel | block threads | registers | local (spill) bytes | resident warps / SM (registers alone) |\n|---|---|---|---|---|")
