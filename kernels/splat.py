@@ -927,6 +927,25 @@ def reach_bits(mx: float, my: float, ex: float, ey: float, k: int, x0: float, x1
     return bits
 
 
+@wp.func
+def span_bits(centre: float, reach: float, first: int, side: int) -> int:
+    """Bits t (0 <= t < side) of the pixels first + t whose centres first + t + 1/2 lie in [centre - reach,
+    centre + reach] (to float rounding, which the box's margin covers)."""
+    t0 = int(wp.clamp(wp.ceil(centre - reach - 0.5) - float(first), 0.0, float(side)))  # (clamped as floats: a far
+    t1 = int(wp.clamp(wp.floor(centre + reach - 0.5) - float(first), -1.0, float(side - 1)))  # centre fits no int)
+    if t0 > t1:
+        return 0
+    return ((1 << (t1 + 1)) - 1) ^ ((1 << t0) - 1)
+
+
+@wp.func
+def box_cover_word(mx: float, my: float, ex: float, ey: float, left: int, top: int, side: int) -> int:
+    """Bit r (r < side) where the support box (`box_misses_rows`' widened box) reaches the centres of the tile's row
+    top + r, bit 8 + c where it reaches those of column left + c: the box holds pixel (c, r)'s centre where both
+    bits are set (the box is separable), for tiles of at most 8x8."""
+    return span_bits(my, ey * 1.01 + 0.1, top, side) | (span_bits(mx, ex * 1.01 + 0.1, left, side) << 8)
+
+
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
 return __ffs(static_cast<int>(m)) - 1;
@@ -1012,9 +1031,10 @@ def composite_shared(
     distinct bits, and the blend loop visits only the set bits (lowest first: depth order), so a record that
     reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
 
-    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): each lane
-    tests every record of the batch against its own pixel centre (the cull's widened box: the same test a record
-    as the warp cull, against a point instead of the warp's rows) into a 64-bit mask, and blends only its set
+    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
+    that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
+    box reaches (`box_cover_word`: the cull's test, separable); each lane then tests every record of the batch
+    against its own pixel (one shared load and a compare a record) into a 64-bit mask, and blends only its set
     bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
     masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
     cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
@@ -1107,7 +1127,9 @@ def composite_shared(
         # the pixel centres of this lane's warp: x0 .. x0 + LAST_COLUMN, y0 .. y0 + LAST_WARP_ROW (the tile's
         # columns, the rows its 32 lanes cover; TILE_SIDE = sqrt(pixels) = tile_size, a constant of this build)
         top = i - lane // TILE_SIDE  # the tile's first row
-        x0 = float(j - lane % TILE_SIDE) + 0.5
+        tile_left = j - lane % TILE_SIDE  # and column
+        cover_sel = (1 << (lane // TILE_SIDE)) | (1 << (8 + lane % TILE_SIDE))  # pixel_masks: this pixel's row and column bits
+        x0 = float(tile_left) + 0.5
         y0 = float(top + ((lane // 32) * 32) // TILE_SIDE) + 0.5
         trans = float(1.0)
         col = wp.vec3(0.0)
@@ -1150,6 +1172,8 @@ def composite_shared(
                         row = shared_row(records, r)
                         for f in range(REC_SHARED):
                             rec[k, f] = row[f]
+                        if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
+                            rec[k, 2] = float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     else:
@@ -1160,6 +1184,8 @@ def composite_shared(
                     mine = RecordShared()
                     if lane < n:
                         mine = shared_row(records, values[s + lane])
+                        if wp.static(own):  # (an integer below 2^16: exact as a float)
+                            mine[2] = float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
@@ -1190,7 +1216,7 @@ def composite_shared(
                 mine_bits = wp.uint64(0)
                 if done == 0:
                     for k in range(n):
-                        if not box_misses_rows(rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3], px, px, py, py):
+                        if (int(rec[k, 2]) & cover_sel) == cover_sel:  # the box holds this lane's pixel centre
                             mine_bits = mine_bits | (wp.uint64(1) << wp.uint64(k))
                 for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
                     skip = mine_bits == wp.uint64(0) or done != 0
