@@ -305,6 +305,47 @@ def test_rect_min_quadratic_against_dense_sampling(device):
         assert got[k] >= sampled - 0.05 * (1 + sampled)  # and the grid comes close to the true minimum
 
 
+def test_box_cover_word_against_the_box_test_in_float64(device):
+    """`box_cover_word` (the per-pixel-mask compositor's rows and columns of a tile that a record's widened box
+    reaches) against the widened box tested at every pixel centre in float64, on fresh random boxes: centres in
+    and far outside the tile, extents from a tenth of a pixel to thousands. Every pixel whose centre the box holds
+    by more than 1e-3 px has both bits set, and none whose centre it misses by more (the box's margin, 1 % +
+    0.1 px, is what covers that rounding)."""
+    import warp as wp
+
+    from beings_warp.kernels import splat
+
+    @wp.kernel
+    def cover(box: wp.array(dtype=wp.vec4), corner: wp.array(dtype=wp.vec2i), side: int, out: wp.array(dtype=int)):
+        i = wp.tid()
+        b = box[i]
+        out[i] = splat.box_cover_word(b[0], b[1], b[2], b[3], corner[i][0], corner[i][1], side)
+
+    rng = np.random.default_rng(np.random.SeedSequence().entropy % (2**31))
+    n = 4000
+    left, top = rng.integers(0, 8, n) * 8, rng.integers(0, 6, n) * 8
+    near = rng.random(n) < 0.8  # most centres within a few pixels of the tile, the rest anywhere to 1e5 px
+    mx = np.where(near, left + rng.uniform(-6, 14, n), rng.uniform(-1e5, 1e5, n))
+    my = np.where(near, top + rng.uniform(-6, 14, n), rng.uniform(-1e5, 1e5, n))
+    ex, ey = np.exp(rng.uniform(np.log(0.1), np.log(3e3), n)), np.exp(rng.uniform(np.log(0.1), np.log(3e3), n))
+    for side in (8, 5):
+        out = wp.empty(n, dtype=int, device=device)
+        boxes = wp.array(np.stack([mx, my, ex, ey], 1).astype(np.float32), dtype=wp.vec4, device=device)
+        corners = wp.array(np.stack([left, top], 1).astype(np.int32), dtype=wp.vec2i, device=device)
+        wp.launch(cover, dim=n, inputs=[boxes, corners, side], outputs=[out], device=device)
+        word = out.numpy()
+        t = np.arange(side)
+        rows = (word[:, None] >> t) & 1
+        cols = (word[:, None] >> (8 + t)) & 1
+        assert not (word >> (8 + side)).any() and not ((word >> side) & ((1 << (8 - side)) - 1)).any()  # bits past the tile
+        b32 = np.stack([mx, my, ex, ey], 1).astype(np.float32).astype(np.float64)
+        for centre, half, first, got in ((b32[:, 0], b32[:, 2], left, cols), (b32[:, 1], b32[:, 3], top, rows)):
+            reach = half * 1.01 + 0.1
+            miss = np.abs(first[:, None] + t + 0.5 - centre[:, None]) - reach[:, None]  # < 0: the centre is held
+            assert (got[miss < -1e-3] == 1).all() and (got[miss > 1e-3] == 0).all()
+            assert 0.05 < got.mean() < 0.95  # both kinds of pixel drawn
+
+
 def test_morton_order_and_chunk_bounds():
     from beings_warp.render import chunk_bounds, chunk_starts, morton_order
 
