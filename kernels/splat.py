@@ -948,6 +948,34 @@ def box_cover_word(mx: float, my: float, ex: float, ey: float, left: int, top: i
 
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
+return __int_as_float(w);
+#else
+float f;
+memcpy(&f, &w, sizeof(f));
+return f;
+#endif
+""")
+def int_bits_as_float(w: int) -> float:
+    """The float whose 32 bits are w's (a reinterpretation, no conversion)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __float_as_int(f);
+#else
+int w;
+memcpy(&w, &f, sizeof(w));
+return w;
+#endif
+""")
+def float_bits_as_int(f: float) -> int:
+    """The int whose 32 bits are f's: `int_bits_as_float` undone."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
 return __ffs(static_cast<int>(m)) - 1;
 #else
 return __builtin_ctz(m);
@@ -1033,7 +1061,7 @@ def composite_shared(
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
-    box reaches (`box_cover_word`: the cull's test, separable); each lane then tests every record of the batch
+    box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane then tests every record of the batch
     against its own pixel (one shared load and a compare a record) into a 64-bit mask, and blends only its set
     bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
     masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
@@ -1173,7 +1201,7 @@ def composite_shared(
                         for f in range(REC_SHARED):
                             rec[k, f] = row[f]
                         if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
-                            rec[k, 2] = float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
+                            rec[k, 2] = int_bits_as_float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     else:
@@ -1184,8 +1212,8 @@ def composite_shared(
                     mine = RecordShared()
                     if lane < n:
                         mine = shared_row(records, values[s + lane])
-                        if wp.static(own):  # (an integer below 2^16: exact as a float)
-                            mine[2] = float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
+                        if wp.static(own):  # (its bits in the float's: no conversion either way)
+                            mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
@@ -1214,10 +1242,16 @@ def composite_shared(
                         rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
             elif wp.static(own):  # the lane's own mask over the batch, its set bits blended in depth order
                 mine_bits = wp.uint64(0)
-                if done == 0:
-                    for k in range(n):
-                        if (int(rec[k, 2]) & cover_sel) == cover_sel:  # the box holds this lane's pixel centre
-                            mine_bits = mine_bits | (wp.uint64(1) << wp.uint64(k))
+                if done == 0:  # (as two 32-bit halves: half the 64-bit shifts and ors)
+                    low = wp.uint32(0)
+                    high = wp.uint32(0)
+                    for k in range(wp.min(n, 32)):
+                        if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:  # the box holds this lane's pixel centre
+                            low = low | (wp.uint32(1) << wp.uint32(k))
+                    for k in range(32, n):
+                        if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:
+                            high = high | (wp.uint32(1) << wp.uint32(k - 32))
+                    mine_bits = (wp.uint64(high) << wp.uint64(32)) | wp.uint64(low)
                 for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
                     skip = mine_bits == wp.uint64(0) or done != 0
                     k = int(0)
