@@ -1019,8 +1019,8 @@ return c;
 """)
 def warp_max(c: int) -> int:
     """The largest c (>= 0) over the converged lanes of the calling thread's warp (CUDA, sm_80 and later: one
-    redux.sync); a CPU thread's, or an older GPU's, own c. A loop run this many times by every lane of a warp, each lane masking the runs
-    past its own c, does what each lane's own c runs would, with the warp's lanes in step."""
+    redux.sync); a CPU thread's, or an older GPU's, own c. A loop run this many times by every lane of a warp,
+    each lane masking the runs past its own c, does what each lane's own c runs would, with the lanes in step."""
     ...
 
 
@@ -1061,8 +1061,9 @@ def composite_shared(
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
-    box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane then tests every record of the batch
-    against its own pixel (one shared load and a compare a record) into a 64-bit mask, and blends only its set
+    box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane
+    then tests every record of the batch against its own pixel (a shared load, an and and a compare a record)
+    into a 64-bit mask, and blends only its set
     bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
     masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
     cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
