@@ -16,10 +16,10 @@ batch = 32 records, one gathered a lane; a record counts for a warp while some p
   reaches the warp's rows, summed over the tile's two warps;
 - record masks (`lane_pixels=2, record_masks=True`, one warp, two pixels a lane: rows 0-3 and 4-7): the records
   whose box reaches either half;
-- per-pixel masks (not built; what a lane's own mask over the batch would give): the batch's largest count,
-  over a warp's 32 lanes, of records whose box holds a not-done pixel centre of the lane (two pixels a lane
-  and batches of 32, or a pixel a lane, two warps and batches of 64), against the lanes' mean (the loop's
-  divergence);
+- per-pixel masks (a lane's own mask over the batch; built for a pixel a lane as `pixel_masks=True`): the
+  batch's largest count, over a warp's 32 lanes, of records whose box holds a not-done pixel centre of the
+  lane (two pixels a lane and batches of 32, or a pixel a lane, two warps and batches of 64), against the
+  lanes' mean (the loop's divergence);
 - the useful blends (pixels with alpha > 0 not yet done), and every (not-done pixel, box holding it) pair
   spread evenly over the lanes: the bound for any design that evaluates only inside the boxes.
 
@@ -85,11 +85,29 @@ def edges() -> None:
     print("\nthe compositor's box margin: 1e-2 x half width + 0.1 px")
 
 
-def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int, side: int = 8) -> dict:
-    """Loop lengths of one 8x8 tile's depth-sorted list `order` (record indices) walked as `main` walks it."""
+def tile_centres(tx: int, ty: int, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel centres of tile (tx, ty), row-major (the compositor's lane order)."""
     ys, xs = np.mgrid[ty * side: ty * side + side, tx * side: tx * side + side]
-    px, py = xs.ravel() + 0.5, ys.ravel() + 0.5
-    trans, done = np.ones(side * side), np.zeros(side * side, bool)
+    return xs.ravel() + 0.5, ys.ravel() + 0.5
+
+
+def blend_step(m: np.ndarray, px: np.ndarray, py: np.ndarray, trans: np.ndarray, done: np.ndarray) -> tuple:
+    """One record m (a records column) blended into the tile's pixels as `kernels.splat.splat_alpha` and the
+    masked blend do: (alpha, live, trans, done) after it, live = not done and alpha > 0 before it."""
+    dx, dy = px - m[0], py - m[1]
+    sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
+    alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
+    alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
+    live = ~done & (alpha > 0)
+    next_trans = trans * (1 - alpha)
+    stop = live & (next_trans < 1e-4)
+    return alpha, live, np.where(live & ~stop, next_trans, trans), done | stop
+
+
+def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int) -> dict:
+    """Loop lengths of one 8x8 tile's depth-sorted list `order` (record indices) walked as `main` walks it."""
+    px, py = tile_centres(tx, ty, 8)
+    trans, done = np.ones(64), np.zeros(64, bool)
     out = dict(records=0, useful=0, in_box=0, per_warp=0, record_masks=0, pixel_masks_x2=0, pixel_masks_x2_mean=0.0, pixel_masks_x1=0)
     pair_count, pixel_count = np.zeros(32, int), np.zeros(64, int)  # a batch's per-lane counts: 32 records, 64 records
     for i, r in enumerate(order):
@@ -104,17 +122,9 @@ def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int, side: int =
         out["in_box"] += int(inbox.sum())
         pair_count += inbox[:32] | inbox[32:]
         pixel_count += inbox
-        dx, dy = px - m[0], py - m[1]
-        sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
-        alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
-        alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
-        live = ~done & (alpha > 0)
+        _, live, trans, done = blend_step(m, px, py, trans, done)
         out["useful"] += int(live.sum())
         out["records"] += 1
-        next_trans = trans * (1 - alpha)
-        stop = live & (next_trans < 1e-4)
-        done |= stop
-        trans = np.where(live & ~stop, next_trans, trans)
         last = bool(done.all()) or i == len(order) - 1
         if i % 32 == 31 or last:  # a 32-record batch ends: one warp, two pixels a lane
             out["pixel_masks_x2"] += int(pair_count.max())
@@ -140,7 +150,7 @@ def loops(rec: np.ndarray, values: np.ndarray, starts: np.ndarray, ends: np.ndar
     print("| design | warp loop iterations | pixels a lane an iteration | pixel slots | useful blends / slots |\n|---|---|---|---|---|")
     rows = (("per warp (the default: 2 warps, a pixel a lane)", "per_warp", 1), ("record masks (P,V: 1 warp, 2 pixels a lane)", "record_masks", 2),
             ("per-pixel masks, 1 warp, 2 pixels a lane (not built)", "pixel_masks_x2", 2),
-            ("per-pixel masks, 2 warps, a pixel a lane, batches of 64 (not built)", "pixel_masks_x1", 1))
+            ("per-pixel masks, 2 warps, a pixel a lane, batches of 64 (X: pixel_masks=True)", "pixel_masks_x1", 1))
     for name, key, lanes in rows:
         slots = total[key] * 32 * lanes
         print(f"| {name} | {total[key]} | {lanes} | {slots} | {total['useful'] / max(1, slots):.1%} |")
@@ -180,16 +190,12 @@ def main() -> None:
         listed += e - s
         local = t % r.tiles_per_view
         ty, tx = divmod(local, r.tiles_x)
-        ys, xs = np.mgrid[ty * side: ty * side + side, tx * side: tx * side + side]
-        px, py = xs.ravel() + 0.5, ys.ravel() + 0.5
+        px, py = tile_centres(tx, ty, side)
         trans, done = np.ones(side * side), np.zeros(side * side, bool)
         for k in range(s, e):
             m = rec[:, values[k]]
-            dx, dy = px - m[0], py - m[1]
-            sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
-            alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
-            alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
-            live = ~done & (alpha > 0)
+            was_done = done
+            alpha, live, trans, done = blend_step(m, px, py, trans, done)
             for w in range(side * side // 32):
                 lanes = slice(32 * w, 32 * w + 32)
                 pairs += 1
@@ -201,12 +207,8 @@ def main() -> None:
                     skips[i] += miss
                     violations[i] += miss and bool((alpha[lanes] > 0).any())
                 no_live += not live[lanes].any()
-                warp_done += done[lanes].all()
+                warp_done += was_done[lanes].all()
             walked += 1
-            next_trans = trans * (1 - alpha)
-            stop = live & (next_trans < 1e-4)
-            done |= stop
-            trans = np.where(live & ~stop, next_trans, trans)
             if done.all():
                 break
     print(f"# {len(poses)} views of the test field at 64x48, {side}x{side} tiles, {len(tiles)} tiles sampled: "
