@@ -907,11 +907,18 @@ def shared_row(records: wp.array2d(dtype=float), r: int) -> RecordShared:
 
 
 @wp.func
+def cull_reach(extent: float) -> float:
+    """A support box's half width widened by 1 % + 0.1 px against rounding in the conic (the cull's margin:
+    thin splats' float32 alpha reaches at most 5e-4 of a half width beyond the box, tools/cull_stats.py --edges)."""
+    return extent * 1.01 + 0.1
+
+
+@wp.func
 def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: float, y0: float, y1: float) -> bool:
     """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 0.1 px against rounding
     in the conic) misses every pixel centre of [x0, x1] x [y0, y1]: no pixel there can have alpha > 0."""
-    gx = ex * 1.01 + 0.1
-    gy = ey * 1.01 + 0.1
+    gx = cull_reach(ex)
+    gy = cull_reach(ey)
     return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
 
 
@@ -943,7 +950,7 @@ def box_cover_word(mx: float, my: float, ex: float, ey: float, left: int, top: i
     """Bit r (r < side) where the support box (`box_misses_rows`' widened box) reaches the centres of the tile's row
     top + r, bit 8 + c where it reaches those of column left + c: the box holds pixel (c, r)'s centre where both
     bits are set (the box is separable), for tiles of at most 8x8."""
-    return span_bits(my, ey * 1.01 + 0.1, top, side) | (span_bits(mx, ex * 1.01 + 0.1, left, side) << 8)
+    return span_bits(my, cull_reach(ey), top, side) | (span_bits(mx, cull_reach(ex), left, side) << 8)
 
 
 @wp.func_native("""
