@@ -40,8 +40,10 @@ arrays; the device is the caller's choice):
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
 alpha >= 1/255, i.e. inside the ellipse d^T conic d <= min(9, 2 ln(255 o)).
-Candidate tiles are those of the ellipse's bounding box (half widths
-r sqrt(Sigma'_xx), r sqrt(Sigma'_yy)); a tile is kept only if the ellipse
+Candidate tiles are those holding the pixel centres of the ellipse's bounding
+box (half widths r sqrt(Sigma'_xx), r sqrt(Sigma'_yy), widened by the
+compositors' `cull_reach` margin); a Gaussian whose box holds no pixel centre
+(a sub-pixel splat between centres) is dropped, and a tile is kept only if the ellipse
 reaches it: min over the tile's pixel-centre rectangle of d^T conic d is
 <= r^2 (`rect_min_quadratic`, exact for a convex quadratic: 0 inside, else
 the least of its four edge minima). Long thin splats at an angle then bin to
@@ -130,10 +132,19 @@ def quat_rotation(q: wp.vec4) -> wp.mat33:
 
 
 @wp.func
+def cull_reach(extent: float) -> float:
+    """A support box's half width widened by 1 % + 0.1 px against rounding in the conic (the cull's margin:
+    thin splats' float32 alpha reaches at most 5e-4 of a half width beyond the box, tools/cull_stats.py --edges)."""
+    return extent * 1.01 + 0.1
+
+
+@wp.func
 def pixel_span(centre: float, half: float, size: int) -> wp.vec2i:
-    """Inclusive pixel-index range whose centres (j + 0.5) may lie in [centre - half, centre + half]."""
-    lo = wp.clamp(wp.floor(centre - half - 0.5), -1.0, float(size))
-    hi = wp.clamp(wp.ceil(centre + half - 0.5), -1.0, float(size))
+    """Inclusive pixel-index range [lo, hi] whose centres j + 1/2 lie in [centre - g, centre + g], g =
+    `cull_reach(half)` (the compositors' margin), clamped to [-1, size]; lo > hi where no centre does."""
+    g = cull_reach(half)
+    lo = wp.clamp(wp.ceil(centre - g - 0.5), -1.0, float(size))
+    hi = wp.clamp(wp.floor(centre + g - 0.5), -1.0, float(size))
     return wp.vec2i(int(lo), int(hi))
 
 
@@ -278,7 +289,8 @@ def project_one(
     half_y = wp.sqrt(r2 * c)
     span_x = pixel_span(u, half_x, width)
     span_y = pixel_span(w, half_y, height)
-    if span_x[1] < 0 or span_x[0] > width - 1 or span_y[1] < 0 or span_y[0] > height - 1:
+    # no pixel centre within the widened box (a sub-pixel splat between centres), or none in the image
+    if span_x[0] > span_x[1] or span_y[0] > span_y[1] or span_x[1] < 0 or span_x[0] > width - 1 or span_y[1] < 0 or span_y[0] > height - 1:
         return out
     tx0 = wp.max(span_x[0], 0) // cam.tile
     tx1 = wp.min(span_x[1], width - 1) // cam.tile
@@ -904,13 +916,6 @@ def shared_row(records: wp.array2d(dtype=float), r: int) -> RecordShared:
         records[2, r], records[3, r], records[4, r], records[5, r],
         records[6, r], records[7, r], records[8, r], records[9, r],
     )
-
-
-@wp.func
-def cull_reach(extent: float) -> float:
-    """A support box's half width widened by 1 % + 0.1 px against rounding in the conic (the cull's margin:
-    thin splats' float32 alpha reaches at most 5e-4 of a half width beyond the box, tools/cull_stats.py --edges)."""
-    return extent * 1.01 + 0.1
 
 
 @wp.func

@@ -11,8 +11,9 @@ from beings_warp.scene import GaussianScene, quat_to_rotmat
 from beings_warp.sh import eval_sh_colour
 
 
-def reference_render(scene: GaussianScene, camera, viewmats: np.ndarray, near=0.2, far=1000.0, background=(0, 0, 0)):
-    """rgb (V, H, W, 3), alpha (V, H, W), depth (V, H, W) in float64."""
+def reference_project(scene: GaussianScene, camera, vm: np.ndarray, near=0.2, far=1000.0) -> dict:
+    """One view's projection in float64: keep (in front, opaque enough, det > 0), camera depth tz, pixel mean
+    (u, v), 2-D covariance (a, b, c) with the 0.3 dilation, its conic, and the SH colour."""
     fx, fy, cx, cy, wd, ht = camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height
     means = scene.means.astype(np.float64)
     scales = scene.scales.astype(np.float64)
@@ -20,38 +21,46 @@ def reference_render(scene: GaussianScene, camera, viewmats: np.ndarray, near=0.
     rot = quat_to_rotmat(scene.quats.astype(np.float64))
     m = rot * scales[:, None, :]
     cov3 = m @ np.swapaxes(m, 1, 2)
+    w_rot, w_t = vm[:3, :3], vm[:3, 3]
+    t = means @ w_rot.T + w_t
+    tz = t[:, 2]
+    keep = (tz > near) & (tz <= far) & (opac >= 1 / 255)
+    tz_safe = np.where(keep, tz, 1.0)
+    lim_x = ((wd - cx) / fx + 0.3 * wd / fx, cx / fx + 0.3 * wd / fx)
+    lim_y = ((ht - cy) / fy + 0.3 * ht / fy, cy / fy + 0.3 * ht / fy)
+    jx = np.clip(t[:, 0] / tz_safe, -lim_x[1], lim_x[0]) * tz_safe
+    jy = np.clip(t[:, 1] / tz_safe, -lim_y[1], lim_y[0]) * tz_safe
+    jac = np.zeros((len(means), 2, 3))
+    jac[:, 0, 0] = fx / tz_safe
+    jac[:, 0, 2] = -fx * jx / tz_safe**2
+    jac[:, 1, 1] = fy / tz_safe
+    jac[:, 1, 2] = -fy * jy / tz_safe**2
+    tm = jac @ w_rot
+    cov2 = tm @ cov3 @ np.swapaxes(tm, 1, 2) + 0.3 * np.eye(2)
+    a, b, c = cov2[:, 0, 0], cov2[:, 0, 1], cov2[:, 1, 1]
+    det = a * c - b * b
+    keep &= det > 0
+    det_safe = np.where(keep, det, 1.0)
+    conic = np.stack([c / det_safe, -b / det_safe, a / det_safe], 1)
+    u = fx * t[:, 0] / tz_safe + cx
+    v = fy * t[:, 1] / tz_safe + cy
+    centre = -w_rot.T @ w_t
+    dirs = means - centre
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    colour = eval_sh_colour(scene.sh.astype(np.float64), dirs)
+    return dict(keep=keep, tz=tz, u=u, v=v, cov2=(a, b, c), conic=conic, colour=colour, opacity=opac)
+
+
+def reference_render(scene: GaussianScene, camera, viewmats: np.ndarray, near=0.2, far=1000.0, background=(0, 0, 0)):
+    """rgb (V, H, W, 3), alpha (V, H, W), depth (V, H, W) in float64."""
+    wd, ht = camera.width, camera.height
     jj, ii = np.meshgrid(np.arange(wd) + 0.5, np.arange(ht) + 0.5)
     px, py = jj.ravel(), ii.ravel()
     bg = np.asarray(background, dtype=np.float64)
     out_rgb, out_a, out_d = [], [], []
     for vm in np.asarray(viewmats, dtype=np.float64):
-        w_rot, w_t = vm[:3, :3], vm[:3, 3]
-        t = means @ w_rot.T + w_t
-        tz = t[:, 2]
-        keep = (tz > near) & (tz <= far) & (opac >= 1 / 255)
-        tz_safe = np.where(keep, tz, 1.0)
-        lim_x = ((wd - cx) / fx + 0.3 * wd / fx, cx / fx + 0.3 * wd / fx)
-        lim_y = ((ht - cy) / fy + 0.3 * ht / fy, cy / fy + 0.3 * ht / fy)
-        jx = np.clip(t[:, 0] / tz_safe, -lim_x[1], lim_x[0]) * tz_safe
-        jy = np.clip(t[:, 1] / tz_safe, -lim_y[1], lim_y[0]) * tz_safe
-        jac = np.zeros((len(means), 2, 3))
-        jac[:, 0, 0] = fx / tz_safe
-        jac[:, 0, 2] = -fx * jx / tz_safe**2
-        jac[:, 1, 1] = fy / tz_safe
-        jac[:, 1, 2] = -fy * jy / tz_safe**2
-        tm = jac @ w_rot
-        cov2 = tm @ cov3 @ np.swapaxes(tm, 1, 2) + 0.3 * np.eye(2)
-        a, b, c = cov2[:, 0, 0], cov2[:, 0, 1], cov2[:, 1, 1]
-        det = a * c - b * b
-        keep &= det > 0
-        det_safe = np.where(keep, det, 1.0)
-        conic = np.stack([c / det_safe, -b / det_safe, a / det_safe], 1)
-        u = fx * t[:, 0] / tz_safe + cx
-        v = fy * t[:, 1] / tz_safe + cy
-        centre = -w_rot.T @ w_t
-        dirs = means - centre
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        colour = eval_sh_colour(scene.sh.astype(np.float64), dirs)
+        pr = reference_project(scene, camera, vm, near, far)
+        keep, tz, u, v, conic, colour, opac = (pr[k] for k in ("keep", "tz", "u", "v", "conic", "colour", "opacity"))
         idx = np.flatnonzero(keep)
         idx = idx[np.argsort(tz[idx], kind="stable")]
         trans = np.ones(px.shape)

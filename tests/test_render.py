@@ -4,7 +4,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from reference_render import reference_render
+from reference_render import reference_project, reference_render
 
 from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
 from beings_warp.camera import invert_rigid
@@ -274,6 +274,41 @@ def test_thin_diagonal_splat_bins_only_the_tiles_it_crosses(device):
     assert out.num_intersections < 0.5 * box_tiles
     touched = {(i // 8, j // 8) for i, j in np.argwhere(ref_alpha[0] > 1.0 / 255.0)}
     assert out.num_intersections >= len(touched)
+
+
+def test_splats_whose_box_holds_no_pixel_centre_are_dropped(device):
+    """Faint sub-pixel splats (alpha >= 1/255 only within 0.1-0.3 px of the mean) among solid ones: the renderer
+    keeps exactly the Gaussians whose support box, widened by the compositors' margin, holds a pixel centre
+    (float64: between the box as is and one widened twice as much), drops the rest, and renders as the reference."""
+    seed = np.random.SeedSequence().entropy % (2**31)
+    rng = np.random.default_rng(seed)
+    camera = Camera.from_fov(48, 36, 90.0)
+    n = 600
+    depth = rng.uniform(2.0, 5.0, n)
+    means = np.stack([depth, rng.uniform(-0.9, 0.9, n) * depth, rng.uniform(-0.7, 0.7, n) * depth], 1)
+    scales = rng.uniform(0.001, 0.004, (n, 3))
+    faint = GaussianScene.from_arrays(means, scales, rng.normal(size=(n, 4)), rng.uniform(0.004, 0.0045, n), rng.uniform(0, 1, (n, 3)))
+    solid = random_scene(150, seed=seed, lo=(3.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    scene = GaussianScene.from_arrays(*(np.concatenate([getattr(faint, k), getattr(solid, k)]) for k in ("means", "scales", "quats", "opacities", "sh")))
+    mats = as_view_matrices(POSES[:1])
+    out, _, _ = _check_against_reference(scene, camera, mats, device, RenderConfig(tile_size=8))
+
+    pr = reference_project(scene, camera, mats[0])
+    r2 = np.minimum(9.0, 2.0 * np.log(255.0 * pr["opacity"]))
+    a, _, c = pr["cov2"]
+
+    def holds_centre(rel: float, pad: float) -> np.ndarray:
+        inside = pr["keep"].copy()
+        for mean, var, size in ((pr["u"], a, camera.width), (pr["v"], c, camera.height)):
+            g = np.sqrt(r2 * var) * (1 + rel) + pad
+            lo, hi = np.maximum(np.ceil(mean - g - 0.5), 0), np.minimum(np.floor(mean + g - 0.5), size - 1)
+            inside &= lo <= hi
+        return inside
+
+    tight, loose = holds_centre(0.0, 0.0).sum(), holds_centre(0.02, 0.12).sum()
+    in_image = (pr["keep"] & (pr["u"] > 0) & (pr["u"] < camera.width) & (pr["v"] > 0) & (pr["v"] < camera.height)).sum()
+    assert loose < 0.85 * in_image, f"seed {seed}: too few sub-pixel splats between centres to test ({loose} of {in_image})"
+    assert tight <= out.num_records <= loose, f"seed {seed}: {out.num_records} records, expected {tight}..{loose}"
 
 
 def test_rect_min_quadratic_against_dense_sampling(device):
