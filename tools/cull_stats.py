@@ -33,6 +33,10 @@ does over a dense grid just inside and beyond the box, at opacities 0.99, 0.2 an
     python tools/cull_stats.py [--views 32] [--tiles 300] [--seed 1]
     python tools/cull_stats.py --edges
     python tools/cull_stats.py --loops [--views 32] [--tiles 300]
+    python tools/cull_stats.py --pairs [--views 32]
+
+With --pairs, instead: of every (record, tile) pair the binning wrote (all tiles of the views), the share with
+no pixel centre of its tile at alpha > 0, and of the records the share with none in any tile.
 """
 
 from __future__ import annotations
@@ -91,13 +95,19 @@ def tile_centres(tx: int, ty: int, side: int) -> tuple[np.ndarray, np.ndarray]:
     return xs.ravel() + 0.5, ys.ravel() + 0.5
 
 
-def blend_step(m: np.ndarray, px: np.ndarray, py: np.ndarray, trans: np.ndarray, done: np.ndarray) -> tuple:
-    """One record m (a records column) blended into the tile's pixels as `kernels.splat.splat_alpha` and the
-    masked blend do: (alpha, live, trans, done) after it, live = not done and alpha > 0 before it."""
+def record_alpha(m: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """alpha of record(s) m (records columns, (12,) or (12, n) broadcast against px, py) at pixel centres, as
+    `kernels.splat.splat_alpha`: 0 outside the support (sigma < 0, sigma > 4.5 or alpha < 1/255)."""
     dx, dy = px - m[0], py - m[1]
     sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
     alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
-    alpha[(sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255)] = 0
+    return np.where((sigma < 0) | (sigma > 4.5) | (alpha < 1 / 255), 0.0, alpha)
+
+
+def blend_step(m: np.ndarray, px: np.ndarray, py: np.ndarray, trans: np.ndarray, done: np.ndarray) -> tuple:
+    """One record m (a records column) blended into the tile's pixels as `kernels.splat.splat_alpha` and the
+    masked blend do: (alpha, live, trans, done) after it, live = not done and alpha > 0 before it."""
+    alpha = record_alpha(m, px, py)
     live = ~done & (alpha > 0)
     next_trans = trans * (1 - alpha)
     stop = live & (next_trans < 1e-4)
@@ -160,6 +170,26 @@ def loops(rec: np.ndarray, values: np.ndarray, starts: np.ndarray, ends: np.ndar
           f"lane's {total['pixel_masks_x2']} ({total['pixel_masks_x2'] / max(1e-9, total['pixel_masks_x2_mean']):.1f}x: the loop's divergence)")
 
 
+def dead_pairs(rec: np.ndarray, values: np.ndarray, starts: np.ndarray, ends: np.ndarray, num_tiles: int, tiles_x: int,
+               tiles_per_view: int, num_records: int) -> None:
+    """Every (record, tile) pair of the lists: how many have no pixel of the tile with alpha > 0 (the binning's
+    slack: such a pair changes no pixel), and how many records have none anywhere."""
+    lengths = ends[:num_tiles] - starts[:num_tiles]
+    tile = np.repeat(np.arange(num_tiles), lengths)
+    recs = values[np.concatenate([np.arange(starts[t], ends[t]) for t in range(num_tiles)])]
+    ty, tx = np.divmod(tile % tiles_per_view, tiles_x)
+    ox, oy = tile_centres(0, 0, 8)
+    live = np.zeros(len(recs), int)
+    for a in range(0, len(recs), 100_000):
+        b = slice(a, a + 100_000)
+        m = rec[:, recs[b]][:, :, None]
+        live[b] = (record_alpha(m, tx[b, None] * 8 + ox, ty[b, None] * 8 + oy) > 0).sum(1)
+    per_record = np.bincount(recs, weights=live, minlength=num_records)
+    print(f"# {num_records} records, {len(recs)} (record, tile) pairs over {num_tiles} 8x8 tiles\n")
+    print(f"pairs with no pixel alpha > 0: {(live == 0).mean():.1%}; records with none anywhere: {(per_record == 0).mean():.1%}; "
+          f"a live pair's pixels with alpha > 0: {live[live > 0].mean():.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--views", type=int, default=32, help="every (512 / views)-th of the 512 headline views")
@@ -167,6 +197,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--edges", action="store_true", help="the float32 overshoot of thin splats beyond their box instead")
     ap.add_argument("--loops", action="store_true", help="the blend loop's length under each shared-compositor design instead")
+    ap.add_argument("--pairs", action="store_true", help="the (record, tile) pairs and records that change no pixel instead")
     args = ap.parse_args()
     if args.edges:
         return edges()
@@ -174,10 +205,12 @@ def main() -> None:
     poses = field_views(512)[1][:: max(1, 512 // args.views)]
     side = 8
     r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device="cpu", config=RenderConfig(tile_size=side, compositor="tiles"), cpu_threads=1)
-    r.render(r.view_matrices(poses))
+    out = r.render(r.view_matrices(poses))
     b = r._workspaces[0].bufs
     values, starts, ends = b["values"].numpy(), b["tile_start"].numpy(), b["tile_end"].numpy()
     rec = b["records"].numpy().reshape(r.record_fields, -1).astype(np.float64)
+    if args.pairs:
+        return dead_pairs(rec, values, starts, ends, r.tiles_per_view * len(poses), r.tiles_x, r.tiles_per_view, out.num_records)
     rng = np.random.default_rng(args.seed)
     tiles = rng.choice(r.tiles_per_view * len(poses), min(args.tiles, r.tiles_per_view * len(poses)), replace=False)
     if args.loops:
