@@ -22,7 +22,7 @@
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
 # While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD;` (2026-12-15: a warm
 # machine took four more calls this way, each within 30 s of the last).
-# Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
+# AB_TREE names an older tree for a before/after first (below; AB_LIMIT 75 s a tree). Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
 # (910 s in all: more than one call's 600 s, so a sitting splits them, e.g. SKIP_BENCH=1 SKIP_EVAL=1 in call 2 and
 # SKIP_TESTS=1 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 in call 3); SKIP_<STAGE>=1 leaves a stage out;
 # SWEEP_ARGS names the sweep's variants (e.g. "--variants base P base"); BENCH_ARGS narrows the bench, e.g. "--views 64 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --tasks".
@@ -49,6 +49,14 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
     tail -n "${TAIL:-20}" "$log"
 }
 
+# AB_TREE=.ab/<commit> (an older tree, archived as tools/gpu_ab.sh's header says, carried in call 2): first,
+# tools/gpu_ab.sh's before/after of the headline render and the MPC step, that tree then this one (its logs in ab.txt).
+if [ -n "${AB_TREE:-}" ]; then
+    echo "== ab $AB_TREE (limit $((2 * ${AB_LIMIT:-75}))s)" | tee -a "$OUT/card.txt"
+    OUT=/tmp/ab TEST_FILES=tests/test_camera.py TESTS_LIMIT=1 REPEATS=5 PROFILE_LIMIT="${AB_LIMIT:-75}" bash tools/gpu_ab.sh "$AB_TREE" > "$OUT/ab.txt" 2>&1
+    cat /tmp/ab/prof_*.txt >> "$OUT/ab.txt" 2>/dev/null
+    head -n 24 "$OUT/ab.txt"
+fi
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
 [ -z "${SKIP_TESTS:-}" ] && TAIL=6 stage tests "${TESTS_LIMIT:-170}" "$OUT/tests.txt" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider \
     ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE
