@@ -52,7 +52,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
 from beings_warp.bench import field_views  # noqa: E402
 
-MARGINS = [(0.0, 0.0), (1e-3, 0.01), (1e-2, 0.1), (1e-2, 0.5), (1e-2, 1.0)]  # (rel, abs px); the compositor uses (1e-2, 0.1)
+CULL_MARGIN = (1e-2, 0.1)  # (rel, abs px): the compositors' box margin, `kernels.splat.cull_reach`
+MARGINS = [(0.0, 0.0), (1e-3, 0.01), CULL_MARGIN, (1e-2, 0.5), (1e-2, 1.0)]  # (rel, abs px)
 
 
 OPACITIES = (0.99, 0.2, 0.02)  # 0.99: the support is 3 sigma (r2 = 9); below 0.354 alpha >= 1/255 sets it (r2 < 9)
@@ -86,7 +87,7 @@ def edges() -> None:
     for lam in [1e2, 1e3, 1e4, 1e5, 1e6]:
         worst = max(edge_overshoot(lam, th, axis, o) for th in np.linspace(0.01, np.pi / 2 - 0.01, 40) for axis in (0, 1) for o in OPACITIES)
         print(f"| {lam:g} | {3 * np.sqrt(lam):.0f} | {max(worst, 0.0):.2e} x half width |")
-    print("\nthe compositor's box margin: 1e-2 x half width + 0.1 px")
+    print(f"\nthe compositor's box margin: {CULL_MARGIN[0]:g} x half width + {CULL_MARGIN[1]:g} px")
 
 
 def tile_centres(tx: int, ty: int, side: int) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +123,7 @@ def walk_loops(rec: np.ndarray, order: np.ndarray, tx: int, ty: int) -> dict:
     pair_count, pixel_count = np.zeros(32, int), np.zeros(64, int)  # a batch's per-lane counts: 32 records, 64 records
     for i, r in enumerate(order):
         m = rec[:, r]
-        gx, gy = m[10] * 1.01 + 0.1, m[11] * 1.01 + 0.1  # the compositor's box margin
+        gx, gy = (m[10:12] * (1 + CULL_MARGIN[0]) + CULL_MARGIN[1])  # the compositor's box margin
         inbox = (np.abs(px - m[0]) <= gx) & (np.abs(py - m[1]) <= gy)
         # rows 0-3 and 4-7 (the two warps, or the two halves), each while some pixel of it is not done
         first, second = inbox[:32].any() and not done[:32].all(), inbox[32:].any() and not done[32:].all()

@@ -12,7 +12,7 @@
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" && bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d
 # Each profile compiles its tree's kernels first (tens of seconds on a fresh machine). Limits (s): PROFILE_LIMIT 75
-# per profile, TESTS_LIMIT 90; ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py);
+# per profile, TESTS_LIMIT 90 (SKIP_TESTS=1: none); ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py);
 # Keeps JSON for this tree only (a device call sends back about 8 files). THIS_COMPOSITORS (default "shared"): this tree's compositors (its step takes the fastest at 8x8).
 set -u
 [ $# -ge 1 ] || { echo "usage: tools/gpu_ab.sh OLDER_TREE..." >&2; exit 2; }
@@ -34,6 +34,7 @@ for i in $(seq "${ROUNDS:-1}"); do
         grep -E "^\| |render \+ describe|failed|Error" "$OUT/prof_${side}_$i.txt" | head -10
     done
 done
+[ -n "${SKIP_TESTS:-}" ] && exit 0
 t0=$SECONDS
 PYTHONPATH=/tmp/site:$PWD BEINGS_TEST_DEVICES=cuda timeout "${TESTS_LIMIT:-90}" python3 -m pytest -q -p no:cacheprovider ${TEST_FILES:-tests/test_mpc.py} \
     -o addopts="" --tb=short -rfE 2>&1 | grep -v "CUDA warning" > "$OUT/tests.txt"

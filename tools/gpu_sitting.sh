@@ -53,7 +53,7 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
 # tools/gpu_ab.sh's before/after of the headline render and the MPC step, that tree then this one (its logs in ab.txt).
 if [ -n "${AB_TREE:-}" ]; then
     echo "== ab $AB_TREE (limit $((2 * ${AB_LIMIT:-75}))s)" | tee -a "$OUT/card.txt"
-    OUT=/tmp/ab TEST_FILES=tests/test_camera.py TESTS_LIMIT=1 REPEATS=5 PROFILE_LIMIT="${AB_LIMIT:-75}" bash tools/gpu_ab.sh "$AB_TREE" > "$OUT/ab.txt" 2>&1
+    OUT=/tmp/ab SKIP_TESTS=1 REPEATS=5 PROFILE_LIMIT="${AB_LIMIT:-75}" bash tools/gpu_ab.sh "$AB_TREE" > "$OUT/ab.txt" 2>&1
     cat /tmp/ab/prof_*.txt >> "$OUT/ab.txt" 2>/dev/null
     head -n 24 "$OUT/ab.txt"
 fi
