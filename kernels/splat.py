@@ -1038,6 +1038,49 @@ def warp_max(c: int) -> int:
 
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
+const unsigned int lanes = min(32u, blockDim.x - (threadIdx.x & ~31u));
+return static_cast<int>(__ballot_sync(lanes >= 32u ? 0xffffffffu : (1u << lanes) - 1u, p != 0));
+#else
+return p != 0 ? 1 : 0;
+#endif
+""")
+def warp_ballot(p: int) -> int:
+    """Bit l set where p != 0 on lane l of the calling thread's warp (CUDA: one vote.ballot over every lane the
+    block gives the warp, which waits for them all: call it where every one of them does); a CPU thread is a
+    warp of one lane (bit 0: its own p)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return true;
+#else
+return false;
+#endif
+""")
+def cuda_build() -> bool:
+    """True in a CUDA build, false in a CPU one (with or without cooperative blocks): a compile-time branch for
+    warp-level code the CPU has no equivalent of (the compiler drops the other side)."""
+    ...
+
+
+@wp.func
+def cover_ballots(cover: int, lane: int) -> int:
+    """CUDA, every lane of a warp converged: lane t of the warp (t < 16) gets the ballot of bit t of the warp's
+    cover words (`box_cover_word`, one a lane, each lane's record): bit k of lane r's word (r < 8) is set where
+    record k reaches the tile's row r, of lane 8 + c's where it reaches column c. Sixteen votes a batch in place
+    of each lane testing every record of the batch (`composite_shared(pixel_masks=True)`)."""
+    word = int(0)
+    own = lane & 31
+    for t in range(16):
+        b = warp_ballot((cover >> t) & 1)
+        if t == own:
+            word = b
+    return word
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
 return false;
 #else
 return dim == 1;
@@ -1073,9 +1116,11 @@ def composite_shared(
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
-    box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane
-    then tests every record of the batch against its own pixel (a shared load, an and and a compare a record)
-    into a 64-bit mask, and blends only its set
+    box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane's
+    64-bit mask over the batch is then, in a CUDA build, the AND of its row's and its column's votes (each warp
+    casts sixteen ballots over its lanes' words, `cover_ballots`, stored in place of the extent y: four shared
+    loads a lane; 72 registers, 28 warps an SM, against 64 and 32 for a lane testing every record, the CPU's
+    loop: a shared load, an and and a compare a record), and it blends only its set
     bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
     masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
     cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
@@ -1229,6 +1274,9 @@ def composite_shared(
                             mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
+                    if wp.static(own):
+                        if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
+                            mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
                     if wp.static(masks):
                         bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
@@ -1258,12 +1306,19 @@ def composite_shared(
                 if done == 0:  # (as two 32-bit halves: half the 64-bit shifts and ors)
                     low = wp.uint32(0)
                     high = wp.uint32(0)
-                    for k in range(wp.min(n, 32)):
-                        if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:  # the box holds this lane's pixel centre
-                            low = low | (wp.uint32(1) << wp.uint32(k))
-                    for k in range(32, n):
-                        if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:
-                            high = high | (wp.uint32(1) << wp.uint32(k - 32))
+                    if cuda_build():  # the votes of the pixel's row and column: warp 0's records, then warp 1's
+                        row_word = lane // TILE_SIDE
+                        column_word = 8 + lane % TILE_SIDE
+                        low = wp.uint32(float_bits_as_int(rec[row_word, 3]) & float_bits_as_int(rec[column_word, 3]))
+                        if n > 32:
+                            high = wp.uint32(float_bits_as_int(rec[32 + row_word, 3]) & float_bits_as_int(rec[32 + column_word, 3]))
+                    else:  # a CPU: the lane tests every record of the batch
+                        for k in range(wp.min(n, 32)):
+                            if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:  # the box holds this lane's pixel centre
+                                low = low | (wp.uint32(1) << wp.uint32(k))
+                        for k in range(32, n):
+                            if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:
+                                high = high | (wp.uint32(1) << wp.uint32(k - 32))
                     mine_bits = (wp.uint64(high) << wp.uint64(32)) | wp.uint64(low)
                 for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
                     skip = mine_bits == wp.uint64(0) or done != 0

@@ -97,6 +97,21 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
     assert len(re.findall(r"ex2\.approx", two)) == 2 * len(re.findall(r"ex2\.approx", rows)) > 0
 
 
+def test_own_masks_are_built_from_warp_votes_on_cuda():
+    """Each lane's own mask (`pixel_masks`) is, in a CUDA build, the AND of its row's and its column's votes over the
+    batch: sixteen warp ballots a batch (`cover_ballots`), not a test of every record by every lane (the CPU's
+    loop, which the CUDA build drops: `cuda_build`); the other builds cast no votes of their own."""
+    import re
+
+    if ARCH not in _nvrtc_archs():
+        pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
+    ballots = lambda ptx: len(re.findall(r"vote\.sync\.ballot", ptx))  # noqa: E731
+    base = ballots(_forward_ptx(splat.composite_shared(64).module, 64))
+    for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
+        own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
+        assert ballots(own) == base + 16, (pixels, ballots(own), base)
+
+
 def test_register_sweep_swaps_reach_the_renderer():
     """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat;
     `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and `base`
