@@ -1110,8 +1110,8 @@ def composite_shared(
 
     record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5; with the cull):
     the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
-    against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), one block sum ORs the
-    distinct bits, and the blend loop visits only the set bits (lowest first: depth order), so a record that
+    against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), two warp votes gather
+    them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set bits (lowest first: depth order), so a record that
     reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
@@ -1279,7 +1279,12 @@ def composite_shared(
                             mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
                     if wp.static(masks):
-                        bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
+                        if cuda_build():  # the warp's two votes: lane k's bits k and 32 + k
+                            first = wp.uint32(warp_ballot(int((bits >> wp.uint64(lane)) & wp.uint64(1))))
+                            second = wp.uint32(warp_ballot(int((bits >> wp.uint64(32 + lane)) & wp.uint64(1))))
+                            bits = (wp.uint64(second) << wp.uint64(32)) | wp.uint64(first)
+                        else:
+                            bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
                 else:
                     mine = RecordBlend()
                     if lane < n:

@@ -97,10 +97,11 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
     assert len(re.findall(r"ex2\.approx", two)) == 2 * len(re.findall(r"ex2\.approx", rows)) > 0
 
 
-def test_own_masks_are_built_from_warp_votes_on_cuda():
+def test_masks_are_built_from_warp_votes_on_cuda():
     """Each lane's own mask (`pixel_masks`) is, in a CUDA build, the AND of its row's and its column's votes over the
     batch: sixteen warp ballots a batch (`cover_ballots`), not a test of every record by every lane (the CPU's
-    loop, which the CUDA build drops: `cuda_build`); the other builds cast no votes of their own."""
+    loop, which the CUDA build drops: `cuda_build`); the record masks (`record_masks`) are two votes, not a block
+    sum; the other builds cast no votes of their own."""
     import re
 
     if ARCH not in _nvrtc_archs():
@@ -110,6 +111,9 @@ def test_own_masks_are_built_from_warp_votes_on_cuda():
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
         own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
         assert ballots(own) == base + 16, (pixels, ballots(own), base)
+    for pixels, options, threads in ((64, dict(lane_pixels=2), 32), (25, dict(), 25)):  # two pixels a lane; one, 5x5
+        masks = _forward_ptx(splat.composite_shared(pixels, record_masks=True, **options).module, threads)
+        assert ballots(masks) == base + 2, (pixels, ballots(masks), base)
 
 
 def test_register_sweep_swaps_reach_the_renderer():
