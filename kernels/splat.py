@@ -1064,6 +1064,19 @@ def cuda_build() -> bool:
     ...
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __syncthreads_and(p != 0) != 0;
+#else
+return p != 0;
+#endif
+""")
+def block_all(p: int) -> bool:
+    """Whether p != 0 on every thread of the block (CUDA: one barrier that ANDs, bar.red.and; every thread of the
+    block must call it); a CPU thread's own p (a CPU build keeps its block sum: `cuda_build`)."""
+    ...
+
+
 @wp.func
 def cover_ballots(cover: int, lane: int) -> int:
     """CUDA, every lane of a warp converged: lane t of the warp (t < 16) gets the ballot of bit t of the warp's
@@ -1099,7 +1112,8 @@ def composite_shared(
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
     pixel count, a compile-time constant) and a batch of as many records, lane k loading record k; a block
-    stops when all its pixels are done. Launch with `wp.launch(dim=(tiles, kernel.shared_threads),
+    stops when all its pixels are done (on CUDA one barrier that ANDs their done flags, `block_all`, ends each
+    batch: 64 registers instead of 72 for the default 8x8 build, sm_90, against a block sum's shuffles). Launch with `wp.launch(dim=(tiles, kernel.shared_threads),
     block_dim=kernel.shared_threads)` (not launch_tiled, whose CPU block width 1 would drop the pixel index).
     On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
 
@@ -1370,9 +1384,13 @@ def composite_shared(
                     else:
                         alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                         col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[6, k], rec[7, k], rec[8, k]), rec[9, k], col, dep, trans, done)
-            finished = wp.tile_sum(wp.tile(wp.min(done, done_b)))
-            if finished[0] == wp.block_dim():
-                break
+            if cuda_build():  # the block's barrier before the next batch's gather, and whether all its pixels are done
+                if block_all(wp.min(done, done_b)):
+                    break
+            else:
+                finished = wp.tile_sum(wp.tile(wp.min(done, done_b)))
+                if finished[0] == wp.block_dim():
+                    break
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
         if wp.static(two):

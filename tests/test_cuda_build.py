@@ -101,13 +101,16 @@ def test_masks_are_built_from_warp_votes_on_cuda():
     """Each lane's own mask (`pixel_masks`) is, in a CUDA build, the AND of its row's and its column's votes over the
     batch: sixteen warp ballots a batch (`cover_ballots`), not a test of every record by every lane (the CPU's
     loop, which the CUDA build drops: `cuda_build`); the record masks (`record_masks`) are two votes, not a block
-    sum; the other builds cast no votes of their own."""
+    sum; the other builds cast no votes of their own. Every build ends a batch with one barrier that ANDs the
+    pixels' done flags (`block_all`: bar.red), not a block sum (warp shuffles and barriers)."""
     import re
 
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     ballots = lambda ptx: len(re.findall(r"vote\.sync\.ballot", ptx))  # noqa: E731
-    base = ballots(_forward_ptx(splat.composite_shared(64).module, 64))
+    default = _forward_ptx(splat.composite_shared(64).module, 64)
+    assert len(re.findall(r"bar\.red\.and", default)) == 1 and "shfl" not in default
+    base = ballots(default)
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
         own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
         assert ballots(own) == base + 16, (pixels, ballots(own), base)
