@@ -1113,8 +1113,8 @@ def composite_shared(
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
     pixel count, a compile-time constant) and a batch of as many records, lane k loading record k; a block
     stops when all its pixels are done (on CUDA one barrier that ANDs their done flags, `block_all`, ends each
-    batch: 64 registers instead of 72 for the default 8x8 build, sm_90, against a block sum's shuffles). Launch with `wp.launch(dim=(tiles, kernel.shared_threads),
-    block_dim=kernel.shared_threads)` (not launch_tiled, whose CPU block width 1 would drop the pixel index).
+    batch: 64 registers instead of 72 for the default 8x8 build, sm_90, against a block sum's shuffles).
+    Launch with `wp.launch(dim=(tiles, kernel.shared_threads), block_dim=kernel.shared_threads)` (not launch_tiled, whose CPU block width 1 would drop the pixel index).
     On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
 
     lane_pixels 2: lane l blends pixels l and l + threads (on 8x8 tiles one warp, the tile's rows 0-3 and
@@ -1133,8 +1133,8 @@ def composite_shared(
     box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane's
     64-bit mask over the batch is then, in a CUDA build, the AND of its row's and its column's votes (each warp
     casts sixteen ballots over its lanes' words, `cover_ballots`, stored in place of the extent y: four shared
-    loads a lane; 72 registers, 28 warps an SM, against 64 and 32 for a lane testing every record, the CPU's
-    loop: a shared load, an and and a compare a record), and it blends only its set
+    loads a lane, in place of the CPU's loop, in which a lane tests every record: a shared load, an and and a
+    compare a record; 64 registers, 32 warps an SM, as that loop's build), and it blends only its set
     bits, lowest (nearest) first, its warp's lanes in step for the warp's largest count (`warp_max`), each lane
     masking the runs past its own. On the headline views that is 2.2x fewer warp loop iterations than the warp
     cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
