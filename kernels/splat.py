@@ -1114,7 +1114,8 @@ def composite_shared(
     pixel count, a compile-time constant) and a batch of as many records, lane k loading record k; a block
     stops when all its pixels are done (on CUDA one barrier that ANDs their done flags, `block_all`, ends each
     batch: 64 registers instead of 72 for the default 8x8 build, sm_90, against a block sum's shuffles).
-    Launch with `wp.launch(dim=(tiles, kernel.shared_threads), block_dim=kernel.shared_threads)` (not launch_tiled, whose CPU block width 1 would drop the pixel index).
+    Launch with `wp.launch(dim=(tiles, kernel.shared_threads), block_dim=kernel.shared_threads)` (not
+    launch_tiled, whose CPU block width 1 would drop the pixel index).
     On a CPU (block width 1) each thread gathers the batches itself: the same sums in the same order.
 
     lane_pixels 2: lane l blends pixels l and l + threads (on 8x8 tiles one warp, the tile's rows 0-3 and
@@ -1125,8 +1126,8 @@ def composite_shared(
     record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5; with the cull):
     the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
     against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), two warp votes gather
-    them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set bits (lowest first: depth order), so a record that
-    reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
+    them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set
+    bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
