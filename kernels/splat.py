@@ -1107,7 +1107,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool = False,
+    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1129,7 +1129,9 @@ def composite_shared(
     them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set
     bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
 
-    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull): the lane
+    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull; None, the
+    default: on wherever those hold, so on the GPU's 8x8 tiles; H100, 512 views of the test field at 64x48: the
+    compositor 4.48 ms against the warp cull's 7.54, BENCHMARKS.md's seventeenth session): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
     box reaches (`box_cover_word`: the cull's test, separable; the word's bits stored as the float's); each lane's
     64-bit mask over the batch is then, in a CUDA build, the AND of its row's and its column's votes (each warp
@@ -1179,6 +1181,8 @@ def composite_shared(
     if masks and (not cull or branch_update or -(-pixels // lane_pixels) > 32):
         raise ValueError("composite_shared: record_masks needs the cull, the update by selects and blocks of at most 32 threads "
                          f"(one warp), got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, branch_update {branch_update}")
+    if pixel_masks is None:  # the default wherever it builds: tiles up to 8x8, a pixel a lane, the cull by selects
+        pixel_masks = cull and not branch_update and not two and not masks and pixels <= 64
     own = bool(pixel_masks)
     if own and (not cull or branch_update or two or masks or pixels > 64):
         raise ValueError("composite_shared: pixel_masks needs the cull, the update by selects, one pixel a lane, no record_masks and "

@@ -36,7 +36,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
     mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
     mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
-    mods["composite_shared_64_own"] = splat.composite_shared(64, pixel_masks=True).module  # each lane's own mask
+    mods["composite_shared_64_warp_cull"] = splat.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -60,7 +60,7 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
     tool = _tool("cuda_registers")
     (row,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
     (budgeted,) = tool.module_rows(splat.composite_shared(64, max_registers=40).module, 64, ARCH)
-    assert row[0] == "composite_shared_64" and budgeted[0] == "composite_shared_64_r40"
+    assert row[0] == "composite_shared_64_own" and budgeted[0] == "composite_shared_64_r40_own"  # each lane's own mask
     assert 0 < row[2] <= 80 and row[3] == 0 and row[4] >= 24, row
     assert budgeted[2] <= 40 and budgeted[4] > row[4], budgeted  # a budget is kept (and spills)
     assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported
@@ -86,7 +86,7 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
 
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
-    rows = _forward_ptx(splat.composite_shared(64).module, 64)
+    rows = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
     fields = _forward_ptx(splat.composite_shared(64, layout="fields").module, 64)
     assert len(re.findall(r"ld\.shared\.v4\.f32", rows)) == 3, rows[:400]
     assert not re.findall(r"ld\.shared\.f32", rows)  # no field read alone
@@ -108,7 +108,7 @@ def test_masks_are_built_from_warp_votes_on_cuda():
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     ballots = lambda ptx: len(re.findall(r"vote\.sync\.ballot", ptx))  # noqa: E731
-    default = _forward_ptx(splat.composite_shared(64).module, 64)
+    default = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
     assert len(re.findall(r"bar\.red\.and", default)) == 1 and "shfl" not in default
     base = ballots(default)
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
@@ -136,7 +136,7 @@ def test_register_sweep_swaps_reach_the_renderer():
         original = render.splat.write_splats
         sweep.install(sweep.parse_variant("w64,c40,b128,m"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128 and render.WRITE_PER_MEMBER
-        assert render.splat.composite_shared(64).key == "composite_shared_64_r40"
+        assert render.splat.composite_shared(64).key == "composite_shared_64_r40_own"
         sweep.install(sweep.parse_variant("L"))
         assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
         sweep.install(sweep.parse_variant("U,F"))

@@ -12,7 +12,8 @@ a tile's pixels, each record read from shared memory once for both), `V` the cul
 (`record_masks=True`, with `P` on 8x8 tiles: one warp a tile; its lanes test a record each at the gather and
 the blend loop visits only the records that reach a half's rows), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
-for the warp's largest count), `m` write_splats with a thread per (drawn pair,
+for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
+instead (`pixel_masks=False`, the default before), `m` write_splats with a thread per (drawn pair,
 member) (render.WRITE_PER_MEMBER: kernels.splat.write_splats_members), and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
@@ -51,13 +52,14 @@ ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: write_splats per member, and composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"m": ("members", True), "L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
-         "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True)}
+         "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
+         "W": ("pixel_masks", False)}
 COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `m` -> {"members": True}; `L` -> {"layout": "fields"};
-    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True};
+    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -94,7 +96,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "X", "P", "P,V", "F", "X,F", "P,F", "P,V,F", "m", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "W", "P", "P,V", "F", "P,F", "P,V,F", "m", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
