@@ -191,10 +191,6 @@ _CPU_TILE_KERNEL_LOCK = threading.Lock()
 # Threads a block for count_splats and write_splats on a GPU (registers bound their resident warps: 79 and 96
 # registers, tools/cuda_registers.py; tools/register_sweep.py times other sizes)
 BINNING_BLOCK_DIM = 256
-# write_splats with a thread per (drawn pair, member) instead of per pair (kernels.splat.write_splats_members: the
-# same records and keys, neighbouring lanes writing neighbouring records); off until a GPU has timed it
-# (tools/register_sweep.py variant `m`).
-WRITE_PER_MEMBER = False
 # Sort keys as uint32 where a call's tile numbers fit 16 bits (the same sorted bits as the int64 keys, 4 bytes
 # less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
 # field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
@@ -528,13 +524,6 @@ class Renderer:
         """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
         return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
 
-    def _writes_per_member(self, pairs: int) -> bool:
-        """Whether write_splats_members serves this pass (WRITE_PER_MEMBER on, chunks of at most 32 that divide the
-        block, real blocks: a GPU or wp.config.enable_cpu_blocks, and a launch of pairs x chunk threads within int32)."""
-        group = self.chunk_size
-        blocks = self.device.is_cuda or bool(getattr(wp.config, "enable_cpu_blocks", False))
-        return WRITE_PER_MEMBER and blocks and group <= 32 and BINNING_BLOCK_DIM % group == 0 and pairs * group < 2**31 - BINNING_BLOCK_DIM
-
     def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat) -> tuple:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
@@ -572,23 +561,10 @@ class Renderer:
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            group = self.chunk_size
-            outputs = [_records_view(b["records"], self.record_fields), b["keys"], b["values"]]
-            if self._writes_per_member(n):  # a thread per (drawn pair, member), in blocks of BINNING_BLOCK_DIM
-                # counted: as many blocks as the drawn pairs need (their count: one more 4-byte copy after the sync
-                # above); sync-free: enough for every (view, chunk) pair, the blocks past the last stopping at once
-                served = n if pending is not None else int(drawn_ends[-1:].numpy()[0])
-                blocks = max(1, -(-served * group // BINNING_BLOCK_DIM))
-                with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
-                    wp.launch(splat.write_splats_members, dim=(blocks, BINNING_BLOCK_DIM),
-                              inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, group, drawn, drawn_ends, counts,
-                                      shown, ends, rec_cap, pair_cap, keys.depth_bits],
-                              outputs=outputs, device=d, block_dim=BINNING_BLOCK_DIM)
-            else:
-                wp.launch(splat.write_splats, dim=n,
-                          inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends,
-                                  rec_cap, pair_cap, keys.depth_bits],
-                          outputs=outputs, device=d, block_dim=BINNING_BLOCK_DIM)
+            wp.launch(splat.write_splats, dim=n,
+                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends,
+                              rec_cap, pair_cap, keys.depth_bits],
+                      outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"]], device=d, block_dim=BINNING_BLOCK_DIM)
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
                 wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
             clock.lap("bin")

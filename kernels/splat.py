@@ -566,78 +566,6 @@ def write_splats(
 
 
 @wp.kernel
-def write_splats_members(
-    s: Splats,
-    viewmats: wp.array(dtype=wp.mat44),
-    cam: Optics,
-    tiles_x: int,
-    tiles_per_view: int,
-    group: int,
-    drawn: wp.array(dtype=int),
-    drawn_ends: wp.array(dtype=int),
-    counts: wp.array(dtype=wp.vec2i),
-    shown_members: wp.array(dtype=int),
-    ends: wp.array(dtype=wp.vec2i),
-    record_limit: int,
-    key_limit: int,
-    depth_bits: int,
-    records: wp.array2d(dtype=float),
-    keys: wp.array(dtype=Any),
-    values: wp.array(dtype=int),
-):
-    """`write_splats` with one thread per (drawn pair, member): thread t of dim (blocks, B) serves member
-    t mod S of drawn pair t // S (S = `group`, the chunk size, at most 32 and dividing B), so neighbouring
-    lanes write neighbouring records. A member's record slot and first key slot within its pair are block-wide
-    exclusive scans of the shown flags and tile counts less their values at the pair's first lane; the same
-    slots, records and keys as write_splats. Needs real blocks (GPUs, or CPUs with wp.config.enable_cpu_blocks).
-    A member past the record limit writes its key slots to the spare tile."""
-    blk, lane = wp.tid()
-    width = wp.block_dim()
-    n_drawn = drawn_ends[drawn_ends.shape[0] - 1]
-    if blk * width >= n_drawn * group:  # the whole block is past the last drawn pair
-        return
-    t = blk * width + lane
-    j = t // group
-    m = t - j * group
-    n_chunks = s.chunk_centre.shape[0]
-    v = int(0)
-    g = int(-1)
-    if j < n_drawn:
-        if counts[j][0] > 0 and ((shown_members[j] >> m) & 1) == 1:
-            i = drawn[j]
-            v = i // n_chunks
-            g = s.chunk_start[i - v * n_chunks] + m
-    vm = viewmats[v]
-    p = Splat2D()
-    if g >= 0:
-        p = project_member(s, g, vm, cam)
-    shown = int(0)
-    ntiles = int(0)
-    if p.ntiles > 0:
-        shown = 1
-        ntiles = p.ntiles
-    rec_scan = wp.tile_scan_exclusive(wp.tile(shown))
-    key_scan = wp.tile_scan_exclusive(wp.tile(ntiles))
-    first_lane = lane - m
-    rec_in = wp.untile(rec_scan) - wp.tile_extract(rec_scan, first_lane)
-    key_in = wp.untile(key_scan) - wp.tile_extract(key_scan, first_lane)
-    if shown == 1:
-        e = ends[j]
-        cnt = counts[j]
-        rec = e[0] - cnt[0] + rec_in
-        off = e[1] - cnt[1] + key_in
-        stop = wp.min(e[1], key_limit)
-        if rec < wp.min(e[0], record_limit):
-            colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - camera_centre(vm)))
-            write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, v * tiles_per_view, tiles_x, cam, depth_bits)
-        else:
-            spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
-            for k in range(off, wp.min(off + ntiles, stop)):
-                keys[k] = spare
-                values[k] = 0
-
-
-@wp.kernel
 def bin_splats_serial(
     s: Splats,
     viewmats: wp.array(dtype=wp.mat44),
@@ -1502,5 +1430,5 @@ def key_overloads(kernel):
     return kernel
 
 
-for _kernel in (write_splats, write_splats_members, bin_splats_serial, pad_keys, tile_ranges):
+for _kernel in (write_splats, bin_splats_serial, pad_keys, tile_ranges):
     key_overloads(_kernel)

@@ -134,8 +134,8 @@ def test_register_sweep_swaps_reach_the_renderer():
     try:
         sweep = _tool("register_sweep")
         original = render.splat.write_splats
-        sweep.install(sweep.parse_variant("w64,c40,b128,m"))
-        assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128 and render.WRITE_PER_MEMBER
+        sweep.install(sweep.parse_variant("w64,c40,b128"))
+        assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
         assert render.splat.composite_shared(64).key == "composite_shared_64_r40_own"
         sweep.install(sweep.parse_variant("L"))
         assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
@@ -149,7 +149,7 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("X,F"))  # each lane's own mask (a pixel a lane: blocks of the tile's pixels)
         assert render.splat.composite_shared(64).key == "composite_shared_64_fast_own" and render.splat.composite_shared(64).shared_threads == 64
         sweep.install(sweep.parse_variant("base"))
-        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and not render.WRITE_PER_MEMBER
+        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
         assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
@@ -167,7 +167,6 @@ def test_register_sweep_swaps_reach_the_renderer():
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed
         render.BINNING_BLOCK_DIM = 256
-        render.WRITE_PER_MEMBER = False
 
 
 def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path):

@@ -667,56 +667,6 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
         splat.composite_shared = factory
 
 
-_PER_MEMBER_SCRIPT = """
-import sys, numpy as np, warp as wp
-wp.config.quiet = True
-device, seed = sys.argv[1], int(sys.argv[2])
-if device == "cpu":
-    wp.config.enable_cpu_blocks = True  # write_splats_members needs real blocks
-from beings_warp import Camera, RenderConfig, Renderer, render as R
-from beings_warp.synthetic import random_scene
-scene = random_scene(3000, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
-cam = Camera.from_fov(64, 48, 80.0)
-rng = np.random.default_rng(seed)
-ahead = np.column_stack([rng.uniform(-0.5, 0.5, (6, 2)), np.zeros(6), rng.uniform(-0.4, 0.4, 6)])
-behind = ahead + np.array([0.0, 0.0, 0.0, np.pi])  # facing away: few records, so its reserve is too small for `ahead`
-out = {}
-for flag in (False, True):
-    R.WRITE_PER_MEMBER = flag
-    r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels", chunk_size=4), cpu_threads=1)
-    assert r._writes_per_member(10) == flag
-    full = r.render(ahead, sync=False)  # the first call of a batch size counts: complete
-    assert full.check()
-    ws = r._workspaces[0]
-    n = full.num_intersections
-    got = [*full.numpy(), ws.bufs["records"].numpy().copy(), ws.bufs["keys"].numpy()[:n].copy(), ws.bufs["values"].numpy()[:n].copy()]
-    r.render(behind, sync=False).check()  # sizes the reserve for 6 views from the sparse batch
-    short = r.render(ahead, sync=False)  # sized from it: the records run out mid-pair
-    assert not short.check()
-    out[flag] = (full.num_records, n, got, ws.bufs["keys"].numpy().copy(), ws.bufs["values"].numpy().copy())
-(ra, na, a, ka, va), (rb, nb, b, kb, vb) = out[False], out[True]
-assert (ra, na) == (rb, nb) and ra > 1000, (ra, na, rb, nb)
-for x, y in zip(a, b):
-    np.testing.assert_array_equal(x, y)
-np.testing.assert_array_equal(ka, kb)  # the overflowing pass: the same keys, the spare tile where records ran out
-np.testing.assert_array_equal(va, vb)
-print("ok")
-"""
-
-
-def test_write_splats_per_member_writes_what_write_splats_writes(device):
-    """write_splats_members (a thread per (drawn pair, member), slots from block scans) against write_splats (a
-    thread per pair): the same records, sorted keys and values and images on a complete pass, and the same
-    keys when the records run out mid-pair (a sync-free pass sized from a sparser batch). In a fresh process
-    (on a CPU it needs wp.config.enable_cpu_blocks); fresh seed."""
-    import subprocess
-    import sys
-
-    seed = int(np.random.SeedSequence().entropy % (2**31))
-    out = subprocess.run([sys.executable, "-c", _PER_MEMBER_SCRIPT, device, str(seed)], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stdout[-500:]} {out.stderr[-2000:]}"
-
-
 def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
     """uint32 sort keys (tile << D | depth_q >> (32 - D)) give the images of int64 keys bit for bit, counted
     and sync-free, on several CPU threads, for Gaussians whose depths differ by less than the finest bits the

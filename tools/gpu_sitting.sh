@@ -2,7 +2,7 @@
 # The speed issue's measurements in ONE device call (at most 600 s), most needed first, each stage under its own
 # time limit (a call cut short still returns what it wrote under $OUT):
 #   1. the CUDA tests (the whole suite by default: TEST_FILES narrows it);
-#   1b. tools/register_sweep.py: register budgets, binning block sizes and write_splats per member, render and
+#   1b. tools/register_sweep.py: register budgets, binning block sizes and the compositor's builds, render and
 #       MPC step; tools/sort_keys_ab.py: uint32 against int64 sort keys, the render's stages (into sweep.txt);
 #   2. tools/gpu_profile.py: the headline render per compositor, the MPC step N = 64, K = 8 from the splats as
 #      given, merged per 0.12 m and with the 1 and 2 px LOD, eager and as a CUDA graph, kernel by kernel;
@@ -29,11 +29,11 @@
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 # COMPACT=1: a sitting of one call for a short budget (about 330 s of limits): the render and MPC tests, the sweep's
-# open decisions (base X P P,V F X,F P,F m base), the profile; no sort-key A/B, bench or eval (each still settable as above).
+# open decisions (base W P P,V F P,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
 set -u
 if [ -n "${COMPACT:-}" ]; then
     : "${TEST_FILES:=tests/test_render.py tests/test_mpc.py}" "${TESTS_LIMIT:=90}" "${SWEEP_LIMIT:=180}" "${PROFILE_LIMIT:=50}"
-    : "${SWEEP_ARGS:=--variants base X P P,V F X,F P,F m base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
+    : "${SWEEP_ARGS:=--variants base W P P,V F P,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
 fi
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu} BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache}
 mkdir -p "$OUT"

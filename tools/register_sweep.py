@@ -13,8 +13,9 @@ a tile's pixels, each record read from shared memory once for both), `V` the cul
 the blend loop visits only the records that reach a half's rows), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
 for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
-instead (`pixel_masks=False`, the default before), `m` write_splats with a thread per (drawn pair,
-member) (render.WRITE_PER_MEMBER: kernels.splat.write_splats_members), and `b<N>` count_splats' and write_splats' blocks of N threads (render.BINNING_BLOCK_DIM, default 256). For each: the headline render (512 views of the test
+instead (`pixel_masks=False`, the default before), and `b<N>` count_splats' and write_splats' blocks of N
+threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
+seventeenth session and is gone.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
@@ -50,15 +51,15 @@ from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared factory
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
-# one-letter variants: write_splats per member, and composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
-FLAGS = {"m": ("members", True), "L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
+# one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
+FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
          "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
          "W": ("pixel_masks", False)}
 COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks")
 
 
 def parse_variant(text: str) -> dict:
-    """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `m` -> {"members": True}; `L` -> {"layout": "fields"};
+    """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
     `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
     `base` -> {}."""
     if text == "base":
@@ -86,7 +87,6 @@ def install(budgets: dict) -> None:
             splat.key_overloads(kernel)
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
-    render_module.WRITE_PER_MEMBER = budgets.get("members", False)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
@@ -96,7 +96,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "W", "P", "P,V", "F", "P,F", "P,V,F", "m", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "W", "P", "P,V", "F", "P,F", "P,V,F", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
