@@ -1116,6 +1116,9 @@ def composite_shared(
         raise ValueError("composite_shared: pixel_masks needs the cull, the update by selects, one pixel a lane, no record_masks and "
                          f"tiles of at most 64 pixels, got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, "
                          f"branch_update {branch_update}, record_masks {masks}")
+    # the votes (`cover_ballots`) need 16 lanes in every warp of the block for the 16 words: not 6x6 tiles (a
+    # warp of 4), which count with the loop on CUDA too
+    own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
     key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
@@ -1221,7 +1224,7 @@ def composite_shared(
                             mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
                             bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
-                    if wp.static(own):
+                    if wp.static(own_votes):
                         if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
                             mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
                     wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
@@ -1258,7 +1261,10 @@ def composite_shared(
                 if done == 0:  # (as two 32-bit halves: half the 64-bit shifts and ors)
                     low = wp.uint32(0)
                     high = wp.uint32(0)
-                    if cuda_build():  # the votes of the pixel's row and column: warp 0's records, then warp 1's
+                    voted = False
+                    if wp.static(own_votes):
+                        voted = cuda_build()
+                    if voted:  # the votes of the pixel's row and column: warp 0's records, then warp 1's
                         row_word = lane // TILE_SIDE
                         column_word = 8 + lane % TILE_SIDE
                         low = wp.uint32(float_bits_as_int(rec[row_word, 3]) & float_bits_as_int(rec[column_word, 3]))

@@ -101,7 +101,8 @@ def test_masks_are_built_from_warp_votes_on_cuda():
     """Each lane's own mask (`pixel_masks`) is, in a CUDA build, the AND of its row's and its column's votes over the
     batch: sixteen warp ballots a batch (`cover_ballots`), not a test of every record by every lane (the CPU's
     loop, which the CUDA build drops: `cuda_build`); the record masks (`record_masks`) are two votes, not a block
-    sum; the other builds cast no votes of their own. Every build ends a batch with one barrier that ANDs the
+    sum; the other builds cast no votes of their own, nor the own-mask build of 6x6 tiles (a second warp of 4
+    lanes cannot hold the 16 words: it keeps the loop). Every build ends a batch with one barrier that ANDs the
     pixels' done flags (`block_all`: bar.red), not a block sum (warp shuffles and barriers)."""
     import re
 
@@ -114,6 +115,8 @@ def test_masks_are_built_from_warp_votes_on_cuda():
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
         own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
         assert ballots(own) == base + 16, (pixels, ballots(own), base)
+    six = _forward_ptx(splat.composite_shared(36, pixel_masks=True).module, 36)  # 6x6: a warp of 4 lanes, too few for the words
+    assert ballots(six) == base, ballots(six)
     for pixels, options, threads in ((64, dict(lane_pixels=2), 32), (25, dict(), 25)):  # two pixels a lane; one, 5x5
         masks = _forward_ptx(splat.composite_shared(pixels, record_masks=True, **options).module, threads)
         assert ballots(masks) == base + 2, (pixels, ballots(masks), base)
