@@ -1001,8 +1001,17 @@ return p != 0;
 """)
 def block_all(p: int) -> bool:
     """Whether p != 0 on every thread of the block (CUDA: one barrier that ANDs, bar.red.and; every thread of the
-    block must call it); a CPU thread's own p (a CPU build keeps its block sum: `cuda_build`)."""
+    block must call it); a CPU thread's own p (CPU builds use a block sum instead: `block_done`)."""
     ...
+
+
+@wp.func
+def block_done(done: int) -> bool:
+    """Whether done != 0 on every thread of the block: on CUDA `block_all` (one barrier), on a CPU a block sum
+    (a thread alone, or Warp's cooperative CPU blocks). A barrier either way: every thread of the block calls it."""
+    if cuda_build():
+        return block_all(done)
+    return wp.tile_sum(wp.tile(done))[0] == wp.block_dim()
 
 
 @wp.func
@@ -1055,7 +1064,8 @@ def composite_shared(
     the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
     against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), two warp votes gather
     them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set
-    bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended in the same order: the image bit for bit.
+    bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended
+    in the same order: the image bit for bit.
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull; None, the
     default: on wherever those hold, so on the GPU's 8x8 tiles; H100, 512 views of the test field at 64x48: the
@@ -1323,13 +1333,8 @@ def composite_shared(
                     else:
                         alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
                         col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[6, k], rec[7, k], rec[8, k]), rec[9, k], col, dep, trans, done)
-            if cuda_build():  # the block's barrier before the next batch's gather, and whether all its pixels are done
-                if block_all(wp.min(done, done_b)):
-                    break
-            else:
-                finished = wp.tile_sum(wp.tile(wp.min(done, done_b)))
-                if finished[0] == wp.block_dim():
-                    break
+            if block_done(wp.min(done, done_b)):  # (the block's barrier before the next batch's gather)
+                break
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
         if wp.static(two):
