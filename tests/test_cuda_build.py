@@ -109,17 +109,18 @@ def test_masks_are_built_from_warp_votes_on_cuda():
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     ballots = lambda ptx: len(re.findall(r"vote\.sync\.ballot", ptx))  # noqa: E731
+    ends_by_one_barrier = lambda ptx: len(re.findall(r"bar\.red\.and", ptx)) == 1 and "shfl" not in ptx  # noqa: E731
     default = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
-    assert len(re.findall(r"bar\.red\.and", default)) == 1 and "shfl" not in default
+    assert ends_by_one_barrier(default)
     base = ballots(default)
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
         own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
-        assert ballots(own) == base + 16, (pixels, ballots(own), base)
+        assert ballots(own) == base + 16 and ends_by_one_barrier(own), (pixels, ballots(own), base)
     six = _forward_ptx(splat.composite_shared(36, pixel_masks=True).module, 36)  # 6x6: a warp of 4 lanes, too few for the words
     assert ballots(six) == base, ballots(six)
     for pixels, options, threads in ((64, dict(lane_pixels=2), 32), (25, dict(), 25)):  # two pixels a lane; one, 5x5
         masks = _forward_ptx(splat.composite_shared(pixels, record_masks=True, **options).module, threads)
-        assert ballots(masks) == base + 2, (pixels, ballots(masks), base)
+        assert ballots(masks) == base + 2 and ends_by_one_barrier(masks), (pixels, ballots(masks), base)
 
 
 def test_register_sweep_swaps_reach_the_renderer():
