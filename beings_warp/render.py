@@ -330,8 +330,10 @@ class Renderer:
         self._cov_a = wp.empty(n, dtype=wp.vec3, device=d)
         self._cov_b = wp.empty(n, dtype=wp.vec3, device=d)
         self._s_max = wp.empty(n, dtype=float, device=d)
+        self._r2 = wp.empty(n, dtype=float, device=d)
         if n > 0:
-            wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales], outputs=[self._cov_a, self._cov_b, self._s_max], device=d)
+            wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales, self._opacities], outputs=[self._cov_a, self._cov_b, self._s_max, self._r2],
+                      device=d)
         centre, radius, s_max = chunk_bounds(means, np.abs(scales_np).max(axis=1), starts)
         self._chunk_start = wp.array(starts, dtype=int, device=d)
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
@@ -342,7 +344,7 @@ class Renderer:
         range2 = np.where(bands < 0, -1.0, np.minimum(bands**2, 3.0e38))[chunk_level]  # squared, inf -> float32 max
         self._chunk_range2 = wp.array(range2.astype(np.float32), dtype=wp.vec2, device=d)
         self._splats = splat.Splats()  # what the binning kernels read
-        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "sh", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
+        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "r2", "sh", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
                      "chunk_cell", "chunk_range2"):
             setattr(self._splats, name, getattr(self, "_" + name))
         self._splats.sh_degree = int(scene.sh_degree)

@@ -230,11 +230,16 @@ def project_one(
     cov_b: wp.vec3,
     s_max: float,
     o: float,
+    r2: float,
     vm: wp.mat44,
     cam: Optics,
+    count_tiles: bool,
 ) -> Splat2D:
-    """EWA projection of one Gaussian (3-D covariance rows (xx, xy, xz), (yy, yz, zz), largest scale s_max);
-    ntiles = 0 if it is culled or touches no pixel."""
+    """EWA projection of one Gaussian (3-D covariance rows (xx, xy, xz), (yy, yz, zz), largest scale s_max,
+    opacity o, support r2 = `support_r2(o)`); ntiles = 0 if it is culled or touches no pixel. count_tiles False:
+    a kept Gaussian whose box spans two or more tiles both ways gets ntiles 1 instead of its count of the tiles
+    its ellipse reaches (`write_splats`, whose members `count_splats` already found shown, tests each tile as it
+    writes its key)."""
     fx = cam.fx
     fy = cam.fy
     cx = cam.cx
@@ -251,7 +256,6 @@ def project_one(
     inv_z = 1.0 / tz
     u = fx * tx * inv_z + cx
     w = fy * ty * inv_z + cy
-    r2 = wp.min(9.0, 2.0 * wp.log(255.0 * o))
 
     # The mean's direction is clamped to 1.3x the frustum for J, so |J row| <= f / z sqrt(1 + lim^2).
     lim_xp = (float(width) - cx) / fx + 0.3 * float(width) / fx
@@ -302,7 +306,9 @@ def project_one(
     out.rect = wp.vec4i(tx0, ty0, tx1, ty1)
     out.r2 = r2
     out.extent = wp.vec2(half_x, half_y)
-    if tx1 > tx0 and ty1 > ty0:  # a box one tile wide or tall is all reached: test only 2-D boxes
+    if not count_tiles:
+        out.ntiles = 1
+    elif tx1 > tx0 and ty1 > ty0:  # a box one tile wide or tall is all reached: test only 2-D boxes
         n = int(0)
         for tile_y in range(ty0, ty1 + 1):
             for tile_x in range(tx0, tx1 + 1):
@@ -314,16 +320,27 @@ def project_one(
     return out
 
 
+@wp.func
+def support_r2(o: float) -> float:
+    """r^2 = min(9, 2 ln(255 o)): the support d^T conic d <= r^2 holds where d^T conic d <= 9 (3 sigma) and
+    o exp(-d^T conic d / 2) >= 1/255."""
+    return wp.min(9.0, 2.0 * wp.log(255.0 * o))
+
+
 @wp.kernel
 def gaussian_covariances(
     quats: wp.array(dtype=wp.vec4),
     scales: wp.array(dtype=wp.vec3),
+    opacities: wp.array(dtype=float),
     cov_a: wp.array(dtype=wp.vec3),
     cov_b: wp.array(dtype=wp.vec3),
     s_max: wp.array(dtype=float),
+    r2: wp.array(dtype=float),
 ):
-    """Sigma = R S S^T R^T once per Gaussian, as rows (xx, xy, xz), (yy, yz, zz), and its largest scale."""
+    """Sigma = R S S^T R^T once per Gaussian, as rows (xx, xy, xz), (yy, yz, zz), its largest scale and its
+    support r^2 (`support_r2`: a log a Gaussian here instead of one a projection)."""
     g = wp.tid()
+    r2[g] = support_r2(opacities[g])
     s = scales[g]
     m = quat_rotation(quats[g]) * wp.diag(s)
     sig = m * wp.transpose(m)
@@ -398,6 +415,7 @@ class Splats:
     cov_b: wp.array(dtype=wp.vec3)
     s_max: wp.array(dtype=float)
     opacities: wp.array(dtype=float)
+    r2: wp.array(dtype=float)
     sh: wp.array2d(dtype=wp.vec3)
     sh_degree: int
     chunk_start: wp.array(dtype=int)
@@ -417,7 +435,9 @@ def chunk_shown(s: Splats, c: int, vm: wp.mat44, cam: Optics) -> bool:
 
 @wp.func
 def project_member(s: Splats, g: int, vm: wp.mat44, cam: Optics) -> Splat2D:
-    return project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], vm, cam)
+    """`project_one` of Gaussian g, its tiles counted."""
+    return project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, True)
+
 
 
 @wp.kernel
@@ -551,9 +571,10 @@ def write_splats(
     first = s.chunk_start[c]
     mask = shown_members[j]
     for g in range(first, s.chunk_start[c + 1]):
-        if g - first < 32 and ((mask >> (g - first)) & 1) == 0:
+        masked = g - first < 32  # shown where its mask bit is set: its tiles are tested as its keys are written
+        if masked and ((mask >> (g - first)) & 1) == 0:
             continue
-        p = project_member(s, g, vm, cam)
+        p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
         if p.ntiles > 0 and rec < rec_stop:
             colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
             off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits)
