@@ -482,20 +482,22 @@ class Renderer:
         records, pairs = counts
         return min(int(records * self.headroom) + 64, _MAX_PAIRS // self.record_fields), min(int(pairs * self.headroom) + 64, _MAX_PAIRS // 2)
 
-    def _check_sizes(self, num_records: int, num_pairs: int) -> None:
+    def _check_sizes(self, num_records: int, num_pairs: int, gather: bool = False) -> None:
         """Raise _TooManyPairs (the caller splits the views) past RenderConfig.max_pairs or, without it, the memory
         budget (asked only for large passes), or where a buffer would pass 2^31 - 1 elements (Warp's array limit:
-        the records' record_fields floats each, the sort's double buffer), or the int32 scan overflowed (negative)."""
+        the records' record_fields floats each, unless gather (no records), the sort's double buffer), or the int32
+        scan overflowed (negative)."""
         cfg = self.config
         over = num_pairs > cfg.max_pairs if cfg.max_pairs is not None else num_pairs > _BUDGET_CHECK_FROM and num_pairs > self.pair_budget()
-        too_big = num_pairs > _MAX_PAIRS // 2 or num_records > _MAX_PAIRS // self.record_fields
+        too_big = num_pairs > _MAX_PAIRS // 2 or (not gather and num_records > _MAX_PAIRS // self.record_fields)
         if num_pairs < 0 or num_records < 0 or too_big or over:
             raise _TooManyPairs(num_pairs)
 
-    def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock, keys: KeyFormat) -> tuple[int, int]:
+    def _bin_serial(self, viewmats: wp.array, ws: "_Workspace", clock, keys: KeyFormat, gather: bool = False) -> tuple[int, int]:
         """CPUs: records and sort keys in one serial pass (`bin_splats_serial`), its buffers sized from the last call
         with as many views (x headroom); a pass that finds them too small runs again at the exact size (the
-        first call of a batch size: a pass that only counts, then one that writes). (records, pairs)."""
+        first call of a batch size: a pass that only counts, then one that writes). gather: keys whose values are
+        Gaussians, no records (`composite_shared(gather=True)`). (records, pairs)."""
         num_views, d = viewmats.shape[0], self.device
         ws.ensure("totals", 2, {"totals": wp.int64})
         totals = ws.bufs["totals"]
@@ -503,19 +505,19 @@ class Renderer:
         if num_views in ws.reserve:
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
         while True:
-            ws.ensure("records", rec_cap, {"records": float}, factor=self.record_fields)
+            ws.ensure("records", 1 if gather else rec_cap, {"records": float}, factor=self.record_fields)
             ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
             b = ws.bufs
             wp.launch(
                 splat.bin_splats_serial,
                 dim=1,
-                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, keys.depth_bits],
+                inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, keys.depth_bits, int(gather)],
                 outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"], totals],
                 device=d,
             )
             num_records, num_pairs = (int(x) for x in totals.numpy())
-            self._check_sizes(num_records, num_pairs)
-            if num_records <= rec_cap and num_pairs <= pair_cap:
+            self._check_sizes(num_records, num_pairs, gather)
+            if (gather or num_records <= rec_cap) and num_pairs <= pair_cap:
                 break
             rec_cap, pair_cap = num_records, num_pairs
         ws.reserve[num_views] = (num_records, num_pairs)
@@ -526,11 +528,12 @@ class Renderer:
         """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
         return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
 
-    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat) -> tuple:
+    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat, gather: bool = False) -> tuple:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
-        slots. (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False."""
+        slots (gather: keys only, their values Gaussians). (records, pairs, pairs to sort, pending) with records = pairs
+        = -1 and pending set for sync=False."""
         num_views = viewmats.shape[0]
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
@@ -550,7 +553,7 @@ class Renderer:
         if sync or num_views not in ws.reserve:
             num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
             # (negative: the int32 scan overflowed; without max_pairs, free memory is asked only for large batches)
-            self._check_sizes(num_records, num_pairs)
+            self._check_sizes(num_records, num_pairs, gather)
             ws.reserve[num_views] = (num_records, num_pairs)
             rec_cap, pair_cap = num_records, num_pairs
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed
@@ -559,13 +562,15 @@ class Renderer:
             wp.copy(ws.counted, ends, src_offset=ends.shape[0] - 1, count=1)  # read back by check(), no wait here
             pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
-        ws.ensure("records", rec_cap, {"records": float}, factor=self.record_fields)
+        if gather:  # no records: none is limited
+            rec_cap = _MAX_PAIRS
+        ws.ensure("records", 1 if gather else rec_cap, {"records": float}, factor=self.record_fields)
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
             wp.launch(splat.write_splats, dim=n,
                       inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends,
-                              rec_cap, pair_cap, keys.depth_bits],
+                              rec_cap, pair_cap, keys.depth_bits, int(gather)],
                       outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"]], device=d, block_dim=BINNING_BLOCK_DIM)
             if pending is not None:  # keys past the device's count go to the spare tile, sorted last
                 wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
@@ -583,11 +588,14 @@ class Renderer:
         # the tile and the depth key's top 32 - b bits, b the tile bits of the whole call (at most 16): however
         # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
         keys = self._key_format(call_views or num_views)
+        pixels = cfg.tile_size * cfg.tile_size
+        shared = splat.composite_shared(pixels) if self.compositor == "shared" else None
+        gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
         if d.is_cpu and sync:
-            num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys)
+            num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)
             pair_cap, pending = num_pairs, None
         else:
-            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys)
+            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys, gather)
         b = ws.bufs
         records = _records_view(b["records"], self.record_fields)
         b["tile_start"].zero_()
@@ -604,14 +612,13 @@ class Renderer:
             )
         args = [b["values"], b["tile_start"], b["tile_end"], records, self.tiles_x, self.tiles_per_view, cfg.tile_size, wp.vec3(*cfg.background)]
         out = [rgb, alpha, depth]
-        pixels = cfg.tile_size * cfg.tile_size
         if self.compositor == "tiles":
             wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
-            kernel = splat.composite_shared(pixels)
-            threads = kernel.shared_threads  # a tile's block: its pixels, or half of them with two a lane
+            threads = shared.shared_threads  # a tile's block: its pixels, or half of them with two a lane
+            args[4:4] = [self._splats, viewmats, self._optics]  # (what a gathering build projects from)
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
-                wp.launch(kernel, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
+                wp.launch(shared, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:
             wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")

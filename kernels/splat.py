@@ -36,7 +36,9 @@ arrays; the device is the caller's choice):
    `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
    `composite_shared(batch)` (the same, the run read in batches gathered into
    shared memory by the tile's block), `composite_tiles` (one thread per tile,
-   splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array.
+   splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array; a gathering shared compositor
+   (`composite_shared(gather=True)`) reads no records: its keys' values are Gaussians, each projected
+   into the tile's view by the lane that gathers it, and `write_splats` writes keys only.
 
 Support. A Gaussian touches a pixel only where d^T conic d <= 9 (3 sigma) and
 alpha >= 1/255, i.e. inside the ellipse d^T conic d <= min(9, 2 ln(255 o)).
@@ -224,6 +226,44 @@ def splat_reaches_tile(p: Splat2D, tx: int, ty: int, cam: Optics) -> bool:
 
 
 @wp.func
+def frustum_limits(cam: Optics) -> wp.vec4:
+    """(x+, x-, y+, y-): the tangents 1.3x the frustum to which the mean's direction is clamped for J."""
+    return wp.vec4(
+        (float(cam.width) - cam.cx) / cam.fx + 0.3 * float(cam.width) / cam.fx,
+        cam.cx / cam.fx + 0.3 * float(cam.width) / cam.fx,
+        (float(cam.height) - cam.cy) / cam.fy + 0.3 * float(cam.height) / cam.fy,
+        cam.cy / cam.fy + 0.3 * float(cam.height) / cam.fy,
+    )
+
+
+@wp.func
+def screen_covariance(t: wp.vec3, inv_z: float, cov_a: wp.vec3, cov_b: wp.vec3, vm: wp.mat44, cam: Optics, lim: wp.vec4) -> wp.vec3:
+    """(a, b, c) of Sigma' = J W Sigma W^T J^T + 0.3 I = [[a, b], [b, c]] at camera-space mean t (inv_z = 1 / t_z),
+    from the two rows of T = J W (the third row of J is zero), J's direction clamped to `frustum_limits`."""
+    jx = wp.clamp(t[0] * inv_z, -lim[1], lim[0])
+    jy = wp.clamp(t[1] * inv_z, -lim[3], lim[2])
+    w0 = wp.vec3(vm[0, 0], vm[0, 1], vm[0, 2])
+    w1 = wp.vec3(vm[1, 0], vm[1, 1], vm[1, 2])
+    w2 = wp.vec3(vm[2, 0], vm[2, 1], vm[2, 2])
+    t0 = (cam.fx * inv_z) * (w0 - jx * w2)
+    t1 = (cam.fy * inv_z) * (w1 - jy * w2)
+    sig = wp.mat33(cov_a[0], cov_a[1], cov_a[2], cov_a[1], cov_b[0], cov_b[1], cov_a[2], cov_b[1], cov_b[2])
+    st0 = sig * t0
+    st1 = sig * t1
+    return wp.vec3(wp.dot(t0, st0) + 0.3, wp.dot(t0, st1), wp.dot(t1, st1) + 0.3)
+
+
+@wp.func
+def camera_point(mu: wp.vec3, vm: wp.mat44) -> wp.vec3:
+    """t = W mu + w: the mean in camera space."""
+    return wp.vec3(
+        vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3],
+        vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3],
+        vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3],
+    )
+
+
+@wp.func
 def project_one(
     mu: wp.vec3,
     cov_a: wp.vec3,
@@ -248,42 +288,27 @@ def project_one(
     height = cam.height
     out = Splat2D()
     out.ntiles = 0
-    tx = vm[0, 0] * mu[0] + vm[0, 1] * mu[1] + vm[0, 2] * mu[2] + vm[0, 3]
-    ty = vm[1, 0] * mu[0] + vm[1, 1] * mu[1] + vm[1, 2] * mu[2] + vm[1, 3]
-    tz = vm[2, 0] * mu[0] + vm[2, 1] * mu[1] + vm[2, 2] * mu[2] + vm[2, 3]
+    t = camera_point(mu, vm)
+    tz = t[2]
     if tz <= cam.near or tz > cam.far or o < 1.0 / 255.0:
         return out
     inv_z = 1.0 / tz
-    u = fx * tx * inv_z + cx
-    w = fy * ty * inv_z + cy
+    u = fx * t[0] * inv_z + cx
+    w = fy * t[1] * inv_z + cy
 
-    # The mean's direction is clamped to 1.3x the frustum for J, so |J row| <= f / z sqrt(1 + lim^2).
-    lim_xp = (float(width) - cx) / fx + 0.3 * float(width) / fx
-    lim_xn = cx / fx + 0.3 * float(width) / fx
-    lim_yp = (float(height) - cy) / fy + 0.3 * float(height) / fy
-    lim_yn = cy / fy + 0.3 * float(height) / fy
+    lim = frustum_limits(cam)  # so |J row| <= f / z sqrt(1 + lim^2)
     # Cheap cull first: the support's half width is at most sqrt(r2 (|J row|^2 s_max^2 + 0.3)).
-    lx = wp.max(lim_xn, lim_xp)
-    ly = wp.max(lim_yn, lim_yp)
+    lx = wp.max(lim[1], lim[0])
+    ly = wp.max(lim[3], lim[2])
     bound_x = wp.sqrt(r2 * (fx * fx * inv_z * inv_z * (1.0 + lx * lx) * s_max * s_max + 0.3)) + 0.01
     bound_y = wp.sqrt(r2 * (fy * fy * inv_z * inv_z * (1.0 + ly * ly) * s_max * s_max + 0.3)) + 0.01
     if u + bound_x < -0.5 or u - bound_x > float(width) + 0.5 or w + bound_y < -0.5 or w - bound_y > float(height) + 0.5:
         return out
 
-    # Sigma' = J W Sigma W^T J^T + 0.3 I with the two rows of T = J W (the third row of J is zero).
-    jx = wp.clamp(tx * inv_z, -lim_xn, lim_xp)
-    jy = wp.clamp(ty * inv_z, -lim_yn, lim_yp)
-    w0 = wp.vec3(vm[0, 0], vm[0, 1], vm[0, 2])
-    w1 = wp.vec3(vm[1, 0], vm[1, 1], vm[1, 2])
-    w2 = wp.vec3(vm[2, 0], vm[2, 1], vm[2, 2])
-    t0 = (fx * inv_z) * (w0 - jx * w2)
-    t1 = (fy * inv_z) * (w1 - jy * w2)
-    sig = wp.mat33(cov_a[0], cov_a[1], cov_a[2], cov_a[1], cov_b[0], cov_b[1], cov_a[2], cov_b[1], cov_b[2])
-    st0 = sig * t0
-    st1 = sig * t1
-    a = wp.dot(t0, st0) + 0.3
-    b = wp.dot(t0, st1)
-    c = wp.dot(t1, st1) + 0.3
+    q = screen_covariance(t, inv_z, cov_a, cov_b, vm, cam, lim)
+    a = q[0]
+    b = q[1]
+    c = q[2]
     det = a * c - b * b
     if det <= 0.0:
         return out
@@ -504,11 +529,17 @@ def count_splats(
 @wp.func
 def write_splat(
     records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), rec: int, off: int, stop: int,
-    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics, depth_bits: int,
+    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics, depth_bits: int, gaussian: int,
 ) -> int:
     """Record `rec` of a shown splat, and one key (`sort_key` of the global tile and the depth key) per tile its
-    ellipse reaches from slot `off` on (none at or past `stop`); returns the next free key slot."""
-    write_record(records, rec, p, o, colour)
+    ellipse reaches from slot `off` on (none at or past `stop`), each key's value rec; returns the next free key
+    slot. gaussian >= 0 (a renderer whose compositor projects the Gaussians itself, `composite_shared(gather=True)`):
+    no record, each key's value that Gaussian's index."""
+    value = rec
+    if gaussian >= 0:
+        value = gaussian
+    else:
+        write_record(records, rec, p, o, colour)
     depth_q = depth_key(p.depth, cam)
     r = p.rect
     k = off
@@ -516,7 +547,7 @@ def write_splat(
         for tx in range(r[0], r[2] + 1):
             if k < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
                 keys[k] = sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits)
-                values[k] = rec
+                values[k] = value
                 k += 1
     return k
 
@@ -536,6 +567,7 @@ def write_splats(
     record_limit: int,
     key_limit: int,
     depth_bits: int,
+    gather: int,
     records: wp.array2d(dtype=float),
     keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
@@ -549,6 +581,7 @@ def write_splats(
     Key = global tile * 2^32 + quantised depth. Nothing is written at or past
     record_limit / key_limit (the buffers' sizes; a render that needs more is
     incomplete and its caller renders again with larger buffers).
+    gather 1: no records (nor their SH colours), each key's value the Gaussian's index (`write_splat`).
     """
     j = wp.tid()
     if j >= drawn_ends[drawn_ends.shape[0] - 1]:
@@ -576,8 +609,13 @@ def write_splats(
             continue
         p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
         if p.ntiles > 0 and rec < rec_stop:
-            colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits)
+            colour = wp.vec3(0.0)
+            gaussian = int(-1)
+            if gather != 0:
+                gaussian = g
+            else:
+                colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
+            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits, gaussian)
             rec += 1
     spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
     while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
@@ -596,6 +634,7 @@ def bin_splats_serial(
     record_limit: int,
     key_limit: int,
     depth_bits: int,
+    gather: int,
     records: wp.array2d(dtype=float),
     keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
@@ -604,7 +643,8 @@ def bin_splats_serial(
     """`count_splats` and `write_splats` in one pass on one thread (CPUs, where a launch runs on one thread
     anyway): every Gaussian is projected once, and its record and keys land where the two passes' scan puts
     them (views in order, then chunks, then Gaussians). totals = (records, keys) needed, counted in full;
-    nothing is written at or past record_limit / key_limit (then the caller runs it again with larger buffers)."""
+    nothing is written at or past record_limit / key_limit (then the caller runs it again with larger buffers).
+    gather 1: keys whose values are the Gaussians' indices, no records (`write_splats`)."""
     rec = wp.int64(0)
     off = wp.int64(0)
     for v in range(viewmats.shape[0]):
@@ -616,9 +656,15 @@ def bin_splats_serial(
                 for g in range(s.chunk_start[c], s.chunk_start[c + 1]):
                     p = project_member(s, g, vm, cam)
                     if p.ntiles > 0:
-                        if rec < wp.int64(record_limit) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits)
+                        if (gather != 0 or rec < wp.int64(record_limit)) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
+                            colour = wp.vec3(0.0)
+                            gaussian = int(-1)
+                            if gather != 0:
+                                gaussian = g
+                            else:
+                                colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits,
+                                        gaussian)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
@@ -854,6 +900,9 @@ def blend_shared_pair(
 REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
 RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's fields, in `shared_row`'s order
 SHARED_LAYOUTS = ("records", "fields")
+# composite_shared's default for `gather` (the compositor projects each Gaussian of its list itself; no records
+# written, read or held): off until a GPU has timed it against the records (tools/register_sweep.py variant G)
+GATHER_GAUSSIANS = False
 
 
 @wp.func
@@ -864,6 +913,31 @@ def shared_row(records: wp.array2d(dtype=float), r: int) -> RecordShared:
         records[0, r], records[1, r], records[10, r], records[11, r],
         records[2, r], records[3, r], records[4, r], records[5, r],
         records[6, r], records[7, r], records[8, r], records[9, r],
+    )
+
+
+@wp.func
+def gaussian_row(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: int, cam: Optics) -> RecordShared:
+    """Gaussian g, which `write_splats` kept in view v, projected there as `shared_row` would read its record:
+    `project_one`'s floats (the same `camera_point`, `screen_covariance` and expressions, without its culls and
+    tiles; equal where the compiler contracts the two builds alike) and `sh_colour`. (The view matrix is read
+    here, at each gather, rather than held through the blend loop: 16 registers.)"""
+    vm = viewmats[v]
+    mu = splats.means[g]
+    t = camera_point(mu, vm)
+    inv_z = 1.0 / t[2]
+    q = screen_covariance(t, inv_z, splats.cov_a[g], splats.cov_b[g], vm, cam, frustum_limits(cam))
+    det = q[0] * q[2] - q[1] * q[1]
+    o = splats.opacities[g]
+    if det <= 0.0:  # (as `project_one` culls it)
+        det = 1.0
+        o = 0.0
+    r2 = splats.r2[g]
+    colour = sh_colour(splats.sh, g, splats.sh_degree, wp.normalize(mu - camera_centre(vm)))
+    return RecordShared(
+        cam.fx * t[0] * inv_z + cam.cx, cam.fy * t[1] * inv_z + cam.cy, wp.sqrt(r2 * q[0]), wp.sqrt(r2 * q[2]),
+        q[2] / det, -q[1] / det, q[0] / det, o,
+        colour[0], colour[1], colour[2], t[2],
     )
 
 
@@ -1065,7 +1139,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None,
+    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool | None = None,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1125,9 +1199,22 @@ def composite_shared(
     then differs from the other compositors' in the last bits; the sweep's variant `F`). branch_update: a
     lane adds a record inside a branch taken only where alpha > 0 and it is not done, instead of through
     selects (a warp with no such lane skips the update: 24 % of all (record, warp) pairs on the headline
-    views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only)."""
+    views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only).
+
+    gather ("records" layout; None: GATHER_GAUSSIANS): the list's values are Gaussians, not records, and the
+    lane that gathers one projects it into the tile's view itself (`gaussian_row`: the row `shared_row` reads
+    from the record `write_splats` would have written). The binning then writes only keys (`write_splats`
+    with gather 1): 12 scattered floats and an SH colour less a (view, Gaussian) pair, no record buffer (1.28 GB
+    for 512 views of the test field at 64x48), and the gather reads the Gaussians (about 13 MB for the test
+    field's 215,670, within a GPU's L2) instead of a record buffer that is not; it pays a projection a
+    gathered pair, and only for the pairs a tile reaches before its pixels are done (the sweep's variant `G`).
+    The kernel's `splats`, `viewmats` and `cam` arguments are read only in this build; `records` only in the
+    others."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
+    gather = GATHER_GAUSSIANS if gather is None else bool(gather)
+    if gather and layout != "records":
+        raise ValueError("composite_shared: gather needs layout 'records'")
     if lane_pixels not in (1, 2):
         raise ValueError(f"composite_shared: lane_pixels must be 1 or 2, got {lane_pixels!r}")
     by_record = layout == "records"
@@ -1150,7 +1237,7 @@ def composite_shared(
     # the votes (`cover_ballots`) need 16 lanes in every warp of the block for the 16 words: not 6x6 tiles (a
     # warp of 4), which count with the loop on CUDA too
     own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own)
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1175,6 +1262,9 @@ def composite_shared(
         tile_start: wp.array(dtype=int),
         tile_end: wp.array(dtype=int),
         records: wp.array2d(dtype=float),
+        splats: Splats,
+        viewmats: wp.array(dtype=wp.mat44),
+        cam: Optics,
         tiles_x: int,
         tiles_per_view: int,
         tile_size: int,
@@ -1236,7 +1326,11 @@ def composite_shared(
                 for k in range(n):
                     r = values[s + k]
                     if wp.static(by_record):
-                        row = shared_row(records, r)
+                        row = RecordShared()
+                        if wp.static(gather):
+                            row = gaussian_row(splats, r, viewmats, v, cam)
+                        else:
+                            row = shared_row(records, r)
                         for f in range(REC_SHARED):
                             rec[k, f] = row[f]
                         if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
@@ -1250,7 +1344,10 @@ def composite_shared(
                 if wp.static(by_record):
                     mine = RecordShared()
                     if lane < n:
-                        mine = shared_row(records, values[s + lane])
+                        if wp.static(gather):
+                            mine = gaussian_row(splats, values[s + lane], viewmats, v, cam)
+                        else:
+                            mine = shared_row(records, values[s + lane])
                         if wp.static(own):  # (its bits in the float's: no conversion either way)
                             mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                         if wp.static(masks):
@@ -1364,12 +1461,13 @@ def composite_shared(
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
-    suffix += "_own" if own else ""
+    suffix += ("_own" if own else "") + ("_gather" if gather else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}
     built = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
     built.shared_threads = batch  # the launch's threads a tile (its block)
+    built.gathers = gather  # its list's values are Gaussians (projected here), not records
     _SHARED_KERNELS[key] = built
     return built
 

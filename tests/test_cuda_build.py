@@ -37,6 +37,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
     mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
     mods["composite_shared_64_warp_cull"] = splat.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
+    mods["composite_shared_64_gather"] = splat.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 

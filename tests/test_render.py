@@ -474,7 +474,8 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
     the per-pixel compositor, in both shared layouts, with the update in a branch, with two pixels a lane (blocks of half a
-    tile) and with the cull as record masks (a lane's test of its record, one block sum). (Without CPU blocks each
+    tile), with the cull as record masks (a lane's test of its record, one block sum) and gathering the Gaussians
+    (each lane projecting the one it loads). (Without CPU blocks each
     thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
@@ -497,7 +498,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         variants = [(dict(layout="records"), (8, 16)), (dict(layout="records", branch_update=True), (8, 16)), (dict(layout="fields"), (8, 16)),
                     (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
-                    (dict(pixel_masks=True), (4, 5, 8))]
+                    (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,))]
         for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options: factory(batch, **options)
             for tile in tiles:
@@ -510,6 +511,43 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
+
+
+def test_shared_compositor_gathering_gaussians_renders_the_records_images(device):
+    """`composite_shared(gather=True)`: the sort's values are Gaussians and the compositor projects each one it
+    gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
+    those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
+    float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
+    sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same."""
+    from beings_warp.kernels import splat
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(56, 40, 80.0)
+    mats = _views()
+    factory = splat.composite_shared
+    try:
+        for tile in (8, 16):
+            config = RenderConfig(tile_size=tile, compositor="shared")
+            splat.composite_shared = lambda batch: factory(batch, gather=False)
+            want = Renderer(scene, camera, device=device, config=config).render(mats)
+            splat.composite_shared = lambda batch: factory(batch, gather=True)
+            for sync in (True, False):
+                renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
+                got = renderer.render(mats, sync=True)
+                if not sync:
+                    got = renderer.render(mats, sync=False)
+                    assert got.check()
+                assert (got.num_records, got.num_intersections) == (want.num_records, want.num_intersections)
+                assert renderer._workspaces[0].capacity["records"] == 1, "a gathering render holds no records"
+                assert (want.numpy()[1] > 0.5).mean() > 0.1, f"seed {seed}: the views should be mostly covered"
+                for x, y in zip(got.numpy(), want.numpy()):
+                    if device == "cpu":
+                        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
+                    else:
+                        np.testing.assert_allclose(x, y, atol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
+    finally:
+        splat.composite_shared = factory
 
 
 def test_shared_compositor_on_several_cpu_threads(cpu_only):

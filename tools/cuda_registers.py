@@ -109,7 +109,8 @@ def main() -> None:
                 kernel = splat.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
                 rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     for kernel in (splat.composite_shared(64, lane_pixels=2, record_masks=True),  # the cull as record masks (one-warp blocks)
-                   splat.composite_shared(64, pixel_masks=True)):  # each lane's own mask
+                   splat.composite_shared(64, pixel_masks=True),  # each lane's own mask
+                   splat.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
         rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
     print(f"sm_{args.arch}, warp {wp.__version__} (NVRTC cubin)\n")

@@ -13,7 +13,8 @@ a tile's pixels, each record read from shared memory once for both), `V` the cul
 the blend loop visits only the records that reach a half's rows), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
 for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
-instead (`pixel_masks=False`, the default before), and `b<N>` count_splats' and write_splats' blocks of N
+instead (`pixel_masks=False`, the default before), `G` the compositor gathering Gaussians (`gather=True`: it
+projects each Gaussian of its list itself, the binning writes keys only, no records), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
@@ -54,13 +55,14 @@ ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
          "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False)}
-COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks")
+         "W": ("pixel_masks", False), "G": ("gather", True)}
+COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
     `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
+    `G` -> {"gather": True};
     `base` -> {}."""
     if text == "base":
         return {}
