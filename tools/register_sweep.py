@@ -98,7 +98,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "W", "P", "P,V", "F", "P,F", "P,V,F", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "G", "G,c80", "W", "P", "P,V", "F", "P,F", "P,V,F", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
