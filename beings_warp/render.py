@@ -195,6 +195,12 @@ BINNING_BLOCK_DIM = 256
 # less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
 # field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
 NARROW_SORT_KEYS = True
+# composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
+# at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /
+# G,c80): render 12.86 / 11.43 / 10.96 ms, write_splats 3.51 / 1.78 / 1.78, composite 4.51 / 4.66 / 4.38, the MPC
+# step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
+GPU_SHARED_BUILD = {"gather": True}
+GPU_SHARED_REGISTERS = {64: 80}
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -524,6 +530,12 @@ class Renderer:
         clock.lap("project+bin")
         return num_records, num_pairs
 
+    def _shared_build(self, pixels: int) -> dict:
+        """composite_shared's options for tiles of `pixels` on this device (GPU_SHARED_BUILD on GPUs; none on CPUs)."""
+        if not self.device.is_cuda:
+            return {}
+        return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels)}
+
     def _key_format(self, call_views: int) -> KeyFormat:
         """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
         return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
@@ -589,7 +601,7 @@ class Renderer:
         # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
         keys = self._key_format(call_views or num_views)
         pixels = cfg.tile_size * cfg.tile_size
-        shared = splat.composite_shared(pixels) if self.compositor == "shared" else None
+        shared = splat.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
         gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
         if d.is_cpu and sync:
             num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)

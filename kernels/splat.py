@@ -900,9 +900,6 @@ def blend_shared_pair(
 REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
 RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's fields, in `shared_row`'s order
 SHARED_LAYOUTS = ("records", "fields")
-# composite_shared's default for `gather` (the compositor projects each Gaussian of its list itself; no records
-# written, read or held): off until a GPU has timed it against the records (tools/register_sweep.py variant G)
-GATHER_GAUSSIANS = False
 
 
 @wp.func
@@ -1139,7 +1136,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool | None = None,
+    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1201,18 +1198,22 @@ def composite_shared(
     selects (a warp with no such lane skips the update: 24 % of all (record, warp) pairs on the headline
     views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only).
 
-    gather ("records" layout; None: GATHER_GAUSSIANS): the list's values are Gaussians, not records, and the
+    gather ("records" layout; the renderer's GPU build, `render.GPU_SHARED_BUILD`): the list's values are Gaussians, not records, and the
     lane that gathers one projects it into the tile's view itself (`gaussian_row`: the row `shared_row` reads
     from the record `write_splats` would have written). The binning then writes only keys (`write_splats`
     with gather 1): 12 scattered floats and an SH colour less a (view, Gaussian) pair, no record buffer (1.28 GB
     for 512 views of the test field at 64x48), and the gather reads the Gaussians (about 13 MB for the test
     field's 215,670, within a GPU's L2) instead of a record buffer that is not; it pays a projection a
-    gathered pair, and only for the pairs a tile reaches before its pixels are done (the sweep's variant `G`).
+    gathered pair, and only for the pairs a tile reaches before its pixels are done. H100, 512 views of the test
+    field at 64x48 (tools/register_sweep.py, BENCHMARKS.md's eighteenth session): write_splats 3.51 -> 1.78 ms,
+    the compositor 4.51 -> 4.38 with 80 registers (4.66 with the compiler's 96), the render 12.86 -> 10.96 ms.
+    On a CPU without cooperative blocks each thread gathers (so projects) the whole batch itself: there it
+    is slower, and the renderer reads records.
     The kernel's `splats`, `viewmats` and `cam` arguments are read only in this build; `records` only in the
     others."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
-    gather = GATHER_GAUSSIANS if gather is None else bool(gather)
+    gather = bool(gather)
     if gather and layout != "records":
         raise ValueError("composite_shared: gather needs layout 'records'")
     if lane_pixels not in (1, 2):

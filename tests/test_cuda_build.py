@@ -65,6 +65,11 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
     assert 0 < row[2] <= 80 and row[3] == 0 and row[4] >= 24, row
     assert budgeted[2] <= 40 and budgeted[4] > row[4], budgeted  # a budget is kept (and spills)
     assert tool.resident_warps(122, 64) == 16 and tool.resident_warps(40, 256) == 48  # as Nsight Compute reported
+    # the GPU's build (render.GPU_SHARED_BUILD: gathering Gaussians, 80 registers for 8x8 tiles) keeps its budget without spills
+    from beings_warp import render
+
+    (gpu,) = tool.module_rows(splat.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
+    assert gpu[0] == "composite_shared_64_r80_own_gather" and gpu[2] <= 80 and gpu[3] == 0, gpu
 
 
 def _forward_ptx(module, block_threads: int) -> str:
@@ -153,6 +158,10 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.splat.composite_shared(64).key == "composite_shared_64_x2_masks" and render.splat.composite_shared(64).shared_threads == 32
         sweep.install(sweep.parse_variant("X,F"))  # each lane's own mask (a pixel a lane: blocks of the tile's pixels)
         assert render.splat.composite_shared(64).key == "composite_shared_64_fast_own" and render.splat.composite_shared(64).shared_threads == 64
+        sweep.install(sweep.parse_variant("G,c80"))  # gathering Gaussians (the GPU default), whatever the renderer asks
+        assert render.splat.composite_shared(64, gather=False).key == "composite_shared_64_r80_own_gather"
+        sweep.install(sweep.parse_variant("X"))  # the records (the default before), also where the renderer asks to gather
+        assert render.splat.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
         assert render.splat.composite_shared is factory

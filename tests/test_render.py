@@ -500,7 +500,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
                     (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,))]
         for options, tiles in variants:
-            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
+            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:
                 a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
                 b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
@@ -518,7 +518,8 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
     gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
     those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
     float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
-    sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same."""
+    sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same. GPUs gather
+    by default (render.GPU_SHARED_BUILD), CPUs read records."""
     from beings_warp.kernels import splat
 
     seed = np.random.SeedSequence().entropy % (2**31)
@@ -526,12 +527,14 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
     camera = Camera.from_fov(56, 40, 80.0)
     mats = _views()
     factory = splat.composite_shared
+    default = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=8, compositor="shared"))
+    assert factory(64, **default._shared_build(64)).gathers == (device != "cpu")  # the GPU default; a CPU reads records
     try:
         for tile in (8, 16):
             config = RenderConfig(tile_size=tile, compositor="shared")
-            splat.composite_shared = lambda batch: factory(batch, gather=False)
+            splat.composite_shared = lambda batch, **build: factory(batch, gather=False)
             want = Renderer(scene, camera, device=device, config=config).render(mats)
-            splat.composite_shared = lambda batch: factory(batch, gather=True)
+            splat.composite_shared = lambda batch, **build: factory(batch, gather=True)
             for sync in (True, False):
                 renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
                 got = renderer.render(mats, sync=True)
@@ -670,7 +673,7 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
         # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks; a lane's own mask
         for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
                         {"pixel_masks": True}):
-            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
+            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
     finally:
@@ -697,7 +700,7 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     try:
         # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask
         for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}):
-            splat.composite_shared = lambda batch, options=options: factory(batch, **options)
+            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):
                     np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, {options}")

@@ -4,7 +4,9 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
     python tools/register_sweep.py --device cuda [--variants base c64 c80,w64 ...] [--repeats 7] [--out sweep.json]
 
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
-(e.g. `c64,w64`; `base` = the compiler's choice for all), `L` the compositor's old shared layout (a field's
+(e.g. `c64,w64`; `base` = the compiler's choice for all, and the compositor the renderer's own build: on a GPU gathering Gaussians at 80
+registers; every other variant builds the compositor from composite_shared's defaults, records and the
+compiler's registers, plus its letters), `L` the compositor's old shared layout (a field's
 batch a row, ten scalar loads a record: `composite_shared(layout="fields")`), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `U` the compositor without its warp cull
 (`composite_shared(cull=False)`), `B` its update in a branch (`branch_update=True`), `P` two pixels a lane (`lane_pixels=2`: blocks of half
@@ -14,7 +16,8 @@ the blend loop visits only the records that reach a half's rows), `X` each lane'
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
 for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
 instead (`pixel_masks=False`, the default before), `G` the compositor gathering Gaussians (`gather=True`: it
-projects each Gaussian of its list itself, the binning writes keys only, no records), and `b<N>` count_splats' and write_splats' blocks of N
+projects each Gaussian of its list itself, the binning writes keys only, no records; with `c80` the GPU default
+since the eighteenth session, render.GPU_SHARED_BUILD), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
@@ -92,13 +95,15 @@ def install(budgets: dict) -> None:
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
-    splat.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch: ORIGINAL_FACTORY(batch, **options))
+    # base: the renderer's own build (render.GPU_SHARED_BUILD on a GPU); a variant: the factory's defaults (records, the
+    # compiler's registers) with its options
+    splat.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **options))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "G", "G,c80", "W", "P", "P,V", "F", "P,F", "P,V,F", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "X", "G", "G,c72", "G,c64", "G,W", "G,P", "G,F", "W", "P", "P,V", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
