@@ -529,17 +529,17 @@ def count_splats(
 @wp.func
 def write_splat(
     records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), rec: int, off: int, stop: int,
-    p: Splat2D, o: float, colour: wp.vec3, base: int, tiles_x: int, cam: Optics, depth_bits: int, gaussian: int,
+    p: Splat2D, s: Splats, g: int, centre: wp.vec3, gather: int, base: int, tiles_x: int, cam: Optics, depth_bits: int,
 ) -> int:
-    """Record `rec` of a shown splat, and one key (`sort_key` of the global tile and the depth key) per tile its
-    ellipse reaches from slot `off` on (none at or past `stop`), each key's value rec; returns the next free key
-    slot. gaussian >= 0 (a renderer whose compositor projects the Gaussians itself, `composite_shared(gather=True)`):
-    no record, each key's value that Gaussian's index."""
+    """Record `rec` of shown Gaussian g (its SH colour along mu - centre, the camera centre), and one key (`sort_key`
+    of the global tile and the depth key) per tile its ellipse reaches from slot `off` on (none at or past `stop`),
+    each key's value rec; returns the next free key slot. gather != 0 (a renderer whose compositor projects the
+    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g."""
     value = rec
-    if gaussian >= 0:
-        value = gaussian
+    if gather != 0:
+        value = g
     else:
-        write_record(records, rec, p, o, colour)
+        write_record(records, rec, p, s.opacities[g], sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre)))
     depth_q = depth_key(p.depth, cam)
     r = p.rect
     k = off
@@ -609,13 +609,7 @@ def write_splats(
             continue
         p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
         if p.ntiles > 0 and rec < rec_stop:
-            colour = wp.vec3(0.0)
-            gaussian = int(-1)
-            if gather != 0:
-                gaussian = g
-            else:
-                colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-            off = write_splat(records, keys, values, rec, off, stop, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits, gaussian)
+            off = write_splat(records, keys, values, rec, off, stop, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
             rec += 1
     spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
     while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
@@ -657,14 +651,7 @@ def bin_splats_serial(
                     p = project_member(s, g, vm, cam)
                     if p.ntiles > 0:
                         if (gather != 0 or rec < wp.int64(record_limit)) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            colour = wp.vec3(0.0)
-                            gaussian = int(-1)
-                            if gather != 0:
-                                gaussian = g
-                            else:
-                                colour = sh_colour(s.sh, g, s.sh_degree, wp.normalize(s.means[g] - centre))
-                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s.opacities[g], colour, base, tiles_x, cam, depth_bits,
-                                        gaussian)
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
