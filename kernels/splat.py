@@ -464,7 +464,6 @@ def project_member(s: Splats, g: int, vm: wp.mat44, cam: Optics) -> Splat2D:
     return project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, True)
 
 
-
 @wp.kernel
 def chunk_visibility(s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, drawn_flags: wp.array(dtype=int)):
     """drawn_flags[v C + c] = 1 where view v draws chunk c at all (`chunk_shown`), else 0; dim (V, C)."""
