@@ -162,6 +162,10 @@ class _Workspace:
         self.reserve: dict[int, tuple[int, int]] = {}
         # a sync=False render's (records, pairs) as counted on the device, copied back without waiting (pinned on GPUs)
         self.counted = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
+        # a counted render's (records, pairs), copied back while write_splats runs (`OVERLAP_COUNT_READBACK`), and
+        # the event after that copy
+        self.early = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
+        self.early_event = wp.Event(device) if device.is_cuda else None
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -201,6 +205,12 @@ NARROW_SORT_KEYS = True
 # step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
 GPU_SHARED_BUILD = {"gather": True}
 GPU_SHARED_REGISTERS = {64: 80}
+# A counted render of a batch size seen before launches write_splats into buffers sized from that earlier call
+# (headroom x its counts) before it reads the counts back, so the device works while the host waits for them (on
+# a GPU the copy's event, not the stream) and launches the sort; the sort still takes exactly the counted pairs,
+# and a reserve that proves short writes again at the counted size. Off: the host reads the counts, then sizes
+# and launches write_splats, the device idle in between.
+OVERLAP_COUNT_READBACK = True
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -544,8 +554,9 @@ class Renderer:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
-        slots (gather: keys only, their values Gaussians). (records, pairs, pairs to sort, pending) with records = pairs
-        = -1 and pending set for sync=False."""
+        slots (gather: keys only, their values Gaussians). A counted call of a batch size seen before launches
+        write_splats sized from the reserve first and reads the counts while it runs (`OVERLAP_COUNT_READBACK`).
+        (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False."""
         num_views = viewmats.shape[0]
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
@@ -562,11 +573,15 @@ class Renderer:
                   block_dim=BINNING_BLOCK_DIM)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
-        if sync or num_views not in ws.reserve:
-            num_records, num_pairs = (int(x) for x in ends[-1:].numpy()[0])  # the one host sync: sizes the sort
-            # (negative: the int32 scan overflowed; without max_pairs, free memory is asked only for large batches)
-            self._check_sizes(num_records, num_pairs, gather)
-            ws.reserve[num_views] = (num_records, num_pairs)
+        early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
+        if early:
+            wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
+            if ws.early_event is not None:
+                wp.record_event(ws.early_event)
+            rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
+            num_records = num_pairs = -1
+        elif sync or num_views not in ws.reserve:
+            num_records, num_pairs = self._counted(ends, ws, num_views, gather)  # the one host sync: sizes the sort
             rec_cap, pair_cap = num_records, num_pairs
         else:  # sized from the last counted call of this many views; check() reads whether that sufficed
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
@@ -574,20 +589,49 @@ class Renderer:
             wp.copy(ws.counted, ends, src_offset=ends.shape[0] - 1, count=1)  # read back by check(), no wait here
             pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
+        binned = (drawn, drawn_ends, counts, shown, ends)
+        write = lambda rec_cap, pair_cap: self._write_splats(viewmats, ws, binned, rec_cap, pair_cap, keys, gather)  # noqa: E731
+        b = write(rec_cap, pair_cap)
+        if early:  # the counts, read while write_splats runs; the sort takes exactly the counted pairs
+            if ws.early_event is not None:
+                wp.synchronize_event(ws.early_event)
+            num_records, num_pairs = self._counted(None, ws, num_views, gather)
+            short = num_pairs > pair_cap or (not gather and num_records > rec_cap)
+            pair_cap = num_pairs
+            if short:  # the reserve was too small: write again at the counted size
+                b = write(num_records, num_pairs)
+        if pending is not None and pair_cap > 0:  # keys past the device's count go to the spare tile, sorted last
+            wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
+        if pair_cap > 0:
+            clock.lap("bin")
+        return num_records, num_pairs, pair_cap, pending
+
+    def _counted(self, ends: wp.array | None, ws: "_Workspace", num_views: int, gather: bool) -> tuple[int, int]:
+        """The scan's last entry (records, pairs): read from `ends` (a host sync), or with ends None from the copy
+        `ws.early` already holds; checked (negative: the int32 scan overflowed; without max_pairs, free memory is
+        asked only for large batches) and kept as the reserve of renders of num_views views."""
+        counted = ws.early.numpy()[0] if ends is None else ends[-1:].numpy()[0]
+        num_records, num_pairs = int(counted[0]), int(counted[1])
+        self._check_sizes(num_records, num_pairs, gather)
+        ws.reserve[num_views] = (num_records, num_pairs)
+        return num_records, num_pairs
+
+    def _write_splats(self, viewmats: wp.array, ws: "_Workspace", binned: tuple, rec_cap: int, pair_cap: int, keys: KeyFormat, gather: bool) -> dict:
+        """Launch write_splats over the (view, chunk) pairs `binned` (drawn, drawn_ends, counts, shown, ends) into
+        buffers of at least rec_cap records (one where gather: none is written) and pair_cap keys; the workspace's
+        buffers."""
         if gather:  # no records: none is limited
             rec_cap = _MAX_PAIRS
         ws.ensure("records", 1 if gather else rec_cap, {"records": float}, factor=self.record_fields)
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            wp.launch(splat.write_splats, dim=n,
-                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, drawn, drawn_ends, counts, shown, ends,
+            wp.launch(splat.write_splats, dim=binned[0].shape[0],
+                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned,
                               rec_cap, pair_cap, keys.depth_bits, int(gather)],
-                      outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"]], device=d, block_dim=BINNING_BLOCK_DIM)
-            if pending is not None:  # keys past the device's count go to the spare tile, sorted last
-                wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
-            clock.lap("bin")
-        return num_records, num_pairs, pair_cap, pending
+                      outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"]], device=self.device,
+                      block_dim=BINNING_BLOCK_DIM)
+        return b
 
     def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None) -> tuple:
         """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for

@@ -1122,7 +1122,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool = False,
+    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1196,7 +1196,12 @@ def composite_shared(
     On a CPU without cooperative blocks each thread gathers (so projects) the whole batch itself: there it
     is slower, and the renderer reads records.
     The kernel's `splats`, `viewmats` and `cam` arguments are read only in this build; `records` only in the
-    others."""
+    others.
+
+    unroll 2 (pixel_masks builds): each turn of the blend loop takes a lane's next two set bits, their two
+    alphas computed before either is blended (two independent exps in flight), then blends them in order:
+    half the loop's turns (ceil of the warp's largest count / 2) for two Gaussians' fields held at once. The
+    same records in the same order with the same arithmetic: the image bit for bit (the sweep's variant `D`)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
     gather = bool(gather)
@@ -1224,7 +1229,10 @@ def composite_shared(
     # the votes (`cover_ballots`) need 16 lanes in every warp of the block for the 16 words: not 6x6 tiles (a
     # warp of 4), which count with the loop on CUDA too
     own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather)
+    if unroll not in (1, 2) or (unroll == 2 and not own):
+        raise ValueError(f"composite_shared: unroll must be 1, or 2 with pixel_masks, got {unroll!r} (pixel_masks {own})")
+    pair_turns = unroll == 2
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather, pair_turns)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1393,16 +1401,37 @@ def composite_shared(
                             if (float_bits_as_int(rec[k, 2]) & cover_sel) == cover_sel:
                                 high = high | (wp.uint32(1) << wp.uint32(k - 32))
                     mine_bits = (wp.uint64(high) << wp.uint64(32)) | wp.uint64(low)
-                for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
-                    skip = mine_bits == wp.uint64(0) or done != 0
-                    k = int(0)
-                    if not skip:
-                        k = lowest_set_bit64(mine_bits)
-                        mine_bits = mine_bits & (mine_bits - wp.uint64(1))
-                    alpha = splat_alpha_select(rec[k, 0], rec[k, 1], rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
-                    if skip:
-                        alpha = 0.0
-                    col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
+                if wp.static(pair_turns):  # two set bits a turn, both alphas before either blend
+                    for _run in range((warp_max(bit_count64(mine_bits)) + 1) // 2):  # (every lane of the warp converged here)
+                        skip = mine_bits == wp.uint64(0) or done != 0
+                        k = int(0)
+                        if not skip:
+                            k = lowest_set_bit64(mine_bits)
+                            mine_bits = mine_bits & (mine_bits - wp.uint64(1))
+                        skip2 = mine_bits == wp.uint64(0) or done != 0  # (a done the first blend sets: masked_blend adds nothing)
+                        k2 = int(0)
+                        if not skip2:
+                            k2 = lowest_set_bit64(mine_bits)
+                            mine_bits = mine_bits & (mine_bits - wp.uint64(1))
+                        alpha = splat_alpha_select(rec[k, 0], rec[k, 1], rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
+                        alpha2 = splat_alpha_select(rec[k2, 0], rec[k2, 1], rec[k2, 4], rec[k2, 5], rec[k2, 6], rec[k2, 7], px, py)
+                        if skip:
+                            alpha = 0.0
+                        if skip2:
+                            alpha2 = 0.0
+                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
+                        col, dep, trans, done = masked_blend(alpha2, wp.vec3(rec[k2, 8], rec[k2, 9], rec[k2, 10]), rec[k2, 11], col, dep, trans, done)
+                else:
+                    for _run in range(warp_max(bit_count64(mine_bits))):  # (every lane of the warp converged here)
+                        skip = mine_bits == wp.uint64(0) or done != 0
+                        k = int(0)
+                        if not skip:
+                            k = lowest_set_bit64(mine_bits)
+                            mine_bits = mine_bits & (mine_bits - wp.uint64(1))
+                        alpha = splat_alpha_select(rec[k, 0], rec[k, 1], rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
+                        if skip:
+                            alpha = 0.0
+                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
             elif done == 0 or done_b == 0:
                 for k in range(n):
                     if wp.static(two):  # both pixels from one read of the record
@@ -1448,7 +1477,7 @@ def composite_shared(
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
-    suffix += ("_own" if own else "") + ("_gather" if gather else "")
+    suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

@@ -38,6 +38,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
     mods["composite_shared_64_warp_cull"] = splat.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
     mods["composite_shared_64_gather"] = splat.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
+    mods["composite_shared_64_gather_pairs"] = splat.composite_shared(64, gather=True, unroll=2).module  # two set bits a turn
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -70,6 +71,9 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
 
     (gpu,) = tool.module_rows(splat.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
     assert gpu[0] == "composite_shared_64_r80_own_gather" and gpu[2] <= 80 and gpu[3] == 0, gpu
+    # and with two set bits a turn of its blend loop (the sweep's G,D,c80): the same budget, no spills either
+    (pairs,) = tool.module_rows(splat.composite_shared(64, gather=True, unroll=2, max_registers=80).module, 64, ARCH)
+    assert pairs[0] == "composite_shared_64_r80_own_gather_pairs" and pairs[2] <= 80 and pairs[3] == 0, pairs
 
 
 def _forward_ptx(module, block_threads: int) -> str:
@@ -162,8 +166,12 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.splat.composite_shared(64, gather=False).key == "composite_shared_64_r80_own_gather"
         sweep.install(sweep.parse_variant("X"))  # the records (the default before), also where the renderer asks to gather
         assert render.splat.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
+        sweep.install(sweep.parse_variant("G,D,c80"))  # two set bits a turn of the blend loop
+        assert render.splat.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
+        sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
+        assert not render.OVERLAP_COUNT_READBACK and render.splat.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))
-        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256
+        assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and render.OVERLAP_COUNT_READBACK
         assert render.splat.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")

@@ -430,6 +430,47 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
+@pytest.mark.parametrize("gather", [False, True])
+def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather):
+    """A counted render of a batch size seen before launches write_splats into buffers sized from that call's
+    counts (x headroom) before it reads its own (render.OVERLAP_COUNT_READBACK; on a GPU it waits for the copy's
+    event, not the stream): the same images and counts as reading them first, the sort over exactly the counted
+    pairs; a reserve too small (from sparser views) writes again at the counted size. Records, and keys of
+    Gaussians for the gathering compositor. (On a CPU the GPU's counted binning stands in for the serial one.)"""
+    from beings_warp import render as render_module
+    from beings_warp.kernels import splat
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(400, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(48, 32, 80.0)
+    config = RenderConfig(tile_size=8, compositor="shared" if gather else "auto")
+    if device == "cpu":
+        monkeypatch.setattr(Renderer, "_bin_serial", lambda self, vm, ws, clock, keys, gather=False: self._bin_counted(vm, ws, clock, True, keys, gather)[:2])
+    factory = splat.composite_shared
+    monkeypatch.setattr(splat, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
+    monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
+    want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
+    records, pairs = want.num_records, want.num_intersections
+    assert pairs > records > 0, f"seed {seed}: views too empty to test"
+    monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", True)
+    written, sorted_counts = [], []
+    write, sort = Renderer._write_splats, render_module.sort_pairs
+    monkeypatch.setattr(Renderer, "_write_splats", lambda self, *a: written.append(a[4]) or write(self, *a))  # its pair_cap
+    monkeypatch.setattr(render_module, "sort_pairs", lambda keys, values, count, *a: sorted_counts.append(count) or sort(keys, values, count, *a))
+    renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
+    got = [renderer.render(_views()), renderer.render(_views())]  # no reserve yet: counts read first; then written first
+    ws = renderer._workspaces[0]
+    ws.reserve[len(_views())] = (records // 3, pairs // 3)
+    got.append(renderer.render(_views()))  # a reserve too small: written twice
+    grown = renderer._reserved((records, pairs))[1]
+    assert written == [pairs, grown, renderer._reserved((records // 3, pairs // 3))[1], pairs], f"seed {seed}"
+    assert sorted_counts == [pairs] * 3 and ws.reserve[len(_views())] == (records, pairs)
+    for result in got:
+        assert (result.num_records, result.num_intersections) == (records, pairs)
+        for x, y in zip(result.numpy(), want.numpy()):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+
+
 @pytest.mark.parametrize("keys", ["uint32", "int64"])
 @pytest.mark.parametrize("chunk_size", [7, 40])
 def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
@@ -498,7 +539,8 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         variants = [(dict(layout="records"), (8, 16)), (dict(layout="records", branch_update=True), (8, 16)), (dict(layout="fields"), (8, 16)),
                     (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
-                    (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,))]
+                    (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
+                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8))]
         for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:
@@ -672,7 +714,7 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
     try:
         # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks; a lane's own mask
         for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
-                        {"pixel_masks": True}):
+                        {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
@@ -698,8 +740,9 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
 
     factory = splat.composite_shared
     try:
-        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask
-        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}):
+        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask,
+        # and with two of its set bits a turn
+        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):

@@ -17,7 +17,10 @@ the blend loop visits only the records that reach a half's rows), `X` each lane'
 for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
 instead (`pixel_masks=False`, the default before), `G` the compositor gathering Gaussians (`gather=True`: it
 projects each Gaussian of its list itself, the binning writes keys only, no records; with `c80` the GPU default
-since the eighteenth session, render.GPU_SHARED_BUILD), and `b<N>` count_splats' and write_splats' blocks of N
+since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each lane's mask a turn of its blend loop
+(`unroll=2`, with X or G: both alphas before either blend), `S` the counted render reading its counts before it
+launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
+names another), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
@@ -58,14 +61,14 @@ ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
          "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False), "G": ("gather", True)}
-COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather")
+         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False)}
+COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
     `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True};
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -92,6 +95,7 @@ def install(budgets: dict) -> None:
             splat.key_overloads(kernel)
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
+    render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
@@ -103,7 +107,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "X", "G", "G,c72", "G,c64", "G,W", "G,P", "G,F", "W", "P", "P,V", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,D,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
