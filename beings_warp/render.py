@@ -166,6 +166,7 @@ class _Workspace:
         # the event after that copy
         self.early = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
         self.early_event = wp.Event(device) if device.is_cuda else None
+        self._views: dict = {}  # (names, n) -> the buffers' first n elements (`first`), until a reallocation
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -176,11 +177,35 @@ class _Workspace:
         if self.capacity.get(group, -1) >= n and same_types:
             return
         _Workspace.generation += 1
+        self._views.clear()
         n = max(n, min(int(self.capacity.get(group, 0) * 1.25), _MAX_PAIRS // factor))  # grown, within Warp's 2^31 - 1 elements
         alloc = wp.zeros if zero else wp.empty
         for name, dtype in fields.items():
             self.bufs[name] = alloc(max(1, n) * factor, dtype=dtype, device=self.device)
         self.capacity[group] = n
+
+
+    def first(self, names: tuple[str, ...], n: int) -> tuple:
+        """The buffers `names`' first n elements as arrays (views, kept until a buffer is reallocated: a Warp slice
+        costs about 10-20 us of Python, a render's launches take about ten)."""
+        key = (names, n)
+        views = self._views.get(key)
+        if views is None:
+            views = self._views[key] = tuple(self.bufs[name][:n] for name in names)
+        return views
+
+    def records(self, fields: int) -> wp.array:
+        """The record buffer as the kernels' (fields, R) array (`_records_view`), kept as `first`'s views are."""
+        key = ("records", fields)
+        view = self._views.get(key)
+        if view is None:
+            view = self._views[key] = _records_view(self.bufs["records"], fields)
+        return view
+
+
+def _span(array: wp.array, a: int, b: int) -> wp.array:
+    """array[a:b] along its first axis; the array itself where that is all of it (no slice's Python)."""
+    return array if a == 0 and b == array.shape[0] else array[a:b]
 
 
 COMPOSITORS = ("auto", "pixels", "shared", "tiles")
@@ -431,7 +456,9 @@ class Renderer:
         chunks = view_chunks(num_views, self.cpu_threads if timings is None else 1)
         workspace = {a: self._workspaces[i] for i, (a, _) in enumerate(chunks)}
         counts = run_chunks(
-            self._pool, lambda a, b: self._render_span(viewmats[a:b], workspace[a], rgb[a:b], alpha[a:b], depth[a:b], clock, sync, num_views), chunks
+            self._pool, lambda a, b: self._render_span(_span(viewmats, a, b), workspace[a], _span(rgb, a, b), _span(alpha, a, b), _span(depth, a, b), clock, sync,
+                                          num_views),
+            chunks,
         )
         pending = [c[2] for c in counts if c[2] is not None]
         if pending:
@@ -564,7 +591,7 @@ class Renderer:
         ws.ensure("pairs", num_views * num_chunks, _PAIR_FIELDS)
         b = ws.bufs
         n = num_views * num_chunks
-        counts, ends, shown, flags, drawn_ends, drawn = (b[name][:n] for name in ("counts", "ends", "shown", "drawn_flags", "drawn_ends", "drawn"))
+        counts, ends, shown, flags, drawn_ends, drawn = ws.first(("counts", "ends", "shown", "drawn_flags", "drawn_ends", "drawn"), n)
         # the drawn (view, chunk) pairs packed in order, counted, scanned: no host sync, threads past the last pair stop at once
         wp.launch(splat.chunk_visibility, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[flags], device=d)
         wp.utils.array_scan(flags, drawn_ends, inclusive=True)
@@ -629,7 +656,7 @@ class Renderer:
             wp.launch(splat.write_splats, dim=binned[0].shape[0],
                       inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned,
                               rec_cap, pair_cap, keys.depth_bits, int(gather)],
-                      outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"]], device=self.device,
+                      outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device,
                       block_dim=BINNING_BLOCK_DIM)
         return b
 
@@ -653,7 +680,7 @@ class Renderer:
         else:
             num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys, gather)
         b = ws.bufs
-        records = _records_view(b["records"], self.record_fields)
+        records = ws.records(self.record_fields)
         b["tile_start"].zero_()
         b["tile_end"].zero_()
         if pair_cap > 0:
