@@ -375,6 +375,10 @@ class Renderer:
         if n > 0:
             wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales, self._opacities], outputs=[self._cov_a, self._cov_b, self._s_max, self._r2],
                       device=d)
+        self._rows = wp.empty((max(1, n), 4), dtype=wp.vec4, device=d)  # the gathering compositor's packed Gaussians
+        if n > 0:
+            wp.launch(splat.gaussian_rows, dim=n, inputs=[self._means, self._cov_a, self._cov_b, self._opacities, self._r2, self._sh], outputs=[self._rows],
+                      device=d)
         centre, radius, s_max = chunk_bounds(means, np.abs(scales_np).max(axis=1), starts)
         self._chunk_start = wp.array(starts, dtype=int, device=d)
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
@@ -385,7 +389,7 @@ class Renderer:
         range2 = np.where(bands < 0, -1.0, np.minimum(bands**2, 3.0e38))[chunk_level]  # squared, inf -> float32 max
         self._chunk_range2 = wp.array(range2.astype(np.float32), dtype=wp.vec2, device=d)
         self._splats = splat.Splats()  # what the binning kernels read
-        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "r2", "sh", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
+        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "r2", "sh", "rows", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
                      "chunk_cell", "chunk_range2"):
             setattr(self._splats, name, getattr(self, "_" + name))
         self._splats.sh_degree = int(scene.sh_degree)

@@ -374,6 +374,29 @@ def gaussian_covariances(
     s_max[g] = wp.max(wp.max(wp.abs(s[0]), wp.abs(s[1])), wp.abs(s[2]))
 
 
+@wp.kernel
+def gaussian_rows(
+    means: wp.array(dtype=wp.vec3),
+    cov_a: wp.array(dtype=wp.vec3),
+    cov_b: wp.array(dtype=wp.vec3),
+    opacities: wp.array(dtype=float),
+    r2: wp.array(dtype=float),
+    sh: wp.array2d(dtype=wp.vec3),
+    rows: wp.array2d(dtype=wp.vec4),
+):
+    """Gaussian g as one 64-byte row of four float4s, what `gaussian_row_packed` reads: (mu, o), (cov_a, r^2),
+    (cov_b, 0) and (c, 0) with c its colour at SH degree 0 (`sh_colour`; no view dependence there)."""
+    g = wp.tid()
+    mu = means[g]
+    a = cov_a[g]
+    b = cov_b[g]
+    c = sh_colour(sh, g, 0, wp.vec3(0.0, 0.0, 1.0))
+    rows[g, 0] = wp.vec4(mu[0], mu[1], mu[2], opacities[g])
+    rows[g, 1] = wp.vec4(a[0], a[1], a[2], r2[g])
+    rows[g, 2] = wp.vec4(b[0], b[1], b[2], 0.0)
+    rows[g, 3] = wp.vec4(c[0], c[1], c[2], 0.0)
+
+
 @wp.func
 def chunk_outside_view(centre: wp.vec3, radius: float, s_max: float, vm: wp.mat44, cam: Optics) -> bool:
     """Whether no Gaussian with mean within `radius` of `centre` and scales <= s_max can pass
@@ -443,6 +466,7 @@ class Splats:
     r2: wp.array(dtype=float)
     sh: wp.array2d(dtype=wp.vec3)
     sh_degree: int
+    rows: wp.array2d(dtype=wp.vec4)  # (G, 4): the gathering compositor's packed Gaussians (`gaussian_rows`)
     chunk_start: wp.array(dtype=int)
     chunk_centre: wp.array(dtype=wp.vec3)
     chunk_radius: wp.array(dtype=float)
@@ -925,6 +949,38 @@ def gaussian_row(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: 
 
 
 @wp.func
+def gaussian_row_packed(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: int, cam: Optics) -> RecordShared:
+    """`gaussian_row` from Gaussian g's packed row (`gaussian_rows`): three float4 loads in place of six arrays'
+    fields (fourteen scalar loads from six cache lines), and at SH degree 0 the row's colour (the same floats
+    `sh_colour` gives) instead of the view direction and its sum."""
+    vm = viewmats[v]
+    a = splats.rows[g, 0]
+    b = splats.rows[g, 1]
+    c = splats.rows[g, 2]
+    mu = wp.vec3(a[0], a[1], a[2])
+    t = camera_point(mu, vm)
+    inv_z = 1.0 / t[2]
+    q = screen_covariance(t, inv_z, wp.vec3(b[0], b[1], b[2]), wp.vec3(c[0], c[1], c[2]), vm, cam, frustum_limits(cam))
+    det = q[0] * q[2] - q[1] * q[1]
+    o = a[3]
+    if det <= 0.0:  # (as `project_one` culls it)
+        det = 1.0
+        o = 0.0
+    r2 = b[3]
+    colour = wp.vec3(0.0)
+    if splats.sh_degree == 0:
+        d = splats.rows[g, 3]
+        colour = wp.vec3(d[0], d[1], d[2])
+    else:
+        colour = sh_colour(splats.sh, g, splats.sh_degree, wp.normalize(mu - camera_centre(vm)))
+    return RecordShared(
+        cam.fx * t[0] * inv_z + cam.cx, cam.fy * t[1] * inv_z + cam.cy, wp.sqrt(r2 * q[0]), wp.sqrt(r2 * q[2]),
+        q[2] / det, -q[1] / det, q[0] / det, o,
+        colour[0], colour[1], colour[2], t[2],
+    )
+
+
+@wp.func
 def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: float, y0: float, y1: float) -> bool:
     """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 0.1 px against rounding
     in the conic) misses every pixel centre of [x0, x1] x [y0, y1]: no pixel there can have alpha > 0."""
@@ -1123,6 +1179,7 @@ def thread_alone(dim: int) -> bool:
 def composite_shared(
     pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
     lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1,
+    packed: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1201,7 +1258,11 @@ def composite_shared(
     unroll 2 (pixel_masks builds): each turn of the blend loop takes a lane's next two set bits, their two
     alphas computed before either is blended (two independent exps in flight), then blends them in order:
     half the loop's turns (ceil of the warp's largest count / 2) for two Gaussians' fields held at once. The
-    same records in the same order with the same arithmetic: the image bit for bit (the sweep's variant `D`)."""
+    same records in the same order with the same arithmetic: the image bit for bit (the sweep's variant `D`).
+
+    packed (with gather): the gathering lane reads its Gaussian's packed row (`gaussian_row_packed`, the
+    Splats' `rows`: three float4 loads, and at SH degree 0 the colour itself) instead of the six arrays
+    `gaussian_row` reads; the same floats, so the image bit for bit (the sweep's variant `K`)."""
     if layout not in SHARED_LAYOUTS:
         raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
     gather = bool(gather)
@@ -1232,7 +1293,10 @@ def composite_shared(
     if unroll not in (1, 2) or (unroll == 2 and not own):
         raise ValueError(f"composite_shared: unroll must be 1, or 2 with pixel_masks, got {unroll!r} (pixel_masks {own})")
     pair_turns = unroll == 2
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather, pair_turns)
+    packed = bool(packed)
+    if packed and not gather:
+        raise ValueError("composite_shared: packed needs gather (it is how a gathering lane reads its Gaussian)")
+    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather, pair_turns, packed)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1322,7 +1386,9 @@ def composite_shared(
                     r = values[s + k]
                     if wp.static(by_record):
                         row = RecordShared()
-                        if wp.static(gather):
+                        if wp.static(packed):
+                            row = gaussian_row_packed(splats, r, viewmats, v, cam)
+                        elif wp.static(gather):
                             row = gaussian_row(splats, r, viewmats, v, cam)
                         else:
                             row = shared_row(records, r)
@@ -1339,7 +1405,9 @@ def composite_shared(
                 if wp.static(by_record):
                     mine = RecordShared()
                     if lane < n:
-                        if wp.static(gather):
+                        if wp.static(packed):
+                            mine = gaussian_row_packed(splats, values[s + lane], viewmats, v, cam)
+                        elif wp.static(gather):
                             mine = gaussian_row(splats, values[s + lane], viewmats, v, cam)
                         else:
                             mine = shared_row(records, values[s + lane])
@@ -1477,7 +1545,7 @@ def composite_shared(
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
     suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
-    suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "")
+    suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "") + ("_packed" if packed else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

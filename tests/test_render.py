@@ -540,7 +540,8 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                     (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
                     (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
-                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8))]
+                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8)),
+                    (dict(gather=True, packed=True), (5, 8, 16))]
         for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:
@@ -555,17 +556,19 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
 
 
-def test_shared_compositor_gathering_gaussians_renders_the_records_images(device):
+@pytest.mark.parametrize("packed", [False, True])
+def test_shared_compositor_gathering_gaussians_renders_the_records_images(device, packed):
     """`composite_shared(gather=True)`: the sort's values are Gaussians and the compositor projects each one it
     gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
     those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
     float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
     sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same. GPUs gather
-    by default (render.GPU_SHARED_BUILD), CPUs read records."""
+    by default (render.GPU_SHARED_BUILD), CPUs read records. packed: the gather reads each Gaussian's packed row
+    (`gaussian_rows`), here at SH degree 0, whose colour the row holds."""
     from beings_warp.kernels import splat
 
     seed = np.random.SeedSequence().entropy % (2**31)
-    scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    scene = random_scene(500, seed=seed, sh_degree=0 if packed else 2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(56, 40, 80.0)
     mats = _views()
     factory = splat.composite_shared
@@ -576,7 +579,7 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
             config = RenderConfig(tile_size=tile, compositor="shared")
             splat.composite_shared = lambda batch, **build: factory(batch, gather=False)
             want = Renderer(scene, camera, device=device, config=config).render(mats)
-            splat.composite_shared = lambda batch, **build: factory(batch, gather=True)
+            splat.composite_shared = lambda batch, **build: factory(batch, gather=True, packed=packed)
             for sync in (True, False):
                 renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
                 got = renderer.render(mats, sync=True)

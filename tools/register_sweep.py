@@ -18,7 +18,8 @@ for the warp's largest count; the default on 8x8 tiles since the seventeenth ses
 instead (`pixel_masks=False`, the default before), `G` the compositor gathering Gaussians (`gather=True`: it
 projects each Gaussian of its list itself, the binning writes keys only, no records; with `c80` the GPU default
 since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each lane's mask a turn of its blend loop
-(`unroll=2`, with X or G: both alphas before either blend), `S` the counted render reading its counts before it
+(`unroll=2`, with X or G: both alphas before either blend), `K` (with G) the gather reading each Gaussian's packed
+64-byte row (`packed=True`: three float4 loads, the colour itself at SH degree 0), `S` the counted render reading its counts before it
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
 names another), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
@@ -61,14 +62,14 @@ ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
          "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False)}
-COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll")
+         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True)}
+COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
     `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False};
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -107,7 +108,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,D,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
