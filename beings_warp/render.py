@@ -236,6 +236,9 @@ GPU_SHARED_REGISTERS = {64: 80}
 # and a reserve that proves short writes again at the counted size. Off: the host reads the counts, then sizes
 # and launches write_splats, the device idle in between.
 OVERLAP_COUNT_READBACK = True
+# GPUs gathering Gaussians: write the sort keys through shared memory, a block's range together
+# (`splat.write_splats_staged`); off until a GPU has timed it (tools/register_sweep.py variant `T`).
+STAGED_KEY_WRITES = False
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -657,11 +660,15 @@ class Renderer:
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            wp.launch(splat.write_splats, dim=binned[0].shape[0],
-                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned,
-                              rec_cap, pair_cap, keys.depth_bits, int(gather)],
-                      outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device,
-                      block_dim=BINNING_BLOCK_DIM)
+            staged = gather and STAGED_KEY_WRITES
+            n = binned[0].shape[0]
+            with _CPU_TILE_KERNEL_LOCK if staged and self.device.is_cpu else contextlib.nullcontext():
+                wp.launch(splat.write_splats_staged if staged else splat.write_splats,
+                          dim=-(-n // BINNING_BLOCK_DIM) * BINNING_BLOCK_DIM if staged else n,  # (staged: whole blocks)
+                          inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned,
+                                  rec_cap, pair_cap, keys.depth_bits, int(gather)],
+                          outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device,
+                          block_dim=BINNING_BLOCK_DIM)
         return b
 
     def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None) -> tuple:

@@ -1634,6 +1634,102 @@ def composite_tiles(
             finish_pixel(v, i, j, col, depth_out[v, i, j], wp.abs(alpha_out[v, i, j]), background, rgb, alpha_out, depth_out)
 
 
+STAGED_KEYS = wp.constant(2048)  # the most keys a block of `write_splats_staged` gathers in shared memory (16 KB of uint32 keys and values)
+
+
+@wp.func
+def put_key(keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool, lo: int, k: int, key: Any,
+            value: int):
+    """Key slot k: into the block's shared tiles at k - lo where staged, else straight into the arrays."""
+    if staged:
+        staged_keys[k - lo] = key
+        staged_values[k - lo] = value
+    else:
+        keys[k] = key
+        values[k] = value
+
+
+@wp.kernel
+def write_splats_staged(
+    s: Splats,
+    viewmats: wp.array(dtype=wp.mat44),
+    cam: Optics,
+    tiles_x: int,
+    tiles_per_view: int,
+    drawn: wp.array(dtype=int),
+    drawn_ends: wp.array(dtype=int),
+    counts: wp.array(dtype=wp.vec2i),
+    shown_members: wp.array(dtype=int),
+    ends: wp.array(dtype=wp.vec2i),
+    record_limit: int,
+    key_limit: int,
+    depth_bits: int,
+    gather: int,
+    records: wp.array2d(dtype=float),
+    keys: wp.array(dtype=Any),
+    values: wp.array(dtype=int),
+):
+    """`write_splats` for a gathering compositor (keys only, each value a Gaussian; `gather` must be 1), its stores
+    coalesced: a block's drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and
+    where that holds at most STAGED_KEYS the block's threads put their keys in shared memory at slot - lo, then
+    the block writes the range out together, consecutive threads to consecutive slots (a thread's own keys are
+    otherwise consecutive slots, each store of a warp 32 scattered ones). A wider range is written as
+    write_splats writes it. The same keys in the same slots. Launch over the drawn pairs rounded up to whole blocks
+    (every thread of a block reaches its barrier); `records` is not read."""
+    j = wp.tid()
+    width = wp.block_dim()
+    lane = j % width
+    num_drawn = drawn_ends[drawn_ends.shape[0] - 1]
+    j0 = j - lane  # the block's first pair
+    lo = int(0)
+    hi = int(0)
+    if j0 < num_drawn:
+        last = wp.min(j0 + width, num_drawn) - 1
+        lo = ends[j0][1] - counts[j0][1]
+        hi = wp.min(ends[last][1], key_limit)
+    staged = hi - lo <= STAGED_KEYS
+    staged_keys = wp.tile_zeros(shape=STAGED_KEYS, dtype=keys.dtype, storage="shared")
+    staged_values = wp.tile_zeros(shape=STAGED_KEYS, dtype=int, storage="shared")
+    if j < num_drawn:
+        cnt = counts[j]
+        if cnt[0] > 0:
+            n_chunks = s.chunk_centre.shape[0]
+            i = drawn[j]
+            v = i // n_chunks
+            c = i - v * n_chunks
+            vm = viewmats[v]
+            e = ends[j]
+            off = e[1] - cnt[1]
+            stop = wp.min(e[1], key_limit)
+            base = v * tiles_per_view
+            first = s.chunk_start[c]
+            mask = shown_members[j]
+            rec = e[0] - cnt[0]
+            rec_stop = wp.min(e[0], record_limit)
+            for g in range(first, s.chunk_start[c + 1]):
+                masked = g - first < 32
+                if masked and ((mask >> (g - first)) & 1) == 0:
+                    continue
+                p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
+                if p.ntiles > 0 and rec < rec_stop:
+                    depth_q = depth_key(p.depth, cam)
+                    r = p.rect
+                    for ty in range(r[1], r[3] + 1):
+                        for tx in range(r[0], r[2] + 1):
+                            if off < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
+                                put_key(keys, values, staged_keys, staged_values, staged, lo, off, sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits), g)
+                                off += 1
+                    rec += 1
+            spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
+            while off < stop:  # only if this pass found fewer tiles than count_splats did
+                put_key(keys, values, staged_keys, staged_values, staged, lo, off, spare, 0)
+                off += 1
+    if block_done(1) and staged:  # (the block's barrier) then its range written out together
+        for k in range(lane, hi - lo, width):
+            keys[lo + k] = staged_keys[k]
+            values[lo + k] = staged_values[k]
+
+
 KEY_DTYPES = (wp.uint32, wp.int64)  # the sort keys' types (`sort_key`)
 
 
@@ -1644,5 +1740,5 @@ def key_overloads(kernel):
     return kernel
 
 
-for _kernel in (write_splats, bin_splats_serial, pad_keys, tile_ranges):
+for _kernel in (write_splats, write_splats_staged, bin_splats_serial, pad_keys, tile_ranges):
     key_overloads(_kernel)

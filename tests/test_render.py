@@ -550,22 +550,38 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                 assert (a[1] > 0.5).mean() > 0.1
                 for x, y in zip(a, b):
                     np.testing.assert_array_equal(x, y, err_msg=str(options))
+        # the GPU's binning with cooperative blocks (a sync-free render bins as a GPU does): the keys written
+        # through shared memory by blocks of 256 (write_splats_staged), the block's range written out together
+        from beings_warp import render as render_module
+        render_module.STAGED_KEY_WRITES = True
+        splat.composite_shared = lambda batch, **build: factory(batch, gather=True)
+        a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="pixels")).render(poses).numpy()
+        r = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="shared"), cpu_threads=1)
+        r.render(poses)
+        got = r.render(poses, sync=False)
+        assert got.check()
+        for x, y in zip(a, got.numpy()):
+            np.testing.assert_array_equal(x, y, err_msg="staged keys")
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
 
 
-@pytest.mark.parametrize("packed", [False, True])
-def test_shared_compositor_gathering_gaussians_renders_the_records_images(device, packed):
+@pytest.mark.parametrize("packed, staged", [(False, False), (True, False), (False, True)])
+def test_shared_compositor_gathering_gaussians_renders_the_records_images(device, packed, staged, monkeypatch):
     """`composite_shared(gather=True)`: the sort's values are Gaussians and the compositor projects each one it
     gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
     those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
     float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
     sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same. GPUs gather
     by default (render.GPU_SHARED_BUILD), CPUs read records. packed: the gather reads each Gaussian's packed row
-    (`gaussian_rows`), here at SH degree 0, whose colour the row holds."""
+    (`gaussian_rows`), here at SH degree 0, whose colour the row holds. staged: the keys written through shared
+    memory (`write_splats_staged`: the GPU's binning, on a CPU in the sync-free render)."""
+    from beings_warp import render as render_module
     from beings_warp.kernels import splat
+
+    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(500, seed=seed, sh_degree=0 if packed else 2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))

@@ -21,7 +21,8 @@ since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each
 (`unroll=2`, with X or G: both alphas before either blend), `K` (with G) the gather reading each Gaussian's packed
 64-byte row (`packed=True`: three float4 loads, the colour itself at SH degree 0), `S` the counted render reading its counts before it
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
-names another), and `b<N>` count_splats' and write_splats' blocks of N
+names another), `T` the gathering render's keys written through shared memory, a block's slot range together
+(render.STAGED_KEY_WRITES, `splat.write_splats_staged`), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
@@ -62,14 +63,14 @@ ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
          "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True)}
+         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True)}
 COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
     `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True};
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True}; `T` -> {"staged": True};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -97,6 +98,7 @@ def install(budgets: dict) -> None:
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
+    render_module.STAGED_KEY_WRITES = budgets.get("staged", False)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
@@ -108,7 +110,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "S", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
