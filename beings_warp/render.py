@@ -611,7 +611,7 @@ class Renderer:
         if early:
             wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
             if ws.early_event is not None:
-                wp.record_event(ws.early_event)
+                d.stream.record_event(ws.early_event)  # (the stream the copy and the launches use)
             rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
             num_records = num_pairs = -1
         elif sync or num_views not in ws.reserve:
