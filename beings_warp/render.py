@@ -236,7 +236,7 @@ GPU_SHARED_REGISTERS = {64: 80}
 # and a reserve that proves short writes again at the counted size. Off: the host reads the counts, then sizes
 # and launches write_splats, the device idle in between.
 OVERLAP_COUNT_READBACK = True
-# GPUs gathering Gaussians: write the sort keys through shared memory, a block's range together
+# The GPU's binning writes its sort keys through shared memory, a block's slot range together
 # (`splat.write_splats_staged`); off until a GPU has timed it (tools/register_sweep.py variant `T`).
 STAGED_KEY_WRITES = False
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
@@ -660,7 +660,7 @@ class Renderer:
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            staged = gather and STAGED_KEY_WRITES
+            staged = STAGED_KEY_WRITES
             n = binned[0].shape[0]
             with _CPU_TILE_KERNEL_LOCK if staged and self.device.is_cpu else contextlib.nullcontext():
                 wp.launch(splat.write_splats_staged if staged else splat.write_splats,

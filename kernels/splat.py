@@ -551,13 +551,15 @@ def count_splats(
 
 @wp.func
 def write_splat(
-    records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), rec: int, off: int, stop: int,
-    p: Splat2D, s: Splats, g: int, centre: wp.vec3, gather: int, base: int, tiles_x: int, cam: Optics, depth_bits: int,
+    records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool,
+    lo: int, rec: int, off: int, stop: int, p: Splat2D, s: Splats, g: int, centre: wp.vec3, gather: int, base: int, tiles_x: int, cam: Optics,
+    depth_bits: int,
 ) -> int:
     """Record `rec` of shown Gaussian g (its SH colour along mu - centre, the camera centre), and one key (`sort_key`
     of the global tile and the depth key) per tile its ellipse reaches from slot `off` on (none at or past `stop`),
     each key's value rec; returns the next free key slot. gather != 0 (a renderer whose compositor projects the
-    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g."""
+    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g. The keys go through
+    `put_key` (staged: into the block's tiles at slot - lo; else the arrays themselves, passed as both)."""
     value = rec
     if gather != 0:
         value = g
@@ -569,10 +571,61 @@ def write_splat(
     for ty in range(r[1], r[3] + 1):
         for tx in range(r[0], r[2] + 1):
             if k < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
-                keys[k] = sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits)
-                values[k] = value
+                put_key(keys, values, staged_keys, staged_values, staged, lo, k, sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits), value)
                 k += 1
     return k
+
+
+@wp.func
+def put_key(keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool, lo: int, k: int, key: Any,
+            value: int):
+    """Key slot k: into the block's shared tiles at k - lo where staged, else straight into the arrays."""
+    if staged:
+        staged_keys[k - lo] = key
+        staged_values[k - lo] = value
+    else:
+        keys[k] = key
+        values[k] = value
+
+
+@wp.func
+def write_pair(
+    s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, tiles_x: int, tiles_per_view: int, j: int, drawn: wp.array(dtype=int),
+    counts: wp.array(dtype=wp.vec2i), shown_members: wp.array(dtype=int), ends: wp.array(dtype=wp.vec2i), record_limit: int, key_limit: int,
+    depth_bits: int, gather: int, records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any,
+    staged_values: Any, staged: bool, lo: int,
+):
+    """`write_splats`' work for the j-th drawn pair: its shown members' records and keys at its scanned slots
+    (keys through `put_key`), the spare tile's keys in any slots left."""
+    cnt = counts[j]
+    if cnt[0] > 0:
+        n_chunks = s.chunk_centre.shape[0]
+        i = drawn[j]
+        v = i // n_chunks
+        c = i - v * n_chunks
+        vm = viewmats[v]
+        e = ends[j]
+        rec = e[0] - cnt[0]
+        rec_stop = wp.min(e[0], record_limit)
+        off = e[1] - cnt[1]
+        stop = wp.min(e[1], key_limit)
+        base = v * tiles_per_view
+        centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
+        first = s.chunk_start[c]
+        mask = shown_members[j]
+        for g in range(first, s.chunk_start[c + 1]):
+            masked = g - first < 32  # shown where its mask bit is set: its tiles are tested as its keys are written
+            if masked and ((mask >> (g - first)) & 1) == 0:
+                continue
+            p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
+            if p.ntiles > 0 and rec < rec_stop:
+                off = write_splat(records, keys, values, staged_keys, staged_values, staged, lo, rec, off, stop, p, s, g, centre, gather, base, tiles_x,
+                                  cam, depth_bits)
+                rec += 1
+        spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
+        while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
+            put_key(keys, values, staged_keys, staged_values, staged, lo, off, spare, 0)
+            off += 1
 
 
 @wp.kernel
@@ -607,38 +660,9 @@ def write_splats(
     gather 1: no records (nor their SH colours), each key's value the Gaussian's index (`write_splat`).
     """
     j = wp.tid()
-    if j >= drawn_ends[drawn_ends.shape[0] - 1]:
-        return
-    cnt = counts[j]
-    if cnt[0] == 0:
-        return
-    n_chunks = s.chunk_centre.shape[0]
-    i = drawn[j]
-    v = i // n_chunks
-    c = i - v * n_chunks
-    vm = viewmats[v]
-    e = ends[j]
-    rec = e[0] - cnt[0]
-    rec_stop = wp.min(e[0], record_limit)
-    off = e[1] - cnt[1]
-    stop = wp.min(e[1], key_limit)
-    base = v * tiles_per_view
-    centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
-    first = s.chunk_start[c]
-    mask = shown_members[j]
-    for g in range(first, s.chunk_start[c + 1]):
-        masked = g - first < 32  # shown where its mask bit is set: its tiles are tested as its keys are written
-        if masked and ((mask >> (g - first)) & 1) == 0:
-            continue
-        p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
-        if p.ntiles > 0 and rec < rec_stop:
-            off = write_splat(records, keys, values, rec, off, stop, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
-            rec += 1
-    spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
-    while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
-        keys[off] = spare
-        values[off] = 0
-        off += 1
+    if j < drawn_ends[drawn_ends.shape[0] - 1]:
+        write_pair(s, viewmats, cam, tiles_x, tiles_per_view, j, drawn, counts, shown_members, ends, record_limit, key_limit, depth_bits, gather,
+                   records, keys, values, keys, values, False, 0)
 
 
 @wp.kernel
@@ -674,7 +698,8 @@ def bin_splats_serial(
                     p = project_member(s, g, vm, cam)
                     if p.ntiles > 0:
                         if (gather != 0 or rec < wp.int64(record_limit)) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
+                            write_splat(records, keys, values, keys, values, False, 0, int(rec), int(off), key_limit, p, s, g, centre, gather, base,
+                                        tiles_x, cam, depth_bits)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
@@ -1637,18 +1662,6 @@ def composite_tiles(
 STAGED_KEYS = wp.constant(2048)  # the most keys a block of `write_splats_staged` gathers in shared memory (16 KB of uint32 keys and values)
 
 
-@wp.func
-def put_key(keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool, lo: int, k: int, key: Any,
-            value: int):
-    """Key slot k: into the block's shared tiles at k - lo where staged, else straight into the arrays."""
-    if staged:
-        staged_keys[k - lo] = key
-        staged_values[k - lo] = value
-    else:
-        keys[k] = key
-        values[k] = value
-
-
 @wp.kernel
 def write_splats_staged(
     s: Splats,
@@ -1669,13 +1682,12 @@ def write_splats_staged(
     keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
 ):
-    """`write_splats` for a gathering compositor (keys only, each value a Gaussian; `gather` must be 1), its stores
-    coalesced: a block's drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and
+    """`write_splats` with its key stores coalesced (records, where gather is 0, are written as there): a block's drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and
     where that holds at most STAGED_KEYS the block's threads put their keys in shared memory at slot - lo, then
     the block writes the range out together, consecutive threads to consecutive slots (a thread's own keys are
     otherwise consecutive slots, each store of a warp 32 scattered ones). A wider range is written as
     write_splats writes it. The same keys in the same slots. Launch over the drawn pairs rounded up to whole blocks
-    (every thread of a block reaches its barrier); `records` is not read."""
+    (every thread of a block reaches its barrier)."""
     j = wp.tid()
     width = wp.block_dim()
     lane = j % width
@@ -1691,39 +1703,8 @@ def write_splats_staged(
     staged_keys = wp.tile_zeros(shape=STAGED_KEYS, dtype=keys.dtype, storage="shared")
     staged_values = wp.tile_zeros(shape=STAGED_KEYS, dtype=int, storage="shared")
     if j < num_drawn:
-        cnt = counts[j]
-        if cnt[0] > 0:
-            n_chunks = s.chunk_centre.shape[0]
-            i = drawn[j]
-            v = i // n_chunks
-            c = i - v * n_chunks
-            vm = viewmats[v]
-            e = ends[j]
-            off = e[1] - cnt[1]
-            stop = wp.min(e[1], key_limit)
-            base = v * tiles_per_view
-            first = s.chunk_start[c]
-            mask = shown_members[j]
-            rec = e[0] - cnt[0]
-            rec_stop = wp.min(e[0], record_limit)
-            for g in range(first, s.chunk_start[c + 1]):
-                masked = g - first < 32
-                if masked and ((mask >> (g - first)) & 1) == 0:
-                    continue
-                p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
-                if p.ntiles > 0 and rec < rec_stop:
-                    depth_q = depth_key(p.depth, cam)
-                    r = p.rect
-                    for ty in range(r[1], r[3] + 1):
-                        for tx in range(r[0], r[2] + 1):
-                            if off < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
-                                put_key(keys, values, staged_keys, staged_values, staged, lo, off, sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits), g)
-                                off += 1
-                    rec += 1
-            spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
-            while off < stop:  # only if this pass found fewer tiles than count_splats did
-                put_key(keys, values, staged_keys, staged_values, staged, lo, off, spare, 0)
-                off += 1
+        write_pair(s, viewmats, cam, tiles_x, tiles_per_view, j, drawn, counts, shown_members, ends, record_limit, key_limit, depth_bits, gather,
+                   records, keys, values, staged_keys, staged_values, staged, lo)
     if block_done(1) and staged:  # (the block's barrier) then its range written out together
         for k in range(lane, hi - lo, width):
             keys[lo + k] = staged_keys[k]

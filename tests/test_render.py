@@ -430,13 +430,15 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
+@pytest.mark.parametrize("staged", [False, True])
 @pytest.mark.parametrize("gather", [False, True])
-def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather):
+def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather, staged):
     """A counted render of a batch size seen before launches write_splats into buffers sized from that call's
     counts (x headroom) before it reads its own (render.OVERLAP_COUNT_READBACK; on a GPU it waits for the copy's
     event, not the stream): the same images and counts as reading them first, the sort over exactly the counted
     pairs; a reserve too small (from sparser views) writes again at the counted size. Records, and keys of
-    Gaussians for the gathering compositor. (On a CPU the GPU's counted binning stands in for the serial one.)"""
+    Gaussians for the gathering compositor; the keys written straight or through shared memory (staged,
+    `write_splats_staged`). (On a CPU the GPU's counted binning stands in for the serial one.)"""
     from beings_warp import render as render_module
     from beings_warp.kernels import splat
 
@@ -449,6 +451,7 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     factory = splat.composite_shared
     monkeypatch.setattr(splat, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
+    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
     want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
     records, pairs = want.num_records, want.num_intersections
     assert pairs > records > 0, f"seed {seed}: views too empty to test"
