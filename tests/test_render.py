@@ -451,11 +451,12 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     factory = splat.composite_shared
     monkeypatch.setattr(splat, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
-    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
+    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", False)
     want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
     records, pairs = want.num_records, want.num_intersections
     assert pairs > records > 0, f"seed {seed}: views too empty to test"
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", True)
+    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
     written, sorted_counts = [], []
     write, sort = Renderer._write_splats, render_module.sort_pairs
     monkeypatch.setattr(Renderer, "_write_splats", lambda self, *a: written.append(a[4]) or write(self, *a))  # its pair_cap
