@@ -184,13 +184,14 @@ class _Workspace:
             self.bufs[name] = alloc(max(1, n) * factor, dtype=dtype, device=self.device)
         self.capacity[group] = n
 
-
     def first(self, names: tuple[str, ...], n: int) -> tuple:
         """The buffers `names`' first n elements as arrays (views, kept until a buffer is reallocated: a Warp slice
         costs about 10-20 us of Python, a render's launches take about ten)."""
         key = (names, n)
         views = self._views.get(key)
         if views is None:
+            if len(self._views) > 64:  # (many batch sizes: a few views each, kept only for the latest ones)
+                self._views.clear()
             views = self._views[key] = tuple(self.bufs[name][:n] for name in names)
         return views
 
