@@ -379,10 +379,7 @@ class Renderer:
         if n > 0:
             wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales, self._opacities], outputs=[self._cov_a, self._cov_b, self._s_max, self._r2],
                       device=d)
-        self._rows = wp.empty((max(1, n), 4), dtype=wp.vec4, device=d)  # the gathering compositor's packed Gaussians
-        if n > 0:
-            wp.launch(splat.gaussian_rows, dim=n, inputs=[self._means, self._cov_a, self._cov_b, self._opacities, self._r2, self._sh], outputs=[self._rows],
-                      device=d)
+        self._rows = wp.zeros((0, 4), dtype=wp.vec4, device=d)  # the packed Gaussians, built for a compositor that reads them (`_packed_rows`)
         centre, radius, s_max = chunk_bounds(means, np.abs(scales_np).max(axis=1), starts)
         self._chunk_start = wp.array(starts, dtype=int, device=d)
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
@@ -416,6 +413,17 @@ class Renderer:
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
+
+    def _packed_rows(self) -> None:
+        """Build the Splats' packed rows (`splat.gaussian_rows`, 64 bytes a Gaussian) once, for a compositor built
+        with packed=True (the sweep's variant K)."""
+        n = self.num_splats
+        if self._rows.shape[0] == n:  # built (or none to build)
+            return
+        self._rows = wp.empty((n, 4), dtype=wp.vec4, device=self.device)
+        wp.launch(splat.gaussian_rows, dim=n, inputs=[self._means, self._cov_a, self._cov_b, self._opacities, self._r2, self._sh], outputs=[self._rows],
+                  device=self.device)
+        self._splats.rows = self._rows
 
     @property
     def buffers_generation(self) -> int:
@@ -686,6 +694,8 @@ class Renderer:
         pixels = cfg.tile_size * cfg.tile_size
         shared = splat.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
         gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
+        if getattr(shared, "packed", False):
+            self._packed_rows()
         if d.is_cpu and sync:
             num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)
             pair_cap, pending = num_pairs, None

@@ -977,7 +977,9 @@ def gaussian_row(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: 
 def gaussian_row_packed(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: int, cam: Optics) -> RecordShared:
     """`gaussian_row` from Gaussian g's packed row (`gaussian_rows`): three float4 loads in place of six arrays'
     fields (fourteen scalar loads from six cache lines), and at SH degree 0 the row's colour (the same floats
-    `sh_colour` gives) instead of the view direction and its sum."""
+    `sh_colour` gives) instead of the view direction and its sum. (It repeats gaussian_row's projection lines:
+    sharing them through one function, tried, loads the covariance before the camera point and the GPU's
+    80-register gather build then spills 24-72 bytes. Kept as a variant until a GPU times it.)"""
     vm = viewmats[v]
     a = splats.rows[g, 0]
     b = splats.rows[g, 1]
@@ -1577,6 +1579,7 @@ def composite_shared(
     built = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
     built.shared_threads = batch  # the launch's threads a tile (its block)
     built.gathers = gather  # its list's values are Gaussians (projected here), not records
+    built.packed = packed  # it reads the Splats' packed rows (`gaussian_rows`), which the renderer then builds
     _SHARED_KERNELS[key] = built
     return built
 
@@ -1682,8 +1685,9 @@ def write_splats_staged(
     keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
 ):
-    """`write_splats` with its key stores coalesced (records, where gather is 0, are written as there): a block's drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and
-    where that holds at most STAGED_KEYS the block's threads put their keys in shared memory at slot - lo, then
+    """`write_splats` with its key stores coalesced (records, where gather is 0, are written as there): a block's
+    drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and where that holds
+    at most STAGED_KEYS the block's threads put their keys in shared memory at slot - lo, then
     the block writes the range out together, consecutive threads to consecutive slots (a thread's own keys are
     otherwise consecutive slots, each store of a warp 32 scattered ones). A wider range is written as
     write_splats writes it. The same keys in the same slots. Launch over the drawn pairs rounded up to whole blocks
