@@ -748,8 +748,7 @@ REC_COLOUR = 6  # r, g, b
 REC_DEPTH = 9
 REC_EXTENT = 10  # support half widths x, y (the tile compositor's pixel boxes)
 REC_FIELDS = 12
-REC_BLEND = wp.constant(10)  # the fields compositing reads (all but the extent; the per-pixel compositor's renderers keep only these rows)
-RecordBlend = wp.types.vector(length=10, dtype=float)  # one record's REC_BLEND fields
+REC_BLEND = wp.constant(10)  # the fields blending reads (all but the extent; the per-pixel compositor's renderers keep only these rows)
 
 
 @wp.func
@@ -934,7 +933,6 @@ def blend_shared_pair(
 
 REC_SHARED = 12  # the shared compositor's floats a record (all of REC_FIELDS: 48-byte, 16-byte aligned rows)
 RecordShared = wp.types.vector(length=REC_SHARED, dtype=float)  # one record's fields, in `shared_row`'s order
-SHARED_LAYOUTS = ("records", "fields")
 
 
 @wp.func
@@ -1204,9 +1202,8 @@ def thread_alone(dim: int) -> bool:
 
 
 def composite_shared(
-    pixels: int, max_registers: int | None = None, layout: str = "records", fast_math: bool = False, cull: bool = True, branch_update: bool = False,
-    lane_pixels: int = 1, record_masks: bool = False, pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1,
-    packed: bool = False,
+    pixels: int, max_registers: int | None = None, fast_math: bool = False, lane_pixels: int = 1, record_masks: bool = False,
+    pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1, packed: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1220,16 +1217,16 @@ def composite_shared(
     lane_pixels 2: lane l blends pixels l and l + threads (on 8x8 tiles one warp, the tile's rows 0-3 and
     4-7), two independent chains a lane for each record it reads from shared memory once; its cull tests
     the record against each half's rows (each test the same for the whole warp). Each pixel's sums are
-    those of lane_pixels 1, bit for bit ("records" layout, the update by selects only).
+    those of lane_pixels 1, bit for bit.
 
-    record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5; with the cull):
+    record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5):
     the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
     against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), two warp votes gather
     them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set
     bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended
     in the same order: the image bit for bit.
 
-    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; with the cull; None, the
+    pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; None, the
     default: on wherever those hold, so on the GPU's 8x8 tiles; H100, 512 views of the test field at 64x48: the
     compositor 4.48 ms against the warp cull's 7.54, BENCHMARKS.md's seventeenth session): the lane
     that gathers a record also writes, in place of its extent x, which rows and columns of the tile its widened
@@ -1243,18 +1240,18 @@ def composite_shared(
     cull's (`python tools/cull_stats.py --loops`: 169,900 against 369,597 over 300 sampled tiles). A skipped
     record has alpha 0 at the pixel, so the image is the same bit for bit.
 
-    layout "records": the batch is a (batch, 12) shared tile, a record's fields in one 48-byte row
-    (`shared_row`), read with the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record
-    with three 4-float vector loads (sm_90 PTX). With `cull`, each lane first tests the record's support box
+    The batch is a (batch, 12) shared tile, a record's fields in one 48-byte row (`shared_row`), read with
+    the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record with three 4-float
+    vector loads (sm_90 PTX). Without pixel or record masks (the warp cull), each lane first tests the record's support box
     against the pixel rows of its warp (lanes 32w .. 32w + 31: the same rows for the whole warp, so the branch
     does not diverge) and the warp skips a record that reaches none of them: on 32 of the test field's
     headline views at 64x48 with 8x8 tiles, 42 % of the (record, warp) pairs a tile walks (44 % with no margin,
     24 % with 1 px; `python tools/cull_stats.py`), for one vector load and a few compares. A skipped
     record has alpha 0 at every pixel of those rows (the margin covers the conic's rounding), so the image is
-    the same bit for bit.
-    "fields": a (10, batch) tile, a field's batch in one row, ten scalar loads a record, `splat_alpha`'s
-    branches, no cull (the previous layout, kept until a GPU has timed the two: tools/register_sweep.py
-    variant `L`; `U` is "records" without the cull).
+    the same bit for bit. (The tenth session's layout, a field's batch a row, ten scalar loads a record and
+    no cull, and the records build without the cull or with its update in a branch were options until the
+    twentieth session; none can hold the lane masks or the gather, whose 8x8 build blends 512 headline views
+    in 4.38 ms on an H100 against the fields layout's 6.7 on an H200: BENCHMARKS.md.)
 
     A pixel whose T would fall below 1e-4 stays in the batch's loop with its updates masked by selects
     rather than leaving it: a divergent `break` there made the compiled loop run a warp's lanes almost one
@@ -1263,12 +1260,9 @@ def composite_shared(
     max_registers: a CUDA register budget per thread (`__maxnreg__`; None: the compiler's choice), which
     trades spills for resident blocks (tools/register_sweep.py measures it). fast_math: build with Warp's
     fast_math (on CUDA `--use_fast_math`: exp as ex2.approx, not the exact expf's dozen instructions; the image
-    then differs from the other compositors' in the last bits; the sweep's variant `F`). branch_update: a
-    lane adds a record inside a branch taken only where alpha > 0 and it is not done, instead of through
-    selects (a warp with no such lane skips the update: 24 % of all (record, warp) pairs on the headline
-    views, 42 % of those the cull keeps, tools/cull_stats.py; the sweep's variant `B`; "records" only).
+    then differs from the other compositors' in the last bits; the sweep's variant `F`).
 
-    gather ("records" layout; the renderer's GPU build, `render.GPU_SHARED_BUILD`): the list's values are Gaussians, not records, and the
+    gather (the renderer's GPU build, `render.GPU_SHARED_BUILD`): the list's values are Gaussians, not records, and the
     lane that gathers one projects it into the tile's view itself (`gaussian_row`: the row `shared_row` reads
     from the record `write_splats` would have written). The binning then writes only keys (`write_splats`
     with gather 1): 12 scattered floats and an SH colour less a (view, Gaussian) pair, no record buffer (1.28 GB
@@ -1290,30 +1284,19 @@ def composite_shared(
     packed (with gather): the gathering lane reads its Gaussian's packed row (`gaussian_row_packed`, the
     Splats' `rows`: three float4 loads, and at SH degree 0 the colour itself) instead of the six arrays
     `gaussian_row` reads; the same floats, so the image bit for bit (the sweep's variant `K`)."""
-    if layout not in SHARED_LAYOUTS:
-        raise ValueError(f"composite_shared: layout must be one of {SHARED_LAYOUTS}, got {layout!r}")
     gather = bool(gather)
-    if gather and layout != "records":
-        raise ValueError("composite_shared: gather needs layout 'records'")
     if lane_pixels not in (1, 2):
         raise ValueError(f"composite_shared: lane_pixels must be 1 or 2, got {lane_pixels!r}")
-    by_record = layout == "records"
-    cull = bool(cull and by_record)
-    branch_update = bool(branch_update and by_record)
     two = lane_pixels == 2
-    if two and (not by_record or branch_update):
-        raise ValueError("composite_shared: lane_pixels 2 needs layout 'records' with the update by selects (branch_update False)")
     masks = bool(record_masks)
-    if masks and (not cull or branch_update or -(-pixels // lane_pixels) > 32):
-        raise ValueError("composite_shared: record_masks needs the cull, the update by selects and blocks of at most 32 threads "
-                         f"(one warp), got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, branch_update {branch_update}")
-    if pixel_masks is None:  # the default wherever it builds: tiles up to 8x8, a pixel a lane, the cull by selects
-        pixel_masks = cull and not branch_update and not two and not masks and pixels <= 64
+    if masks and -(-pixels // lane_pixels) > 32:
+        raise ValueError(f"composite_shared: record_masks needs blocks of at most 32 threads (one warp), got {pixels} pixels, lane_pixels {lane_pixels}")
+    if pixel_masks is None:  # the default wherever it builds: tiles up to 8x8, a pixel a lane
+        pixel_masks = not two and not masks and pixels <= 64
     own = bool(pixel_masks)
-    if own and (not cull or branch_update or two or masks or pixels > 64):
-        raise ValueError("composite_shared: pixel_masks needs the cull, the update by selects, one pixel a lane, no record_masks and "
-                         f"tiles of at most 64 pixels, got {pixels} pixels, lane_pixels {lane_pixels}, cull {cull}, "
-                         f"branch_update {branch_update}, record_masks {masks}")
+    if own and (two or masks or pixels > 64):
+        raise ValueError("composite_shared: pixel_masks needs one pixel a lane, no record_masks and tiles of at most 64 pixels, "
+                         f"got {pixels} pixels, lane_pixels {lane_pixels}, record_masks {masks}")
     # the votes (`cover_ballots`) need 16 lanes in every warp of the block for the 16 words: not 6x6 tiles (a
     # warp of 4), which count with the loop on CUDA too
     own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
@@ -1323,7 +1306,7 @@ def composite_shared(
     packed = bool(packed)
     if packed and not gather:
         raise ValueError("composite_shared: packed needs gather (it is how a gathering lane reads its Gaussian)")
-    key = (pixels, max_registers, layout, fast_math, cull, branch_update, lane_pixels, masks, own, gather, pair_turns, packed)
+    key = (pixels, max_registers, fast_math, lane_pixels, masks, own, gather, pair_turns, packed)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1400,10 +1383,7 @@ def composite_shared(
         pyb = float(pix_b[1]) + 0.5
         start = tile_start[tile]
         end = tile_end[tile]
-        if wp.static(by_record):
-            rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
-        else:
-            rec = wp.tile_zeros(shape=(REC_BLEND, batch), dtype=float, storage="shared")  # (field, k)
+        rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             n = wp.min(batch, end - s)
@@ -1411,55 +1391,43 @@ def composite_shared(
             if thread_alone(wp.block_dim()):  # a CPU thread is its own block: it gathers the whole batch
                 for k in range(n):
                     r = values[s + k]
-                    if wp.static(by_record):
-                        row = RecordShared()
-                        if wp.static(packed):
-                            row = gaussian_row_packed(splats, r, viewmats, v, cam)
-                        elif wp.static(gather):
-                            row = gaussian_row(splats, r, viewmats, v, cam)
-                        else:
-                            row = shared_row(records, r)
-                        for f in range(REC_SHARED):
-                            rec[k, f] = row[f]
-                        if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
-                            rec[k, 2] = int_bits_as_float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
-                        if wp.static(masks):
-                            bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
+                    row = RecordShared()
+                    if wp.static(packed):
+                        row = gaussian_row_packed(splats, r, viewmats, v, cam)
+                    elif wp.static(gather):
+                        row = gaussian_row(splats, r, viewmats, v, cam)
                     else:
-                        for f in range(REC_BLEND):
-                            rec[f, k] = records[f, r]
-            else:  # lane k gathers record k of the batch
-                if wp.static(by_record):
-                    mine = RecordShared()
-                    if lane < n:
-                        if wp.static(packed):
-                            mine = gaussian_row_packed(splats, values[s + lane], viewmats, v, cam)
-                        elif wp.static(gather):
-                            mine = gaussian_row(splats, values[s + lane], viewmats, v, cam)
-                        else:
-                            mine = shared_row(records, values[s + lane])
-                        if wp.static(own):  # (its bits in the float's: no conversion either way)
-                            mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
-                        if wp.static(masks):
-                            bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
-                    if wp.static(own_votes):
-                        if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
-                            mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
-                    wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                        row = shared_row(records, r)
+                    for f in range(REC_SHARED):
+                        rec[k, f] = row[f]
+                    if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
+                        rec[k, 2] = int_bits_as_float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
                     if wp.static(masks):
-                        if cuda_build():  # the warp's two votes: lane k's bits k and 32 + k
-                            first = wp.uint32(warp_ballot(int((bits >> wp.uint64(lane)) & wp.uint64(1))))
-                            second = wp.uint32(warp_ballot(int((bits >> wp.uint64(32 + lane)) & wp.uint64(1))))
-                            bits = (wp.uint64(second) << wp.uint64(32)) | wp.uint64(first)
-                        else:
-                            bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
-                else:
-                    mine = RecordBlend()
-                    if lane < n:
-                        r = values[s + lane]
-                        for f in range(REC_BLEND):
-                            mine[f] = records[f, r]
-                    wp.tile_assign(rec, wp.tile(mine))  # (synchronises the block)
+                        bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
+            else:  # lane k gathers record k of the batch
+                mine = RecordShared()
+                if lane < n:
+                    if wp.static(packed):
+                        mine = gaussian_row_packed(splats, values[s + lane], viewmats, v, cam)
+                    elif wp.static(gather):
+                        mine = gaussian_row(splats, values[s + lane], viewmats, v, cam)
+                    else:
+                        mine = shared_row(records, values[s + lane])
+                    if wp.static(own):  # (its bits in the float's: no conversion either way)
+                        mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
+                    if wp.static(masks):
+                        bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
+                if wp.static(own_votes):
+                    if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
+                        mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
+                wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                if wp.static(masks):
+                    if cuda_build():  # the warp's two votes: lane k's bits k and 32 + k
+                        first = wp.uint32(warp_ballot(int((bits >> wp.uint64(lane)) & wp.uint64(1))))
+                        second = wp.uint32(warp_ballot(int((bits >> wp.uint64(32 + lane)) & wp.uint64(1))))
+                        bits = (wp.uint64(second) << wp.uint64(32)) | wp.uint64(first)
+                    else:
+                        bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
             if wp.static(masks):  # only the records that reach a live half's rows, lowest bit (nearest) first
                 mask_a = wp.uint32(bits & wp.uint64(0xFFFFFFFF))
                 mask_b = wp.uint32(0)
@@ -1532,36 +1500,16 @@ def composite_shared(
                     if wp.static(two):  # both pixels from one read of the record
                         mx = rec[k, 0]
                         my = rec[k, 1]
-                        skip = done != 0
-                        skip_b = done_b != 0
-                        if wp.static(cull):
-                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or skip
-                            skip_b = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0b, y0b + LAST_WARP_ROW_B) or skip_b
+                        skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or done != 0
+                        skip_b = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0b, y0b + LAST_WARP_ROW_B) or done_b != 0
                         col, dep, trans, done, col_b, dep_b, trans_b, done_b = blend_shared_pair(
                             rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
-                    elif wp.static(by_record):
+                    else:  # the warp cull (a done lane skips too: a warp done mid-batch stops blending at once)
                         mx = rec[k, 0]
                         my = rec[k, 1]
-                        skip = False
-                        if wp.static(cull):  # (a done lane skips too: a warp done mid-batch stops blending at once)
-                            skip = box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or done != 0
-                        if not skip:
+                        if not (box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or done != 0):
                             alpha = splat_alpha_select(mx, my, rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
-                            if wp.static(branch_update):  # lanes with nothing to add branch past the update
-                                if done == 0 and alpha > 0.0:
-                                    next_trans = trans * (1.0 - alpha)
-                                    if next_trans < 0.0001:
-                                        done = 1
-                                    else:
-                                        weight = alpha * trans
-                                        col = col + weight * wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10])
-                                        dep = dep + weight * rec[k, 11]
-                                        trans = next_trans
-                            else:
-                                col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
-                    else:
-                        alpha = splat_alpha(rec[0, k], rec[1, k], rec[2, k], rec[3, k], rec[4, k], rec[5, k], px, py)
-                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[6, k], rec[7, k], rec[8, k]), rec[9, k], col, dep, trans, done)
+                            col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
             if block_done(wp.min(done, done_b)):  # (the block's barrier before the next batch's gather)
                 break
         if inside:
@@ -1570,8 +1518,7 @@ def composite_shared(
             if inside_b:
                 finish_pixel(pix_b[0], pix_b[1], pix_b[2], col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
 
-    suffix = (f"_r{max_registers}" if max_registers else "") + ("" if by_record else "_fields") + ("_fast" if fast_math else "")
-    suffix += ("" if cull or not by_record else "_nocull") + ("_branch" if branch_update else "") + ("_x2" if two else "") + ("_masks" if masks else "")
+    suffix = (f"_r{max_registers}" if max_registers else "") + ("_fast" if fast_math else "") + ("_x2" if two else "") + ("_masks" if masks else "")
     suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "") + ("_packed" if packed else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads

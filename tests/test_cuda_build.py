@@ -33,7 +33,6 @@ def _kernel_modules() -> dict[str, object]:
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
         mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
-    mods["composite_shared_64_fields"] = splat.composite_shared(64, layout="fields").module  # the A/B layout
     mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
     mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
     mods["composite_shared_64_warp_cull"] = splat.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
@@ -90,17 +89,15 @@ def _forward_ptx(module, block_threads: int) -> str:
 
 def test_shared_compositor_reads_a_record_with_vector_loads():
     """The shared compositor's blend loop reads a record's 12 fields from its 48-byte row of shared memory in
-    three 4-float vector loads, not the ten scalar loads of a field-per-row batch; built with two pixels a lane, the same three
-    loads serve both pixels (two exps a record)."""
+    three 4-float vector loads, no field alone; built with two pixels a lane, the same three loads serve both pixels
+    (two exps a record)."""
     import re
 
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     rows = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
-    fields = _forward_ptx(splat.composite_shared(64, layout="fields").module, 64)
     assert len(re.findall(r"ld\.shared\.v4\.f32", rows)) == 3, rows[:400]
     assert not re.findall(r"ld\.shared\.f32", rows)  # no field read alone
-    assert len(re.findall(r"ld\.shared\.f32", fields)) == 10 and not re.findall(r"ld\.shared\.v4", fields)
     # two pixels a lane: the same three loads a record serve both pixels' exps
     two = _forward_ptx(splat.composite_shared(64, lane_pixels=2).module, 32)
     assert len(re.findall(r"ld\.shared\.v4\.f32", two)) == 3 and not re.findall(r"ld\.shared\.f32", two)
@@ -151,10 +148,8 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("w64,c40,b128"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
         assert render.splat.composite_shared(64).key == "composite_shared_64_r40_own"
-        sweep.install(sweep.parse_variant("L"))
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fields"
-        sweep.install(sweep.parse_variant("U,F"))
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fast_nocull"
+        sweep.install(sweep.parse_variant("W,F"))  # the warp cull, fast math
+        assert render.splat.composite_shared(64).key == "composite_shared_64_fast"
         sweep.install(sweep.parse_variant("P,F"))  # two pixels a lane: blocks of half a tile's pixels
         assert render.splat.composite_shared(64).key == "composite_shared_64_fast_x2" and render.splat.composite_shared(64).shared_threads == 32
         assert render.splat.composite_shared(25).shared_threads == 13
@@ -177,14 +172,11 @@ def test_register_sweep_swaps_reach_the_renderer():
             sweep.parse_variant("w64,x9")
         with pytest.raises(ValueError, match="lane_pixels must be 1 or 2, got 3"):
             factory(64, lane_pixels=3)
-        with pytest.raises(ValueError, match="lane_pixels 2 needs layout 'records'"):
-            factory(64, layout="fields", lane_pixels=2)
-        for pixels, options in ((64, dict()), (64, dict(lane_pixels=2, cull=False)), (25, dict(branch_update=True))):  # 64 threads; no cull; a branch
-            with pytest.raises(ValueError, match="record_masks needs the cull, the update by selects and blocks of at most 32 threads"):
-                factory(pixels, record_masks=True, **options)
-        for pixels, options in ((256, dict()), (64, dict(lane_pixels=2)), (64, dict(cull=False)), (64, dict(branch_update=True))):
-            with pytest.raises(ValueError, match="pixel_masks needs the cull, the update by selects, one pixel a lane"):
-                factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane; no cull; a branch
+        with pytest.raises(ValueError, match="record_masks needs blocks of at most 32 threads"):
+            factory(64, record_masks=True)  # 64 threads
+        for pixels, options in ((256, dict()), (64, dict(lane_pixels=2)), (64, dict(record_masks=True, lane_pixels=2))):
+            with pytest.raises(ValueError, match="pixel_masks needs one pixel a lane, no record_masks and tiles of at most 64 pixels"):
+                factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane; with record masks
     finally:
         sys.path.remove(str(tools))
         render.splat.composite_shared = factory  # also when an assertion above failed

@@ -518,8 +518,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor, in both shared layouts, with the update in a branch, with two pixels a lane (blocks of half a
-    tile), with the cull as record masks (a lane's test of its record, one block sum) and gathering the Gaussians
+    the per-pixel compositor, with the warp cull, with two pixels a lane (blocks of half a tile), with the cull as record masks (a lane's test of its record, one block sum) and gathering the Gaussians
     (each lane projecting the one it loads). (Without CPU blocks each
     thread is its own block; the other tests cover that.)"""
     import subprocess
@@ -537,11 +536,10 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
         from beings_warp.kernels import splat
         factory = splat.composite_shared
-        # (options, tiles): a record a row (vector loads; the update by selects or a branch), a field a row; two
-        # pixels a lane (5: a pixel short of two a lane, rows not warp-aligned); the cull as record masks (one-warp
-        # blocks: two pixels a lane up to 8x8 tiles, one up to 5x5); each lane's own mask (tiles up to 8x8)
-        variants = [(dict(layout="records"), (8, 16)), (dict(layout="records", branch_update=True), (8, 16)), (dict(layout="fields"), (8, 16)),
-                    (dict(lane_pixels=2), (5, 8, 16)), (dict(lane_pixels=2, cull=False), (5, 8, 16)),
+        # (options, tiles): the warp cull (16x16 tiles' build); two pixels a lane (5: a pixel short of two a lane,
+        # rows not warp-aligned); the cull as record masks (one-warp blocks: two pixels a lane up to 8x8 tiles, one
+        # up to 5x5); each lane's own mask (tiles up to 8x8)
+        variants = [(dict(pixel_masks=False), (8, 16)), (dict(lane_pixels=2), (5, 8, 16)),
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
                     (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
                     (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8)),
@@ -735,8 +733,8 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 
     factory = splat.composite_shared
     try:
-        # selects, a branch; a field a row; two pixels a lane, and with the cull as record masks; a lane's own mask
-        for options in ({}, {"branch_update": True}, {"layout": "fields"}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
+        # the default (a lane's own mask on 8x8 tiles); the warp cull; two pixels a lane, and with the cull as record masks
+        for options in ({}, {"pixel_masks": False}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
                         {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for x, y in zip(a, render("shared")):

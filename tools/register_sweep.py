@@ -6,10 +6,8 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
 (e.g. `c64,w64`; `base` = the compiler's choice for all, and the compositor the renderer's own build: on a GPU gathering Gaussians at 80
 registers; every other variant builds the compositor from composite_shared's defaults, records and the
-compiler's registers, plus its letters), `L` the compositor's old shared layout (a field's
-batch a row, ten scalar loads a record: `composite_shared(layout="fields")`), `F` the compositor built with
-fast math (exp as ex2.approx; its image differs in the last bits), `U` the compositor without its warp cull
-(`composite_shared(cull=False)`), `B` its update in a branch (`branch_update=True`), `P` two pixels a lane (`lane_pixels=2`: blocks of half
+compiler's registers, plus its letters), `F` the compositor built with
+fast math (exp as ex2.approx; its image differs in the last bits), `P` two pixels a lane (`lane_pixels=2`: blocks of half
 a tile's pixels, each record read from shared memory once for both), `V` the cull as record masks
 (`record_masks=True`, with `P` on 8x8 tiles: one warp a tile; its lanes test a record each at the gather and
 the blend loop visits only the records that reach a half's rows), `X` each lane's own mask over the batch
@@ -24,7 +22,8 @@ launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays t
 names another), `T` the gathering render's keys written through shared memory, a block's slot range together
 (render.STAGED_KEY_WRITES, `splat.write_splats_staged`), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
-seventeenth session and is gone.) For each: the headline render (512 views of the test
+seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
+twentieth: none could hold the lane masks or the gather.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
@@ -61,15 +60,14 @@ KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared 
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
-FLAGS = {"L": ("layout", "fields"), "F": ("fast_math", True), "U": ("cull", False), "B": ("branch_update", True),
-         "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
+FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
          "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True)}
-COMPOSITOR_OPTIONS = ("layout", "fast_math", "cull", "branch_update", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed")
+COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed")
 
 
 def parse_variant(text: str) -> dict:
-    """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128}; `L` -> {"layout": "fields"};
-    `F` -> {"fast_math": True}; `U` -> {"cull": False}; `B` -> {"branch_update": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
+    """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
+    `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
     `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True}; `T` -> {"staged": True};
     `base` -> {}."""
     if text == "base":
@@ -110,7 +108,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "S", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "L", "U", "B", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "S", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
