@@ -202,3 +202,21 @@ def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path)
     out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join([str(root), *filter(None, [os.environ.get("PYTHONPATH")])])},
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+
+
+def test_ptx_snapshot_compare_sees_an_instruction_and_not_a_line_record(tmp_path):
+    """tools/cuda_ptx_snapshot.py's compare: snapshots that differ only in source-line records, comments and
+    module hashes are the same; one changed instruction makes them differ (exit status 1), as does a build
+    missing from one side."""
+    tool = _tool("cuda_ptx_snapshot")
+    ptx = ".visible .entry composite_shared_64_{h}_cuda_kernel_forward(\n.loc 1 {line} 0\n// {line}\n\tadd.f32 %f1, %f2, %f3;\n\tex2.approx.f32 %f4, %f1;\n"
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "k.ptx").write_text(tool.normalised(ptx.format(h="3f9a2c1d7e", line=805)))
+    (b / "k.ptx").write_text(tool.normalised(ptx.format(h="a1b2c3d4e5", line=812)))
+    assert tool.compare(a, b) == 0
+    (b / "k.ptx").write_text(tool.normalised(ptx.format(h="a1b2c3d4e5", line=812).replace("add.f32", "sub.f32")))
+    assert tool.compare(a, b) == 1
+    (b / "k.ptx").write_text((a / "k.ptx").read_text())
+    (a / "extra.ptx").write_text("x\n")
+    assert tool.compare(a, b) == 1
