@@ -1203,7 +1203,7 @@ def thread_alone(dim: int) -> bool:
 
 def composite_shared(
     pixels: int, max_registers: int | None = None, fast_math: bool = False, lane_pixels: int = 1, record_masks: bool = False,
-    pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1, packed: bool = False,
+    pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1, packed: bool = False, prefetch: bool = False,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -1283,7 +1283,13 @@ def composite_shared(
 
     packed (with gather): the gathering lane reads its Gaussian's packed row (`gaussian_row_packed`, the
     Splats' `rows`: three float4 loads, and at SH degree 0 the colour itself) instead of the six arrays
-    `gaussian_row` reads; the same floats, so the image bit for bit (the sweep's variant `K`)."""
+    `gaussian_row` reads; the same floats, so the image bit for bit (the sweep's variant `K`).
+
+    prefetch: each lane loads its list entry (the sort's value: a Gaussian or a record index) of the next batch
+    right after the current batch is in shared memory, so that load's latency passes while the batch blends
+    and the next gather starts from the index (one dependent global load less at each batch's start: the
+    gather is latency-bound, its 8x8 block two warps). The same entries: the image bit for bit (the sweep's
+    variant `Q`)."""
     gather = bool(gather)
     if lane_pixels not in (1, 2):
         raise ValueError(f"composite_shared: lane_pixels must be 1 or 2, got {lane_pixels!r}")
@@ -1306,7 +1312,8 @@ def composite_shared(
     packed = bool(packed)
     if packed and not gather:
         raise ValueError("composite_shared: packed needs gather (it is how a gathering lane reads its Gaussian)")
-    key = (pixels, max_registers, fast_math, lane_pixels, masks, own, gather, pair_turns, packed)
+    prefetch = bool(prefetch)
+    key = (pixels, max_registers, fast_math, lane_pixels, masks, own, gather, pair_turns, packed, prefetch)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -1384,6 +1391,10 @@ def composite_shared(
         start = tile_start[tile]
         end = tile_end[tile]
         rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
+        ahead = int(0)  # prefetch: this lane's entry of the batch to gather next
+        if wp.static(prefetch):
+            if lane < end - start:
+                ahead = values[start + lane]
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             n = wp.min(batch, end - s)
@@ -1407,12 +1418,17 @@ def composite_shared(
             else:  # lane k gathers record k of the batch
                 mine = RecordShared()
                 if lane < n:
-                    if wp.static(packed):
-                        mine = gaussian_row_packed(splats, values[s + lane], viewmats, v, cam)
-                    elif wp.static(gather):
-                        mine = gaussian_row(splats, values[s + lane], viewmats, v, cam)
+                    entry = int(0)
+                    if wp.static(prefetch):
+                        entry = ahead
                     else:
-                        mine = shared_row(records, values[s + lane])
+                        entry = values[s + lane]
+                    if wp.static(packed):
+                        mine = gaussian_row_packed(splats, entry, viewmats, v, cam)
+                    elif wp.static(gather):
+                        mine = gaussian_row(splats, entry, viewmats, v, cam)
+                    else:
+                        mine = shared_row(records, entry)
                     if wp.static(own):  # (its bits in the float's: no conversion either way)
                         mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
                     if wp.static(masks):
@@ -1421,6 +1437,9 @@ def composite_shared(
                     if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
                         mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
                 wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
+                if wp.static(prefetch):  # the next batch's entry, in flight while this batch blends
+                    if lane < end - s - batch:
+                        ahead = values[s + batch + lane]
                 if wp.static(masks):
                     if cuda_build():  # the warp's two votes: lane k's bits k and 32 + k
                         first = wp.uint32(warp_ballot(int((bits >> wp.uint64(lane)) & wp.uint64(1))))
@@ -1520,6 +1539,7 @@ def composite_shared(
 
     suffix = (f"_r{max_registers}" if max_registers else "") + ("_fast" if fast_math else "") + ("_x2" if two else "") + ("_masks" if masks else "")
     suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "") + ("_packed" if packed else "")
+    suffix += "_ahead" if prefetch else ""
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}

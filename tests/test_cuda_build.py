@@ -163,6 +163,8 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.splat.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
         sweep.install(sweep.parse_variant("G,D,c80"))  # two set bits a turn of the blend loop
         assert render.splat.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
+        sweep.install(sweep.parse_variant("G,Q,c80"))  # each lane's next entry loaded a batch ahead
+        assert render.splat.composite_shared(64).key == "composite_shared_64_r80_own_gather_ahead"
         sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
         assert not render.OVERLAP_COUNT_READBACK and render.splat.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))

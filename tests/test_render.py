@@ -519,7 +519,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
     """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
     when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
     the per-pixel compositor, with the warp cull, with two pixels a lane (blocks of half a tile), with the cull as record masks (a lane's test of its record, one block sum) and gathering the Gaussians
-    (each lane projecting the one it loads). (Without CPU blocks each
+    (each lane projecting the one it loads), and with each lane loading its next entry a batch ahead. (Without CPU blocks each
     thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
@@ -543,7 +543,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                     (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
                     (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
                     (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8)),
-                    (dict(gather=True, packed=True), (5, 8, 16))]
+                    (dict(gather=True, packed=True), (5, 8, 16)), (dict(gather=True, prefetch=True), (5, 8, 16)), (dict(prefetch=True), (4, 16))]
         for options, tiles in variants:
             splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:

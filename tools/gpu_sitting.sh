@@ -29,11 +29,11 @@
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 # COMPACT=1: a sitting of one call for a short budget (about 330 s of limits): the render and MPC tests, the sweep's
-# open decisions (base S T G,D,c80 G,K G,K,c80 G,c72 G,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
+# open decisions (base S G,Q,c80 T G,D,c80 G,K G,K,c80 G,c72 G,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
 set -u
 if [ -n "${COMPACT:-}" ]; then
     : "${TEST_FILES:=tests/test_render.py tests/test_mpc.py}" "${TESTS_LIMIT:=90}" "${SWEEP_LIMIT:=180}" "${PROFILE_LIMIT:=50}"
-    : "${SWEEP_ARGS:=--variants base S T G,D,c80 G,K G,K,c80 G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
+    : "${SWEEP_ARGS:=--variants base S G,Q,c80 T G,D,c80 G,K G,K,c80 G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
 fi
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu} BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache}
 mkdir -p "$OUT"

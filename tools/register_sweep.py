@@ -20,7 +20,8 @@ since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each
 64-byte row (`packed=True`: three float4 loads, the colour itself at SH degree 0), `S` the counted render reading its counts before it
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
 names another), `T` the gathering render's keys written through shared memory, a block's slot range together
-(render.STAGED_KEY_WRITES, `splat.write_splats_staged`), and `b<N>` count_splats' and write_splats' blocks of N
+(render.STAGED_KEY_WRITES, `splat.write_splats_staged`), `Q` each lane loading its next list entry while the batch
+blends (`prefetch=True`), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
 twentieth: none could hold the lane masks or the gather.) For each: the headline render (512 views of the test
@@ -61,14 +62,15 @@ ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = splat.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True)}
-COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed")
+         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True),
+         "Q": ("prefetch", True)}
+COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed", "prefetch")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
     `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True}; `T` -> {"staged": True};
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True}; `T` -> {"staged": True}; `Q` -> {"prefetch": True};
     `base` -> {}."""
     if text == "base":
         return {}
@@ -108,7 +110,7 @@ def install(budgets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "S", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,Q,c80", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
