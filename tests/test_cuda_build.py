@@ -222,3 +222,37 @@ def test_ptx_snapshot_compare_sees_an_instruction_and_not_a_line_record(tmp_path
     (b / "k.ptx").write_text((a / "k.ptx").read_text())
     (a / "extra.ptx").write_text("x\n")
     assert tool.compare(a, b) == 1
+
+
+def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
+    """The snapshot's .sass (a line a kernel: the size and SHA-256 of its machine code, registers, local bytes)
+    decides the compare where both sides have one: PTX that differs over the same machine code is the same
+    build, and a changed machine code differs whatever the PTX. The lines are read from a real cubin: the
+    GPU's compositor build, whose registers match cuda_registers' figure."""
+    if ARCH not in _nvrtc_archs():
+        pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
+    from beings_warp import render
+
+    tool = _tool("cuda_ptx_snapshot")
+    kernel = splat.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64])
+    own = kernel.module.options.get("block_dim")
+    kernel.module.options["block_dim"] = kernel.shared_threads
+    try:
+        (cubin,) = wp.compile_aot_module(kernel.module, arch=ARCH, module_dir=tmp_path / "build", use_ptx=False)
+    finally:
+        kernel.module.options["block_dim"] = own
+    (line,) = tool.machine_code(cubin.read_bytes()).splitlines()
+    symbol, size, digest, registers, local = line.split()
+    (row,) = _tool("cuda_registers").module_rows(kernel.module, kernel.shared_threads, ARCH)
+    assert symbol == "composite_shared_64_r80_own_gather_H_cuda_kernel_forward", symbol
+    assert int(size) > 1000 and len(digest) == 64 and registers == f"registers={row[2]}" and local == f"local={row[3]}", line
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "k.ptx").write_text("\tadd.f32 %f1, %f2, %f3;\n")
+    (b / "k.ptx").write_text("\tadd.f32 %f7, %f2, %f3;\n")  # renamed virtual registers
+    (a / "k.sass").write_text(line + "\n")
+    (b / "k.sass").write_text(line + "\n")
+    assert tool.compare(a, b) == 0
+    (b / "k.ptx").write_text((a / "k.ptx").read_text())
+    (b / "k.sass").write_text(line.replace(digest, "0" * 64) + "\n")
+    assert tool.compare(a, b) == 1

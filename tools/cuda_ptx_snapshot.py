@@ -1,20 +1,26 @@
-"""The sm_90 PTX of the splat module and of every shared-compositor build the renderer or the register sweep
-makes, written with Warp's NVRTC on a machine without a GPU, so a refactor can show that what a card runs did
-not change (or exactly where it did) before any card is had.
+"""The sm_90 PTX and machine code of the splat module and of every shared-compositor build the renderer or the
+register sweep makes, written with Warp's NVRTC on a machine without a GPU, so a refactor can show that what a
+card runs did not change (or exactly where it did) before any card is had.
 
     python tools/cuda_ptx_snapshot.py --out /tmp/ptx-before      # at the old commit
     python tools/cuda_ptx_snapshot.py --out /tmp/ptx-after       # at the new one
     python tools/cuda_ptx_snapshot.py --compare /tmp/ptx-before /tmp/ptx-after
 
-A snapshot holds one .ptx a build with the module hashes and the source-line records (`.loc`, `.file`,
-comments) taken out: those change with any edit of kernels/splat.py, the instructions only with the code.
-The compare prints `same` or the count of differing lines for each build, and exits 1 if any differ.
+A snapshot holds, for each build, a .ptx with the module hashes and the source-line records (`.loc`, `.file`,
+comments) taken out (those change with any edit of kernels/splat.py, the instructions only with the code), and
+a .sass: a line a kernel with the size and SHA-256 of its machine code (the cubin's `.text` section), its
+registers and local bytes. The PTX can differ where the machine code does not (the compiler numbers its
+virtual registers as the source's temporaries come; 2026-12-18: a fold of the compositor's row choice renamed
+1,682 PTX lines of the two-pixel build whose machine code stayed byte for byte the same). The compare prints, for
+each build, the machine code's `same` or `differs` and the PTX's differing lines, and exits 1 if any build's
+machine code differs (its PTX, for a snapshot without .sass files) or a build is on one side only.
 """
 
 from __future__ import annotations
 
 import argparse
 import difflib
+import hashlib
 import re
 import shutil
 import sys
@@ -22,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # cuda_registers
 
 # name: composite_shared's arguments (pixels first); "splat": the module of the binning kernels
 BUILDS: dict[str, dict] = {
@@ -45,6 +52,23 @@ def normalised(ptx: str) -> str:
     """PTX without source-line records, comments and module hashes."""
     lines = [ln for ln in ptx.splitlines() if not re.match(r"\s*(\.loc|\.file|//)", ln)]
     return re.sub(r"_[0-9a-f]{7,}\w*", "_H", "\n".join(lines)) + "\n"
+
+
+def machine_code(cubin: bytes) -> str:
+    """A line a forward kernel of a cubin: its symbol (module hash taken out), the size and SHA-256 of its `.text`
+    section, its registers and local bytes."""
+    import cuda_registers
+
+    resources = cuda_registers.kernel_resources(cubin)
+    lines = []
+    for section, header in cuda_registers._sections(cubin):
+        symbol = section[len(".text."):]
+        if section.startswith(".text.") and "_cuda_kernel_forward" in symbol:
+            code = cubin[header[4]: header[4] + header[5]]
+            res = resources.get(symbol, {})
+            lines.append(f"{re.sub(r'_[0-9a-f]{7,}_', '_H_', symbol)} {len(code)} {hashlib.sha256(code).hexdigest()} "
+                         f"registers={res.get('registers', 0)} local={res.get('local_bytes', 0)}")
+    return "\n".join(sorted(lines)) + "\n"
 
 
 def snapshot(out: Path, arch: int) -> None:
@@ -72,24 +96,42 @@ def snapshot(out: Path, arch: int) -> None:
             if len(ptx) != 1:
                 raise SystemExit(f"cuda_ptx_snapshot: {name}: expected one .ptx under {tmp}, found {len(ptx)}")
             (out / f"{name}.ptx").write_text(normalised(ptx[0].read_text()))
-        print(f"{name}: {out / (name + '.ptx')}", flush=True)
+        module.options["block_dim"] = block
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                cubins = wp.compile_aot_module(module, arch=arch, module_dir=tmp, use_ptx=False)
+            finally:
+                module.options["block_dim"] = own
+            (out / f"{name}.sass").write_text("".join(machine_code(Path(c).read_bytes()) for c in cubins))
+        print(f"{name}: {out / (name + '.ptx')}, {name}.sass", flush=True)
 
 
 def compare(a: Path, b: Path) -> int:
-    names = sorted({p.name for p in a.glob("*.ptx")} | {p.name for p in b.glob("*.ptx")})
+    """Print each build's machine code (same / differs) and PTX (same / lines differing); 1 where any build's
+    machine code differs (its PTX, where either side has no .sass) or a build is on one side only, else 0."""
+    names = sorted({p.stem for p in a.glob("*.ptx")} | {p.stem for p in b.glob("*.ptx")})
     differing = 0
     for name in names:
-        if not (a / name).exists() or not (b / name).exists():
-            print(f"{name}: only in {a if (a / name).exists() else b}")
+        ptx_a, ptx_b = a / f"{name}.ptx", b / f"{name}.ptx"
+        if not ptx_a.exists() or not ptx_b.exists():
+            print(f"{name}: only in {a if ptx_a.exists() else b}")
             differing += 1
             continue
-        x, y = (a / name).read_text().splitlines(), (b / name).read_text().splitlines()
+        x, y = ptx_a.read_text().splitlines(), ptx_b.read_text().splitlines()
         if x == y:
-            print(f"{name}: same ({len(x)} lines)")
+            ptx_note = f"PTX same ({len(x)} lines)"
         else:
             changed = sum(1 for ln in difflib.unified_diff(x, y, lineterm="", n=0) if ln[:1] in "+-" and ln[:3] not in ("+++", "---"))
-            print(f"{name}: {changed} lines differ (of {len(x)} / {len(y)})")
-            differing += 1
+            ptx_note = f"PTX {changed} lines differ (of {len(x)} / {len(y)})"
+        sass_a, sass_b = a / f"{name}.sass", b / f"{name}.sass"
+        if sass_a.exists() and sass_b.exists():
+            same = sass_a.read_text() == sass_b.read_text()
+            sizes = " / ".join(str(sum(int(ln.split()[1]) for ln in p.read_text().splitlines())) for p in (sass_a, sass_b))
+            print(f"{name}: machine code {'same' if same else 'differs'} ({sizes} bytes), {ptx_note}")
+        else:
+            same = x == y
+            print(f"{name}: {ptx_note} (no machine code on one side)")
+        differing += not same
     return 1 if differing else 0
 
 
