@@ -53,6 +53,10 @@ def manifest_path(name_or_path: str | os.PathLike) -> Path:
     for d in scene_dirs():
         if (d / f"{name_or_path}.toml").is_file():
             return d / f"{name_or_path}.toml"
+    if p.suffix.lower() == ".ply":  # a splat file is not a scene: the episode needs its tasks and ground truth
+        raise ManifestError(f"{p}: a PLY is not a scene manifest; wrap it in a .toml ([ply] path = \"{p.name}\", "
+                            f"world_from_ply, tasks, obstacle boxes: README, \"The test field\") and pass that, or name a known "
+                            f"scene ({', '.join(list_scenes()) or 'none'})")
     raise ManifestError(f"unknown scene {str(name_or_path)!r} (known: {', '.join(list_scenes()) or 'none'})")
 
 
