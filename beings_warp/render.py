@@ -28,7 +28,7 @@ import warp as wp
 
 from .camera import Camera, as_view_matrices
 from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
-from .kernels import splat
+from .kernels import composite, splat
 from .lod import level_stack
 from .scene import GaussianScene
 
@@ -692,7 +692,7 @@ class Renderer:
         # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
         keys = self._key_format(call_views or num_views)
         pixels = cfg.tile_size * cfg.tile_size
-        shared = splat.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
+        shared = composite.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
         gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
         if getattr(shared, "packed", False):
             self._packed_rows()
@@ -718,14 +718,14 @@ class Renderer:
         args = [b["values"], b["tile_start"], b["tile_end"], records, self.tiles_x, self.tiles_per_view, cfg.tile_size, wp.vec3(*cfg.background)]
         out = [rgb, alpha, depth]
         if self.compositor == "tiles":
-            wp.launch(splat.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
+            wp.launch(composite.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
             threads = shared.shared_threads  # a tile's block: its pixels, or half of them with two a lane
             args[4:4] = [self._splats, viewmats, self._optics]  # (what a gathering build projects from)
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                 wp.launch(shared, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:
-            wp.launch(splat.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
+            wp.launch(composite.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")
         return num_records, num_pairs, pending
 

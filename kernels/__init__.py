@@ -9,6 +9,6 @@ if __name__ == "kernels":  # this folder imported under its own name (a script t
     import importlib as _importlib
     import sys as _sys
 
-    for _name in ("splat", "descriptors", "mpc"):
+    for _name in ("intrinsics", "splat", "composite", "descriptors", "mpc"):
         _sys.modules[f"kernels.{_name}"] = _importlib.import_module(f"beings_warp.kernels.{_name}")
     _sys.modules["kernels"] = _importlib.import_module("beings_warp.kernels")

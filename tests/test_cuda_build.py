@@ -5,7 +5,7 @@ sees, such as the shared-memory compositor's tile loads) shows up in CI, not fir
 import pytest
 import warp as wp
 
-from beings_warp.kernels import descriptors, mpc, splat
+from beings_warp.kernels import composite, descriptors, mpc, splat
 
 ARCH = 90
 
@@ -29,15 +29,15 @@ def _tool(name: str):
 
 
 def _kernel_modules() -> dict[str, object]:
-    mods = {m.__name__: m for m in (splat, descriptors, mpc)}
+    mods = {m.__name__: m for m in (splat, composite, descriptors, mpc)}
     for pixels in (64, 256):  # the shared compositor's per-tile-size kernels (8x8 and 16x16 tiles)
-        mods[f"composite_shared_{pixels}"] = splat.composite_shared(pixels).module
-    mods["composite_shared_64_r64"] = splat.composite_shared(64, max_registers=64).module  # a register budget
-    mods["composite_shared_64_x2"] = splat.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
-    mods["composite_shared_64_x2_masks"] = splat.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
-    mods["composite_shared_64_warp_cull"] = splat.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
-    mods["composite_shared_64_gather"] = splat.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
-    mods["composite_shared_64_gather_pairs"] = splat.composite_shared(64, gather=True, unroll=2).module  # two set bits a turn
+        mods[f"composite_shared_{pixels}"] = composite.composite_shared(pixels).module
+    mods["composite_shared_64_r64"] = composite.composite_shared(64, max_registers=64).module  # a register budget
+    mods["composite_shared_64_x2"] = composite.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
+    mods["composite_shared_64_x2_masks"] = composite.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
+    mods["composite_shared_64_warp_cull"] = composite.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
+    mods["composite_shared_64_gather"] = composite.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
+    mods["composite_shared_64_gather_pairs"] = composite.composite_shared(64, gather=True, unroll=2).module  # two set bits a turn
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 
@@ -59,8 +59,8 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     tool = _tool("cuda_registers")
-    (row,) = tool.module_rows(splat.composite_shared(64).module, 64, ARCH)
-    (budgeted,) = tool.module_rows(splat.composite_shared(64, max_registers=40).module, 64, ARCH)
+    (row,) = tool.module_rows(composite.composite_shared(64).module, 64, ARCH)
+    (budgeted,) = tool.module_rows(composite.composite_shared(64, max_registers=40).module, 64, ARCH)
     assert row[0] == "composite_shared_64_own" and budgeted[0] == "composite_shared_64_r40_own"  # each lane's own mask
     assert 0 < row[2] <= 80 and row[3] == 0 and row[4] >= 24, row
     assert budgeted[2] <= 40 and budgeted[4] > row[4], budgeted  # a budget is kept (and spills)
@@ -68,10 +68,10 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
     # the GPU's build (render.GPU_SHARED_BUILD: gathering Gaussians, 80 registers for 8x8 tiles) keeps its budget without spills
     from beings_warp import render
 
-    (gpu,) = tool.module_rows(splat.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
+    (gpu,) = tool.module_rows(composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
     assert gpu[0] == "composite_shared_64_r80_own_gather" and gpu[2] <= 80 and gpu[3] == 0, gpu
     # and with two set bits a turn of its blend loop (the sweep's G,D,c80): the same budget, no spills either
-    (pairs,) = tool.module_rows(splat.composite_shared(64, gather=True, unroll=2, max_registers=80).module, 64, ARCH)
+    (pairs,) = tool.module_rows(composite.composite_shared(64, gather=True, unroll=2, max_registers=80).module, 64, ARCH)
     assert pairs[0] == "composite_shared_64_r80_own_gather_pairs" and pairs[2] <= 80 and pairs[3] == 0, pairs
 
 
@@ -95,11 +95,11 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
 
     if ARCH not in _nvrtc_archs():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
-    rows = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
+    rows = _forward_ptx(composite.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
     assert len(re.findall(r"ld\.shared\.v4\.f32", rows)) == 3, rows[:400]
     assert not re.findall(r"ld\.shared\.f32", rows)  # no field read alone
     # two pixels a lane: the same three loads a record serve both pixels' exps
-    two = _forward_ptx(splat.composite_shared(64, lane_pixels=2).module, 32)
+    two = _forward_ptx(composite.composite_shared(64, lane_pixels=2).module, 32)
     assert len(re.findall(r"ld\.shared\.v4\.f32", two)) == 3 and not re.findall(r"ld\.shared\.f32", two)
     assert len(re.findall(r"ex2\.approx", two)) == 2 * len(re.findall(r"ex2\.approx", rows)) > 0
 
@@ -117,59 +117,59 @@ def test_masks_are_built_from_warp_votes_on_cuda():
         pytest.skip(f"this Warp build's NVRTC cannot target sm_{ARCH}")
     ballots = lambda ptx: len(re.findall(r"vote\.sync\.ballot", ptx))  # noqa: E731
     ends_by_one_barrier = lambda ptx: len(re.findall(r"bar\.red\.and", ptx)) == 1 and "shfl" not in ptx  # noqa: E731
-    default = _forward_ptx(splat.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
+    default = _forward_ptx(composite.composite_shared(64, pixel_masks=False).module, 64)  # the warp cull's build
     assert ends_by_one_barrier(default)
     base = ballots(default)
     for pixels in (64, 25):  # 8x8 tiles (two warps a block), 5x5 (one partial warp)
-        own = _forward_ptx(splat.composite_shared(pixels, pixel_masks=True).module, pixels)
+        own = _forward_ptx(composite.composite_shared(pixels, pixel_masks=True).module, pixels)
         assert ballots(own) == base + 16 and ends_by_one_barrier(own), (pixels, ballots(own), base)
-    six = _forward_ptx(splat.composite_shared(36, pixel_masks=True).module, 36)  # 6x6: a warp of 4 lanes, too few for the words
+    six = _forward_ptx(composite.composite_shared(36, pixel_masks=True).module, 36)  # 6x6: a warp of 4 lanes, too few for the words
     assert ballots(six) == base, ballots(six)
     for pixels, options, threads in ((64, dict(lane_pixels=2), 32), (25, dict(), 25)):  # two pixels a lane; one, 5x5
-        masks = _forward_ptx(splat.composite_shared(pixels, record_masks=True, **options).module, threads)
+        masks = _forward_ptx(composite.composite_shared(pixels, record_masks=True, **options).module, threads)
         assert ballots(masks) == base + 2 and ends_by_one_barrier(masks), (pixels, ballots(masks), base)
 
 
 def test_register_sweep_swaps_reach_the_renderer():
-    """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat;
-    `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and `base`
-    puts everything back."""
+    """tools/register_sweep.py's variants replace the kernels the renderer launches (beings_warp.kernels.splat and
+    .composite; `kernels.splat` would be a second copy the renderer never uses) and its binning block size, and
+    `base` puts everything back."""
     import sys
     from pathlib import Path
 
     from beings_warp import render
 
     tools = Path(__file__).resolve().parents[1] / "tools"
-    factory = render.splat.composite_shared
+    factory = render.composite.composite_shared
     sys.path.insert(0, str(tools))  # the sweep imports its sibling tools
     try:
         sweep = _tool("register_sweep")
         original = render.splat.write_splats
         sweep.install(sweep.parse_variant("w64,c40,b128"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
-        assert render.splat.composite_shared(64).key == "composite_shared_64_r40_own"
+        assert render.composite.composite_shared(64).key == "composite_shared_64_r40_own"
         sweep.install(sweep.parse_variant("W,F"))  # the warp cull, fast math
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fast"
+        assert render.composite.composite_shared(64).key == "composite_shared_64_fast"
         sweep.install(sweep.parse_variant("P,F"))  # two pixels a lane: blocks of half a tile's pixels
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fast_x2" and render.splat.composite_shared(64).shared_threads == 32
-        assert render.splat.composite_shared(25).shared_threads == 13
+        assert render.composite.composite_shared(64).key == "composite_shared_64_fast_x2" and render.composite.composite_shared(64).shared_threads == 32
+        assert render.composite.composite_shared(25).shared_threads == 13
         sweep.install(sweep.parse_variant("P,V"))  # and the cull as record masks (one warp a tile)
-        assert render.splat.composite_shared(64).key == "composite_shared_64_x2_masks" and render.splat.composite_shared(64).shared_threads == 32
+        assert render.composite.composite_shared(64).key == "composite_shared_64_x2_masks" and render.composite.composite_shared(64).shared_threads == 32
         sweep.install(sweep.parse_variant("X,F"))  # each lane's own mask (a pixel a lane: blocks of the tile's pixels)
-        assert render.splat.composite_shared(64).key == "composite_shared_64_fast_own" and render.splat.composite_shared(64).shared_threads == 64
+        assert render.composite.composite_shared(64).key == "composite_shared_64_fast_own" and render.composite.composite_shared(64).shared_threads == 64
         sweep.install(sweep.parse_variant("G,c80"))  # gathering Gaussians (the GPU default), whatever the renderer asks
-        assert render.splat.composite_shared(64, gather=False).key == "composite_shared_64_r80_own_gather"
+        assert render.composite.composite_shared(64, gather=False).key == "composite_shared_64_r80_own_gather"
         sweep.install(sweep.parse_variant("X"))  # the records (the default before), also where the renderer asks to gather
-        assert render.splat.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
+        assert render.composite.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
         sweep.install(sweep.parse_variant("G,D,c80"))  # two set bits a turn of the blend loop
-        assert render.splat.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
+        assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
         sweep.install(sweep.parse_variant("G,Q,c80"))  # each lane's next entry loaded a batch ahead
-        assert render.splat.composite_shared(64).key == "composite_shared_64_r80_own_gather_ahead"
+        assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_ahead"
         sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
-        assert not render.OVERLAP_COUNT_READBACK and render.splat.composite_shared is factory
+        assert not render.OVERLAP_COUNT_READBACK and render.composite.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and render.OVERLAP_COUNT_READBACK
-        assert render.splat.composite_shared is factory
+        assert render.composite.composite_shared is factory
         with pytest.raises(SystemExit, match="x9"):
             sweep.parse_variant("w64,x9")
         with pytest.raises(ValueError, match="lane_pixels must be 1 or 2, got 3"):
@@ -181,7 +181,7 @@ def test_register_sweep_swaps_reach_the_renderer():
                 factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane; with record masks
     finally:
         sys.path.remove(str(tools))
-        render.splat.composite_shared = factory  # also when an assertion above failed
+        render.composite.composite_shared = factory  # also when an assertion above failed
         render.BINNING_BLOCK_DIM = 256
 
 
@@ -196,9 +196,9 @@ def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path)
     root = Path(__file__).resolve().parents[1]
     script = (
         "import kernels.splat as a, beings_warp.kernels.splat as b\n"
-        "from kernels import descriptors, mpc\n"
+        "from kernels import composite, descriptors, intrinsics, mpc\n"
         "import beings_warp.kernels as k\n"
-        "assert a is b and descriptors is k.descriptors and mpc is k.mpc\n"
+        "assert a is b and descriptors is k.descriptors and mpc is k.mpc and composite is k.composite and intrinsics is k.intrinsics\n"
         "print('ok')\n"
     )
     out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join([str(root), *filter(None, [os.environ.get("PYTHONPATH")])])},
@@ -234,7 +234,7 @@ def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
     from beings_warp import render
 
     tool = _tool("cuda_ptx_snapshot")
-    kernel = splat.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64])
+    kernel = composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64])
     own = kernel.module.options.get("block_dim")
     kernel.module.options["block_dim"] = kernel.shared_threads
     try:

@@ -8,7 +8,7 @@ from reference_render import reference_project, reference_render
 
 from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
 from beings_warp.camera import invert_rigid
-from beings_warp.kernels import splat
+from beings_warp.kernels import composite, splat
 from beings_warp.synthetic import random_scene
 
 POSES = np.array(
@@ -348,13 +348,13 @@ def test_box_cover_word_against_the_box_test_in_float64(device):
     0.1 px, is what covers that rounding)."""
     import warp as wp
 
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite
 
     @wp.kernel
     def cover(box: wp.array(dtype=wp.vec4), corner: wp.array(dtype=wp.vec2i), side: int, out: wp.array(dtype=int)):
         i = wp.tid()
         b = box[i]
-        out[i] = splat.box_cover_word(b[0], b[1], b[2], b[3], corner[i][0], corner[i][1], side)
+        out[i] = composite.box_cover_word(b[0], b[1], b[2], b[3], corner[i][0], corner[i][1], side)
 
     rng = np.random.default_rng(np.random.SeedSequence().entropy % (2**31))
     n = 4000
@@ -440,7 +440,7 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     Gaussians for the gathering compositor; the keys written straight or through shared memory (staged,
     `write_splats_staged`). (On a CPU the GPU's counted binning stands in for the serial one.)"""
     from beings_warp import render as render_module
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(400, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -448,8 +448,8 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     config = RenderConfig(tile_size=8, compositor="shared" if gather else "auto")
     if device == "cpu":
         monkeypatch.setattr(Renderer, "_bin_serial", lambda self, vm, ws, clock, keys, gather=False: self._bin_counted(vm, ws, clock, True, keys, gather)[:2])
-    factory = splat.composite_shared
-    monkeypatch.setattr(splat, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
+    factory = composite.composite_shared
+    monkeypatch.setattr(composite, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
     monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", False)
     want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
@@ -534,8 +534,8 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         scene = random_scene(600, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
         cam = Camera.from_fov(70, 45, 80.0)
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
-        from beings_warp.kernels import splat
-        factory = splat.composite_shared
+        from beings_warp.kernels import composite, splat
+        factory = composite.composite_shared
         # (options, tiles): the warp cull (16x16 tiles' build); two pixels a lane (5: a pixel short of two a lane,
         # rows not warp-aligned); the cull as record masks (one-warp blocks: two pixels a lane up to 8x8 tiles, one
         # up to 5x5); each lane's own mask (tiles up to 8x8)
@@ -545,7 +545,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                     (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8)),
                     (dict(gather=True, packed=True), (5, 8, 16)), (dict(gather=True, prefetch=True), (5, 8, 16)), (dict(prefetch=True), (4, 16))]
         for options, tiles in variants:
-            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
+            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:
                 a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
                 b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
@@ -556,7 +556,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         # through shared memory by blocks of 256 (write_splats_staged), the block's range written out together
         from beings_warp import render as render_module
         render_module.STAGED_KEY_WRITES = True
-        splat.composite_shared = lambda batch, **build: factory(batch, gather=True)
+        composite.composite_shared = lambda batch, **build: factory(batch, gather=True)
         a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="pixels")).render(poses).numpy()
         r = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="shared"), cpu_threads=1)
         r.render(poses)
@@ -581,7 +581,7 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
     (`gaussian_rows`), here at SH degree 0, whose colour the row holds. staged: the keys written through shared
     memory (`write_splats_staged`: the GPU's binning, on a CPU in the sync-free render)."""
     from beings_warp import render as render_module
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite
 
     monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
 
@@ -589,15 +589,15 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
     scene = random_scene(500, seed=seed, sh_degree=0 if packed else 2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(56, 40, 80.0)
     mats = _views()
-    factory = splat.composite_shared
+    factory = composite.composite_shared
     default = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=8, compositor="shared"))
     assert factory(64, **default._shared_build(64)).gathers == (device != "cpu")  # the GPU default; a CPU reads records
     try:
         for tile in (8, 16):
             config = RenderConfig(tile_size=tile, compositor="shared")
-            splat.composite_shared = lambda batch, **build: factory(batch, gather=False)
+            composite.composite_shared = lambda batch, **build: factory(batch, gather=False)
             want = Renderer(scene, camera, device=device, config=config).render(mats)
-            splat.composite_shared = lambda batch, **build: factory(batch, gather=True, packed=packed)
+            composite.composite_shared = lambda batch, **build: factory(batch, gather=True, packed=packed)
             for sync in (True, False):
                 renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
                 got = renderer.render(mats, sync=True)
@@ -613,7 +613,7 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
                     else:
                         np.testing.assert_allclose(x, y, atol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
     finally:
-        splat.composite_shared = factory
+        composite.composite_shared = factory
 
 
 def test_shared_compositor_on_several_cpu_threads(cpu_only):
@@ -729,18 +729,18 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
     render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
     a = render("pixels")
     assert (a[1] > 0.99).mean() > 0.3, f"seed {seed}: too few saturated pixels to test the exit"
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite
 
-    factory = splat.composite_shared
+    factory = composite.composite_shared
     try:
         # the default (a lane's own mask on 8x8 tiles); the warp cull; two pixels a lane, and with the cull as record masks
         for options in ({}, {"pixel_masks": False}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
                         {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
-            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
+            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
     finally:
-        splat.composite_shared = factory
+        composite.composite_shared = factory
 
 
 def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
@@ -757,19 +757,19 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     rng = np.random.default_rng(seed)
     poses = np.column_stack([rng.uniform(-0.3, 0.3, (3, 2)), np.zeros(3), rng.uniform(-0.4, 0.4, 3)])
     render = lambda c, tile=8: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite
 
-    factory = splat.composite_shared
+    factory = composite.composite_shared
     try:
         # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask,
         # and with two of its set bits a turn
         for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
-            splat.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
+            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):
                     np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, {options}")
     finally:
-        splat.composite_shared = factory
+        composite.composite_shared = factory
 
 
 def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):

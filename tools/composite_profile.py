@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import warp as wp  # noqa: E402
 
 from beings_warp import RenderConfig, Renderer, scenes  # noqa: E402
-from beings_warp.kernels import splat  # noqa: E402
+from beings_warp.kernels import composite, splat  # noqa: E402
 from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.render import _records_view, _StageClock, _Workspace  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
@@ -55,10 +55,10 @@ def walk_counts(
     for k in range(tile_start[tile], tile_end[tile]):
         walked += 1
         p = values[k]
-        box = splat.support_box(records[0, p], records[1, p], records[10, p], records[11, p], i0, i0 + tile_size - 1, j0, j0 + tile_size - 1)
+        box = composite.support_box(records[0, p], records[1, p], records[10, p], records[11, p], i0, i0 + tile_size - 1, j0, j0 + tile_size - 1)
         if box[0] <= i and i <= box[1] and box[2] <= j and j <= box[3]:
             boxed += 1
-        alpha = splat.splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], float(j) + 0.5, float(i) + 0.5)
+        alpha = composite.splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], float(j) + 0.5, float(i) + 0.5)
         if alpha == 0.0:
             continue
         next_trans = trans * (1.0 - alpha)

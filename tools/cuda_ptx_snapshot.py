@@ -1,13 +1,13 @@
-"""The sm_90 PTX and machine code of the splat module and of every shared-compositor build the renderer or the
-register sweep makes, written with Warp's NVRTC on a machine without a GPU, so a refactor can show that what a
-card runs did not change (or exactly where it did) before any card is had.
+"""The sm_90 PTX and machine code of the binning and compositor modules and of every shared-compositor build
+the renderer or the register sweep makes, written with Warp's NVRTC on a machine without a GPU, so a refactor
+can show that what a card runs did not change (or exactly where it did) before any card is had.
 
     python tools/cuda_ptx_snapshot.py --out /tmp/ptx-before      # at the old commit
     python tools/cuda_ptx_snapshot.py --out /tmp/ptx-after       # at the new one
     python tools/cuda_ptx_snapshot.py --compare /tmp/ptx-before /tmp/ptx-after
 
 A snapshot holds, for each build, a .ptx with the module hashes and the source-line records (`.loc`, `.file`,
-comments) taken out (those change with any edit of kernels/splat.py, the instructions only with the code), and
+comments) taken out (those change with any edit of the kernels' sources, the instructions only with the code), and
 a .sass: a line a kernel with the size and SHA-256 of its machine code (the cubin's `.text` section), its
 registers and local bytes. The PTX can differ where the machine code does not (the compiler numbers its
 virtual registers as the source's temporaries come; 2026-12-18: a fold of the compositor's row choice renamed
@@ -30,7 +30,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # cuda_registers
 
-# name: composite_shared's arguments (pixels first); "splat": the module of the binning kernels
+# name: composite_shared's arguments (pixels first); also "splat" and "composite", the modules of the binning kernels
+# and of the per-pixel and per-tile compositors
 BUILDS: dict[str, dict] = {
     "gather_64_r80": dict(pixels=64, gather=True, max_registers=80),  # the GPU's 8x8 build (render.GPU_SHARED_BUILD)
     "gather_64": dict(pixels=64, gather=True),
@@ -76,13 +77,13 @@ def snapshot(out: Path, arch: int) -> None:
 
     wp.config.quiet = True
     wp.init()
-    from beings_warp.kernels import splat
+    from beings_warp.kernels import composite, splat
 
     out.mkdir(parents=True, exist_ok=True)
-    modules = {"splat": (wp.get_module(splat.__name__), 256)}
+    modules = {"splat": (wp.get_module(splat.__name__), 256), "composite": (wp.get_module(composite.__name__), 256)}
     for name, options in BUILDS.items():
         options = dict(options)
-        kernel = splat.composite_shared(options.pop("pixels"), **options)
+        kernel = composite.composite_shared(options.pop("pixels"), **options)
         modules[name] = (kernel.module, kernel.shared_threads)
     for name, (module, block) in modules.items():
         own = module.options.get("block_dim")
@@ -106,9 +107,27 @@ def snapshot(out: Path, arch: int) -> None:
         print(f"{name}: {out / (name + '.ptx')}, {name}.sass", flush=True)
 
 
+def kernel_lines(folder: Path) -> dict[str, str] | None:
+    """{kernel symbol: its machine-code line} over every .sass of a snapshot (None where a build has none), so
+    a kernel moved to another module is matched by its name."""
+    ptx = sorted(folder.glob("*.ptx"))
+    if not all(p.with_suffix(".sass").exists() for p in ptx):
+        return None
+    lines: dict[str, str] = {}
+    for p in ptx:
+        for line in p.with_suffix(".sass").read_text().splitlines():
+            if line.strip():
+                symbol = line.split()[0]
+                n = sum(1 for k in lines if k.split("#")[0] == symbol)  # a kernel's overloads share its name once hashes are out
+                lines[f"{symbol}#{n}" if n else symbol] = line
+    return lines
+
+
 def compare(a: Path, b: Path) -> int:
-    """Print each build's machine code (same / differs) and PTX (same / lines differing); 1 where any build's
-    machine code differs (its PTX, where either side has no .sass) or a build is on one side only, else 0."""
+    """Print each build's machine code (same / differs) and PTX (same / lines differing), then every kernel's
+    machine code matched by name across the builds; 1 where any kernel's machine code differs or is on one side
+    only (where either snapshot lacks .sass files: where any build's PTX differs or a build is on one side only),
+    else 0."""
     names = sorted({p.stem for p in a.glob("*.ptx")} | {p.stem for p in b.glob("*.ptx")})
     differing = 0
     for name in names:
@@ -132,7 +151,18 @@ def compare(a: Path, b: Path) -> int:
             same = x == y
             print(f"{name}: {ptx_note} (no machine code on one side)")
         differing += not same
-    return 1 if differing else 0
+    kernels_a, kernels_b = kernel_lines(a), kernel_lines(b)
+    if kernels_a is None or kernels_b is None:
+        return 1 if differing else 0
+    changed = sorted(k for k in kernels_a.keys() & kernels_b.keys() if kernels_a[k] != kernels_b[k])
+    alone = sorted(kernels_a.keys() ^ kernels_b.keys())
+    for k in changed:
+        print(f"kernel {k}: machine code differs")
+    for k in alone:
+        print(f"kernel {k}: only in {a if k in kernels_a else b}")
+    print(f"kernels, matched by name across the builds: {len(kernels_a.keys() & kernels_b.keys()) - len(changed)} the same, "
+          f"{len(changed)} differ, {len(alone)} on one side only")
+    return 1 if changed or alone else 0
 
 
 def main() -> None:

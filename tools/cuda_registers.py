@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
-from beings_warp.kernels import descriptors, mpc, splat  # noqa: E402
+from beings_warp.kernels import composite, descriptors, mpc, splat  # noqa: E402
 
 EIATTR_REGCOUNT = 0x2F
 EIATTR_FRAME_SIZE = 0x11
@@ -101,16 +101,16 @@ def main() -> None:
     args = ap.parse_args()
     wp.init()
     rows = []
-    for module in (splat, descriptors, mpc):  # launched with Warp's default block of 256 threads
+    for module in (splat, composite, descriptors, mpc):  # launched with Warp's default block of 256 threads
         rows += module_rows(wp.get_module(module.__name__), 256, args.arch)
     for pixels in (64, 256):  # the shared compositor runs one block per tile (8x8, 16x16), of half its pixels with two a lane
         for cap in [None, *args.max_registers]:
             for lanes in (1, 2):
-                kernel = splat.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
+                kernel = composite.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
                 rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
-    for kernel in (splat.composite_shared(64, lane_pixels=2, record_masks=True),  # the cull as record masks (one-warp blocks)
-                   splat.composite_shared(64, pixel_masks=True),  # each lane's own mask
-                   splat.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
+    for kernel in (composite.composite_shared(64, lane_pixels=2, record_masks=True),  # the cull as record masks (one-warp blocks)
+                   composite.composite_shared(64, pixel_masks=True),  # each lane's own mask
+                   composite.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
         rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
     print(f"sm_{args.arch}, warp {wp.__version__} (NVRTC cubin)\n")

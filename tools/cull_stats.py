@@ -4,7 +4,7 @@ headline views (64x48, 8x8 tiles, the splats as given), walk each depth-sorted l
 (a warp = 32 consecutive pixels, 4 rows of an 8x8 tile):
 
 - box skips: the record's support box, widened by `rel` x the half width + `abs` pixels, misses the warp's
-  pixel rows (`kernels.splat.box_misses_rows`, the compositor's cull); "violations" counts skipped pairs in
+  pixel rows (`kernels.composite.box_misses_rows`, the compositor's cull); "violations" counts skipped pairs in
   which some pixel of the warp had alpha > 0 (any would change the image; the margin is there for rounding);
 - no live lane: no pixel of the warp has alpha > 0 and is not yet done (what a branch around the update skips);
 - warp done: every pixel of the warp is done (the rest of its batch is wasted work).
@@ -98,7 +98,7 @@ def tile_centres(tx: int, ty: int, side: int) -> tuple[np.ndarray, np.ndarray]:
 
 def record_alpha(m: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     """alpha of record(s) m (records columns, (12,) or (12, n) broadcast against px, py) at pixel centres, as
-    `kernels.splat.splat_alpha`: 0 outside the support (sigma < 0, sigma > 4.5 or alpha < 1/255)."""
+    `kernels.composite.splat_alpha`: 0 outside the support (sigma < 0, sigma > 4.5 or alpha < 1/255)."""
     dx, dy = px - m[0], py - m[1]
     sigma = 0.5 * (m[2] * dx * dx + m[4] * dy * dy) + m[3] * dx * dy
     alpha = np.minimum(0.99, m[5] * np.exp(-sigma))
@@ -106,7 +106,7 @@ def record_alpha(m: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
 
 
 def blend_step(m: np.ndarray, px: np.ndarray, py: np.ndarray, trans: np.ndarray, done: np.ndarray) -> tuple:
-    """One record m (a records column) blended into the tile's pixels as `kernels.splat.splat_alpha` and the
+    """One record m (a records column) blended into the tile's pixels as `kernels.composite.splat_alpha` and the
     masked blend do: (alpha, live, trans, done) after it, live = not done and alpha > 0 before it."""
     alpha = record_alpha(m, px, py)
     live = ~done & (alpha > 0)

@@ -50,7 +50,7 @@ from bench_render import machine_name  # noqa: E402
 from gpu_profile import profile  # noqa: E402
 
 import beings_warp.render as render_module  # noqa: E402
-from beings_warp.kernels import splat  # noqa: E402  (the module the renderer launches from)
+from beings_warp.kernels import composite, splat  # noqa: E402  (the modules the renderer launches from)
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
 from beings_warp.bench import field_views  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
@@ -59,7 +59,7 @@ from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared factory
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
-ORIGINAL_FACTORY = splat.composite_shared
+ORIGINAL_FACTORY = composite.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
          "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True),
@@ -89,7 +89,8 @@ def parse_variant(text: str) -> dict:
 
 
 def install(budgets: dict) -> None:
-    """Swap the budgeted kernels into beings_warp.kernels.splat (the others, and with `base` all, back to the originals)."""
+    """Swap the budgeted kernels into beings_warp.kernels.splat and the compositor build into .composite (the others, and
+    with `base` all, back to the originals)."""
     for letter, name in KERNELS.items():
         cap = budgets.get(letter)
         kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
@@ -104,7 +105,7 @@ def install(budgets: dict) -> None:
         options["max_registers"] = budgets["c"]
     # base: the renderer's own build (render.GPU_SHARED_BUILD on a GPU); a variant: the factory's defaults (records, the
     # compiler's registers) with its options
-    splat.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **options))
+    composite.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **options))
 
 
 def main() -> None:
