@@ -185,6 +185,42 @@ def test_register_sweep_swaps_reach_the_renderer():
         render.BINNING_BLOCK_DIM = 256
 
 
+def test_with_variant_runs_the_cli_with_the_sweeps_fastest_installed(tmp_path, monkeypatch, capsys):
+    """tools/with_variant.py: `fastest:PATH` picks the quickest render among the variants that ran and drew base's
+    images (not a faster one whose images differ, nor one that failed), base where none or no file; the CLI runs
+    with that variant installed and everything is put back after."""
+    import json
+    import sys
+    from pathlib import Path
+
+    from beings_warp import cli, render
+
+    tools = Path(__file__).resolve().parents[1] / "tools"
+    sys.path.insert(0, str(tools))
+    try:
+        tool = _tool("with_variant")
+        sweep = {"variants": [
+            {"variant": "base", "render_max_abs_diff": 0.0, "render": {"wall_ms": 10.9}},
+            {"variant": "S", "render_max_abs_diff": 0.0, "render": {"wall_ms": 10.4}},
+            {"variant": "G,F", "render_max_abs_diff": 0.2, "render": {"wall_ms": 9.1}},  # other images
+            {"variant": "T", "error": "RuntimeError: out of memory"},
+            {"variant": "base", "render_max_abs_diff": 0.0, "render": {"wall_ms": 11.0}},
+        ]}
+        path = tmp_path / "sweep.json"
+        path.write_text(json.dumps(sweep))
+        assert tool.chosen_variant(f"fastest:{path}") == "S" and tool.chosen_variant("G,Q,c80") == "G,Q,c80"
+        assert tool.chosen_variant(f"fastest:{tmp_path / 'none.json'}") == "base"
+        seen = []
+        monkeypatch.setattr(cli, "main", lambda argv: seen.append((list(argv), render.OVERLAP_COUNT_READBACK)) or 0)
+        assert tool.main([f"fastest:{path}", "bench", "--device", "cpu"]) == 0
+        assert seen == [(["bench", "--device", "cpu"], False)]  # S: the counts read before write_splats
+        assert render.OVERLAP_COUNT_READBACK and "with_variant: S" in capsys.readouterr().out
+        with pytest.raises(SystemExit, match="x9"):
+            tool.main(["x9", "bench"])
+    finally:
+        sys.path.remove(str(tools))
+
+
 def test_kernels_folder_imported_by_its_own_name_is_the_package_module(tmp_path):
     """A script with the repo root on sys.path may `import kernels.splat`: it gets beings_warp.kernels.splat
     itself, not a second copy whose kernels (or swaps of them) the renderer never sees."""

@@ -22,6 +22,17 @@
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
 # While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD;` (2026-12-15: a warm
 # machine took four more calls this way, each within 30 s of the last).
+# A sitting of four calls, each under 600 s (what the twentieth and twenty-first sessions planned; no card came):
+#   call 2: the extraction above, then TEST_FILES=tests/test_render.py TESTS_K="gathering or counted_render or sync_free"
+#     TESTS_LIMIT=150 SWEEP_LIMIT=230 SWEEP_ARGS="--variants base S G,Q,c80 T G,D,c80 G,K,c80 G,c72 G,P P,V base"
+#     SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_LIMIT=170 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field
+#     --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh   (the sweep's JSON kept in $KEEP)
+#   call 3: python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
+#     --out $OUT/bench.json   (all 30 render cases, the MPC grid, the episodes, with the sweep's fastest variant)
+#   call 4: TEST_FILES="tests/test_render.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_BENCH=1
+#     SKIP_EVAL=1 TESTS_LIMIT=500 bash tools/gpu_sitting.sh
+# TESTS_K: a pytest -k expression for the tests stage; KEEP (default /tmp/keep): a folder on the machine that keeps
+# the sweep's JSON for a later call ($OUT is emptied each call).
 # AB_TREE names an older tree for a before/after first (below; AB_LIMIT 75 s a tree). Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
 # (910 s in all: more than one call's 600 s, so a sitting splits them, e.g. SKIP_BENCH=1 SKIP_EVAL=1 in call 2 and
 # SKIP_TESTS=1 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 in call 3); SKIP_<STAGE>=1 leaves a stage out;
@@ -59,8 +70,11 @@ if [ -n "${AB_TREE:-}" ]; then
 fi
 # GPU Warp builds carry no CPU compiler: the tests run on cuda alone there.
 [ -z "${SKIP_TESTS:-}" ] && TAIL=6 stage tests "${TESTS_LIMIT:-170}" "$OUT/tests.txt" env BEINGS_TEST_DEVICES=cuda python3 -m pytest -q -p no:cacheprovider \
-    ${TEST_FILES:-tests} -o addopts="" --tb=short -rfE
-[ -z "${SKIP_SWEEP:-}" ] && TAIL=14 stage sweep "${SWEEP_LIMIT:-270}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 ${SWEEP_ARGS:-} --out "$OUT/sweep.json"
+    ${TEST_FILES:-tests} ${TESTS_K:+-k "$TESTS_K"} -o addopts="" --tb=short -rfE
+if [ -z "${SKIP_SWEEP:-}" ]; then
+    TAIL=14 stage sweep "${SWEEP_LIMIT:-270}" "$OUT/sweep.txt" python3 tools/register_sweep.py --device cuda --repeats 5 ${SWEEP_ARGS:-} --out "$OUT/sweep.json"
+    mkdir -p "${KEEP:-/tmp/keep}" && cp "$OUT/sweep.json" "${KEEP:-/tmp/keep}/" 2>/dev/null
+fi
 if [ -z "${SKIP_SORT_KEYS:-}" ]; then  # its log joins sweep.txt (a call returns about 8 files)
     TAIL=5 stage sort-keys "${SORT_KEYS_LIMIT:-60}" /tmp/sort_keys.txt python3 tools/sort_keys_ab.py --device cuda --views 512 --lod 0 --tile-size 8 --repeats 3
     cat /tmp/sort_keys.txt >> "$OUT/sweep.txt" 2>/dev/null

@@ -28,8 +28,9 @@ twentieth: none could hold the lane masks or the gather.) For each: the headline
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
-allocation, so anything but 0 is a fault). The kernels are rebuilt per variant and swapped into kernels.splat,
-which the renderer reads at launch time.
+allocation, so anything but 0 is a fault). The kernels are rebuilt per variant and swapped into kernels.splat
+and kernels.composite, which the renderer reads at launch time. tools/with_variant.py runs the `beings` CLI with a
+variant installed, or with the fastest of a sweep's --out JSON (`fastest`).
 """
 
 from __future__ import annotations
@@ -106,6 +107,13 @@ def install(budgets: dict) -> None:
     # base: the renderer's own build (render.GPU_SHARED_BUILD on a GPU); a variant: the factory's defaults (records, the
     # compiler's registers) with its options
     composite.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **options))
+
+
+def fastest(sweep: dict, tolerance: float = 1e-3) -> str:
+    """The variant of a sweep's --out JSON whose render took the least wall time among those that ran and drew
+    base's images (largest |RGB| difference below `tolerance`); "base" where none did."""
+    rows = [r for r in sweep.get("variants", []) if "error" not in r and "render" in r and r.get("render_max_abs_diff", 1.0) < tolerance]
+    return min(rows, key=lambda r: r["render"]["wall_ms"])["variant"] if rows else "base"
 
 
 def main() -> None:
