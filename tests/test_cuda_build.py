@@ -292,3 +292,10 @@ def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
     (b / "k.ptx").write_text((a / "k.ptx").read_text())
     (b / "k.sass").write_text(line.replace(digest, "0" * 64) + "\n")
     assert tool.compare(a, b) == 1
+    # a kernel moved to another build (module) with the same machine code is the same; gone from both, it differs
+    (b / "k.sass").write_text("")
+    (b / "m.ptx").write_text("x\n")
+    (b / "m.sass").write_text(line + "\n")
+    assert tool.compare(a, b) == 0
+    (b / "m.sass").write_text("")
+    assert tool.compare(a, b) == 1

@@ -12,8 +12,10 @@ a .sass: a line a kernel with the size and SHA-256 of its machine code (the cubi
 registers and local bytes. The PTX can differ where the machine code does not (the compiler numbers its
 virtual registers as the source's temporaries come; 2026-12-18: a fold of the compositor's row choice renamed
 1,682 PTX lines of the two-pixel build whose machine code stayed byte for byte the same). The compare prints, for
-each build, the machine code's `same` or `differs` and the PTX's differing lines, and exits 1 if any build's
-machine code differs (its PTX, for a snapshot without .sass files) or a build is on one side only.
+each build, the machine code's `same` or `differs` and the PTX's differing lines, then matches every kernel by
+name across the builds (so a kernel moved to another module still compares), and exits 1 if any kernel's machine
+code differs or is on one side only (for a snapshot without .sass files: if any build's PTX differs or a build is
+on one side only).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import re
 import shutil
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -114,12 +117,13 @@ def kernel_lines(folder: Path) -> dict[str, str] | None:
     if not all(p.with_suffix(".sass").exists() for p in ptx):
         return None
     lines: dict[str, str] = {}
+    seen: Counter[str] = Counter()  # a kernel's overloads share its name once the hashes are out: name, name#1, ...
     for p in ptx:
         for line in p.with_suffix(".sass").read_text().splitlines():
             if line.strip():
                 symbol = line.split()[0]
-                n = sum(1 for k in lines if k.split("#")[0] == symbol)  # a kernel's overloads share its name once hashes are out
-                lines[f"{symbol}#{n}" if n else symbol] = line
+                lines[f"{symbol}#{seen[symbol]}" if seen[symbol] else symbol] = line
+                seen[symbol] += 1
     return lines
 
 
