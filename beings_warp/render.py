@@ -410,6 +410,7 @@ class Renderer:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
+        self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2) if self.compositor == "tiles" else None  # (built here, not in a thread)
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -718,7 +719,7 @@ class Renderer:
         args = [b["values"], b["tile_start"], b["tile_end"], records, self.tiles_x, self.tiles_per_view, cfg.tile_size, wp.vec3(*cfg.background)]
         out = [rgb, alpha, depth]
         if self.compositor == "tiles":
-            wp.launch(composite.composite_tiles, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
+            wp.launch(self._tiles_kernel, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
             threads = shared.shared_threads  # a tile's block: its pixels, or half of them with two a lane
             args[4:4] = [self._splats, viewmats, self._optics]  # (what a gathering build projects from)

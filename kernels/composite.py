@@ -6,7 +6,7 @@ Front-to-back alpha blending of each pixel over its tile's run (the list kernels
 skipping alpha < 1/255 and stopping before T would fall below 1e-4:
 `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
 `composite_shared(batch)` (the same, the run read in batches gathered into
-shared memory by the tile's block), `composite_tiles` (one thread per tile,
+shared memory by the tile's block), `composite_tiles(pixels)` (one thread per tile,
 splat-major, for CPUs). Records are columns of a (REC_FIELDS, R) array; a gathering shared compositor
 (`composite_shared(gather=True)`) reads no records: its keys' values are Gaussians, each projected
 into the tile's view by the lane that gathers it, and `write_splats` writes keys only.
@@ -674,79 +674,98 @@ def composite_shared(
     return built
 
 
-@wp.kernel
-def composite_tiles(
-    values: wp.array(dtype=int),
-    tile_start: wp.array(dtype=int),
-    tile_end: wp.array(dtype=int),
-    records: wp.array2d(dtype=float),
-    tiles_x: int,
-    tiles_per_view: int,
-    tile_size: int,
-    background: wp.vec3,
-    rgb: wp.array4d(dtype=float),
-    alpha_out: wp.array3d(dtype=float),
-    depth_out: wp.array3d(dtype=float),
-):
-    """The same blending as `composite_pixels`, one thread per tile (v, ty, tx), splat-major (for CPUs).
+_TILE_KERNELS: dict = {}
+
+
+def composite_tiles(pixels: int):
+    """The same blending as `composite_pixels`, one thread per tile (v, ty, tx), splat-major (for CPUs): the
+    kernel for tiles of `pixels` pixels (tile_size^2, a compile-time constant), built once.
 
     Each depth-sorted record visits only the tile pixels inside its support's
     bounding box, so a pixel's sum runs over the same records in the same order
     as in `composite_pixels` (those outside the box fail its support test there).
-    While running, alpha_out holds each pixel's transmittance T (negated once
-    the pixel is finished) and depth_out the weighted depth sum.
+    While running, the tile's transmittances T (negated once a pixel is finished), colour sums and weighted
+    depth sums are the thread's own: five local vectors of `pixels` floats, written to the outputs at the end
+    (6-8 % less time than keeping them in the output arrays on an AMD EPYC core, the image bit for bit:
+    BENCHMARKS.md's twenty-second session).
+    Launch with `wp.launch(composite_tiles(tile_size ** 2), dim=(views, tiles_y, tiles_x), ...)`.
     """
-    v, ty, tx = wp.tid()
-    h = alpha_out.shape[1]
-    w = alpha_out.shape[2]
-    i0 = ty * tile_size
-    j0 = tx * tile_size
-    i1 = wp.min(i0 + tile_size, h) - 1
-    j1 = wp.min(j0 + tile_size, w) - 1
-    for i in range(i0, i1 + 1):
-        for j in range(j0, j1 + 1):
-            alpha_out[v, i, j] = 1.0
-            depth_out[v, i, j] = 0.0
-            rgb[v, i, j, 0] = 0.0
-            rgb[v, i, j, 1] = 0.0
-            rgb[v, i, j, 2] = 0.0
-    remaining = (i1 - i0 + 1) * (j1 - j0 + 1)
-    tile = v * tiles_per_view + ty * tiles_x + tx
-    for k in range(tile_start[tile], tile_end[tile]):
-        p = values[k]
-        mx = records[0, p]
-        my = records[1, p]
-        qa = records[2, p]
-        qb = records[3, p]
-        qc = records[4, p]
-        o = records[5, p]
-        c = wp.vec3(records[6, p], records[7, p], records[8, p])
-        z = records[9, p]
-        ex = records[10, p]
-        ey = records[11, p]
-        box = support_box(mx, my, ex, ey, i0, i1, j0, j1)  # the pixels of this tile it can reach
-        for i in range(box[0], box[1] + 1):
-            for j in range(box[2], box[3] + 1):
-                trans = alpha_out[v, i, j]
-                if trans < 0.0:
-                    continue
-                alpha = splat_alpha(mx, my, qa, qb, qc, o, float(j) + 0.5, float(i) + 0.5)
-                if alpha == 0.0:
-                    continue
-                next_trans = trans * (1.0 - alpha)
-                if next_trans < 0.0001:
-                    alpha_out[v, i, j] = -trans
-                    remaining -= 1
-                    continue
-                weight = alpha * trans
-                rgb[v, i, j, 0] = rgb[v, i, j, 0] + weight * c[0]
-                rgb[v, i, j, 1] = rgb[v, i, j, 1] + weight * c[1]
-                rgb[v, i, j, 2] = rgb[v, i, j, 2] + weight * c[2]
-                depth_out[v, i, j] = depth_out[v, i, j] + weight * z
-                alpha_out[v, i, j] = next_trans
-        if remaining == 0:
-            break
-    for i in range(i0, i1 + 1):
-        for j in range(j0, j1 + 1):
-            col = wp.vec3(rgb[v, i, j, 0], rgb[v, i, j, 1], rgb[v, i, j, 2])
-            finish_pixel(v, i, j, col, depth_out[v, i, j], wp.abs(alpha_out[v, i, j]), background, rgb, alpha_out, depth_out)
+    if pixels in _TILE_KERNELS:
+        return _TILE_KERNELS[pixels]
+    side = math.isqrt(pixels)
+    if side < 1 or side * side != pixels:
+        raise ValueError(f"composite_tiles: pixels must be a tile's pixel count (a square), got {pixels}")
+    TileFloats = wp.types.vector(length=pixels, dtype=float)
+
+    def kernel(
+        values: wp.array(dtype=int),
+        tile_start: wp.array(dtype=int),
+        tile_end: wp.array(dtype=int),
+        records: wp.array2d(dtype=float),
+        tiles_x: int,
+        tiles_per_view: int,
+        tile_size: int,
+        background: wp.vec3,
+        rgb: wp.array4d(dtype=float),
+        alpha_out: wp.array3d(dtype=float),
+        depth_out: wp.array3d(dtype=float),
+    ):
+        v, ty, tx = wp.tid()
+        h = alpha_out.shape[1]
+        w = alpha_out.shape[2]
+        i0 = ty * tile_size
+        j0 = tx * tile_size
+        i1 = wp.min(i0 + tile_size, h) - 1
+        j1 = wp.min(j0 + tile_size, w) - 1
+        trans = TileFloats(1.0)  # pixel (i, j) at (i - i0) * tile_size + j - j0
+        red = TileFloats(0.0)
+        green = TileFloats(0.0)
+        blue = TileFloats(0.0)
+        depth = TileFloats(0.0)
+        remaining = (i1 - i0 + 1) * (j1 - j0 + 1)
+        tile = v * tiles_per_view + ty * tiles_x + tx
+        for k in range(tile_start[tile], tile_end[tile]):
+            p = values[k]
+            mx = records[0, p]
+            my = records[1, p]
+            box = support_box(mx, my, records[10, p], records[11, p], i0, i1, j0, j1)  # the pixels of this tile it can reach
+            if box[0] > box[1] or box[2] > box[3]:
+                continue
+            qa = records[2, p]
+            qb = records[3, p]
+            qc = records[4, p]
+            o = records[5, p]
+            c = wp.vec3(records[6, p], records[7, p], records[8, p])
+            z = records[9, p]
+            for i in range(box[0], box[1] + 1):
+                row = (i - i0) * tile_size - j0
+                for j in range(box[2], box[3] + 1):
+                    q = row + j
+                    t = trans[q]
+                    if t < 0.0:
+                        continue
+                    alpha = splat_alpha(mx, my, qa, qb, qc, o, float(j) + 0.5, float(i) + 0.5)
+                    if alpha == 0.0:
+                        continue
+                    next_trans = t * (1.0 - alpha)
+                    if next_trans < 0.0001:
+                        trans[q] = -t
+                        remaining -= 1
+                        continue
+                    weight = alpha * t
+                    red[q] = red[q] + weight * c[0]
+                    green[q] = green[q] + weight * c[1]
+                    blue[q] = blue[q] + weight * c[2]
+                    depth[q] = depth[q] + weight * z
+                    trans[q] = next_trans
+            if remaining == 0:
+                break
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                q = (i - i0) * tile_size + j - j0
+                finish_pixel(v, i, j, wp.vec3(red[q], green[q], blue[q]), depth[q], wp.abs(trans[q]), background, rgb, alpha_out, depth_out)
+
+    kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}"
+    built = wp.kernel(kernel, module="unique")
+    _TILE_KERNELS[pixels] = built
+    return built

@@ -38,6 +38,7 @@ def _kernel_modules() -> dict[str, object]:
     mods["composite_shared_64_warp_cull"] = composite.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
     mods["composite_shared_64_gather"] = composite.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
     mods["composite_shared_64_gather_pairs"] = composite.composite_shared(64, gather=True, unroll=2).module  # two set bits a turn
+    mods["composite_tiles_256"] = composite.composite_tiles(256).module  # a thread a 16x16 tile, its state in local vectors
     mods["cell_histograms_8"] = descriptors.cell_histograms(8).module  # the default orientation bins
     return mods
 

@@ -232,6 +232,9 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
             np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}")
     with pytest.raises(ValueError, match="compositor"):
         RenderConfig(compositor="scanline")
+    with pytest.raises(ValueError, match="composite_tiles: pixels must be a tile's pixel count"):
+        composite.composite_tiles(50)
+    assert composite.composite_tiles(64) is composite.composite_tiles(64)  # built once a tile size
     with pytest.raises(ValueError, match="at most 32x32"):
         Renderer(scene, camera, device=device, config=RenderConfig(tile_size=48, compositor="shared"))
     auto = {t: Renderer(scene, camera, device=device, config=RenderConfig(tile_size=t)).compositor for t in (8, 48)}
