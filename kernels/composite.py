@@ -696,6 +696,7 @@ def composite_tiles(pixels: int):
     if side < 1 or side * side != pixels:
         raise ValueError(f"composite_tiles: pixels must be a tile's pixel count (a square), got {pixels}")
     TileFloats = wp.types.vector(length=pixels, dtype=float)
+    SIDE = wp.constant(side)  # the build's tile side: its vectors' layout (the tile_size argument is the launch's shared contract)
 
     def kernel(
         values: wp.array(dtype=int),
@@ -713,11 +714,11 @@ def composite_tiles(pixels: int):
         v, ty, tx = wp.tid()
         h = alpha_out.shape[1]
         w = alpha_out.shape[2]
-        i0 = ty * tile_size
-        j0 = tx * tile_size
-        i1 = wp.min(i0 + tile_size, h) - 1
-        j1 = wp.min(j0 + tile_size, w) - 1
-        trans = TileFloats(1.0)  # pixel (i, j) at (i - i0) * tile_size + j - j0
+        i0 = ty * SIDE
+        j0 = tx * SIDE
+        i1 = wp.min(i0 + SIDE, h) - 1
+        j1 = wp.min(j0 + SIDE, w) - 1
+        trans = TileFloats(1.0)  # pixel (i, j) at (i - i0) * SIDE + j - j0
         red = TileFloats(0.0)
         green = TileFloats(0.0)
         blue = TileFloats(0.0)
@@ -738,7 +739,7 @@ def composite_tiles(pixels: int):
             c = wp.vec3(records[6, p], records[7, p], records[8, p])
             z = records[9, p]
             for i in range(box[0], box[1] + 1):
-                row = (i - i0) * tile_size - j0
+                row = (i - i0) * SIDE - j0
                 for j in range(box[2], box[3] + 1):
                     q = row + j
                     t = trans[q]
@@ -762,7 +763,7 @@ def composite_tiles(pixels: int):
                 break
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
-                q = (i - i0) * tile_size + j - j0
+                q = (i - i0) * SIDE + j - j0
                 finish_pixel(v, i, j, wp.vec3(red[q], green[q], blue[q]), depth[q], wp.abs(trans[q]), background, rgb, alpha_out, depth_out)
 
     kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}"
