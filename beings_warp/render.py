@@ -221,6 +221,11 @@ _CPU_TILE_KERNEL_LOCK = threading.Lock()
 # Threads a block for count_splats and write_splats on a GPU (registers bound their resident warps: 79 and 96
 # registers, tools/cuda_registers.py; tools/register_sweep.py times other sizes)
 BINNING_BLOCK_DIM = 256
+# The largest tile side the one-thread-a-tile compositor ("tiles", for CPUs) takes on a GPU: its thread keeps the
+# tile's state in local memory, which the driver reserves for every thread the card can hold (sm_90 NVRTC cubin,
+# tools/cuda_registers.py's frame size: 5,120 bytes a thread for 16x16 tiles, 40,960 for 32x32, 163,840 for 64x64, so
+# about 1.4, 11 and 44 GB on an H100's 270,336 resident threads). CPUs take every size RenderConfig allows.
+CUDA_TILES_MAX_SIDE = 16
 # Sort keys as uint32 where a call's tile numbers fit 16 bits (the same sorted bits as the int64 keys, 4 bytes
 # less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
 # field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
@@ -408,6 +413,10 @@ class Renderer:
         self.compositor = config.compositor if config.compositor != "auto" else ("tiles" if d.is_cpu else "shared" if fits_a_block else "pixels")
         if self.compositor == "shared" and not fits_a_block:
             raise ValueError(f"RenderConfig.compositor 'shared' needs tiles of at most 32x32 pixels (one block of threads), got tile_size {config.tile_size}")
+        if self.compositor == "tiles" and d.is_cuda and config.tile_size > CUDA_TILES_MAX_SIDE:
+            raise ValueError(f"RenderConfig.compositor 'tiles' on {d} needs tiles of at most {CUDA_TILES_MAX_SIDE}x{CUDA_TILES_MAX_SIDE} pixels (a thread holds "
+                             f"its tile in local memory, which the driver reserves for every resident thread), got tile_size {config.tile_size}; "
+                             "'shared' or 'pixels' take larger tiles")
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
         self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2) if self.compositor == "tiles" else None  # (built here, not in a thread)

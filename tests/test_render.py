@@ -237,6 +237,11 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
     assert composite.composite_tiles(64) is composite.composite_tiles(64)  # built once a tile size
     with pytest.raises(ValueError, match="at most 32x32"):
         Renderer(scene, camera, device=device, config=RenderConfig(tile_size=48, compositor="shared"))
+    if device == "cpu":  # a CPU thread keeps a 32x32 tile in its stack frame
+        assert Renderer(scene, camera, device=device, config=RenderConfig(tile_size=32, compositor="tiles")).compositor == "tiles"
+    else:  # a GPU would reserve local memory for that tile for every resident thread (render.CUDA_TILES_MAX_SIDE)
+        with pytest.raises(ValueError, match="'tiles' on cuda.* at most 16x16 pixels.*got tile_size 32"):
+            Renderer(scene, camera, device=device, config=RenderConfig(tile_size=32, compositor="tiles"))
     auto = {t: Renderer(scene, camera, device=device, config=RenderConfig(tile_size=t)).compositor for t in (8, 48)}
     assert auto == ({8: "tiles", 48: "tiles"} if device == "cpu" else {8: "shared", 48: "pixels"})
     # the per-pixel compositor never reads a record's extent: its renderers write 10 floats a record, not 12

@@ -113,6 +113,8 @@ def main() -> None:
                    composite.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
         rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
+    for pixels in (64, 256, 1024, 4096):  # a thread a tile (the CPU's compositor), its tile in local memory: frames grow with the tile
+        rows += module_rows(composite.composite_tiles(pixels).module, 256, args.arch)
     print(f"sm_{args.arch}, warp {wp.__version__} (NVRTC cubin)\n")
     print("| kernel | block threads | registers | local (spill) bytes | resident warps / SM (registers alone) |\n|---|---|---|---|---|")
     for name, block, regs, local, warps in rows:
