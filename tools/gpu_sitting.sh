@@ -31,6 +31,10 @@
 #     --out $OUT/bench.json   (all 30 render cases, the MPC grid, the episodes, with the sweep's fastest variant)
 #   call 4: TEST_FILES="tests/test_render.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_BENCH=1
 #     SKIP_EVAL=1 TESTS_LIMIT=500 bash tools/gpu_sitting.sh
+# A short budget's sitting of two calls: call 1 as above, then in call 2 after the extraction TEST_FILES=tests/test_render.py
+#   TESTS_K="counted_render or sync_free or both_compositors" TESTS_LIMIT=100 SWEEP_LIMIT=200 SWEEP_ARGS="--variants base S G,Q,c80
+#   T G,D,c80 G,K,c80 P,V base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_VARIANT=fastest:/tmp/keep/sweep.json BENCH_LIMIT=200
+#   BENCH_ARGS="--views 64 512 2048 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh
 # TESTS_K: a pytest -k expression for the tests stage; KEEP (default /tmp/keep): a folder on the machine that keeps
 # the sweep's JSON for a later call ($OUT is emptied each call).
 # AB_TREE names an older tree for a before/after first (below; AB_LIMIT 75 s a tree). Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
@@ -81,7 +85,11 @@ if [ -z "${SKIP_SORT_KEYS:-}" ]; then  # its log joins sweep.txt (a call returns
 fi
 [ -z "${SKIP_PROFILE:-}" ] && TAIL=14 stage profile "${PROFILE_LIMIT:-60}" "$OUT/profile.txt" python3 tools/gpu_profile.py --device cuda --tile-sizes 8 --repeats 5 \
     --out "$OUT/profile.json"
-[ -z "${SKIP_BENCH:-}" ] && TAIL=70 stage bench "${BENCH_LIMIT:-250}" "$OUT/bench.txt" python3 -m beings_warp.cli bench --device cuda \
+# BENCH_VARIANT (e.g. fastest:/tmp/keep/sweep.json, the sweep's fastest of this call): the bench with that variant
+# installed (tools/with_variant.py), so one call sweeps and then benches what the sweep found fastest.
+bench_cli=(python3 -m beings_warp.cli)
+[ -n "${BENCH_VARIANT:-}" ] && bench_cli=(python3 tools/with_variant.py "$BENCH_VARIANT")
+[ -z "${SKIP_BENCH:-}" ] && TAIL=70 stage bench "${BENCH_LIMIT:-250}" "$OUT/bench.txt" "${bench_cli[@]}" bench --device cuda \
     --repeats 3 --loop-views 8 ${BENCH_ARGS:-} --out "$OUT/bench.json"
 if [ -z "${SKIP_EVAL:-}" ]; then
     TAIL=6 stage eval "${EVAL_LIMIT:-100}" /tmp/eval.txt python3 -m beings_warp.cli eval --device cuda \
