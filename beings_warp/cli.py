@@ -259,6 +259,8 @@ class RunCommand:
         device = resolve_device(self.device)
         if self.samples <= 0 or self.horizon <= 0 or self.max_steps <= 0:
             raise CliError(f"--samples, --horizon and --max-steps must be positive, got {self.samples}, {self.horizon}, {self.max_steps}")
+        if self.seed < 0:
+            raise CliError(f"--seed must be a non-negative integer, got {self.seed}")
         n, k = self.samples, self.horizon
         if device.is_cpu and (n, k) == (64, 8):
             n, k = 32, 5

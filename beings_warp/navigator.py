@@ -87,6 +87,8 @@ class NavigatorConfig:
             raise ValueError(f"NavigatorConfig.prediction_lod must be a number of pixels in (0, 1000) (or None), got {self.prediction_lod}")
         if self.prediction_voxel is not None and self.prediction_lod is not None:
             raise ValueError("NavigatorConfig: give prediction_voxel or prediction_lod, not both")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"NavigatorConfig.seed must be a non-negative integer, got {self.seed!r}")
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not self.arrival_slack >= 0.0 or self.arrival_retries < 0:

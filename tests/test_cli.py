@@ -48,6 +48,9 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
     assert "unknown method(s) 'BEINGS++'" in err and "3DGS+BEINGS" in err and "Traceback" not in err
     assert main(["run", "--task", "impossible", "--device", one_device, "--spacing", "0.3"]) == 2
     assert "no task 'impossible'" in capsys.readouterr().err
+    assert main(["run", "--seed", "-1", "--device", one_device]) == 2
+    err = capsys.readouterr().err
+    assert "--seed must be a non-negative integer, got -1" in err and "preparing" not in err and "Traceback" not in err
     assert main(["eval", "--methods", "Nope", "--trials", "1", "--out", str(tmp_path / "e"), "--device", one_device]) == 2
     assert "unknown method(s) 'Nope'" in capsys.readouterr().err
     assert main(["eval", "--trials", "0", "--out", str(tmp_path / "e"), "--device", one_device]) == 2
@@ -61,6 +64,15 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
         assert "--prediction-lod must be 0 (off) or lie in [0.1, 64] pixels, got 100" in capsys.readouterr().err
         assert main([*cmd, "--prediction-lod", "2", "--prediction-voxel", "0.1", "--device", one_device]) == 2
         assert "not both" in capsys.readouterr().err
+
+
+def test_navigator_config_refuses_a_negative_seed():
+    from beings_warp.navigator import NavigatorConfig
+
+    assert NavigatorConfig(seed=3).seed == 3
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match=f"NavigatorConfig.seed must be a non-negative integer, got {bad!r}"):
+            NavigatorConfig(seed=bad)
 
 
 def test_prediction_defaults():
