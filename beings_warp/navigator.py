@@ -153,6 +153,26 @@ def as_rgb_image(image, what: str = "image") -> np.ndarray:
     return np.clip(img, 0.0, 1.0)
 
 
+# How far an image's width / height may lie from the camera's before the resize to the prediction size would
+# stretch it (a crop to the same aspect passes: 2 % covers an odd pixel row or column of rounding)
+ASPECT_TOLERANCE = 0.02
+
+
+def camera_image(image, camera: Camera, what: str = "image") -> np.ndarray:
+    """`as_rgb_image`, refused where its aspect ratio W / H is not the camera's: the image is compared with views
+    rendered through `camera` after both are resized to the prediction size, so another aspect would be stretched."""
+    img = as_rgb_image(image, what)
+    h, w = img.shape[:2]
+    if abs((w / h) / (camera.width / camera.height) - 1.0) > ASPECT_TOLERANCE:
+        name = f"{what} {image}" if isinstance(image, (str, os.PathLike)) else what
+        raise ValueError(
+            f"{name}: {w}x{h} (aspect {w / h:.3f}) does not have the camera's aspect ({camera.width}x{camera.height}, "
+            f"{camera.width / camera.height:.3f}); the views it is compared with would be stretched: crop it to the "
+            "camera's aspect, or give the camera it was taken with"
+        )
+    return img
+
+
 @dataclass
 class StepInfo:
     dissimilarity: float
@@ -205,7 +225,7 @@ class Navigator:
 
         self.extractor = fit_or_load_vocabulary(self.renderer, sample_poses, config.vlad)
         self.occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))
-        self.goal_image = as_rgb_image(goal_image, "goal image")
+        self.goal_image = camera_image(goal_image, camera, "goal image")
         self.goal_descriptor = self.describe_images(self.goal_image[None])
         self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims)
         self.best_view: tuple[np.ndarray, float] | None = None  # (pose, D) of the map's best view, once rendered
@@ -253,7 +273,7 @@ class Navigator:
 
     def dissimilarity(self, image) -> float:
         """D(I_g, I) of one camera image."""
-        img = as_rgb_image(image, "observation")
+        img = camera_image(image, self.camera, "observation")
         return float(dissimilarity(self.goal_descriptor, self.describe_images(img[None])).numpy()[0])
 
     def step(self, image, pose) -> np.ndarray:

@@ -43,6 +43,26 @@ def test_goal_images_of_any_layout_and_bad_ones(tmp_path):
         as_rgb_image(np.zeros((4, 4, 3), dtype=np.uint8))
 
 
+def test_goal_and_observation_images_must_have_the_cameras_aspect(tmp_path):
+    import cv2
+
+    from beings_warp.camera import Camera
+    from beings_warp.navigator import camera_image
+
+    cam = Camera.from_fov(320, 240, 90.0)
+    rng = np.random.default_rng()
+    for h, w in ((240, 320), (48, 64), (61, 80), (480, 641)):  # the camera's 4:3, at any size, within 2 %
+        img = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
+        np.testing.assert_array_equal(camera_image(img, cam, "goal image"), img)
+    for h, w in ((10, 10), (48, 72), (240, 400)):
+        with pytest.raises(ValueError, match=rf"goal image: {w}x{h} \(aspect {w / h:.3f}\) does not have the camera's aspect \(320x240, 1.333\)"):
+            camera_image(rng.uniform(0, 1, (h, w, 3)).astype(np.float32), cam, "goal image")
+    path = tmp_path / "wide.png"
+    cv2.imwrite(str(path), rng.uniform(0, 255, (90, 160, 3)).astype(np.uint8))
+    with pytest.raises(ValueError, match=r"observation .*wide\.png: 160x90"):
+        camera_image(path, cam, "observation")
+
+
 def test_simulated_robot_stops_at_walls(one_device):
     field = scenes.load("test-field", spacing=0.2)
     robot = SimulatedRobot(field, "easy", device=one_device)
