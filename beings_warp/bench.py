@@ -137,6 +137,16 @@ class BenchConfig:
                 raise ValueError(f"bench scenes: unknown {s!r} (field, room1m)")
         if self.repeats < 1 or self.loop_views < 1:
             raise ValueError("bench repeats and loop_views must be >= 1")
+        for name in ("views", "samples", "horizons"):
+            bad = [v for v in getattr(out, name) if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1]
+            if bad:
+                raise ValueError(f"bench {name} must be positive integers, got {', '.join(map(repr, bad))}")
+        if out.tasks:
+            from . import scenes
+
+            field = scenes.load("test-field")
+            for task in out.tasks:
+                field.task(task)  # an unknown task fails here, naming the manifest and its tasks
         return out
 
 

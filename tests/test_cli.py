@@ -113,10 +113,12 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     assert main(["bench", "--device", one_device, "--resolutions", "1x1"]) == 2
     assert "1x1" in capsys.readouterr().err
     for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats"),
-                      (["--render-lods", "-1"], "lod_pixels")):  # fmt: skip
+                      (["--render-lods", "-1"], "lod_pixels"), (["--views", "0"], "views must be positive integers, got 0"),
+                      (["--samples", "-3"], "samples must be positive integers, got -3"), (["--horizons", "5", "0"], "horizons")):  # fmt: skip
         assert main(["bench", "--device", one_device, *bad]) == 2
-        err = capsys.readouterr().err
-        assert word in err and len(err.strip().splitlines()) == 1, err
+        captured = capsys.readouterr()
+        assert word in captured.err and len(captured.err.strip().splitlines()) == 1, captured.err
+        assert "views:" not in captured.out + captured.err  # refused before anything was measured
 
 
 def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, monkeypatch):
