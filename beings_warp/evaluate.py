@@ -50,6 +50,12 @@ class SweepConfig:
             raise ValueError(f"trials must be positive, got {self.trials}")
         if not self.tasks:
             raise ValueError("tasks: need at least one")
+        for name in ("samples", "horizon"):
+            value = getattr(self, name)
+            if value is not None and value <= 0:  # (0 would read as "the default" where the sweep picks N and K)
+                raise ValueError(f"{name} must be positive (or None: the device's default), got {value}")
+        if self.max_steps <= 0:
+            raise ValueError(f"max_steps must be positive, got {self.max_steps}")
 
 
 def read_episodes(out: Path) -> list[dict]:

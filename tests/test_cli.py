@@ -55,6 +55,9 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
     assert "unknown method(s) 'Nope'" in capsys.readouterr().err
     assert main(["eval", "--trials", "0", "--out", str(tmp_path / "e"), "--device", one_device]) == 2
     assert "trials must be positive" in capsys.readouterr().err
+    for flag, value in (("--samples", "0"), ("--horizon", "-2"), ("--max-steps", "0")):
+        assert main(["eval", "--trials", "1", flag, value, "--out", str(tmp_path / "e"), "--device", one_device]) == 2
+        assert f"{flag[2:].replace('-', '_')} must be positive" in capsys.readouterr().err
     assert not (tmp_path / "e" / "episodes.jsonl").exists()
     for cmd in (["run"], ["eval", "--trials", "1", "--out", str(tmp_path / "e")]):
         assert main([*cmd, "--prediction-voxel", "-0.1", "--device", one_device]) == 2
