@@ -65,10 +65,19 @@ class GridBelief:
         """P(s): the mass of the cell holding each position."""
         return self.masses.reshape(-1)[self.cell_index(positions)]
 
+    def covers(self, position) -> bool:
+        """Whether `position` lies within one cell of the grid (a robot against a wall, just past the search box's
+        edge, still searches the border cell; one farther out searches none of the cells)."""
+        p = np.asarray(position, dtype=np.float64)[..., : self.dims]
+        return bool(np.all((p >= self.lo - self.cell_size) & (p <= self.hi + self.cell_size)))
+
     def update(self, position, q: float) -> None:
-        """An unsuccessful search of the cell at `position` with detection probability q in [0, 1]."""
+        """An unsuccessful search of the cell at `position` with detection probability q in [0, 1]; nothing where
+        the position is farther than a cell outside the grid (`covers`): no cell was searched."""
         if not 0.0 <= q <= 1.0 or not np.isfinite(q):
             raise ValueError(f"detection probability q must lie in [0, 1], got {q}")
+        if not self.covers(position):
+            return
         flat = self.masses.reshape(-1)
         i = int(self.cell_index(np.asarray(position))[()])
         p = flat[i]

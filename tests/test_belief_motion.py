@@ -36,6 +36,22 @@ def test_mass_stays_one_and_q_zero_changes_nothing():
         b.update([0, 0], 1.5)
 
 
+def test_update_searches_the_border_cell_only_from_within_a_cell_of_the_grid():
+    rng = np.random.default_rng()
+    b = GridBelief.uniform([0, 0], [2, 2], 1.0)
+    b.masses = rng.dirichlet(np.ones(4)).reshape(2, 2)
+    before = b.masses.copy()
+    for far in ([3.01, 0.5], [0.5, -1.2], [-5.0, 9.0], [np.inf, 0.5]):
+        assert not b.covers(far)
+        b.update(far, 0.9)  # no cell of the grid searched
+        np.testing.assert_array_equal(b.masses, before)
+    assert b.covers([2.9, 0.5]) and b.covers([-0.99, 1.5])
+    b.update([2.9, 0.5], 0.5)  # just past the edge: the border cell (1, 0)
+    p = before[1, 0]
+    np.testing.assert_allclose(b.masses[1, 0], p * 0.5 / (1 - p * 0.5))
+    np.testing.assert_allclose(b.masses[0, 1], before[0, 1] / (1 - p * 0.5))
+
+
 def test_mass_lookup_and_entropy():
     b = GridBelief.uniform([0, 0, 0], [3, 3, 3], 1.0, dims=3)
     assert b.entropy() == pytest.approx(math.log(27))
