@@ -37,6 +37,7 @@ random admissible controls.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -93,8 +94,13 @@ class MPCConfig:
         for name in ("num_samples", "horizon", "collision_checks"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCConfig.{name} must be a positive integer, got {getattr(self, name)}")
-        if self.temperature <= 0:
-            raise ValueError(f"MPCConfig.temperature must be > 0, got {self.temperature}")
+        if not 0 < self.temperature < math.inf:
+            raise ValueError(f"MPCConfig.temperature must be > 0 and finite, got {self.temperature}")
+        for name in ("terminal_weight", "belief_weight", "goal_weight", "move_cost", "collision_cost"):
+            if not 0 <= getattr(self, name) < math.inf:  # (a negative weight rewards what J penalises)
+                raise ValueError(f"MPCConfig.{name} must be >= 0 and finite, got {getattr(self, name)}")
+        if not 0.0 < self.q_min <= 1.0:
+            raise ValueError(f"MPCConfig.q_min must lie in (0, 1], got {self.q_min}")
         if not 0.0 <= self.noise <= 1.0:
             raise ValueError(f"MPCConfig.noise must lie in [0, 1], got {self.noise}")
 

@@ -1,5 +1,7 @@
 """Systematic resampling, the rollout cost kernel, and an MPC that lowers its cost on a small room."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -29,6 +31,16 @@ def test_systematic_resampling_reproduces_weights():
     np.testing.assert_array_equal(systematic_resample(w, None, 64, offset=offset), systematic_resample(w, np.random.default_rng(seed), 64))
     with pytest.raises(ValueError, match="offset"):
         systematic_resample(w, None, offset=1.0)
+
+
+def test_mpc_config_refuses_what_would_score_garbage():
+    MPCConfig(terminal_weight=0.0, goal_weight=0.0, belief_weight=2.0, q_min=1.0)  # the edges pass
+    for field, value, words in (("num_samples", 0, "a positive integer"), ("temperature", float("nan"), "> 0 and finite"),
+                                ("temperature", 0.0, "> 0 and finite"), ("terminal_weight", -1.0, ">= 0 and finite"),
+                                ("collision_cost", float("inf"), ">= 0 and finite"), ("move_cost", float("nan"), ">= 0 and finite"),
+                                ("q_min", 0.0, "(0, 1]"), ("noise", 1.5, "[0, 1]")):  # fmt: skip
+        with pytest.raises(ValueError, match=rf"MPCConfig\.{field} must .*{re.escape(words)}.*, got {re.escape(str(value))}"):
+            MPCConfig(**{field: value})
 
 
 def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
