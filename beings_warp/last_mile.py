@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import check_int, check_number
 from .similarity import dissimilarity
 
 
@@ -31,8 +32,9 @@ class LastMileConfig:
     fractions: tuple[float, ...] = (1.0, 0.5, 0.25)  # candidate step sizes, as fractions of the motion bounds
 
     def __post_init__(self) -> None:
-        if self.max_steps < 0:
-            raise ValueError(f"LastMileConfig.max_steps must be >= 0, got {self.max_steps}")
+        check_int("LastMileConfig", "max_steps", self.max_steps, 0)
+        check_number("LastMileConfig", "margin", self.margin, 0.0)
+        check_number("LastMileConfig", "metre_price", self.metre_price, 0.0)
         if not self.fractions or any(not 0.0 < f <= 1.0 for f in self.fractions):
             raise ValueError(f"LastMileConfig.fractions must be in (0, 1], got {self.fractions}")
 

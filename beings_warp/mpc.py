@@ -37,7 +37,6 @@ random admissible controls.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -45,6 +44,7 @@ import numpy as np
 import warp as wp
 
 from .belief import GridBelief
+from .checks import check_int, check_number
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
@@ -89,20 +89,14 @@ class MPCConfig:
         return cls(**({"goal_weight": 0.0, "belief_floor": 1e-6, "straight_lines": False, "best_prefix": False} | overrides))
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.belief_floor <= 1.0:
-            raise ValueError(f"MPCConfig.belief_floor must lie in (0, 1], got {self.belief_floor}")
         for name in ("num_samples", "horizon", "collision_checks"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"MPCConfig.{name} must be a positive integer, got {getattr(self, name)}")
-        if not 0 < self.temperature < math.inf:
-            raise ValueError(f"MPCConfig.temperature must be > 0 and finite, got {self.temperature}")
+            check_int("MPCConfig", name, getattr(self, name), 1)
+        check_number("MPCConfig", "temperature", self.temperature, 0.0, open_low=True)
         for name in ("terminal_weight", "belief_weight", "goal_weight", "move_cost", "collision_cost"):
-            if not 0 <= getattr(self, name) < math.inf:  # (a negative weight rewards what J penalises)
-                raise ValueError(f"MPCConfig.{name} must be >= 0 and finite, got {getattr(self, name)}")
-        if not 0.0 < self.q_min <= 1.0:
-            raise ValueError(f"MPCConfig.q_min must lie in (0, 1], got {self.q_min}")
-        if not 0.0 <= self.noise <= 1.0:
-            raise ValueError(f"MPCConfig.noise must lie in [0, 1], got {self.noise}")
+            check_number("MPCConfig", name, getattr(self, name), 0.0)  # (a negative weight rewards what J penalises)
+        check_number("MPCConfig", "q_min", self.q_min, 0.0, 1.0, open_low=True)
+        check_number("MPCConfig", "belief_floor", self.belief_floor, 0.0, 1.0, open_low=True)
+        check_number("MPCConfig", "noise", self.noise, 0.0, 1.0)
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator | None, n: int | None = None, offset: float | None = None) -> np.ndarray:

@@ -34,6 +34,7 @@ import warp as wp
 
 from .belief import GridBelief
 from .camera import Camera, as_poses
+from .checks import check_int, check_number
 from .device import resolve_device
 from .last_mile import LastMile, LastMileConfig
 from .motion import BlimpModel
@@ -79,22 +80,27 @@ class NavigatorConfig:
         return cls(**(base | overrides))
 
     def __post_init__(self) -> None:
-        if self.view_width < 16 or self.view_height < 16:
-            raise ValueError(f"NavigatorConfig view size must be at least 16x16, got {self.view_width}x{self.view_height}")
+        check_int("NavigatorConfig", "view_width", self.view_width, 16)  # (the views' size: at least 16x16)
+        check_int("NavigatorConfig", "view_height", self.view_height, 16)
         if self.prediction_voxel is not None and not self.prediction_voxel > 0:
             raise ValueError(f"NavigatorConfig.prediction_voxel must be > 0 (or None), got {self.prediction_voxel}")
         if self.prediction_lod is not None and not 0 < self.prediction_lod < 1e3:
             raise ValueError(f"NavigatorConfig.prediction_lod must be a number of pixels in (0, 1000) (or None), got {self.prediction_lod}")
         if self.prediction_voxel is not None and self.prediction_lod is not None:
             raise ValueError("NavigatorConfig: give prediction_voxel or prediction_lod, not both")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"NavigatorConfig.seed must be a non-negative integer, got {self.seed!r}")
+        check_int("NavigatorConfig", "seed", self.seed, 0)
+        check_int("NavigatorConfig", "prior_yaws", self.prior_yaws, 1)
+        check_int("NavigatorConfig", "arrival_retries", self.arrival_retries, 0)
+        if self.belief_dims not in (2, 3):
+            raise ValueError(f"NavigatorConfig.belief_dims must be 2 (x, y) or 3 (x, y, z), got {self.belief_dims!r}")
+        if self.cpu_threads is not None:
+            check_int("NavigatorConfig", "cpu_threads", self.cpu_threads, 1)
+        for name in ("belief_cell", "prior_temperature", "occupancy_voxel"):
+            check_number("NavigatorConfig", name, getattr(self, name), 0.0, open_low=True)
+        check_number("NavigatorConfig", "robot_radius", self.robot_radius, 0.0)
+        check_number("NavigatorConfig", "arrival_slack", self.arrival_slack, 0.0)
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
-        if not self.arrival_slack >= 0.0 or self.arrival_retries < 0:
-            raise ValueError(
-                f"NavigatorConfig: arrival_slack must be >= 0 and arrival_retries >= 0, got {self.arrival_slack}, {self.arrival_retries}"
-            )
 
 
 # The command line's rollout views (pixels of the screen-space LOD) on any device: on the test field a 32 x 5

@@ -26,6 +26,7 @@ import numpy as np
 import warp as wp
 
 from .atomic import private_sibling, replace_from
+from .checks import check_int, check_number
 from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
 from .kernels import descriptors as dk
 
@@ -51,8 +52,10 @@ class VladConfig:
 
     def __post_init__(self) -> None:
         for name in ("patch", "stride", "cells", "bins", "words", "fit_views", "kmeans_iters"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"VladConfig.{name} must be > 0, got {getattr(self, name)}")
+            check_int("VladConfig", name, getattr(self, name), 1)
+        check_number("VladConfig", "min_energy", self.min_energy, 0.0)
+        check_number("VladConfig", "colour_weight", self.colour_weight, 0.0)
+        check_int("VladConfig", "seed", self.seed, 0)
         if self.patch % self.cells:
             raise ValueError(f"VladConfig.patch ({self.patch}) must be a multiple of cells ({self.cells})")
 

@@ -69,13 +69,24 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
         assert "not both" in capsys.readouterr().err
 
 
-def test_navigator_config_refuses_a_negative_seed():
+def test_navigator_config_refuses_a_negative_seed_and_garbage_fields():
     from beings_warp.navigator import NavigatorConfig
 
     assert NavigatorConfig(seed=3).seed == 3
     for bad in (-1, 1.5, True):
-        with pytest.raises(ValueError, match=f"NavigatorConfig.seed must be a non-negative integer, got {bad!r}"):
+        with pytest.raises(ValueError, match=f"NavigatorConfig.seed must be an integer >= 0, got {bad!r}"):
             NavigatorConfig(seed=bad)
+    from beings_warp.last_mile import LastMileConfig
+    from beings_warp.similarity import VladConfig
+
+    for make, message in ((lambda: NavigatorConfig(belief_cell=float("nan")), "NavigatorConfig.belief_cell must be a finite number > 0, got nan"),
+                          (lambda: NavigatorConfig(belief_dims=4), "NavigatorConfig.belief_dims must be 2 .* or 3 .*, got 4"),
+                          (lambda: NavigatorConfig(view_width=8), "NavigatorConfig.view_width must be an integer >= 16, got 8"),
+                          (lambda: NavigatorConfig(prior_temperature=0.0), "prior_temperature must be a finite number > 0, got 0.0"),
+                          (lambda: LastMileConfig(margin=-0.1), "LastMileConfig.margin must be a finite number >= 0, got -0.1"),
+                          (lambda: VladConfig(words=float("nan")), "VladConfig.words must be an integer >= 1, got nan")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            make()
 
 
 def test_prediction_defaults():

@@ -35,11 +35,12 @@ def test_systematic_resampling_reproduces_weights():
 
 def test_mpc_config_refuses_what_would_score_garbage():
     MPCConfig(terminal_weight=0.0, goal_weight=0.0, belief_weight=2.0, q_min=1.0)  # the edges pass
-    for field, value, words in (("num_samples", 0, "a positive integer"), ("temperature", float("nan"), "> 0 and finite"),
-                                ("temperature", 0.0, "> 0 and finite"), ("terminal_weight", -1.0, ">= 0 and finite"),
-                                ("collision_cost", float("inf"), ">= 0 and finite"), ("move_cost", float("nan"), ">= 0 and finite"),
-                                ("q_min", 0.0, "(0, 1]"), ("noise", 1.5, "[0, 1]")):  # fmt: skip
-        with pytest.raises(ValueError, match=rf"MPCConfig\.{field} must .*{re.escape(words)}.*, got {re.escape(str(value))}"):
+    for field, value, words in (("num_samples", 0, "an integer >= 1"), ("horizon", 2.5, "an integer >= 1"),
+                                ("temperature", float("nan"), "a finite number > 0"), ("temperature", 0.0, "a finite number > 0"),
+                                ("terminal_weight", -1.0, "a finite number >= 0"), ("collision_cost", float("inf"), "a finite number >= 0"),
+                                ("move_cost", float("nan"), "a finite number >= 0"), ("q_min", 0.0, "a finite number in (0, 1]"),
+                                ("noise", 1.5, "a finite number in [0, 1]")):  # fmt: skip
+        with pytest.raises(ValueError, match=rf"MPCConfig\.{field} must be {re.escape(words)}, got {re.escape(repr(value))}$"):
             MPCConfig(**{field: value})
 
 
