@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import check_number
+
 AXIS_NAMES = ("vx", "vy", "vz", "omega")
 
 
@@ -35,8 +37,8 @@ class BlimpModel:
     axes: tuple[int, ...] = (0, 1, 2, 3)  # components this robot can move
 
     def __post_init__(self) -> None:
-        if self.max_translation <= 0 or self.max_rotation <= 0:
-            raise ValueError(f"motion bounds must be > 0, got {self.max_translation} m, {self.max_rotation} rad")
+        check_number(type(self).__name__, "max_translation", self.max_translation, 0.0, open_low=True)
+        check_number(type(self).__name__, "max_rotation", self.max_rotation, 0.0, open_low=True)
         if not self.axes or any(a not in (0, 1, 2, 3) for a in self.axes):
             raise ValueError(f"motion axes must be a non-empty subset of 0..3 (vx vy vz omega), got {self.axes}")
 

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import metrics
+from .checks import check_int, check_number
 from .ground_truth import GroundTruth
 from .motion import BlimpModel
 from .navigator import Navigator, NavigatorConfig
@@ -29,6 +30,11 @@ class CameraGap:
     blur_sigma: float = 0.0  # Gaussian blur, pixels
     noise_std: float = 0.0  # additive Gaussian noise
     downscale: int = 1  # render at 1/downscale and upscale back
+
+    def __post_init__(self) -> None:
+        for name in ("exposure", "blur_sigma", "noise_std"):
+            check_number("CameraGap", name, getattr(self, name), 0.0)
+        check_int("CameraGap", "downscale", self.downscale, 1)
 
     @classmethod
     def realistic(cls) -> "CameraGap":

@@ -87,6 +87,19 @@ def test_only_one_component_per_step_within_bounds():
     assert np.all(g.project(raw)[:, 1:3] == 0)
 
 
+def test_motion_model_and_camera_gap_refuse_bad_fields():
+    from beings_warp.sim import CameraGap
+
+    for make, message in ((lambda: BlimpModel(max_translation=float("nan")), "BlimpModel.max_translation must be a finite number > 0, got nan"),
+                          (lambda: GroundRobotModel(max_rotation=0.0), "GroundRobotModel.max_rotation must be a finite number > 0, got 0.0"),
+                          (lambda: BlimpModel(axes=()), "motion axes"),
+                          (lambda: CameraGap(downscale=0), "CameraGap.downscale must be an integer >= 1, got 0"),
+                          (lambda: CameraGap(noise_std=-0.1), "CameraGap.noise_std must be a finite number >= 0, got -0.1")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            make()
+    assert CameraGap.realistic().downscale == 2
+
+
 def test_rollout_matches_repeated_steps():
     rng = np.random.default_rng()
     m = BlimpModel()
