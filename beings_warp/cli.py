@@ -235,7 +235,7 @@ class RunCommand:
     save: Path | None = None
     """Write a Rerun recording (.rrd)."""
     json: Path | None = None
-    """Write the episode record as JSON."""
+    """Write the episode record as JSON (rewritten after every step: `complete` is false until the episode ends)."""
     camera_gap: bool = True
     """Observe through the camera-gap model (blur, noise, exposure, lower resolution)."""
     spacing: float | None = None
@@ -295,10 +295,16 @@ class RunCommand:
                 u += "  " + info.stage.replace("_", " ") + ("" if info.stage == "last_mile" else " to the best view")
             say(f"step {step:2d}  D={info.dissimilarity:.3f}  pose=({p[0]:+.2f} {p[1]:+.2f} {p[2]:.2f} {p[3]:+.2f})  {u}  {info.seconds:.2f} s")
 
+        def keep_record(rec) -> None:  # --json: the record so far after every step (complete: false until the end)
+            self.json.parent.mkdir(parents=True, exist_ok=True)
+            tmp = private_sibling(self.json)
+            tmp.write_text(_json.dumps(rec.to_dict(), indent=1))
+            replace_from(tmp, self.json)
+
         gap = CameraGap.realistic() if self.camera_gap else CameraGap()
         rec = run_episode(
             field, self.task, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap, on_step=on_step, keep_views=logger is not None,
-            method=self.method,
+            method=self.method, on_record=keep_record if self.json is not None else None,
         )
         per_step = np.mean(rec.step_seconds) if rec.step_seconds else 0.0
         print(
@@ -307,10 +313,6 @@ class RunCommand:
             f"NE {rec.navigation_error:.2f} m  {per_step:.2f} s/step on {device}"
         )
         if self.json is not None:
-            self.json.parent.mkdir(parents=True, exist_ok=True)
-            tmp = private_sibling(self.json)
-            tmp.write_text(_json.dumps(rec.to_dict(), indent=1))
-            replace_from(tmp, self.json)
             say(f"wrote {self.json}")
         if self.save is not None:
             say(f"wrote {self.save}")

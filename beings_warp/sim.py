@@ -118,6 +118,7 @@ class EpisodeRecord:
     shortest_cost: float = 0.0
     navigation_error: float = 0.0
     config: dict = field(default_factory=dict)
+    complete: bool = False  # the episode ran to its end (False: a record written while it ran, or cut short)
 
     @property
     def path_cost(self) -> float:
@@ -146,11 +147,14 @@ def run_episode(
     on_step=None,
     keep_views: bool = False,
     method: str = "3DGS+BEINGS",
+    on_record=None,
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
     method names a row of the paper's table (beings_warp.methods.METHODS); keep_views copies
-    each step's predicted views to the host (nav.mpc.last_views) for viewers.
+    each step's predicted views to the host (nav.mpc.last_views) for viewers; on_record(record) is called
+    with the record so far after every step (its outcome filled in as the robot stands, `complete` False) and
+    once more at the end (`complete` True), so a caller can keep it on disk while the episode runs.
     """
     from dataclasses import replace
 
@@ -184,6 +188,17 @@ def run_episode(
         rec.steps = step + 1
         if on_step:
             on_step(step, robot, nav, info)
+        if on_record:
+            on_record(_outcome(rec, robot, nav, truth))
+    rec = _outcome(rec, robot, nav, truth)
+    rec.complete = True
+    if on_record:
+        on_record(rec)
+    return rec
+
+
+def _outcome(rec: EpisodeRecord, robot: SimulatedRobot, nav, truth: GroundTruth) -> EpisodeRecord:
+    """The record's outcome fields as the robot stands now."""
     rec.collisions = robot.collisions
     rec.distance = robot.distance
     rec.reached = nav.reached

@@ -154,6 +154,32 @@ def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, mon
     assert len(data["render"]) == 1 and data["render"][0]["ours_ms"] > 0 and data["mpc"] == []
 
 
+def test_an_interrupted_run_keeps_its_record_so_far(tmp_path, capsys, one_device, monkeypatch):
+    """--json is rewritten after every step: Ctrl-C at the third step leaves the first two steps on disk."""
+    import json
+
+    from beings_warp.navigator import Navigator
+
+    step = Navigator.step
+    calls = []
+
+    def interrupted_at_the_third(self, image, pose):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return step(self, image, pose)
+
+    monkeypatch.setattr(Navigator, "step", interrupted_at_the_third)
+    out = tmp_path / "runs" / "hard.json"
+    argv = ["run", "--task", "hard", "--device", one_device, "--spacing", "0.15", "--samples", "8", "--horizon", "3", "--json", str(out)]
+    assert main(argv) == 130
+    assert "interrupted" in capsys.readouterr().err
+    record = json.loads(out.read_text())
+    assert record["complete"] is False and record["steps"] == 2 and len(record["controls"]) == 2 and len(record["poses"]) == 2
+    assert record["task"] == "hard" and record["navigation_error"] > 0
+    assert [p.name for p in out.parent.iterdir()] == ["hard.json"]  # no temporary file left behind
+
+
 def test_run_goes_end_to_end_and_says_how_it_renders_the_rollouts(tmp_path, capsys, one_device):
     import json
 
@@ -165,6 +191,6 @@ def test_run_goes_end_to_end_and_says_how_it_renders_the_rollouts(tmp_path, caps
     if one_device == "cpu":
         assert "rollouts with the 2.0 px level of detail" in printed
     record = json.loads(out.read_text())
-    assert 1 <= record["steps"] <= 2 and record["task"] == "easy"
+    assert 1 <= record["steps"] <= 2 and record["task"] == "easy" and record["complete"]
     assert main([*argv, "--prediction-voxel", "0.2"]) == 0
     assert "rollouts from splats merged per 0.2 m" in "".join(capsys.readouterr())
