@@ -32,7 +32,7 @@
 #   call 4: TEST_FILES="tests/test_render.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_BENCH=1
 #     SKIP_EVAL=1 TESTS_LIMIT=500 bash tools/gpu_sitting.sh
 # A short budget's sitting of two calls: call 1 as above, then in call 2 after the extraction TEST_FILES=tests/test_render.py
-#   TESTS_K="counted_render or sync_free or both_compositors" TESTS_LIMIT=100 SWEEP_LIMIT=200 SWEEP_ARGS="--variants base S G,Q,c80
+#   TESTS_K="counted_render or sync_free or both_compositors" TESTS_LIMIT=100 SWEEP_LIMIT=200 SWEEP_ARGS="--skip-mpc --variants base S G,Q,c80
 #   T G,D,c80 G,K,c80 P,V base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_VARIANT=fastest:/tmp/keep/sweep.json BENCH_LIMIT=200
 #   BENCH_ARGS="--views 64 512 2048 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card); a call into a cooling pool 15 s; below about
