@@ -193,6 +193,8 @@ class SceneRender:
                 pose = ()
             if len(pose) != 4:
                 raise CliError(f"--view must be goal, start or 'x y z yaw', got {self.view!r}")
+            if not all(np.isfinite(pose)):
+                raise CliError(f"--view must be finite numbers, got {self.view!r}")
         rgb = field.render(self.task, pose, device=str(device))
         save_image(self.out, rgb)
         say(f"wrote {self.out} ({field.name} {self.task}, {self.view} view at {pose})")

@@ -194,3 +194,24 @@ def test_run_goes_end_to_end_and_says_how_it_renders_the_rollouts(tmp_path, caps
     assert 1 <= record["steps"] <= 2 and record["task"] == "easy" and record["complete"]
     assert main([*argv, "--prediction-voxel", "0.2"]) == 0
     assert "rollouts from splats merged per 0.2 m" in "".join(capsys.readouterr())
+
+
+def test_scene_commands_list_describe_and_render(tmp_path, capsys, one_device, monkeypatch):
+    monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path / "cache"))
+    assert main(["scene", "list"]) == 0
+    assert "test-field" in capsys.readouterr().out
+    assert main(["scene", "info", "test-field"]) == 0
+    info = capsys.readouterr().out
+    assert all(task in info for task in ("easy", "medium", "hard"))
+    out = tmp_path / "start.png"
+    assert main(["scene", "render", "test-field", "--task", "medium", "--view", "start", "--out", str(out), "--device", one_device]) == 0
+    assert f"wrote {out}" in capsys.readouterr().err
+    img = cv2.imread(str(out))
+    assert img is not None and img.std() > 5
+    for view, words in (("1 2 3", "--view must be goal, start or 'x y z yaw', got '1 2 3'"), ("nan 0 1 0", "--view must be finite numbers")):
+        assert main(["scene", "render", "test-field", "--view", view, "--out", str(tmp_path / "bad.png"), "--device", one_device]) == 2
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert main(["scene", "info", "no-such-scene"]) == 2
+    assert "unknown scene 'no-such-scene'" in capsys.readouterr().err
+    assert not (tmp_path / "bad.png").exists()
