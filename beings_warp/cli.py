@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -27,6 +28,25 @@ except ImportError:  # pragma: no cover - where tyro is absent (the GPU machine)
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
+
+
+def _check_output(flag: str, path: Path | None, folder: bool = False) -> None:
+    """Fail before any work where `path` (a file; with folder, a folder) cannot be written: its folder made now
+    (the command would make it anyway), refused where a file stands in the way or the folder is read-only."""
+    if path is None:
+        return
+    target = Path(path) if folder else Path(path).parent
+    blocking = next((p for p in (target, *target.parents) if p.exists()), None)
+    if blocking is not None and not blocking.is_dir():
+        raise CliError(f"{flag} {path}: {blocking} is a file, not a folder")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{flag} {path}: cannot make the folder {target} ({exc.strerror or exc})") from None
+    if not folder and Path(path).is_dir():
+        raise CliError(f"{flag} {path}: is a folder, not a file")
+    if not os.access(target, os.W_OK):
+        raise CliError(f"{flag} {path}: the folder {target} is not writable")
 
 
 def _check_prediction(voxel: float | None, lod: float | None) -> None:
@@ -250,7 +270,6 @@ class RunCommand:
 
     def main(self, say) -> None:
         import json as _json
-        import os
 
         from .device import resolve_device
         from .mpc import MPCConfig
@@ -263,6 +282,8 @@ class RunCommand:
             raise CliError(f"--samples, --horizon and --max-steps must be positive, got {self.samples}, {self.horizon}, {self.max_steps}")
         if self.seed < 0:
             raise CliError(f"--seed must be a non-negative integer, got {self.seed}")
+        _check_output("--json", self.json)
+        _check_output("--save", self.save)
         n, k = self.samples, self.horizon
         if device.is_cpu and (n, k) == (64, 8):
             n, k = 32, 5
@@ -348,8 +369,6 @@ class EvalCommand:
     """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px."""
 
     def main(self, say) -> None:
-        import os
-
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
         from . import methods as registry
@@ -360,6 +379,7 @@ class EvalCommand:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
         if self.workers < 0:
             raise CliError(f"--workers must be >= 0, got {self.workers}")
+        _check_output("--out", self.out, folder=True)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
             if t not in ("easy", "medium", "hard"):
@@ -433,6 +453,7 @@ class BenchCommand:
         from . import bench
 
         _check_prediction(self.prediction_voxel, self.prediction_lod)
+        _check_output("--out", self.out)
         cfg = bench.BenchConfig(
             device=self.device, views=self.views, resolutions=self.resolutions, scenes=self.scenes, samples=self.samples,
             horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,

@@ -215,3 +215,21 @@ def test_scene_commands_list_describe_and_render(tmp_path, capsys, one_device, m
     assert main(["scene", "info", "no-such-scene"]) == 2
     assert "unknown scene 'no-such-scene'" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, capsys, one_device):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("in the way")
+    for argv, words in ((["run", "--json", str(blocker / "x.json")], f"--json {blocker / 'x.json'}: {blocker} is a file, not a folder"),
+                        (["run", "--save", str(blocker / "sub" / "x.rrd")], f"{blocker} is a file, not a folder"),
+                        (["run", "--json", str(tmp_path)], f"--json {tmp_path}: is a folder, not a file"),
+                        (["eval", "--trials", "1", "--out", str(blocker)], f"--out {blocker}: {blocker} is a file, not a folder"),
+                        (["bench", "--out", str(blocker / "b.json"), "--views", "4", "--tasks"], f"{blocker} is a file, not a folder")):  # fmt: skip
+        assert main([*argv, "--device", one_device]) == 2
+        captured = capsys.readouterr()
+        assert words in captured.err and len(captured.err.strip().splitlines()) == 1, captured.err
+        assert "preparing" not in captured.err and "views:" not in captured.err + captured.out
+    assert blocker.read_text() == "in the way"
+    out = tmp_path / "new" / "deeper" / "e.json"
+    assert main(["run", "--json", str(out), "--samples", "0", "--device", one_device]) == 2  # refused later, for --samples
+    assert "--samples" in capsys.readouterr().err and not out.exists()
