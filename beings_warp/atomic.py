@@ -27,3 +27,10 @@ def replace_from(tmp: Path, path: Path) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return Path(path)
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write `text` to `path` through a private sibling, so a reader (or a run cut short) sees a whole file."""
+    tmp = private_sibling(path)
+    tmp.write_text(text)
+    return replace_from(tmp, path)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .atomic import private_sibling, replace_from
+from .atomic import write_text
 from .camera import Camera, as_view_matrices
 from .device import resolve_device
 from .render import RenderConfig, Renderer
@@ -523,6 +523,4 @@ def markdown(result: BenchResult) -> str:
 def write(result: BenchResult, path: Path) -> None:
     """All figures as JSON, written atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = private_sibling(path)
-    tmp.write_text(json.dumps(asdict(result), indent=1))
-    replace_from(tmp, path)
+    write_text(path, json.dumps(asdict(result), indent=1))

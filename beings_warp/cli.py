@@ -14,7 +14,7 @@ from typing import Annotated, Union
 
 import numpy as np
 
-from .atomic import private_sibling, replace_from
+from .atomic import write_text
 
 try:  # tyro is only needed to parse the command line; the dataclasses work without it
     from tyro.conf import Positional
@@ -318,11 +318,8 @@ class RunCommand:
                 u += "  " + info.stage.replace("_", " ") + ("" if info.stage == "last_mile" else " to the best view")
             say(f"step {step:2d}  D={info.dissimilarity:.3f}  pose=({p[0]:+.2f} {p[1]:+.2f} {p[2]:.2f} {p[3]:+.2f})  {u}  {info.seconds:.2f} s")
 
-        def keep_record(rec) -> None:  # --json: the record so far after every step (complete: false until the end)
-            self.json.parent.mkdir(parents=True, exist_ok=True)
-            tmp = private_sibling(self.json)
-            tmp.write_text(_json.dumps(rec.to_dict(), indent=1))
-            replace_from(tmp, self.json)
+        def keep_record(rec) -> None:  # --json: the record so far after every step (its folder made by _check_output)
+            write_text(self.json, _json.dumps(rec.to_dict(), indent=1))
 
         gap = CameraGap.realistic() if self.camera_gap else CameraGap()
         rec = run_episode(

@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from beings_warp.atomic import private_sibling, replace_from
+from beings_warp.atomic import private_sibling, replace_from, write_text
 
 
 def test_each_thread_writes_its_own_sibling(tmp_path):
@@ -66,3 +66,11 @@ def test_a_failed_move_removes_the_sibling(tmp_path):
     with pytest.raises(OSError):
         replace_from(tmp, target)
     assert not tmp.exists()
+
+
+def test_write_text_replaces_the_file_whole_and_leaves_no_sibling(tmp_path):
+    target = tmp_path / "record.json"
+    target.write_text("old")
+    text = "".join(chr(65 + int(i)) for i in np.random.default_rng().integers(0, 26, 5000))
+    assert write_text(target, text) == target
+    assert target.read_text() == text and [p.name for p in tmp_path.iterdir()] == ["record.json"]
