@@ -376,7 +376,6 @@ class EvalCommand:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
         if self.workers < 0:
             raise CliError(f"--workers must be >= 0, got {self.workers}")
-        _check_output("--out", self.out, folder=True)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
             if t not in ("easy", "medium", "hard"):
@@ -389,6 +388,7 @@ class EvalCommand:
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
         )
         device = resolve_device(self.device)
+        _check_output("--out", self.out, folder=True)  # after the options' checks: a refused option leaves no empty folder
         workers = self.workers or ((os.cpu_count() or 1) if device.is_cpu else 1)
         check_resumable(cfg, self.out, device.is_cpu)  # before the first line of output
         sweep = Sweep(cfg, self.out)

@@ -58,7 +58,7 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
     for flag, value in (("--samples", "0"), ("--horizon", "-2"), ("--max-steps", "0")):
         assert main(["eval", "--trials", "1", flag, value, "--out", str(tmp_path / "e"), "--device", one_device]) == 2
         assert f"{flag[2:].replace('-', '_')} must be positive" in capsys.readouterr().err
-    assert not (tmp_path / "e" / "episodes.jsonl").exists()
+    assert not (tmp_path / "e").exists()  # a refused option leaves no empty --out folder behind
     for cmd in (["run"], ["eval", "--trials", "1", "--out", str(tmp_path / "e")]):
         assert main([*cmd, "--prediction-voxel", "-0.1", "--device", one_device]) == 2
         err = capsys.readouterr().err
