@@ -11,7 +11,9 @@ synchronised around each call (`wp.synchronize_device`; gsplat's with
 1M splats (poses uniform inside the room). gsplat's `rasterization()` gets all
 cameras in one call (packed and unpacked layouts, tile sides 16 and 8: the
 fastest is reported); the per-view loops are timed over `loop_views` views and
-scaled to the batch (the paper's reference code renders one view per call).
+scaled to the batch (the paper's reference code renders one view per call). On CUDA
+ours is also timed as a CUDA graph: the batch rendered without its count sync and
+captured once, then replayed (`graph_row`; what the MPC step does each step).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import warp as wp
 from .atomic import write_text
 from .camera import Camera, as_view_matrices
 from .device import resolve_device
-from .render import RenderConfig, Renderer
+from .render import RenderConfig, Renderer, RenderResult
 
 RESOLUTIONS = {"64x48": (64, 48), "96x72": (96, 72), "160x120": (160, 120), "320x240": (320, 240)}
 _ROOMS: dict[int, object] = {}
@@ -225,6 +227,8 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
                         row["gsplat_error"] = f"{type(exc).__name__}: {exc}"
                         say(f"gsplat failed ({row['gsplat_error']}); no more gsplat rows")
                         g = None
+                if device.is_cuda:
+                    row |= graph_row(renderer, vm, full_rgb, sync, cfg.repeats)
                 for tau, lod_renderer in lod_renderers.items():
                     row |= _lod_row(lod_renderer, tau, mats, full_rgb, sync, cfg.repeats, say)
                 rows.append(row)
@@ -232,13 +236,41 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
                 gs = row.get("gsplat_ms")
                 say(
                     f"{scene_name} {scene.num_gaussians} {res} {v:5d} views: ours {row['ours_ms']:8.2f} ms ({row['ours_views_per_s']:8.0f} views/s)"
-                    f"  one call per view {row['ours_loop_ms']:9.1f} ms" + (f"  gsplat {gs:8.2f} ms (gsplat/ours {gs / row['ours_ms']:.2f})" if gs else "")
+                    f"  one call per view {row['ours_loop_ms']:9.1f} ms"
+                    + (f"  as a CUDA graph {row['ours_graph_ms']:8.2f} ms" if "ours_graph_ms" in row else "")
+                    + (f"  gsplat {gs:8.2f} ms (gsplat/ours {gs / row['ours_ms']:.2f})" if gs else "")
                     + "".join(f"  LOD {t:g} px {row[f'lod{t:g}_ms']:.2f} ms ({row[f'lod{t:g}_psnr_db']:.1f} dB)" for t in lod_renderers if f"lod{t:g}_ms" in row)
                 )
             renderer = lod_renderers = None  # free their buffers before the next resolution
             if torch is not None:
                 torch.cuda.empty_cache()
     return rows
+
+
+def graph_row(renderer: Renderer, vm: wp.array, full_rgb: np.ndarray, sync, repeats: int) -> dict:
+    """CUDA: the same batch rendered without the count sync (`render(sync=False)`, its buffers sized 1.25 x the
+    counted call's records and pairs, the sort over that many keys) and captured once as a CUDA graph, then
+    replayed: what a caller that renders a batch of that size each step pays (the MPC step does this). Wall ms
+    per replay, whether its counts fitted the reserve, and its largest |RGB| difference from the counted render.
+    {"ours_graph_error": ...} where the views take counted passes (memory, max_pairs) or the capture fails."""
+    try:
+        if not renderer.render(vm, sync=False).check():  # sizes the reserve and grows the buffers outside the capture
+            renderer.render(vm, sync=False).check()
+        generation = renderer.buffers_generation
+        with wp.ScopedCapture(renderer.device) as capture:
+            out = renderer.render(vm, sync=False)
+        if not out.pending:
+            return {"ours_graph_error": "the views render in counted passes, which sync"}
+        if renderer.buffers_generation != generation:
+            return {"ours_graph_error": "the renderer reallocated its buffers during the capture"}
+        replay = lambda: wp.capture_launch(capture.graph)  # noqa: E731
+        replay()
+        complete = RenderResult(out.rgb, out.alpha, out.depth, -1, -1, list(out.pending)).check()
+        diff = float(np.abs(out.rgb.numpy() - full_rgb).max())
+        ms = 1e3 * median_time(replay, sync, repeats)
+    except Exception as exc:  # a capture the device or driver refuses: keep the other figures
+        return {"ours_graph_error": f"{type(exc).__name__}: {exc}"}
+    return {"ours_graph_ms": ms, "ours_graph_complete": complete, "ours_graph_max_abs_rgb_diff": diff}
 
 
 def _lod_row(renderer: Renderer, tau: float, mats: np.ndarray, full_rgb: np.ndarray, sync, repeats: int, say) -> dict:
@@ -474,13 +506,14 @@ def markdown(result: BenchResult) -> str:
     """The three tables, Markdown."""
     f = lambda x, spec=".2f": "n/a" if x is None else format(x, spec)  # noqa: E731
     lines = [f"Machine: {result.info['machine']} ({result.info['device']}), warp {result.info['warp']}, gsplat {result.info['gsplat']}", ""]
-    lines += ["| scene | splats | resolution | views | ours ms | views/s | one call per view ms | gsplat batched ms | gsplat / ours | gsplat per view ms | mean abs RGB diff |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += ["| scene | splats | resolution | views | ours ms | views/s | one call per view ms | ours as a CUDA graph ms | gsplat batched ms | gsplat / ours | gsplat / ours as a graph | gsplat per view ms | mean abs RGB diff |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in result.render:
-        ours, gs = r.get("ours_ms"), r.get("gsplat_ms")
+        ours, gs, graph = r.get("ours_ms"), r.get("gsplat_ms"), r.get("ours_graph_ms")
         lines.append(
             f"| {r['scene']} | {r['splats']} | {r['resolution']} | {r['views']} | {f(ours)} | {f(r.get('ours_views_per_s'), '.0f')} | "
-            f"{f(r.get('ours_loop_ms'), '.1f')} | {f(gs)} | {f(gs / ours if gs and ours else None)} | {f(r.get('gsplat_loop_ms'), '.1f')} | "
+            f"{f(r.get('ours_loop_ms'), '.1f')} | {f(graph)} | {f(gs)} | {f(gs / ours if gs and ours else None)} | {f(gs / graph if gs and graph else None)} | "
+            f"{f(r.get('gsplat_loop_ms'), '.1f')} | "
             f"{f(r.get('rgb_mean_abs_diff'), '.4f')} |"
         )
     lods = sorted({k[3:-3] for r in result.render for k in r if k.startswith("lod") and k.endswith("_ms")}, key=float)

@@ -28,7 +28,9 @@ def test_markdown_has_every_table():
                   {"N": 32, "K": 5, "views": 160, "prediction_voxel": None, "prediction_lod": 2.0, "step_ms": 300.0}]
     result.episodes = [{"task": "easy", "success": True, "steps": 4, "wall_s": 3.0, "setup_s": 2.0, "steps_s": 1.0, "step_s_mean": 0.25}]
     md = bench.markdown(result)
-    assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | 20.00 | 2.00 | 200.0 | 0.0010 |" in md
+    assert "| field | 5 | 64x48 | 512 | 10.00 | 51200 | 300.0 | n/a | 20.00 | 2.00 | n/a | 200.0 | 0.0010 |" in md
+    result.render[0]["ours_graph_ms"] = 8.0
+    assert "| 512 | 10.00 | 51200 | 300.0 | 8.00 | 20.00 | 2.00 | 2.50 | 200.0 |" in bench.markdown(result)
     assert "| 512 | 5 | 2.0 MB | 1.0 G | 0.001 | 0.020 | 0.020 | 10.00 | 500.0x |" in md
     assert "| 64 | 8 | 512 | splats as given | 5.00 |" in md and "| 32 | 5 | 160 | LOD 2.0 px | 300.00 |" in md and "| easy | SUCCESS | 4 | 3.0 | 2.0 | 1.0 | 250 |" in md
 
@@ -83,3 +85,23 @@ def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():
     assert best[1:] == (True, 8) and best[0] == row["gsplat_packed_tile8_ms"]
     row, _ = bench.gsplat_fastest(fake_torch, call, vm, 10**9, (16,), 1, lambda: None)  # (C, N) unpacked arrays too large
     assert set(row) == {"gsplat_packed_tile16_ms"}
+
+
+def test_graph_row_replays_the_counted_render_on_cuda(device):
+    """The bench's CUDA-graph figure: a sync-free render captured once and replayed gives the counted images."""
+    if not device.startswith("cuda"):
+        pytest.skip("CUDA graphs: GPUs only")
+    import warp as wp
+
+    from beings_warp import Camera, Renderer
+
+    rng = np.random.default_rng()
+    scene = random_scene(3000, seed=int(rng.integers(1 << 30)), sh_degree=1)
+    renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device)
+    poses = np.column_stack([rng.uniform(-0.5, 0.5, (12, 3)), rng.uniform(-0.4, 0.4, 12)])  # facing the box (+x)
+    vm = renderer.view_matrices(poses)
+    full = renderer.render(vm).rgb.numpy()
+    row = bench.graph_row(renderer, vm, full, lambda: wp.synchronize_device(device), repeats=2)
+    assert "ours_graph_error" not in row, row
+    assert row["ours_graph_complete"] and row["ours_graph_max_abs_rgb_diff"] <= 1e-6 and row["ours_graph_ms"] > 0
+    assert full.max() > 0  # the views see splats
