@@ -80,7 +80,7 @@ class RenderCommand:
     def main(self, say) -> None:
         from .camera import Camera
         from .device import resolve_device
-        from .images import save_image
+        from .images import check_image_path, save_depth_mm, save_image
         from .render import Renderer
         from .scene import GaussianScene
         from .scenes import DEFAULT_SCENE
@@ -92,6 +92,10 @@ class RenderCommand:
             raise CliError(f"--fov must lie in (0, 180) degrees, got {self.fov}")
         if not np.all(np.isfinite(self.pose)):
             raise CliError(f"--pose must be finite numbers, got {self.pose}")
+        for flag, path in (("--out", self.out), ("--depth-out", self.depth_out)):
+            if path is not None:
+                check_image_path(path, depth=flag == "--depth-out")
+                _check_output(flag, path)
         device = resolve_device(self.device)
         t0 = time.perf_counter()
         scene = load_scene(DEFAULT_SCENE).splats().scene if self.scene is None else GaussianScene.from_ply(self.scene)
@@ -105,12 +109,7 @@ class RenderCommand:
         save_image(self.out, rgb[0])
         say(f"wrote {self.out}")
         if self.depth_out is not None:
-            import cv2
-
-            self.depth_out.parent.mkdir(parents=True, exist_ok=True)
-            mm = np.clip(depth[0] * 1000.0, 0, 65535).astype(np.uint16)
-            if not cv2.imwrite(str(self.depth_out), mm):
-                raise CliError(f"{self.depth_out}: could not write the depth image (use .png)")
+            save_depth_mm(self.depth_out, depth[0])
             say(f"wrote {self.depth_out}")
 
 
@@ -198,9 +197,11 @@ class SceneRender:
 
     def main(self, say) -> None:
         from .device import resolve_device
-        from .images import save_image
+        from .images import check_image_path, save_image
         from .scenes import load
 
+        check_image_path(self.out)
+        _check_output("--out", self.out)
         device = resolve_device(self.device)
         field = load(self.name)
         task = field.task(self.task)

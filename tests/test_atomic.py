@@ -74,3 +74,20 @@ def test_write_text_replaces_the_file_whole_and_leaves_no_sibling(tmp_path):
     text = "".join(chr(65 + int(i)) for i in np.random.default_rng().integers(0, 26, 5000))
     assert write_text(target, text) == target
     assert target.read_text() == text and [p.name for p in tmp_path.iterdir()] == ["record.json"]
+
+
+def test_save_depth_mm_keeps_millimetres_in_16_bits(tmp_path):
+    import cv2
+
+    from beings_warp.images import save_depth_mm
+
+    rng = np.random.default_rng()
+    depth = rng.uniform(0.0, 70.0, (12, 16))  # past 65.535 m: clipped
+    depth[0, 0] = np.nan  # no surface: 0
+    path = save_depth_mm(tmp_path / "d" / "depth.png", depth)
+    got = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    want = np.clip(np.round(np.nan_to_num(depth) * 1000.0), 0, 65535)
+    assert got.dtype == np.uint16 and np.array_equal(got.astype(np.float64), want)
+    assert not [p for p in path.parent.iterdir() if p != path]  # no part file left
+    with pytest.raises(ValueError, match="needs one of .png, .tif, .tiff, not .jpg"):
+        save_depth_mm(tmp_path / "depth.jpg", depth)

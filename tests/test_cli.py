@@ -39,6 +39,14 @@ def test_render_errors_are_one_line(tmp_path, capsys, one_device):
     assert "--fov" in capsys.readouterr().err
     assert main(["render", "--out", str(tmp_path / "noext"), "--device", one_device, "--width", "16", "--height", "16"]) == 2
     assert "suffix" in capsys.readouterr().err
+    assert main(["render", "--out", str(tmp_path / "x.xyz"), "--device", one_device]) == 2
+    err = capsys.readouterr().err
+    assert "x.xyz: OpenCV has no writer for .xyz files" in err and "rendering" not in err  # refused before any work
+    assert main(["render", "--depth-out", str(tmp_path / "d.jpg"), "--out", str(tmp_path / "x.png"), "--device", one_device]) == 2
+    err = capsys.readouterr().err
+    assert "d.jpg: a 16-bit depth image needs one of .png, .tif, .tiff, not .jpg" in err and "rendering" not in err
+    assert main(["scene", "render", "--out", str(tmp_path / "g.xyz"), "--device", one_device]) == 2
+    assert "g.xyz: OpenCV has no writer" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
 
 
