@@ -283,6 +283,8 @@ class RunCommand:
             raise CliError(f"--samples, --horizon and --max-steps must be positive, got {self.samples}, {self.horizon}, {self.max_steps}")
         if self.seed < 0:
             raise CliError(f"--seed must be a non-negative integer, got {self.seed}")
+        if self.save is not None and self.save.suffix != ".rrd":
+            raise CliError(f"--save writes a Rerun recording: give it a .rrd path, got {self.save} (the record as JSON is --json)")
         _check_output("--json", self.json)
         _check_output("--save", self.save)
         n, k = self.samples, self.horizon

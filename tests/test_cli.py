@@ -56,6 +56,8 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
     assert "unknown method(s) 'BEINGS++'" in err and "3DGS+BEINGS" in err and "Traceback" not in err
     assert main(["run", "--task", "impossible", "--device", one_device, "--spacing", "0.3"]) == 2
     assert "no task 'impossible'" in capsys.readouterr().err
+    assert main(["run", "--save", str(tmp_path / "x.json"), "--device", one_device]) == 2
+    assert "give it a .rrd path, got" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
     assert main(["run", "--seed", "-1", "--device", one_device]) == 2
     err = capsys.readouterr().err
     assert "--seed must be a non-negative integer, got -1" in err and "preparing" not in err and "Traceback" not in err
