@@ -46,6 +46,18 @@ from .scene import GaussianScene
 from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or_load_vocabulary
 
 
+def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
+    """The search box's corners (x, y, z) as float64, checked: three finite numbers each, lo < hi on every axis."""
+    try:
+        lo, hi = np.asarray(search_lo, dtype=np.float64), np.asarray(search_hi, dtype=np.float64)
+    except (TypeError, ValueError):
+        lo = hi = np.zeros(0)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+        raise ValueError(f"search box: search_lo and search_hi must be 3 finite numbers (x, y, z) each, search_lo < search_hi on "
+                         f"every axis, got search_lo={search_lo!r}, search_hi={search_hi!r}")
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class NavigatorConfig:
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -207,8 +219,7 @@ class Navigator:
         self.device = resolve_device(device)
         self.camera = camera
         self.view_camera = camera.scaled(config.view_width, config.view_height)
-        self.search_lo = np.asarray(search_lo, dtype=np.float64)
-        self.search_hi = np.asarray(search_hi, dtype=np.float64)
+        self.search_lo, self.search_hi = search_box(search_lo, search_hi)
         self.motion = motion or BlimpModel()
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.

@@ -190,3 +190,16 @@ def test_merged_predictions_are_for_the_rollouts_only(one_device):
     assert np.isfinite(plan.costs).all()
     with pytest.raises(ValueError, match="not both"):
         NavigatorConfig(prediction_voxel=0.1, prediction_lod=2.0)
+
+
+def test_search_box_is_checked_before_anything_is_built():
+    from beings_warp.navigator import search_box
+
+    rng = np.random.default_rng()
+    lo = rng.uniform(-5, 0, 3)
+    hi = lo + rng.uniform(0.1, 5, 3)
+    got_lo, got_hi = search_box(list(lo), tuple(hi))
+    assert got_lo.dtype == np.float64 and np.array_equal(got_lo, lo) and np.array_equal(got_hi, hi)
+    for bad_lo, bad_hi in ((hi, lo), ([np.nan, 0, 0], hi), (lo[:2], hi), (lo, [*hi[:2], lo[2]]), ("abc", hi)):
+        with pytest.raises(ValueError, match="search box: search_lo and search_hi must be 3 finite numbers"):
+            search_box(bad_lo, bad_hi)
