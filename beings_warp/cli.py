@@ -163,6 +163,7 @@ class SceneBuild:
     """Build (or rebuild) a scene's splats for every task and cache them."""
 
     name: Positional[str] = "test-field"
+    """Scene name or manifest path."""
     rebuild: bool = False
     """Ignore the cache and build again."""
 
@@ -189,11 +190,15 @@ class SceneRender:
     """Render a task's goal image (default), its start view, or any pose, with the task's obstacles."""
 
     name: Positional[str] = "test-field"
+    """Scene name or manifest path."""
     task: str = "easy"
+    """The task whose obstacles and poses are used."""
     view: str = "goal"
     """goal, start, or 'x y z yaw'."""
     out: Path = Path("goal.png")
+    """Output image (.png, .jpg, ...)."""
     device: str = "auto"
+    """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
 
     def main(self, say) -> None:
         from .device import resolve_device
@@ -346,12 +351,16 @@ class EvalCommand:
     """Run the paper's benchmark: methods x tasks x trials, resumable; writes the table (Markdown, CSV) and plots."""
 
     scene: str = "test-field"
+    """Scene name or manifest path."""
     tasks: tuple[str, ...] = ("easy", "medium", "hard")
+    """The scene's tasks to run."""
     methods: tuple[str, ...] = ()
     """Rows of the table (default: all): VPR+Directly, VPR+FB, Semantic+Directly, Semantic+FB, Semantic+Stubborn,
     Semantic+Uniformly, 3DGS+Directly, 3DGS+BEINGS, "BEINGS w/o Bayes", "BEINGS w/o MC", Random, "BEINGS (paper's J)"."""
     trials: int = 50
+    """Episodes per method and task (seeds 0 .. trials - 1)."""
     device: str = "auto"
+    """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     workers: int = 0
     """Parallel episode processes (0: one per CPU core on cpu, one on a GPU)."""
     out: Path = Path("eval")
@@ -361,6 +370,7 @@ class EvalCommand:
     horizon: int | None = None
     """K steps (default 8 on CUDA, 5 on CPU)."""
     max_steps: int = 50
+    """Control steps before an episode counts as failed."""
     spacing: float | None = None
     """Build the scene's splats at this spacing (m) instead of the manifest's (coarser = faster on CPU)."""
     prediction_voxel: float | None = None
@@ -435,12 +445,15 @@ class BenchCommand:
     tasks: tuple[str, ...] = ("easy", "medium", "hard")
     """Tasks whose episode is timed (none: pass --tasks with no value)."""
     repeats: int = 5
+    """Timed calls per figure (their median), after one warm-up call."""
     loop_views: int = 16
     """Views timed one call at a time (scaled to the batch)."""
     gsplat: bool = True
     """Compare with gsplat's rasterization() where it is installed (CUDA only)."""
     tile_size: int | None = None
+    """Our rasteriser's tile side in pixels (default: the navigator's, 8 on a GPU, 16 on a CPU)."""
     compositor: str = "auto"
+    """The renderer's compositor (RenderConfig.compositor; auto: the device's default)."""
     prediction_voxel: float | None = None
     """MPC rollouts from splats merged per voxel (m); 0: off."""
     prediction_lod: float | None = None
