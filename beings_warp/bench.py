@@ -130,7 +130,10 @@ class BenchConfig:
         out.tile_size = self.tile_size or (8 if gpu else 16)
         out.render_lods = pick(self.render_lods, (0.5, 1.0), ())
         for tau in out.render_lods:
-            RenderConfig(lod_pixels=tau)  # a bad LOD fails here
+            try:
+                RenderConfig(lod_pixels=tau)
+            except ValueError as exc:
+                raise ValueError(f"bench render_lods: {exc}") from None
         for r in out.resolutions:
             if r not in RESOLUTIONS:
                 raise ValueError(f"bench resolutions: unknown {r!r} (choose from {', '.join(RESOLUTIONS)})")
@@ -138,7 +141,7 @@ class BenchConfig:
             if s not in ("field", "room1m"):
                 raise ValueError(f"bench scenes: unknown {s!r} (field, room1m)")
         if self.repeats < 1 or self.loop_views < 1:
-            raise ValueError("bench repeats and loop_views must be >= 1")
+            raise ValueError(f"bench repeats and loop_views must be >= 1, got {self.repeats} and {self.loop_views}")
         for name in ("views", "samples", "horizons"):
             bad = [v for v in getattr(out, name) if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1]
             if bad:

@@ -136,8 +136,8 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     assert f"| field | {row['splats']} | 64x48 | 4 |" in printed
     assert main(["bench", "--device", one_device, "--resolutions", "1x1"]) == 2
     assert "1x1" in capsys.readouterr().err
-    for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats"),
-                      (["--render-lods", "-1"], "lod_pixels"), (["--views", "0"], "views must be positive integers, got 0"),
+    for bad, word in ((["--compositor", "scanline"], "compositor"), (["--tasks", "impossible"], "impossible"), (["--repeats", "0"], "repeats and loop_views must be >= 1, got 0 and 16"),
+                      (["--render-lods", "-1"], "bench render_lods: RenderConfig.lod_pixels must be"), (["--views", "0"], "views must be positive integers, got 0"),
                       (["--samples", "-3"], "samples must be positive integers, got -3"), (["--horizons", "5", "0"], "horizons")):  # fmt: skip
         assert main(["bench", "--device", one_device, *bad]) == 2
         captured = capsys.readouterr()
