@@ -35,7 +35,11 @@
 #   TESTS_K="counted_render or sync_free or both_compositors" TESTS_LIMIT=100 SWEEP_LIMIT=200 SWEEP_ARGS="--skip-mpc --variants base S G,Q,c80
 #   T G,D,c80 G,K,c80 P,V base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_VARIANT=fastest:/tmp/keep/sweep.json BENCH_LIMIT=200
 #   BENCH_ARGS="--views 64 512 2048 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh
-# Budget: a failed start costs 90 s (H100 pool) to 180 s (either card); a call into a cooling pool 15 s; below about
+# A last-minute sitting (2026-12-21 planned it at 429 s left; no card came): call 1 as above, then after the extraction
+#   TEST_FILES=tests/test_bench.py TESTS_K=graph_row TESTS_LIMIT=60 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
+#   BENCH_LIMIT=180 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks"
+#   bash tools/gpu_sitting.sh   (the headline against gsplat, eager and as a CUDA graph, with the defaults)
+# Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s; below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
 # status says can_start_another (2026-12-20, at 284 s left): stop calling there.
 # TESTS_K: a pytest -k expression for the tests stage; KEEP (default /tmp/keep): a folder on the machine that keeps
