@@ -206,7 +206,6 @@ class SceneRender:
         from .scenes import load
 
         check_image_path(self.out)
-        _check_output("--out", self.out)
         device = resolve_device(self.device)
         field = load(self.name)
         task = field.task(self.task)
@@ -221,6 +220,7 @@ class SceneRender:
                 raise CliError(f"--view must be goal, start or 'x y z yaw', got {self.view!r}")
             if not all(np.isfinite(pose)):
                 raise CliError(f"--view must be finite numbers, got {self.view!r}")
+        _check_output("--out", self.out)  # after the scene, task and view pass: a refused one leaves no folder
         rgb = field.render(self.task, pose, device=str(device))
         save_image(self.out, rgb)
         say(f"wrote {self.out} ({field.name} {self.task}, {self.view} view at {pose})")

@@ -47,6 +47,8 @@ def test_render_errors_are_one_line(tmp_path, capsys, one_device):
     assert "d.jpg: a 16-bit depth image needs one of .png, .tif, .tiff, not .jpg" in err and "rendering" not in err
     assert main(["scene", "render", "--out", str(tmp_path / "g.xyz"), "--device", one_device]) == 2
     assert "g.xyz: OpenCV has no writer" in capsys.readouterr().err
+    assert main(["scene", "render", "nope", "--out", str(tmp_path / "made" / "g.png"), "--device", one_device]) == 2
+    assert "unknown scene 'nope'" in capsys.readouterr().err and not (tmp_path / "made").exists()
     assert not (tmp_path / "x.png").exists()
 
 
