@@ -41,7 +41,7 @@
 #   bash tools/gpu_sitting.sh   (the headline against gsplat, eager and as a CUDA graph, with the defaults)
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s; below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
-# status says can_start_another (2026-12-20, at 284 s left): stop calling there.
+# status says can_start_another (2026-12-20, at 284 s left; 2026-12-21, at 309 s): stop calling there.
 # TESTS_K: a pytest -k expression for the tests stage; KEEP (default /tmp/keep): a folder on the machine that keeps
 # the sweep's JSON for a later call ($OUT is emptied each call).
 # AB_TREE names an older tree for a before/after first (below; AB_LIMIT 75 s a tree). Limits (s): TESTS_LIMIT 170, SWEEP_LIMIT 270, SORT_KEYS_LIMIT 60, PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100
