@@ -248,16 +248,19 @@ class RunCommand:
     scene: str = "test-field"
     """Scene name or manifest path."""
     task: str = "easy"
+    """The scene's task: its start pose and goal image (`beings scene info` lists them)."""
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     seed: int = 0
+    """Seeds the controller's sampling and the simulated robot's noise: the same seed gives the same episode on the CPU."""
     method: str = "3DGS+BEINGS"
     """A row of the paper's table (see `beings eval --help`); the default is BEINGS."""
     samples: int = 64
-    """N control sequences (default 32 on CPU)."""
+    """N control sequences a step; left at 64 with --horizon at 8, the CPU runs 32 x 5."""
     horizon: int = 8
-    """K steps per sequence (default 5 on CPU)."""
+    """K controls per sequence (see --samples for the CPU's default)."""
     max_steps: int = 50
+    """Control steps before the episode counts as failed."""
     viewer: bool = False
     """Stream to a live Rerun viewer (needs rerun-sdk)."""
     save: Path | None = None
