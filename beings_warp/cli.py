@@ -67,13 +67,15 @@ class RenderCommand:
     pose: tuple[float, float, float, float] = (-2.0, -2.0, 1.2, 0.8)
     """Camera pose x y z yaw (metres, radians; yaw 0 looks along +x, z up)."""
     width: int = 320
+    """Image width in pixels."""
     height: int = 240
+    """Image height in pixels."""
     fov: float = 90.0
     """Horizontal field of view in degrees."""
     out: Path = Path("render.png")
     """Output image (.png, .jpg, ...)."""
     depth_out: Path | None = None
-    """Optional 16-bit PNG of depth in millimetres."""
+    """Optional 16-bit depth image in millimetres (.png, .tif or .tiff)."""
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
 
