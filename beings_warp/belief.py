@@ -31,12 +31,12 @@ class GridBelief:
         """Uniform prior over [lo, hi] (first `dims` axes: 2 for x, y; 3 adds z) with cells of about `cell` metres."""
         if dims not in (2, 3):
             raise ValueError(f"belief dims must be 2 (x, y) or 3 (x, y, z), got {dims}")
-        if cell <= 0:
+        if not (np.isfinite(cell) and cell > 0):
             raise ValueError(f"belief cell size must be > 0, got {cell}")
-        lo = np.asarray(lo, dtype=np.float64)[:dims]
-        hi = np.asarray(hi, dtype=np.float64)[:dims]
-        if np.any(hi <= lo):
-            raise ValueError(f"belief bounds must satisfy lo < hi, got {lo.tolist()}..{hi.tolist()}")
+        lo = np.asarray(lo, dtype=np.float64).reshape(-1)[:dims]
+        hi = np.asarray(hi, dtype=np.float64).reshape(-1)[:dims]
+        if lo.shape != (dims,) or hi.shape != (dims,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+            raise ValueError(f"belief bounds must be {dims} finite numbers each with lo < hi, got {lo.tolist()}..{hi.tolist()}")
         shape = tuple(int(n) for n in np.maximum(1, np.round((hi - lo) / cell)))
         masses = np.full(shape, 1.0 / np.prod(shape))
         return cls(lo, hi, shape, masses)

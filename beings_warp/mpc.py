@@ -44,7 +44,7 @@ import numpy as np
 import warp as wp
 
 from .belief import GridBelief
-from .checks import check_int, check_number
+from .checks import check_box, check_int, check_number
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
@@ -140,8 +140,7 @@ class MonteCarloMPC:
         self.occupancy = occupancy
         self.config = config
         self.motion = motion or BlimpModel()
-        self.search_lo = np.asarray(search_lo, dtype=np.float64)
-        self.search_hi = np.asarray(search_hi, dtype=np.float64)
+        self.search_lo, self.search_hi = check_box("MonteCarloMPC", search_lo, search_hi)
         self.rng = np.random.default_rng(seed)
         self.device = renderer.device
         self.sequences: np.ndarray | None = None

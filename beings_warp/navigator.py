@@ -34,7 +34,7 @@ import warp as wp
 
 from .belief import GridBelief
 from .camera import Camera, as_poses
-from .checks import check_int, check_number
+from .checks import check_box, check_int, check_number
 from .device import resolve_device
 from .last_mile import LastMile, LastMileConfig
 from .motion import BlimpModel
@@ -48,14 +48,7 @@ from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or
 
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
     """The search box's corners (x, y, z) as float64, checked: three finite numbers each, lo < hi on every axis."""
-    try:
-        lo, hi = np.asarray(search_lo, dtype=np.float64), np.asarray(search_hi, dtype=np.float64)
-    except (TypeError, ValueError):
-        lo = hi = np.zeros(0)
-    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
-        raise ValueError(f"search box: search_lo and search_hi must be 3 finite numbers (x, y, z) each, search_lo < search_hi on "
-                         f"every axis, got search_lo={search_lo!r}, search_hi={search_hi!r}")
-    return lo, hi
+    return check_box("search box", search_lo, search_hi)
 
 
 @dataclass(frozen=True)

@@ -203,3 +203,19 @@ def test_search_box_is_checked_before_anything_is_built():
     for bad_lo, bad_hi in ((hi, lo), ([np.nan, 0, 0], hi), (lo[:2], hi), (lo, [*hi[:2], lo[2]]), ("abc", hi)):
         with pytest.raises(ValueError, match="search box: search_lo and search_hi must be 3 finite numbers"):
             search_box(bad_lo, bad_hi)
+
+
+def test_mpc_and_belief_check_their_boxes():
+    from beings_warp.belief import GridBelief
+    from beings_warp.mpc import MonteCarloMPC
+
+    rng = np.random.default_rng()
+    lo = rng.uniform(-5, 0, 3)
+    hi = lo + rng.uniform(0.1, 5, 3)
+    with pytest.raises(ValueError, match="MonteCarloMPC: search_lo and search_hi must be 3 finite numbers"):
+        MonteCarloMPC(None, None, None, hi, lo)  # the box is checked before the renderer is touched
+    b = GridBelief.uniform(lo, hi, 0.5)
+    assert np.array_equal(b.lo, lo[:2]) and np.isclose(b.masses.sum(), 1.0)
+    for bad_lo, bad_hi, cell in ((hi, lo, 0.5), ([np.nan, 0.0], hi, 0.5), (lo[:1], hi, 0.5), (lo, hi, float("nan")), (lo, hi, -1.0)):
+        with pytest.raises(ValueError, match="belief (bounds|cell size)"):
+            GridBelief.uniform(bad_lo, bad_hi, cell)
