@@ -276,8 +276,7 @@ class RunCommand:
     prediction_voxel: float | None = None
     """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
     prediction_lod: float | None = None
-    """Render them with the screen-space level of detail: each 0.24 m cell from the coarsest merge projecting to
-    at most this many pixels; 0: the splats as given. Default (neither option): 2 px."""
+    """Rollout views at the screen-space LOD: each 0.24 m cell from the coarsest merge spanning <= this many px; 0: off. Default (neither): 2 px."""
 
     def main(self, say) -> None:
         import json as _json
@@ -435,6 +434,7 @@ class BenchCommand:
     """Speed benchmark in one run: render throughput (ours, gsplat, one call per view), the floor (CUDA), MPC steps, episode wall times."""
 
     device: str = "auto"
+    """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     out: Path | None = None
     """Write every figure, the card and the versions as JSON here."""
     views: tuple[int, ...] | None = None
@@ -464,8 +464,7 @@ class BenchCommand:
     prediction_lod: float | None = None
     """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px."""
     render_lods: tuple[float, ...] | None = None
-    """Also render every batch with the screen-space LOD at each of these (pixels), its image compared with the
-    splats as given (default 0.5 1 on a GPU, none on a CPU; none: pass --render-lods with no value)."""
+    """Also render each batch at these screen-space LODs (px), compared with the splats as given (GPU: 0.5 1; CPU: none; none: --render-lods alone)."""
 
     def main(self, say) -> None:
         from . import bench
