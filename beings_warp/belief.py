@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import check_box
+
 
 @dataclass
 class GridBelief:
@@ -33,10 +35,7 @@ class GridBelief:
             raise ValueError(f"belief dims must be 2 (x, y) or 3 (x, y, z), got {dims}")
         if not (np.isfinite(cell) and cell > 0):
             raise ValueError(f"belief cell size must be > 0, got {cell}")
-        lo = np.asarray(lo, dtype=np.float64).reshape(-1)[:dims]
-        hi = np.asarray(hi, dtype=np.float64).reshape(-1)[:dims]
-        if lo.shape != (dims,) or hi.shape != (dims,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
-            raise ValueError(f"belief bounds must be {dims} finite numbers each with lo < hi, got {lo.tolist()}..{hi.tolist()}")
+        lo, hi = check_box("belief bounds", np.ravel(lo)[:dims], np.ravel(hi)[:dims], names=("lo", "hi"), size=dims)
         shape = tuple(int(n) for n in np.maximum(1, np.round((hi - lo) / cell)))
         masses = np.full(shape, 1.0 / np.prod(shape))
         return cls(lo, hi, shape, masses)

@@ -25,14 +25,15 @@ def check_number(owner: str, name: str, value, low: float = -math.inf, high: flo
         raise ValueError(f"{owner}.{name} must be a finite number {bounds}, got {value!r}")
 
 
-def check_box(owner: str, lo, hi, names: tuple[str, str] = ("search_lo", "search_hi")) -> tuple[np.ndarray, np.ndarray]:
-    """A box's corners (x, y, z) as float64, checked: three finite numbers each, lo < hi on every axis."""
+def check_box(owner: str, lo, hi, names: tuple[str, str] = ("search_lo", "search_hi"), size: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """A box's corners (x, y, z; the first `size` of them) as float64, checked: `size` finite numbers each, lo < hi on every axis."""
     try:
         lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     except (TypeError, ValueError):
         lo_a = hi_a = np.zeros(0)
-    if lo_a.shape != (3,) or hi_a.shape != (3,) or not (np.all(np.isfinite(lo_a)) and np.all(np.isfinite(hi_a)) and np.all(lo_a < hi_a)):
+    if lo_a.shape != (size,) or hi_a.shape != (size,) or not (np.all(np.isfinite(lo_a)) and np.all(np.isfinite(hi_a)) and np.all(lo_a < hi_a)):
         a, b = names
-        raise ValueError(f"{owner}: {a} and {b} must be 3 finite numbers (x, y, z) each, {a} < {b} on "
+        axes = ", ".join("xyz"[:size])
+        raise ValueError(f"{owner}: {a} and {b} must be {size} finite numbers ({axes}) each, {a} < {b} on "
                          f"every axis, got {a}={lo!r}, {b}={hi!r}")
     return lo_a, hi_a
