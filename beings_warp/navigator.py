@@ -51,6 +51,36 @@ def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
     return check_box("search box", search_lo, search_hi)
 
 
+def _box_text(lo: np.ndarray, hi: np.ndarray) -> str:
+    return ", ".join(f"{axis} {a:.2f}..{b:.2f}" for axis, a, b in zip("xyz", lo, hi))
+
+
+def pose_frame_box(scene: GaussianScene, search_lo: np.ndarray, search_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box a robot's positions may lie in: the Gaussian means' box and the search box together, grown by half
+    its largest side on every axis. Refuses a search box that misses the means' box (the two in different frames)."""
+    g_lo, g_hi = (np.asarray(b, dtype=np.float64) for b in scene.bounds())
+    if np.any(search_hi < g_lo) or np.any(search_lo > g_hi):
+        raise ValueError(
+            f"search box ({_box_text(search_lo, search_hi)}) does not overlap the box of the scene's Gaussians "
+            f"({_box_text(g_lo, g_hi)}, {scene.source}): are the two in the same frame?"
+        )
+    lo, hi = np.minimum(g_lo, search_lo), np.maximum(g_hi, search_hi)
+    margin = 0.5 * float(np.max(hi - lo))
+    return lo - margin, hi + margin
+
+
+def check_pose_in_frame(pose: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> None:
+    """Refuse a pose whose position lies outside `pose_frame_box`: one reported in another frame than the scene's,
+    whose rollouts would render the room from outside and whose belief update would search no cell."""
+    lo, hi = box
+    if np.any(pose[:3] < lo) or np.any(pose[:3] > hi):
+        x, y, z = pose[:3]
+        raise ValueError(
+            f"pose ({x:.2f}, {y:.2f}, {z:.2f}) lies outside {_box_text(lo, hi)}, the scene's Gaussians and the "
+            "search box grown by half their largest side: is the pose in the scene's frame (x, y, z in metres, z up)?"
+        )
+
+
 @dataclass(frozen=True)
 class NavigatorConfig:
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -209,10 +239,11 @@ class Navigator:
         motion=None,
     ) -> None:
         self.config = config
+        self.search_lo, self.search_hi = search_box(search_lo, search_hi)
+        self.pose_box = pose_frame_box(scene, self.search_lo, self.search_hi)  # where the robot's poses may lie
         self.device = resolve_device(device)
         self.camera = camera
         self.view_camera = camera.scaled(config.view_width, config.view_height)
-        self.search_lo, self.search_hi = search_box(search_lo, search_hi)
         self.motion = motion or BlimpModel()
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
@@ -290,6 +321,7 @@ class Navigator:
         """One control step from the robot's image and pose -> control (vx, vy, vz, omega); zero once reached."""
         t0 = time.perf_counter()
         pose = as_poses(pose)[0]
+        check_pose_in_frame(pose, self.pose_box)
         d = self.dissimilarity(image)
         if self.stage == "search" and d < self.config.epsilon:
             self.stage = "last_mile" if self.config.last_mile.enabled else "reached"

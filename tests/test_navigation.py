@@ -178,6 +178,10 @@ def test_merged_predictions_are_for_the_rollouts_only(one_device):
     scene = field.splats("easy").scene
     nav = Navigator(scene, field.goal_image("easy", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
     assert nav.renderer.scene is scene and nav.last_mile.renderer is nav.renderer
+    far = np.array(field.task("easy").start) + [0.0, 100.0, 0.0, 0.0]  # a pose in another frame than the scene's
+    with pytest.raises(ValueError, match=rf"pose \(.*{far[1]:.2f}.*\) lies outside .* the scene's frame"):
+        nav.step(field.goal_image("easy", one_device), far)
+    assert not nav.history  # refused before anything was done
     assert nav.mpc.renderer is nav.rollout_renderer and nav.rollout_renderer.scene.num_gaussians < scene.num_gaussians / 2
     plan = nav.mpc.plan(np.array(field.task("easy").start), nav.belief, nav.goal_descriptor)
     assert np.isfinite(plan.costs).all() and plan.dissimilarity.shape == (config.mpc.num_samples, config.mpc.horizon)
@@ -219,3 +223,34 @@ def test_mpc_and_belief_check_their_boxes():
     for bad_lo, bad_hi, cell in ((hi, lo, 0.5), ([np.nan, 0.0], hi, 0.5), (lo[:1], hi, 0.5), (lo, hi, float("nan")), (lo, hi, -1.0)):
         with pytest.raises(ValueError, match="belief (bounds|cell size)"):
             GridBelief.uniform(bad_lo, bad_hi, cell)
+
+
+def test_poses_and_search_boxes_in_another_frame_are_refused():
+    """A search box that misses the Gaussians' box, and a pose farther outside the two than half their largest side,
+    are in another frame than the scene's: one error each, naming the values."""
+    from beings_warp.navigator import Navigator, check_pose_in_frame, pose_frame_box
+    from beings_warp.scene import GaussianScene
+
+    rng = np.random.default_rng()
+    g = 50
+    means = rng.uniform(-3, 3, (g, 3)) * rng.uniform(0.5, 2, 3)
+    scene = GaussianScene.from_arrays(means, rng.uniform(0.01, 0.1, (g, 3)), rng.normal(size=(g, 4)), rng.uniform(0.1, 0.9, g), rng.uniform(0, 1, (g, 3)))
+    g_lo, g_hi = means.min(0), means.max(0)
+    s_lo = rng.uniform(g_lo, g_hi)
+    s_hi = s_lo + rng.uniform(0.5, 4, 3)  # may reach past the Gaussians' box
+    lo, hi = pose_frame_box(scene, s_lo, s_hi)
+    u_lo, u_hi = np.minimum(g_lo, s_lo), np.maximum(g_hi, s_hi)
+    margin = 0.5 * (u_hi - u_lo).max()
+    assert np.allclose(lo, u_lo - margin) and np.allclose(hi, u_hi + margin)
+    inside = np.concatenate([rng.uniform(lo, hi), [rng.uniform(-np.pi, np.pi)]])
+    check_pose_in_frame(inside, (lo, hi))
+    axis = rng.integers(3)
+    for outside in (hi[axis] + 0.01, lo[axis] - 0.01, hi[axis] + 100.0):
+        pose = inside.copy()
+        pose[axis] = outside
+        with pytest.raises(ValueError, match=rf"pose \(.*{outside:.2f}.*\) lies outside x .* the scene's frame"):
+            check_pose_in_frame(pose, (lo, hi))
+    shift = np.zeros(3)
+    shift[axis] = (g_hi - g_lo)[axis] + 10.0
+    with pytest.raises(ValueError, match=r"search box \(x .*\) does not overlap the box of the scene's Gaussians \(x .*<arrays>\)"):
+        Navigator(scene, None, None, g_hi + shift - 0.5, g_hi + shift + 0.5)  # refused before anything is built
