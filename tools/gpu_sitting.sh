@@ -39,7 +39,7 @@
 #   TEST_FILES=tests/test_bench.py TESTS_K=graph_row TESTS_LIMIT=60 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
 #   BENCH_LIMIT=180 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks"
 #   bash tools/gpu_sitting.sh   (the headline against gsplat, eager and as a CUDA graph, with the defaults)
-# Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s; below about
+# Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s (once 90 s, 2026-12-21 15:37 UTC); below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
 # status says can_start_another (2026-12-20, at 284 s left; 2026-12-21, at 309 s): stop calling there.
 # TESTS_K: a pytest -k expression for the tests stage; KEEP (default /tmp/keep): a folder on the machine that keeps
