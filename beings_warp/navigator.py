@@ -237,7 +237,10 @@ class Navigator:
         config: NavigatorConfig = NavigatorConfig(),
         device: str | None = None,
         motion=None,
+        extractor=None,
     ) -> None:
+        """`extractor`: the descriptor for D in place of the VLAD fitted on the scene, an object with
+        describe(rgb: wp.array (V, H, W, 3)) -> wp.array (V, C) of unit rows on `device` (e.g. a TorchExtractor)."""
         self.config = config
         self.search_lo, self.search_hi = search_box(search_lo, search_hi)
         self.pose_box = pose_frame_box(scene, self.search_lo, self.search_hi)  # where the robot's poses may lie
@@ -264,7 +267,15 @@ class Navigator:
             rng = np.random.default_rng(seed)
             return np.concatenate([rng.uniform(rng_lo, rng_hi, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))], axis=1)
 
-        self.extractor = fit_or_load_vocabulary(self.renderer, sample_poses, config.vlad)
+        if extractor is None:
+            self.extractor = fit_or_load_vocabulary(self.renderer, sample_poses, config.vlad)
+        else:
+            if not callable(getattr(extractor, "describe", None)):
+                raise ValueError(f"extractor: a {type(extractor).__name__} has no describe(rgb) method")
+            on = getattr(extractor, "device", self.device)
+            if str(on) != str(self.device):
+                raise ValueError(f"extractor runs on {on}, the navigator on {self.device}: give both the same device")
+            self.extractor = extractor
         self.occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))
         self.goal_image = camera_image(goal_image, camera, "goal image")
         self.goal_descriptor = self.describe_images(self.goal_image[None])

@@ -9,7 +9,8 @@ renders' device (kernels/descriptors.py).
 A learned extractor plugs in through `TorchExtractor`: any torch module that
 maps images (V, 3, H, W) in [0, 1] to global descriptors (V, C) (or feature
 maps (V, C, h, w), average-pooled), e.g. a DINO / AnyLoc checkpoint loaded
-from disk by the user.
+from disk by the user (`TorchExtractor.load`: torch.export .pt2 or TorchScript),
+given to `Navigator(..., extractor=...)`.
 """
 
 from __future__ import annotations
@@ -263,7 +264,9 @@ def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 2
 
 
 class TorchExtractor:
-    """A torch module as descriptor: images (V, 3, H, W) in [0, 1] -> (V, C) or (V, C, h, w) (average-pooled).
+    """A torch module as descriptor: images (V, 3, H, W) in [0, 1] -> (V, C) or (V, C, h, w) (average-pooled),
+    each row L2-normalised. `module` is an nn.Module or a torch.export ExportedProgram (exported with a dynamic
+    batch dimension, at the views' H x W).
 
     Runs on the renders' device with zero-copy exchange (wp.to_torch / wp.from_torch).
     """
@@ -273,28 +276,48 @@ class TorchExtractor:
 
         self.device = resolve_device(device)
         self.torch_device = torch.device("cuda" if self.device.is_cuda else "cpu", self.device.ordinal if self.device.is_cuda else None)
-        self.module = module.to(self.torch_device).eval()
+        if isinstance(module, torch.export.ExportedProgram):  # its train / eval mode was fixed when it was exported
+            from torch.export.passes import move_to_device_pass
+
+            self.module = move_to_device_pass(module, self.torch_device).module()
+        else:
+            self.module = module.to(self.torch_device).eval()
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | None = None) -> "TorchExtractor":
-        """A TorchScript module saved with torch.jit.save (no network, no hub)."""
+        """A module from disk (no network, no hub): a .pt2 file of torch.export.save, or a TorchScript file of
+        torch.jit.save (which torch 2.13 deprecates; still read)."""
+        import zipfile
+
         import torch
 
         path = Path(path)
         if not path.is_file():
-            raise ValueError(f"{path}: no such TorchScript file")
+            raise ValueError(f"{path}: no such module file (.pt2 from torch.export.save, or TorchScript)")
+        if not zipfile.is_zipfile(path):  # both formats are zip archives; torch would log a traceback first
+            raise ValueError(f"{path}: not a torch.export (.pt2) or TorchScript module (not a zip archive)")
         try:
-            module = torch.jit.load(str(path), map_location="cpu")
-        except Exception as exc:  # torch raises RuntimeError / ValueError for non-TorchScript files
-            raise ValueError(f"{path}: not a loadable TorchScript module ({type(exc).__name__})") from None
+            if path.suffix == ".pt2":
+                module = torch.export.load(str(path))
+            else:
+                module = torch.jit.load(str(path), map_location="cpu")
+        except Exception as exc:  # torch raises RuntimeError / ValueError / KeyError for other archives
+            kind = "torch.export (.pt2)" if path.suffix == ".pt2" else "TorchScript"
+            raise ValueError(f"{path}: not a loadable {kind} module ({type(exc).__name__}: {str(exc)[:200]})") from None
         return cls(module, device)
 
     def describe(self, rgb: wp.array) -> wp.array:
         import torch
 
         x = wp.to_torch(rgb).permute(0, 3, 1, 2).contiguous()
-        with torch.no_grad():
-            f = self.module(x)
+        try:
+            with torch.no_grad():
+                f = self.module(x)
+        except Exception as exc:  # e.g. an exported module's shape guard: another view size, or a static batch
+            raise ValueError(
+                f"descriptor module failed on images (V, 3, H, W) = {tuple(x.shape)}: {type(exc).__name__}: {str(exc)[:300]}"
+                " (an exported module needs a dynamic batch dimension and the views' H x W)"
+            ) from None
         if f.ndim == 4:
             f = f.mean(dim=(2, 3))
         if f.ndim != 2 or f.shape[0] != x.shape[0]:

@@ -254,3 +254,36 @@ def test_poses_and_search_boxes_in_another_frame_are_refused():
     shift[axis] = (g_hi - g_lo)[axis] + 10.0
     with pytest.raises(ValueError, match=r"search box \(x .*\) does not overlap the box of the scene's Gaussians \(x .*<arrays>\)"):
         Navigator(scene, None, None, g_hi + shift - 0.5, g_hi + shift + 0.5)  # refused before anything is built
+
+
+def test_a_learned_extractor_replaces_the_vlad(one_device):
+    """Navigator(extractor=...): the belief prior, the MPC and the last mile compare views with it; an object
+    without describe() or on another device is refused."""
+    torch = pytest.importorskip("torch")
+    from beings_warp.navigator import Navigator
+    from beings_warp.similarity import TorchExtractor
+
+    field = scenes.load("test-field", spacing=0.15)
+    m = field.manifest
+    torch.manual_seed(int(np.random.default_rng().integers(1 << 30)))
+    ex = TorchExtractor(torch.nn.Sequential(torch.nn.Conv2d(3, 16, 5, stride=2), torch.nn.ReLU()), one_device)
+    config = NavigatorConfig(mpc=MPCConfig(num_samples=8, horizon=3), prior_yaws=4)
+    args = (field.splats("easy").scene, field.goal_image("easy", one_device), field.camera, m.search_min, m.search_max, config)
+    nav = Navigator(*args, device=one_device, extractor=ex)
+    assert nav.extractor is nav.mpc.extractor is nav.last_mile.extractor is ex
+    assert nav.goal_descriptor.shape == (1, 16) and np.isclose(np.linalg.norm(nav.goal_descriptor.numpy()), 1.0, atol=1e-5)
+    assert np.isclose(nav.belief.masses.sum(), 1.0) and nav.best_view is not None
+    start = np.array(field.task("easy").start)
+    u = nav.step(field.goal_image("easy", one_device), start)  # the goal view itself: D ~ 0, so it has arrived or descends
+    assert u.shape == (4,) and nav.history[-1].dissimilarity < 0.3
+    with pytest.raises(ValueError, match="extractor: a object has no describe"):
+        Navigator(*args, device=one_device, extractor=object())
+
+    class Elsewhere:
+        device = "cuda:7"
+
+        def describe(self, rgb):
+            raise AssertionError("never called")
+
+    with pytest.raises(ValueError, match="extractor runs on cuda:7, the navigator on"):
+        Navigator(*args, device=one_device, extractor=Elsewhere())

@@ -108,32 +108,66 @@ def test_kmeans_finds_separated_clusters():
     np.testing.assert_array_equal(kmeans(x, 4, 50, seed=1), found)  # deterministic for a seed
 
 
-def test_torch_extractor_plugs_in(device, tmp_path):
-    torch = pytest.importorskip("torch")
-
+def _tiny_module(torch):
     class Tiny(torch.nn.Module):
         def __init__(self):
             super().__init__()
-            torch.manual_seed(0)
             self.conv = torch.nn.Conv2d(3, 8, 3, stride=2)
 
         def forward(self, x):
             return torch.relu(self.conv(x))  # (V, 8, h, w): average-pooled by the extractor
 
-    path = tmp_path / "tiny.pt"
-    torch.jit.save(torch.jit.script(Tiny()), str(path))
-    ex = TorchExtractor.load(path, device)
+    torch.manual_seed(int(np.random.default_rng().integers(1 << 30)))
+    return Tiny().eval()
+
+
+def _check_extractor(torch, ex, model, device):
+    """The extractor's unit descriptors against the module's own output (float64 reference of the pooling)."""
     rgb = _images(np.random.default_rng(), v=3)
     f = ex.describe(wp.array(rgb, dtype=float, device=device))
-    ref = Tiny()(torch.from_numpy(rgb).permute(0, 3, 1, 2)).mean(dim=(2, 3))
-    ref = torch.nn.functional.normalize(ref, dim=1).detach().numpy()
+    with torch.no_grad():
+        ref = model(torch.from_numpy(rgb).permute(0, 3, 1, 2)).double().mean(dim=(2, 3))
+    ref = (ref / ref.norm(dim=1, keepdim=True)).numpy()
     np.testing.assert_allclose(wp.to_torch(f).cpu().numpy(), ref, atol=1e-5)
     d = dissimilarity(f[:1], f).numpy()
-    assert d[0] == pytest.approx(0.0, abs=1e-5)
-    bad = tmp_path / "bad.pt"
-    bad.write_text("not torchscript")
-    with pytest.raises(ValueError, match="not a loadable TorchScript"):
-        TorchExtractor.load(bad, device)
+    assert d[0] == pytest.approx(0.0, abs=1e-5) and np.all(d[1:] > 0)
+    one = ex.describe(wp.array(rgb[:1], dtype=float, device=device))  # the goal image: a batch of one
+    np.testing.assert_allclose(wp.to_torch(one).cpu().numpy(), ref[:1], atol=1e-5)
+
+
+def test_torch_extractor_plugs_in(device, tmp_path):
+    """An exported program (.pt2, torch.export) with a dynamic batch, from disk and as an object; a view size
+    other than the export's and a file that is no module fail with one error each."""
+    torch = pytest.importorskip("torch")
+    model = _tiny_module(torch)
+    rgb = _images(np.random.default_rng(), v=2)  # (2, H, W, 3)
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous()
+    program = torch.export.export(model, (x,), dynamic_shapes={"x": {0: torch.export.Dim("views")}})
+    path = tmp_path / "tiny.pt2"
+    torch.export.save(program, str(path))
+    for ex in (TorchExtractor.load(path, device), TorchExtractor(program, device)):
+        _check_extractor(torch, ex, model, device)
+    h, w = rgb.shape[1] // 2, rgb.shape[2] // 2
+    small = wp.array(np.ascontiguousarray(rgb[:, :h, :w]), dtype=float, device=device)
+    with pytest.raises(ValueError, match=rf"descriptor module failed on images \(V, 3, H, W\) = \(2, 3, {h}, {w}\)"):
+        TorchExtractor(program, device).describe(small)
+    for name, text in (("bad.pt2", "not a module"), ("bad.pt", "not torchscript")):
+        bad = tmp_path / name
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=rf"{name}: not a torch.export \(.pt2\) or TorchScript module"):
+            TorchExtractor.load(bad, device)
+    with pytest.raises(ValueError, match="no such module file"):
+        TorchExtractor.load(tmp_path / "missing.pt2", device)
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
+def test_torch_extractor_reads_torchscript(device, tmp_path):
+    """TorchScript files (torch.jit.save, deprecated by torch 2.13) still load."""
+    torch = pytest.importorskip("torch")
+    model = _tiny_module(torch)
+    path = tmp_path / "tiny.pt"
+    torch.jit.save(torch.jit.script(model), str(path))
+    _check_extractor(torch, TorchExtractor.load(path, device), model, device)
 
 
 def test_cpu_threads_give_the_same_descriptors(cpu_only):
