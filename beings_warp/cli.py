@@ -277,6 +277,8 @@ class RunCommand:
     """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
     prediction_lod: float | None = None
     """Rollout views at the screen-space LOD: each 0.24 m cell from the coarsest merge spanning <= this many px; 0: off. Default (neither): 2 px."""
+    extractor: Path | None = None
+    """A learned descriptor for D in place of the VLAD: a torch.export .pt2 file (dynamic batch, 3 x 48 x 64 views) or TorchScript."""
 
     def main(self, say) -> None:
         import json as _json
@@ -296,6 +298,14 @@ class RunCommand:
             raise CliError(f"--save writes a Rerun recording: give it a .rrd path, got {self.save} (the record as JSON is --json)")
         _check_output("--json", self.json)
         _check_output("--save", self.save)
+        extractor = None
+        if self.extractor is not None:
+            from .similarity import TorchExtractor
+
+            try:
+                extractor = TorchExtractor.load(self.extractor, str(device))
+            except ValueError as exc:
+                raise CliError(f"--extractor: {exc}") from None
         n, k = self.samples, self.horizon
         if device.is_cpu and (n, k) == (64, 8):
             n, k = 32, 5
@@ -318,6 +328,7 @@ class RunCommand:
         say(
             f"{field.name} / {self.task} on {device}: {self.method}, N={n} rollouts x K={k} steps, "
             f"predicted views {config.view_width}x{config.view_height}{merged}, seed {self.seed}"
+            + (f", D from {self.extractor}" if extractor is not None else "")
         )
         say("preparing: splats, vocabulary (cached after the first run), occupancy ...")
 
@@ -336,7 +347,7 @@ class RunCommand:
         gap = CameraGap.realistic() if self.camera_gap else CameraGap()
         rec = run_episode(
             field, self.task, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap, on_step=on_step, keep_views=logger is not None,
-            method=self.method, on_record=keep_record if self.json is not None else None,
+            method=self.method, on_record=keep_record if self.json is not None else None, extractor=extractor,
         )
         per_step = np.mean(rec.step_seconds) if rec.step_seconds else 0.0
         print(

@@ -105,6 +105,7 @@ class EpisodeRecord:
     task: str
     seed: int
     method: str = "3DGS+BEINGS"
+    extractor: str | None = None  # the learned descriptor's file where one replaced the VLAD (`beings run --extractor`)
     poses: list = field(default_factory=list)  # pose before each step, and the final pose
     controls: list = field(default_factory=list)
     dissimilarity: list = field(default_factory=list)
@@ -148,13 +149,15 @@ def run_episode(
     keep_views: bool = False,
     method: str = "3DGS+BEINGS",
     on_record=None,
+    extractor=None,
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
     method names a row of the paper's table (beings_warp.methods.METHODS); keep_views copies
     each step's predicted views to the host (nav.mpc.last_views) for viewers; on_record(record) is called
     with the record so far after every step (its outcome filled in as the robot stands, `complete` False) and
-    once more at the end (`complete` True), so a caller can keep it on disk while the episode runs.
+    once more at the end (`complete` True), so a caller can keep it on disk while the episode runs. extractor
+    replaces the VLAD (Navigator's `extractor`); its `source`, where it has one, goes into the record.
     """
     from dataclasses import replace
 
@@ -164,11 +167,12 @@ def run_episode(
     robot = SimulatedRobot(field, task, device=device, camera_gap=camera_gap, seed=seed + 1)
     goal = field.goal_image(task, device=device)
     m = field.manifest
-    nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion)
+    nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor)
     nav.mpc.keep_views = keep_views
     nav = methods.build(method, nav, field, task, seed)
     truth = robot.truth
-    rec = EpisodeRecord(field.name, task, seed, shortest_cost=truth.shortest_path().cost, config=asdict(config), method=method)
+    rec = EpisodeRecord(field.name, task, seed, shortest_cost=truth.shortest_path().cost, config=asdict(config), method=method,
+                        extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)))
     for step in range(max_steps + 1):
         t0 = time.perf_counter()
         image = robot.observe()

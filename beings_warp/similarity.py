@@ -275,6 +275,7 @@ class TorchExtractor:
         import torch
 
         self.device = resolve_device(device)
+        self.source = f"<{type(module).__name__}>"  # load(): the file
         self.torch_device = torch.device("cuda" if self.device.is_cuda else "cpu", self.device.ordinal if self.device.is_cuda else None)
         if isinstance(module, torch.export.ExportedProgram):  # its train / eval mode was fixed when it was exported
             from torch.export.passes import move_to_device_pass
@@ -304,7 +305,9 @@ class TorchExtractor:
         except Exception as exc:  # torch raises RuntimeError / ValueError / KeyError for other archives
             kind = "torch.export (.pt2)" if path.suffix == ".pt2" else "TorchScript"
             raise ValueError(f"{path}: not a loadable {kind} module ({type(exc).__name__}: {str(exc)[:200]})") from None
-        return cls(module, device)
+        extractor = cls(module, device)
+        extractor.source = str(path)
+        return extractor
 
     def describe(self, rgb: wp.array) -> wp.array:
         import torch

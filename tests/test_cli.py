@@ -245,3 +245,27 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, ca
     out = tmp_path / "new" / "deeper" / "e.json"
     assert main(["run", "--json", str(out), "--samples", "0", "--device", one_device]) == 2  # refused later, for --samples
     assert "--samples" in capsys.readouterr().err and not out.exists()
+
+
+def test_run_takes_a_learned_descriptor(tmp_path, capsys, one_device):
+    """`beings run --extractor F.pt2`: the episode's D comes from the exported module (named in the record);
+    a file that is no module is refused in one line before any work."""
+    import json
+
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(int(np.random.default_rng().integers(1 << 30)))
+    model = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 5, stride=2), torch.nn.ReLU()).eval()
+    program = torch.export.export(model, (torch.rand(2, 3, 48, 64),), dynamic_shapes=({0: torch.export.Dim("views")},))
+    path = tmp_path / "descriptor.pt2"
+    torch.export.save(program, str(path))
+    out = tmp_path / "episode.json"
+    argv = ["run", "--task", "easy", "--device", one_device, "--spacing", "0.15", "--max-steps", "2", "--samples", "8", "--horizon", "3"]
+    assert main([*argv, "--extractor", str(path), "--json", str(out)]) == 0
+    assert f"D from {path}" in "".join(capsys.readouterr())
+    record = json.loads(out.read_text())
+    assert record["extractor"] == str(path) and record["complete"] and all(0.0 <= d <= 1.0 for d in record["dissimilarity"])
+    bad = tmp_path / "bad.pt2"
+    bad.write_text("no module")
+    assert main([*argv, "--extractor", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"--extractor: {bad}: not a torch.export (.pt2) or TorchScript module" in err and "preparing" not in err and "Traceback" not in err
