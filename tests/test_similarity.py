@@ -130,7 +130,8 @@ def _check_extractor(torch, ex, model, device):
     ref = (ref / ref.norm(dim=1, keepdim=True)).numpy()
     np.testing.assert_allclose(wp.to_torch(f).cpu().numpy(), ref, atol=1e-5)
     d = dissimilarity(f[:1], f).numpy()
-    assert d[0] == pytest.approx(0.0, abs=1e-5) and np.all(d[1:] > 0)
+    assert d[0] == pytest.approx(0.0, abs=1e-5)
+    np.testing.assert_allclose(d, (1.0 - ref @ ref[0]) / 2.0, atol=1e-6)  # D of the float64 reference (views can be near-equal)
     one = ex.describe(wp.array(rgb[:1], dtype=float, device=device))  # the goal image: a batch of one
     np.testing.assert_allclose(wp.to_torch(one).cpu().numpy(), ref[:1], atol=1e-5)
 
@@ -156,6 +157,13 @@ def test_torch_extractor_plugs_in(device, tmp_path):
         bad.write_text(text)
         with pytest.raises(ValueError, match=rf"{name}: not a torch.export \(.pt2\) or TorchScript module"):
             TorchExtractor.load(bad, device)
+    import zipfile
+
+    archive = tmp_path / "other.pt2"  # a zip archive, but no exported program
+    with zipfile.ZipFile(archive, "w") as z:
+        z.writestr("notes.txt", "not a module")
+    with pytest.raises(ValueError, match=r"other.pt2: not a loadable torch.export \(.pt2\) module"):
+        TorchExtractor.load(archive, device)
     with pytest.raises(ValueError, match="no such module file"):
         TorchExtractor.load(tmp_path / "missing.pt2", device)
 
