@@ -240,11 +240,9 @@ GPU_SHARED_REGISTERS = {64: 80}
 # (headroom x its counts) before it reads the counts back, so the device works while the host waits for them (on
 # a GPU the copy's event, not the stream) and launches the sort; the sort still takes exactly the counted pairs,
 # and a reserve that proves short writes again at the counted size. Off: the host reads the counts, then sizes
-# and launches write_splats, the device idle in between.
+# and launches write_splats, the device idle in between. H200, 512 views of the test field at 64x48 (register sweep,
+# twenty-eighth session): the render 10.41-10.47 ms on, 10.59 off, the images equal.
 OVERLAP_COUNT_READBACK = True
-# The GPU's binning writes its sort keys through shared memory, a block's slot range together
-# (`splat.write_splats_staged`); off until a GPU has timed it (tools/register_sweep.py variant `T`).
-STAGED_KEY_WRITES = False
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -384,7 +382,6 @@ class Renderer:
         if n > 0:
             wp.launch(splat.gaussian_covariances, dim=n, inputs=[quats, scales, self._opacities], outputs=[self._cov_a, self._cov_b, self._s_max, self._r2],
                       device=d)
-        self._rows = wp.zeros((0, 4), dtype=wp.vec4, device=d)  # the packed Gaussians, built for a compositor that reads them (`_packed_rows`)
         centre, radius, s_max = chunk_bounds(means, np.abs(scales_np).max(axis=1), starts)
         self._chunk_start = wp.array(starts, dtype=int, device=d)
         self._chunk_centre = wp.array(centre, dtype=wp.vec3, device=d)
@@ -395,7 +392,7 @@ class Renderer:
         range2 = np.where(bands < 0, -1.0, np.minimum(bands**2, 3.0e38))[chunk_level]  # squared, inf -> float32 max
         self._chunk_range2 = wp.array(range2.astype(np.float32), dtype=wp.vec2, device=d)
         self._splats = splat.Splats()  # what the binning kernels read
-        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "r2", "sh", "rows", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
+        for name in ("means", "cov_a", "cov_b", "s_max", "opacities", "r2", "sh", "chunk_start", "chunk_centre", "chunk_radius", "chunk_s_max",
                      "chunk_cell", "chunk_range2"):
             setattr(self._splats, name, getattr(self, "_" + name))
         self._splats.sh_degree = int(scene.sh_degree)
@@ -424,18 +421,6 @@ class Renderer:
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
 
-    def _packed_rows(self) -> None:
-        """Build the Splats' packed rows (`splat.gaussian_rows`, 64 bytes a Gaussian) once, for a compositor built
-        with packed=True (the sweep's variant K)."""
-        n = self.num_splats
-        if self._rows.shape[0] == n:  # built (or none to build)
-            return
-        self._rows = wp.empty((n, 4), dtype=wp.vec4, device=self.device)
-        wp.launch(splat.gaussian_rows, dim=n, inputs=[self._means, self._cov_a, self._cov_b, self._opacities, self._r2, self._sh], outputs=[self._rows],
-                  device=self.device)
-        self._splats.rows = self._rows
-
-    @property
     def buffers_generation(self) -> int:
         """Changes whenever a renderer's work buffers are reallocated (graphs captured before then are stale)."""
         return _Workspace.generation
@@ -679,15 +664,9 @@ class Renderer:
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            staged = STAGED_KEY_WRITES
-            n = binned[0].shape[0]
-            with _CPU_TILE_KERNEL_LOCK if staged and self.device.is_cpu else contextlib.nullcontext():
-                wp.launch(splat.write_splats_staged if staged else splat.write_splats,
-                          dim=-(-n // BINNING_BLOCK_DIM) * BINNING_BLOCK_DIM if staged else n,  # (staged: whole blocks)
-                          inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned,
-                                  rec_cap, pair_cap, keys.depth_bits, int(gather)],
-                          outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device,
-                          block_dim=BINNING_BLOCK_DIM)
+            wp.launch(splat.write_splats, dim=binned[0].shape[0],
+                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned, rec_cap, pair_cap, keys.depth_bits, int(gather)],
+                      outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device, block_dim=BINNING_BLOCK_DIM)
         return b
 
     def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None) -> tuple:
@@ -704,8 +683,6 @@ class Renderer:
         pixels = cfg.tile_size * cfg.tile_size
         shared = composite.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
         gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
-        if getattr(shared, "packed", False):
-            self._packed_rows()
         if d.is_cpu and sync:
             num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)
             pair_cap, pending = num_pairs, None

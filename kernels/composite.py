@@ -23,7 +23,6 @@ from .intrinsics import (
     cuda_build,
     float_bits_as_int,
     int_bits_as_float,
-    lowest_set_bit,
     lowest_set_bit64,
     thread_alone,
     warp_ballot,
@@ -236,58 +235,12 @@ def gaussian_row(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: 
 
 
 @wp.func
-def gaussian_row_packed(splats: Splats, g: int, viewmats: wp.array(dtype=wp.mat44), v: int, cam: Optics) -> RecordShared:
-    """`gaussian_row` from Gaussian g's packed row (`gaussian_rows`): three float4 loads in place of six arrays'
-    fields (fourteen scalar loads from six cache lines), and at SH degree 0 the row's colour (the same floats
-    `sh_colour` gives) instead of the view direction and its sum. (It repeats gaussian_row's projection lines:
-    sharing them through one function, tried, loads the covariance before the camera point and the GPU's
-    80-register gather build then spills 24-72 bytes. Kept as a variant until a GPU times it.)"""
-    vm = viewmats[v]
-    a = splats.rows[g, 0]
-    b = splats.rows[g, 1]
-    c = splats.rows[g, 2]
-    mu = wp.vec3(a[0], a[1], a[2])
-    t = camera_point(mu, vm)
-    inv_z = 1.0 / t[2]
-    q = screen_covariance(t, inv_z, wp.vec3(b[0], b[1], b[2]), wp.vec3(c[0], c[1], c[2]), vm, cam, frustum_limits(cam))
-    det = q[0] * q[2] - q[1] * q[1]
-    o = a[3]
-    if det <= 0.0:  # (as `project_one` culls it)
-        det = 1.0
-        o = 0.0
-    r2 = b[3]
-    colour = wp.vec3(0.0)
-    if splats.sh_degree == 0:
-        d = splats.rows[g, 3]
-        colour = wp.vec3(d[0], d[1], d[2])
-    else:
-        colour = sh_colour(splats.sh, g, splats.sh_degree, wp.normalize(mu - camera_centre(vm)))
-    return RecordShared(
-        cam.fx * t[0] * inv_z + cam.cx, cam.fy * t[1] * inv_z + cam.cy, wp.sqrt(r2 * q[0]), wp.sqrt(r2 * q[2]),
-        q[2] / det, -q[1] / det, q[0] / det, o,
-        colour[0], colour[1], colour[2], t[2],
-    )
-
-
-@wp.func
 def box_misses_rows(mx: float, my: float, ex: float, ey: float, x0: float, x1: float, y0: float, y1: float) -> bool:
     """Whether a support box (centre (mx, my), half widths (ex, ey) pixels, widened by 1 % + 0.1 px against rounding
     in the conic) misses every pixel centre of [x0, x1] x [y0, y1]: no pixel there can have alpha > 0."""
     gx = cull_reach(ex)
     gy = cull_reach(ey)
     return mx + gx < x0 or mx - gx > x1 or my + gy < y0 or my - gy > y1
-
-
-@wp.func
-def reach_bits(mx: float, my: float, ex: float, ey: float, k: int, x0: float, x1: float, y0: float, y1: float, y0b: float, y1b: float) -> wp.uint64:
-    """Bit k (record k of a batch may reach a pixel centre of rows y0..y1) | bit 32 + k (of rows y0b..y1b), both
-    over the columns x0..x1: `box_misses_rows` negated, as the shared compositor's record masks."""
-    bits = wp.uint64(0)
-    if not box_misses_rows(mx, my, ex, ey, x0, x1, y0, y1):
-        bits = wp.uint64(1) << wp.uint64(k)
-    if not box_misses_rows(mx, my, ex, ey, x0, x1, y0b, y1b):
-        bits = bits | (wp.uint64(1) << wp.uint64(32 + k))
-    return bits
 
 
 @wp.func
@@ -325,8 +278,8 @@ def cover_ballots(cover: int, lane: int) -> int:
 
 
 def composite_shared(
-    pixels: int, max_registers: int | None = None, fast_math: bool = False, lane_pixels: int = 1, record_masks: bool = False,
-    pixel_masks: bool | None = None, gather: bool = False, unroll: int = 1, packed: bool = False, prefetch: bool = False,
+    pixels: int, max_registers: int | None = None, fast_math: bool = False, lane_pixels: int = 1, pixel_masks: bool | None = None,
+    gather: bool = False, unroll: int = 1,
 ):
     """The per-pixel blending of `composite_pixels` with the tile's list read in batches gathered into shared
     memory by the whole block, a block of `threads = ceil(pixels / lane_pixels)` lanes (pixels: the tile's
@@ -341,13 +294,6 @@ def composite_shared(
     4-7), two independent chains a lane for each record it reads from shared memory once; its cull tests
     the record against each half's rows (each test the same for the whole warp). Each pixel's sums are
     those of lane_pixels 1, bit for bit.
-
-    record_masks (one-warp blocks: lane_pixels 2 on tiles of at most 8x8, or 1 on at most 5x5):
-    the cull as two 32-bit masks a batch instead of a test a record: each lane tests the record it gathers
-    against the rows of the tile's first pixels (bit k) and of its second (bit 32 + k), two warp votes gather
-    them (a CUDA build; on a CPU one block sum ORs the distinct bits), and the blend loop visits only the set
-    bits (lowest first: depth order), so a record that reaches neither costs nothing. The same records blended
-    in the same order: the image bit for bit.
 
     pixel_masks (one pixel a lane, tiles of at most 8x8: batches of at most 64 records; None, the
     default: on wherever those hold, so on the GPU's 8x8 tiles; H100, 512 views of the test field at 64x48: the
@@ -365,7 +311,7 @@ def composite_shared(
 
     The batch is a (batch, 12) shared tile, a record's fields in one 48-byte row (`shared_row`), read with
     the cut-offs as selects (`splat_alpha_select`): the compiled loop reads a record with three 4-float
-    vector loads (sm_90 PTX). Without pixel or record masks (the warp cull), each lane first tests the record's support box
+    vector loads (sm_90 PTX). Without pixel masks (the warp cull), each lane first tests the record's support box
     against the pixel rows of its warp (lanes 32w .. 32w + 31: the same rows for the whole warp, so the branch
     does not diverge) and the warp skips a record that reaches none of them: on 32 of the test field's
     headline views at 64x48 with 8x8 tiles, 42 % of the (record, warp) pairs a tile walks (44 % with no margin,
@@ -374,7 +320,9 @@ def composite_shared(
     the same bit for bit. (The tenth session's layout, a field's batch a row, ten scalar loads a record and
     no cull, and the records build without the cull or with its update in a branch were options until the
     twentieth session; none can hold the lane masks or the gather, whose 8x8 build blends 512 headline views
-    in 4.38 ms on an H100 against the fields layout's 6.7 on an H200: BENCHMARKS.md.)
+    in 4.38 ms on an H100 against the fields layout's 6.7 on an H200: BENCHMARKS.md. The record masks with two
+    pixels a lane, the packed Gaussian rows and the next entry's prefetch went in the twenty-eighth: an H200
+    rendered the headline 1.7x slower with the first, no faster with the others.)
 
     A pixel whose T would fall below 1e-4 stays in the batch's loop with its updates masked by selects
     rather than leaving it: a divergent `break` there made the compiled loop run a warp's lanes almost one
@@ -402,41 +350,23 @@ def composite_shared(
     unroll 2 (pixel_masks builds): each turn of the blend loop takes a lane's next two set bits, their two
     alphas computed before either is blended (two independent exps in flight), then blends them in order:
     half the loop's turns (ceil of the warp's largest count / 2) for two Gaussians' fields held at once. The
-    same records in the same order with the same arithmetic: the image bit for bit (the sweep's variant `D`).
-
-    packed (with gather): the gathering lane reads its Gaussian's packed row (`gaussian_row_packed`, the
-    Splats' `rows`: three float4 loads, and at SH degree 0 the colour itself) instead of the six arrays
-    `gaussian_row` reads; the same floats, so the image bit for bit (the sweep's variant `K`).
-
-    prefetch: each lane loads its list entry (the sort's value: a Gaussian or a record index) of the next batch
-    right after the current batch is in shared memory, so that load's latency passes while the batch blends
-    and the next gather starts from the index (one dependent global load less at each batch's start: the
-    gather is latency-bound, its 8x8 block two warps). The same entries: the image bit for bit (the sweep's
-    variant `Q`)."""
+    same records in the same order with the same arithmetic: the image bit for bit (the sweep's variant `D`)."""
     gather = bool(gather)
     if lane_pixels not in (1, 2):
         raise ValueError(f"composite_shared: lane_pixels must be 1 or 2, got {lane_pixels!r}")
     two = lane_pixels == 2
-    masks = bool(record_masks)
-    if masks and -(-pixels // lane_pixels) > 32:
-        raise ValueError(f"composite_shared: record_masks needs blocks of at most 32 threads (one warp), got {pixels} pixels, lane_pixels {lane_pixels}")
     if pixel_masks is None:  # the default wherever it builds: tiles up to 8x8, a pixel a lane
-        pixel_masks = not two and not masks and pixels <= 64
+        pixel_masks = not two and pixels <= 64
     own = bool(pixel_masks)
-    if own and (two or masks or pixels > 64):
-        raise ValueError("composite_shared: pixel_masks needs one pixel a lane, no record_masks and tiles of at most 64 pixels, "
-                         f"got {pixels} pixels, lane_pixels {lane_pixels}, record_masks {masks}")
+    if own and (two or pixels > 64):
+        raise ValueError(f"composite_shared: pixel_masks needs one pixel a lane and tiles of at most 64 pixels, got {pixels} pixels, lane_pixels {lane_pixels}")
     # the votes (`cover_ballots`) need 16 lanes in every warp of the block for the 16 words: not 6x6 tiles (a
     # warp of 4), which count with the loop on CUDA too
     own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
     if unroll not in (1, 2) or (unroll == 2 and not own):
         raise ValueError(f"composite_shared: unroll must be 1, or 2 with pixel_masks, got {unroll!r} (pixel_masks {own})")
     pair_turns = unroll == 2
-    packed = bool(packed)
-    if packed and not gather:
-        raise ValueError("composite_shared: packed needs gather (it is how a gathering lane reads its Gaussian)")
-    prefetch = bool(prefetch)
-    key = (pixels, max_registers, fast_math, lane_pixels, masks, own, gather, pair_turns, packed, prefetch)
+    key = (pixels, max_registers, fast_math, lane_pixels, own, gather, pair_turns)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -514,21 +444,14 @@ def composite_shared(
         start = tile_start[tile]
         end = tile_end[tile]
         rec = wp.tile_zeros(shape=(batch, REC_SHARED), dtype=float, storage="shared")  # (k, field)
-        ahead = int(0)  # prefetch: this lane's entry of the batch to gather next
-        if wp.static(prefetch):
-            if lane < end - start:
-                ahead = values[start + lane]
         for b in range((end - start + batch - 1) // batch):
             s = start + b * batch
             n = wp.min(batch, end - s)
-            bits = wp.uint64(0)  # record_masks: bit k / 32 + k, record k may reach the first / second pixels' rows
             if thread_alone(wp.block_dim()):  # a CPU thread is its own block: it gathers the whole batch
                 for k in range(n):
                     r = values[s + k]
                     row = RecordShared()
-                    if wp.static(packed):
-                        row = gaussian_row_packed(splats, r, viewmats, v, cam)
-                    elif wp.static(gather):
+                    if wp.static(gather):
                         row = gaussian_row(splats, r, viewmats, v, cam)
                     else:
                         row = shared_row(records, r)
@@ -536,55 +459,21 @@ def composite_shared(
                         rec[k, f] = row[f]
                     if wp.static(own):  # the box as rows and columns of the tile, in place of the extent x
                         rec[k, 2] = int_bits_as_float(box_cover_word(row[0], row[1], row[2], row[3], tile_left, top, TILE_SIDE))
-                    if wp.static(masks):
-                        bits = bits | reach_bits(row[0], row[1], row[2], row[3], k, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
             else:  # lane k gathers record k of the batch
                 mine = RecordShared()
                 if lane < n:
-                    entry = int(0)
-                    if wp.static(prefetch):
-                        entry = ahead
-                    else:
-                        entry = values[s + lane]
-                    if wp.static(packed):
-                        mine = gaussian_row_packed(splats, entry, viewmats, v, cam)
-                    elif wp.static(gather):
+                    entry = values[s + lane]
+                    if wp.static(gather):
                         mine = gaussian_row(splats, entry, viewmats, v, cam)
                     else:
                         mine = shared_row(records, entry)
                     if wp.static(own):  # (its bits in the float's: no conversion either way)
                         mine[2] = int_bits_as_float(box_cover_word(mine[0], mine[1], mine[2], mine[3], tile_left, top, TILE_SIDE))
-                    if wp.static(masks):
-                        bits = reach_bits(mine[0], mine[1], mine[2], mine[3], lane, x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW, y0b, y0b + LAST_WARP_ROW_B)
                 if wp.static(own_votes):
                     if cuda_build():  # the warp's row and column votes, in place of the extent y (lanes past n: no bits)
                         mine[3] = int_bits_as_float(cover_ballots(float_bits_as_int(mine[2]), lane))
                 wp.tile_assign(wp.tile_transpose(rec), wp.tile(mine))  # (synchronises the block)
-                if wp.static(prefetch):  # the next batch's entry, in flight while this batch blends
-                    if lane < end - s - batch:
-                        ahead = values[s + batch + lane]
-                if wp.static(masks):
-                    if cuda_build():  # the warp's two votes: lane k's bits k and 32 + k
-                        first = wp.uint32(warp_ballot(int((bits >> wp.uint64(lane)) & wp.uint64(1))))
-                        second = wp.uint32(warp_ballot(int((bits >> wp.uint64(32 + lane)) & wp.uint64(1))))
-                        bits = (wp.uint64(second) << wp.uint64(32)) | wp.uint64(first)
-                    else:
-                        bits = wp.tile_sum(wp.tile(bits))[0]  # distinct bits: their sum is their OR
-            if wp.static(masks):  # only the records that reach a live half's rows, lowest bit (nearest) first
-                mask_a = wp.uint32(bits & wp.uint64(0xFFFFFFFF))
-                mask_b = wp.uint32(0)
-                if wp.static(two):
-                    mask_b = wp.uint32(bits >> wp.uint64(32))
-                left = mask_a | mask_b
-                while left != wp.uint32(0):  # the same for the whole block (no divergent exit: see above)
-                    k = lowest_set_bit(left)
-                    bit = left & (wp.uint32(0) - left)  # the lowest set bit alone
-                    left = left ^ bit
-                    skip = done != 0 or (mask_a & bit) == wp.uint32(0)
-                    skip_b = done_b != 0 or (mask_b & bit) == wp.uint32(0)  # (always in the one-pixel build: done_b 1)
-                    col, dep, trans, done, col_b, dep_b, trans_b, done_b = blend_shared_pair(
-                        rec, k, skip, skip_b, px, py, pxb, pyb, col, dep, trans, done, col_b, dep_b, trans_b, done_b)
-            elif wp.static(own):  # the lane's own mask over the batch, its set bits blended in depth order
+            if wp.static(own):  # the lane's own mask over the batch, its set bits blended in depth order
                 mine_bits = wp.uint64(0)
                 if done == 0:  # (as two 32-bit halves: half the 64-bit shifts and ors)
                     low = wp.uint32(0)
@@ -660,16 +549,14 @@ def composite_shared(
             if inside_b:
                 finish_pixel(pix_b[0], pix_b[1], pix_b[2], col_b, dep_b, trans_b, background, rgb, alpha_out, depth_out)
 
-    suffix = (f"_r{max_registers}" if max_registers else "") + ("_fast" if fast_math else "") + ("_x2" if two else "") + ("_masks" if masks else "")
-    suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "") + ("_packed" if packed else "")
-    suffix += "_ahead" if prefetch else ""
+    suffix = (f"_r{max_registers}" if max_registers else "") + ("_fast" if fast_math else "") + ("_x2" if two else "")
+    suffix += ("_own" if own else "") + ("_gather" if gather else "") + ("_pairs" if pair_turns else "")
     kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + suffix
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": fast_math}
     built = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
     built.shared_threads = batch  # the launch's threads a tile (its block)
     built.gathers = gather  # its list's values are Gaussians (projected here), not records
-    built.packed = packed  # it reads the Splats' packed rows (`gaussian_rows`), which the renderer then builds
     _SHARED_KERNELS[key] = built
     return built
 

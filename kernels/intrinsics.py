@@ -36,25 +36,13 @@ def float_bits_as_int(f: float) -> int:
 
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
-return __ffs(static_cast<int>(m)) - 1;
-#else
-return __builtin_ctz(m);
-#endif
-""")
-def lowest_set_bit(m: wp.uint32) -> int:
-    """The index of the lowest set bit of m (m != 0): CUDA's __ffs - 1, a CPU's count of trailing zeros."""
-    ...
-
-
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
 return __ffsll(static_cast<long long>(m)) - 1;
 #else
 return __builtin_ctzll(m);
 #endif
 """)
 def lowest_set_bit64(m: wp.uint64) -> int:
-    """`lowest_set_bit` of a 64-bit m (m != 0)."""
+    """The index of the lowest set bit of a 64-bit m (m != 0): CUDA's __ffsll - 1, a CPU's count of trailing zeros."""
     ...
 
 

@@ -57,7 +57,6 @@ from typing import Any
 
 import warp as wp
 
-from .intrinsics import block_done
 
 TILE_SIZE = 16
 DEPTH_KEY_MAX = 4.0e9  # the depth key's range: below 2^32 and exactly representable in float32
@@ -369,29 +368,6 @@ def gaussian_covariances(
     s_max[g] = wp.max(wp.max(wp.abs(s[0]), wp.abs(s[1])), wp.abs(s[2]))
 
 
-@wp.kernel
-def gaussian_rows(
-    means: wp.array(dtype=wp.vec3),
-    cov_a: wp.array(dtype=wp.vec3),
-    cov_b: wp.array(dtype=wp.vec3),
-    opacities: wp.array(dtype=float),
-    r2: wp.array(dtype=float),
-    sh: wp.array2d(dtype=wp.vec3),
-    rows: wp.array2d(dtype=wp.vec4),
-):
-    """Gaussian g as one 64-byte row of four float4s, what `gaussian_row_packed` reads: (mu, o), (cov_a, r^2),
-    (cov_b, 0) and (c, 0) with c its colour at SH degree 0 (`sh_colour`; no view dependence there)."""
-    g = wp.tid()
-    mu = means[g]
-    a = cov_a[g]
-    b = cov_b[g]
-    c = sh_colour(sh, g, 0, wp.vec3(0.0, 0.0, 1.0))
-    rows[g, 0] = wp.vec4(mu[0], mu[1], mu[2], opacities[g])
-    rows[g, 1] = wp.vec4(a[0], a[1], a[2], r2[g])
-    rows[g, 2] = wp.vec4(b[0], b[1], b[2], 0.0)
-    rows[g, 3] = wp.vec4(c[0], c[1], c[2], 0.0)
-
-
 @wp.func
 def chunk_outside_view(centre: wp.vec3, radius: float, s_max: float, vm: wp.mat44, cam: Optics) -> bool:
     """Whether no Gaussian with mean within `radius` of `centre` and scales <= s_max can pass
@@ -461,7 +437,6 @@ class Splats:
     r2: wp.array(dtype=float)
     sh: wp.array2d(dtype=wp.vec3)
     sh_degree: int
-    rows: wp.array2d(dtype=wp.vec4)  # (G, 4): the gathering compositor's packed Gaussians (`gaussian_rows`)
     chunk_start: wp.array(dtype=int)
     chunk_centre: wp.array(dtype=wp.vec3)
     chunk_radius: wp.array(dtype=float)
@@ -546,15 +521,13 @@ def count_splats(
 
 @wp.func
 def write_splat(
-    records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool,
-    lo: int, rec: int, off: int, stop: int, p: Splat2D, s: Splats, g: int, centre: wp.vec3, gather: int, base: int, tiles_x: int, cam: Optics,
-    depth_bits: int,
+    records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), rec: int, off: int, stop: int, p: Splat2D, s: Splats,
+    g: int, centre: wp.vec3, gather: int, base: int, tiles_x: int, cam: Optics, depth_bits: int,
 ) -> int:
     """Record `rec` of shown Gaussian g (its SH colour along mu - centre, the camera centre), and one key (`sort_key`
     of the global tile and the depth key) per tile its ellipse reaches from slot `off` on (none at or past `stop`),
     each key's value rec; returns the next free key slot. gather != 0 (a renderer whose compositor projects the
-    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g. The keys go through
-    `put_key` (staged: into the block's tiles at slot - lo; else the arrays themselves, passed as both)."""
+    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g."""
     value = rec
     if gather != 0:
         value = g
@@ -566,32 +539,20 @@ def write_splat(
     for ty in range(r[1], r[3] + 1):
         for tx in range(r[0], r[2] + 1):
             if k < stop and (r[2] == r[0] or r[3] == r[1] or splat_reaches_tile(p, tx, ty, cam)):
-                put_key(keys, values, staged_keys, staged_values, staged, lo, k, sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits), value)
+                keys[k] = sort_key(keys, base + ty * tiles_x + tx, depth_q, depth_bits)
+                values[k] = value
                 k += 1
     return k
-
-
-@wp.func
-def put_key(keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any, staged_values: Any, staged: bool, lo: int, k: int, key: Any,
-            value: int):
-    """Key slot k: into the block's shared tiles at k - lo where staged, else straight into the arrays."""
-    if staged:
-        staged_keys[k - lo] = key
-        staged_values[k - lo] = value
-    else:
-        keys[k] = key
-        values[k] = value
 
 
 @wp.func
 def write_pair(
     s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, tiles_x: int, tiles_per_view: int, j: int, drawn: wp.array(dtype=int),
     counts: wp.array(dtype=wp.vec2i), shown_members: wp.array(dtype=int), ends: wp.array(dtype=wp.vec2i), record_limit: int, key_limit: int,
-    depth_bits: int, gather: int, records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int), staged_keys: Any,
-    staged_values: Any, staged: bool, lo: int,
+    depth_bits: int, gather: int, records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int),
 ):
     """`write_splats`' work for the j-th drawn pair: its shown members' records and keys at its scanned slots
-    (keys through `put_key`), the spare tile's keys in any slots left."""
+    the spare tile's keys in any slots left."""
     cnt = counts[j]
     if cnt[0] > 0:
         n_chunks = s.chunk_centre.shape[0]
@@ -614,12 +575,12 @@ def write_pair(
                 continue
             p = project_one(s.means[g], s.cov_a[g], s.cov_b[g], s.s_max[g], s.opacities[g], s.r2[g], vm, cam, not masked)
             if p.ntiles > 0 and rec < rec_stop:
-                off = write_splat(records, keys, values, staged_keys, staged_values, staged, lo, rec, off, stop, p, s, g, centre, gather, base, tiles_x,
-                                  cam, depth_bits)
+                off = write_splat(records, keys, values, rec, off, stop, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
                 rec += 1
         spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
         while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
-            put_key(keys, values, staged_keys, staged_values, staged, lo, off, spare, 0)
+            keys[off] = spare
+            values[off] = 0
             off += 1
 
 
@@ -657,7 +618,7 @@ def write_splats(
     j = wp.tid()
     if j < drawn_ends[drawn_ends.shape[0] - 1]:
         write_pair(s, viewmats, cam, tiles_x, tiles_per_view, j, drawn, counts, shown_members, ends, record_limit, key_limit, depth_bits, gather,
-                   records, keys, values, keys, values, False, 0)
+                   records, keys, values)
 
 
 @wp.kernel
@@ -693,8 +654,7 @@ def bin_splats_serial(
                     p = project_member(s, g, vm, cam)
                     if p.ntiles > 0:
                         if (gather != 0 or rec < wp.int64(record_limit)) and off + wp.int64(p.ntiles) <= wp.int64(key_limit):
-                            write_splat(records, keys, values, keys, values, False, 0, int(rec), int(off), key_limit, p, s, g, centre, gather, base,
-                                        tiles_x, cam, depth_bits)
+                            write_splat(records, keys, values, int(rec), int(off), key_limit, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
                         rec += wp.int64(1)
                         off += wp.int64(p.ntiles)
     totals[0] = rec
@@ -763,59 +723,6 @@ def write_record(records: wp.array2d(dtype=float), r: int, p: Splat2D, o: float,
         records[11, r] = p.extent[1]
 
 
-STAGED_KEYS = wp.constant(2048)  # the most keys a block of `write_splats_staged` gathers in shared memory (16 KB of uint32 keys and values)
-
-
-@wp.kernel
-def write_splats_staged(
-    s: Splats,
-    viewmats: wp.array(dtype=wp.mat44),
-    cam: Optics,
-    tiles_x: int,
-    tiles_per_view: int,
-    drawn: wp.array(dtype=int),
-    drawn_ends: wp.array(dtype=int),
-    counts: wp.array(dtype=wp.vec2i),
-    shown_members: wp.array(dtype=int),
-    ends: wp.array(dtype=wp.vec2i),
-    record_limit: int,
-    key_limit: int,
-    depth_bits: int,
-    gather: int,
-    records: wp.array2d(dtype=float),
-    keys: wp.array(dtype=Any),
-    values: wp.array(dtype=int),
-):
-    """`write_splats` with its key stores coalesced (records, where gather is 0, are written as there): a block's
-    drawn pairs are consecutive, so their keys fill one slot range [lo, hi) (the scan's), and where that holds
-    at most STAGED_KEYS the block's threads put their keys in shared memory at slot - lo, then
-    the block writes the range out together, consecutive threads to consecutive slots (a thread's own keys are
-    otherwise consecutive slots, each store of a warp 32 scattered ones). A wider range is written as
-    write_splats writes it. The same keys in the same slots. Launch over the drawn pairs rounded up to whole blocks
-    (every thread of a block reaches its barrier)."""
-    j = wp.tid()
-    width = wp.block_dim()
-    lane = j % width
-    num_drawn = drawn_ends[drawn_ends.shape[0] - 1]
-    j0 = j - lane  # the block's first pair
-    lo = int(0)
-    hi = int(0)
-    if j0 < num_drawn:
-        last = wp.min(j0 + width, num_drawn) - 1
-        lo = ends[j0][1] - counts[j0][1]
-        hi = wp.min(ends[last][1], key_limit)
-    staged = hi - lo <= STAGED_KEYS
-    staged_keys = wp.tile_zeros(shape=STAGED_KEYS, dtype=keys.dtype, storage="shared")
-    staged_values = wp.tile_zeros(shape=STAGED_KEYS, dtype=int, storage="shared")
-    if j < num_drawn:
-        write_pair(s, viewmats, cam, tiles_x, tiles_per_view, j, drawn, counts, shown_members, ends, record_limit, key_limit, depth_bits, gather,
-                   records, keys, values, staged_keys, staged_values, staged, lo)
-    if block_done(1) and staged:  # (the block's barrier) then its range written out together
-        for k in range(lane, hi - lo, width):
-            keys[lo + k] = staged_keys[k]
-            values[lo + k] = staged_values[k]
-
-
 KEY_DTYPES = (wp.uint32, wp.int64)  # the sort keys' types (`sort_key`)
 
 
@@ -826,5 +733,5 @@ def key_overloads(kernel):
     return kernel
 
 
-for _kernel in (write_splats, write_splats_staged, bin_splats_serial, pad_keys, tile_ranges):
+for _kernel in (write_splats, bin_splats_serial, pad_keys, tile_ranges):
     key_overloads(_kernel)

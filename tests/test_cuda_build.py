@@ -34,7 +34,6 @@ def _kernel_modules() -> dict[str, object]:
         mods[f"composite_shared_{pixels}"] = composite.composite_shared(pixels).module
     mods["composite_shared_64_r64"] = composite.composite_shared(64, max_registers=64).module  # a register budget
     mods["composite_shared_64_x2"] = composite.composite_shared(64, lane_pixels=2).module  # two pixels a lane (blocks of 32)
-    mods["composite_shared_64_x2_masks"] = composite.composite_shared(64, lane_pixels=2, record_masks=True).module  # the cull as masks
     mods["composite_shared_64_warp_cull"] = composite.composite_shared(64, pixel_masks=False).module  # the warp cull (64: each lane's own mask)
     mods["composite_shared_64_gather"] = composite.composite_shared(64, gather=True).module  # projecting the Gaussians it gathers
     mods["composite_shared_64_gather_pairs"] = composite.composite_shared(64, gather=True, unroll=2).module  # two set bits a turn
@@ -108,8 +107,7 @@ def test_shared_compositor_reads_a_record_with_vector_loads():
 def test_masks_are_built_from_warp_votes_on_cuda():
     """Each lane's own mask (`pixel_masks`) is, in a CUDA build, the AND of its row's and its column's votes over the
     batch: sixteen warp ballots a batch (`cover_ballots`), not a test of every record by every lane (the CPU's
-    loop, which the CUDA build drops: `cuda_build`); the record masks (`record_masks`) are two votes, not a block
-    sum; the other builds cast no votes of their own, nor the own-mask build of 6x6 tiles (a second warp of 4
+    loop, which the CUDA build drops: `cuda_build`); the other builds cast no votes of their own, nor the own-mask build of 6x6 tiles (a second warp of 4
     lanes cannot hold the 16 words: it keeps the loop). Every build ends a batch with one barrier that ANDs the
     pixels' done flags (`block_all`: bar.red), not a block sum (warp shuffles and barriers)."""
     import re
@@ -126,9 +124,8 @@ def test_masks_are_built_from_warp_votes_on_cuda():
         assert ballots(own) == base + 16 and ends_by_one_barrier(own), (pixels, ballots(own), base)
     six = _forward_ptx(composite.composite_shared(36, pixel_masks=True).module, 36)  # 6x6: a warp of 4 lanes, too few for the words
     assert ballots(six) == base, ballots(six)
-    for pixels, options, threads in ((64, dict(lane_pixels=2), 32), (25, dict(), 25)):  # two pixels a lane; one, 5x5
-        masks = _forward_ptx(composite.composite_shared(pixels, record_masks=True, **options).module, threads)
-        assert ballots(masks) == base + 2 and ends_by_one_barrier(masks), (pixels, ballots(masks), base)
+    two = _forward_ptx(composite.composite_shared(64, lane_pixels=2).module, 32)  # two pixels a lane, one warp
+    assert ballots(two) == base and ends_by_one_barrier(two), ballots(two)
 
 
 def test_register_sweep_swaps_reach_the_renderer():
@@ -154,8 +151,6 @@ def test_register_sweep_swaps_reach_the_renderer():
         sweep.install(sweep.parse_variant("P,F"))  # two pixels a lane: blocks of half a tile's pixels
         assert render.composite.composite_shared(64).key == "composite_shared_64_fast_x2" and render.composite.composite_shared(64).shared_threads == 32
         assert render.composite.composite_shared(25).shared_threads == 13
-        sweep.install(sweep.parse_variant("P,V"))  # and the cull as record masks (one warp a tile)
-        assert render.composite.composite_shared(64).key == "composite_shared_64_x2_masks" and render.composite.composite_shared(64).shared_threads == 32
         sweep.install(sweep.parse_variant("X,F"))  # each lane's own mask (a pixel a lane: blocks of the tile's pixels)
         assert render.composite.composite_shared(64).key == "composite_shared_64_fast_own" and render.composite.composite_shared(64).shared_threads == 64
         sweep.install(sweep.parse_variant("G,c80"))  # gathering Gaussians (the GPU default), whatever the renderer asks
@@ -164,22 +159,19 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.composite.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
         sweep.install(sweep.parse_variant("G,D,c80"))  # two set bits a turn of the blend loop
         assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
-        sweep.install(sweep.parse_variant("G,Q,c80"))  # each lane's next entry loaded a batch ahead
-        assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_ahead"
         sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
         assert not render.OVERLAP_COUNT_READBACK and render.composite.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and render.OVERLAP_COUNT_READBACK
         assert render.composite.composite_shared is factory
-        with pytest.raises(SystemExit, match="x9"):
-            sweep.parse_variant("w64,x9")
+        for gone in ("w64,x9", "G,Q", "P,V", "G,K", "T"):  # (V, K, Q and T went in the twenty-eighth session)
+            with pytest.raises(SystemExit, match=gone.split(",")[-1]):
+                sweep.parse_variant(gone)
         with pytest.raises(ValueError, match="lane_pixels must be 1 or 2, got 3"):
             factory(64, lane_pixels=3)
-        with pytest.raises(ValueError, match="record_masks needs blocks of at most 32 threads"):
-            factory(64, record_masks=True)  # 64 threads
-        for pixels, options in ((256, dict()), (64, dict(lane_pixels=2)), (64, dict(record_masks=True, lane_pixels=2))):
-            with pytest.raises(ValueError, match="pixel_masks needs one pixel a lane, no record_masks and tiles of at most 64 pixels"):
-                factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane; with record masks
+        for pixels, options in ((256, dict()), (64, dict(lane_pixels=2))):
+            with pytest.raises(ValueError, match="pixel_masks needs one pixel a lane and tiles of at most 64 pixels"):
+                factory(pixels, pixel_masks=True, **options)  # 256 records a batch; two a lane
     finally:
         sys.path.remove(str(tools))
         render.composite.composite_shared = factory  # also when an assertion above failed

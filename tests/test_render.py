@@ -228,8 +228,10 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
         other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
+        # a GPU's compiler contracts each compositor's (and on a GPU the shared one's own projection's) arithmetic in
+        # its own way: 1e-5 there, as for the gathering build (test_shared_compositor_gathering_gaussians_renders_the_records_images)
         for x, y in zip(out.numpy(), ref.numpy()):
-            np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}")
+            np.testing.assert_allclose(x, y, atol=2e-6 if device == "cpu" else 1e-5, err_msg=f"seed {seed}, tile {tile}, {compositor} against {other}")
     with pytest.raises(ValueError, match="compositor"):
         RenderConfig(compositor="scanline")
     with pytest.raises(ValueError, match="composite_tiles: pixels must be a tile's pixel count"):
@@ -438,15 +440,13 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
-@pytest.mark.parametrize("staged", [False, True])
 @pytest.mark.parametrize("gather", [False, True])
-def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather, staged):
+def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather):
     """A counted render of a batch size seen before launches write_splats into buffers sized from that call's
     counts (x headroom) before it reads its own (render.OVERLAP_COUNT_READBACK; on a GPU it waits for the copy's
     event, not the stream): the same images and counts as reading them first, the sort over exactly the counted
     pairs; a reserve too small (from sparser views) writes again at the counted size. Records, and keys of
-    Gaussians for the gathering compositor; the keys written straight or through shared memory (staged,
-    `write_splats_staged`). (On a CPU the GPU's counted binning stands in for the serial one.)"""
+    Gaussians for the gathering compositor. (On a CPU the GPU's counted binning stands in for the serial one.)"""
     from beings_warp import render as render_module
     from beings_warp.kernels import composite
 
@@ -459,12 +459,10 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     factory = composite.composite_shared
     monkeypatch.setattr(composite, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
-    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", False)
     want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
     records, pairs = want.num_records, want.num_intersections
     assert pairs > records > 0, f"seed {seed}: views too empty to test"
     monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", True)
-    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
     written, sorted_counts = [], []
     write, sort = Renderer._write_splats, render_module.sort_pairs
     monkeypatch.setattr(Renderer, "_write_splats", lambda self, *a: written.append(a[4]) or write(self, *a))  # its pair_cap
@@ -545,13 +543,10 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         from beings_warp.kernels import composite, splat
         factory = composite.composite_shared
         # (options, tiles): the warp cull (16x16 tiles' build); two pixels a lane (5: a pixel short of two a lane,
-        # rows not warp-aligned); the cull as record masks (one-warp blocks: two pixels a lane up to 8x8 tiles, one
-        # up to 5x5); each lane's own mask (tiles up to 8x8)
+        # rows not warp-aligned); each lane's own mask (tiles up to 8x8)
         variants = [(dict(pixel_masks=False), (8, 16)), (dict(lane_pixels=2), (5, 8, 16)),
-                    (dict(lane_pixels=2, record_masks=True), (5, 8)), (dict(record_masks=True), (4, 5)),
                     (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
-                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8)),
-                    (dict(gather=True, packed=True), (5, 8, 16)), (dict(gather=True, prefetch=True), (5, 8, 16)), (dict(prefetch=True), (4, 16))]
+                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8))]
         for options, tiles in variants:
             composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in tiles:
@@ -560,41 +555,23 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
                 assert (a[1] > 0.5).mean() > 0.1
                 for x, y in zip(a, b):
                     np.testing.assert_array_equal(x, y, err_msg=str(options))
-        # the GPU's binning with cooperative blocks (a sync-free render bins as a GPU does): the keys written
-        # through shared memory by blocks of 256 (write_splats_staged), the block's range written out together
-        from beings_warp import render as render_module
-        render_module.STAGED_KEY_WRITES = True
-        composite.composite_shared = lambda batch, **build: factory(batch, gather=True)
-        a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="pixels")).render(poses).numpy()
-        r = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor="shared"), cpu_threads=1)
-        r.render(poses)
-        got = r.render(poses, sync=False)
-        assert got.check()
-        for x, y in zip(a, got.numpy()):
-            np.testing.assert_array_equal(x, y, err_msg="staged keys")
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), f"seed {seed}: {out.stderr[-2000:]}"
 
 
-@pytest.mark.parametrize("packed, staged", [(False, False), (True, False), (False, True)])
-def test_shared_compositor_gathering_gaussians_renders_the_records_images(device, packed, staged, monkeypatch):
+def test_shared_compositor_gathering_gaussians_renders_the_records_images(device):
     """`composite_shared(gather=True)`: the sort's values are Gaussians and the compositor projects each one it
     gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
     those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
     float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
     sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same. GPUs gather
-    by default (render.GPU_SHARED_BUILD), CPUs read records. packed: the gather reads each Gaussian's packed row
-    (`gaussian_rows`), here at SH degree 0, whose colour the row holds. staged: the keys written through shared
-    memory (`write_splats_staged`: the GPU's binning, on a CPU in the sync-free render)."""
-    from beings_warp import render as render_module
+    by default (render.GPU_SHARED_BUILD), CPUs read records."""
     from beings_warp.kernels import composite
 
-    monkeypatch.setattr(render_module, "STAGED_KEY_WRITES", staged)
-
     seed = np.random.SeedSequence().entropy % (2**31)
-    scene = random_scene(500, seed=seed, sh_degree=0 if packed else 2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(56, 40, 80.0)
     mats = _views()
     factory = composite.composite_shared
@@ -605,7 +582,7 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
             config = RenderConfig(tile_size=tile, compositor="shared")
             composite.composite_shared = lambda batch, **build: factory(batch, gather=False)
             want = Renderer(scene, camera, device=device, config=config).render(mats)
-            composite.composite_shared = lambda batch, **build: factory(batch, gather=True, packed=packed)
+            composite.composite_shared = lambda batch, **build: factory(batch, gather=True)
             for sync in (True, False):
                 renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
                 got = renderer.render(mats, sync=True)
@@ -741,9 +718,8 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
 
     factory = composite.composite_shared
     try:
-        # the default (a lane's own mask on 8x8 tiles); the warp cull; two pixels a lane, and with the cull as record masks
-        for options in ({}, {"pixel_masks": False}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True},
-                        {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
+        # the default (a lane's own mask on 8x8 tiles); the warp cull; two pixels a lane
+        for options in ({}, {"pixel_masks": False}, {"lane_pixels": 2}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
             composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for x, y in zip(a, render("shared")):
                 np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
@@ -755,7 +731,7 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
     misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
     conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
-    one pixel a lane and two, with the cull per record, as record masks or as each lane's own mask (8x8 tiles, and
+    one pixel a lane and two, with the cull per record or as each lane's own mask (8x8 tiles, and
     5x5 whose warps' rows do not start at a row's first pixel)."""
     from beings_warp.synthetic import random_scene
 
@@ -769,9 +745,8 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
 
     factory = composite.composite_shared
     try:
-        # one pixel a lane; two (the cull per half of the tile's rows); two with the cull as record masks; a lane's own mask,
-        # and with two of its set bits a turn
-        for options in ({}, {"lane_pixels": 2}, {"lane_pixels": 2, "record_masks": True}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
+        # one pixel a lane; two (the cull per half of the tile's rows); a lane's own mask, and with two of its set bits a turn
+        for options in ({}, {"lane_pixels": 2}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
             composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
             for tile in (8, 5):
                 for x, y in zip(render("pixels", tile), render("shared", tile)):

@@ -44,10 +44,8 @@ BUILDS: dict[str, dict] = {
     "warp_cull_64": dict(pixels=64, pixel_masks=False),
     "warp_cull_256": dict(pixels=256),  # 16x16 tiles
     "two_64": dict(pixels=64, lane_pixels=2),
-    "two_masks_64": dict(pixels=64, lane_pixels=2, record_masks=True),
     "two_256": dict(pixels=256, lane_pixels=2),
     "gather_pairs_64_r80": dict(pixels=64, gather=True, unroll=2, max_registers=80),
-    "gather_packed_64": dict(pixels=64, gather=True, packed=True),
     "gather_fast_64": dict(pixels=64, gather=True, fast_math=True),
 }
 

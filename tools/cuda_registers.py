@@ -108,8 +108,7 @@ def main() -> None:
             for lanes in (1, 2):
                 kernel = composite.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
                 rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
-    for kernel in (composite.composite_shared(64, lane_pixels=2, record_masks=True),  # the cull as record masks (one-warp blocks)
-                   composite.composite_shared(64, pixel_masks=True),  # each lane's own mask
+    for kernel in (composite.composite_shared(64, pixel_masks=True),  # each lane's own mask
                    composite.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
         rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)

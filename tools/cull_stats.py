@@ -14,8 +14,8 @@ batch = 32 records, one gathered a lane; a record counts for a warp while some p
 
 - per warp (the default, blocks of two warps, a pixel a lane): the records whose box (the compositor's margin)
   reaches the warp's rows, summed over the tile's two warps;
-- record masks (`lane_pixels=2, record_masks=True`, one warp, two pixels a lane: rows 0-3 and 4-7): the records
-  whose box reaches either half;
+- record masks (one warp, two pixels a lane: rows 0-3 and 4-7; the build, `record_masks=True`, went in the
+  twenty-eighth session, 1.7x slower on an H200): the records whose box reaches either half;
 - per-pixel masks (a lane's own mask over the batch; built for a pixel a lane as `pixel_masks=True`): the
   batch's largest count, over a warp's 32 lanes, of records whose box holds a not-done pixel centre of the
   lane (two pixels a lane and batches of 32, or a pixel a lane, two warps and batches of 64), against the

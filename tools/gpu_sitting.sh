@@ -22,23 +22,18 @@
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
 # While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD;` (2026-12-15: a warm
 # machine took four more calls this way, each within 30 s of the last).
-# A sitting of four calls, each under 600 s (what the twentieth and twenty-first sessions planned; no card came):
-#   call 2: the extraction above, then TEST_FILES=tests/test_render.py TESTS_K="gathering or counted_render or sync_free"
-#     TESTS_LIMIT=150 SWEEP_LIMIT=230 SWEEP_ARGS="--variants base S G,Q,c80 T G,D,c80 G,K,c80 G,c72 G,P P,V base"
-#     SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_LIMIT=170 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field
-#     --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh   (the sweep's JSON kept in $KEEP)
-#   call 3: python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
-#     --out $OUT/bench.json   (all 30 render cases, the MPC grid, the episodes, with the sweep's fastest variant)
-#   call 4: TEST_FILES="tests/test_render.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_BENCH=1
-#     SKIP_EVAL=1 TESTS_LIMIT=500 bash tools/gpu_sitting.sh
-# A short budget's sitting of two calls: call 1 as above, then in call 2 after the extraction TEST_FILES=tests/test_render.py
-#   TESTS_K="counted_render or sync_free or both_compositors" TESTS_LIMIT=100 SWEEP_LIMIT=200 SWEEP_ARGS="--skip-mpc --variants base S G,Q,c80
-#   T G,D,c80 G,K,c80 P,V base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1 BENCH_VARIANT=fastest:/tmp/keep/sweep.json BENCH_LIMIT=200
-#   BENCH_ARGS="--views 64 512 2048 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks" bash tools/gpu_sitting.sh
-# A last-minute sitting (2026-12-21 planned it at 429 s left; no card came): call 1 as above, then after the extraction
-#   TEST_FILES=tests/test_bench.py TESTS_K=graph_row TESTS_LIMIT=60 SKIP_SWEEP=1 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
-#   BENCH_LIMIT=180 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks"
-#   bash tools/gpu_sitting.sh   (the headline against gsplat, eager and as a CUDA graph, with the defaults)
+# The next sitting (planned 2026-12-21, after the twenty-eighth session's H200 sitting; calls 2-4 on one warm machine):
+#   call 2: the extraction above, then TEST_FILES=tests/test_render.py TESTS_K="both_compositors or counted_render or gathering"
+#     TESTS_LIMIT=200 SWEEP_LIMIT=150 SWEEP_ARGS="--variants base G,D,c80 G,P P base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
+#     BENCH_LIMIT=170 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks"
+#     bash tools/gpu_sitting.sh   (first the three CUDA cases of test_both_compositors_match_reference_and_each_other, which
+#     failed on the H200 unseen: the one-thread-a-tile compositor on CUDA, or the 2e-6 between compositors)
+#   call 3: TEST_FILES="tests/test_similarity.py tests/test_navigation.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1
+#     SKIP_PROFILE=1 SKIP_BENCH=1 SKIP_EVAL=1 TESTS_LIMIT=560 bash tools/gpu_sitting.sh   (the learned extractor on CUDA among them)
+#   call 4: python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
+#     --out $OUT/bench.json   (all 30 render cases, the MPC grid, the episodes)
+# CUDA tests take about 16 s each on a fresh machine (each builds its kernels: 26 in 420 s on the H200), so the whole
+# suite on cuda is more than one call; the stages stop on SIGINT, so pytest still reports what failed before its limit.
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s (once 90 s, 2026-12-21 15:37 UTC); below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
 # status says can_start_another (2026-12-20, at 284 s left; 2026-12-21, at 309 s): stop calling there.
@@ -51,11 +46,11 @@
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 # COMPACT=1: a sitting of one call for a short budget (about 330 s of limits): the render and MPC tests, the sweep's
-# open decisions (base S G,Q,c80 T G,D,c80 G,K G,K,c80 G,c72 G,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
+# open decisions (base G,D,c80 G,P P G,c72 G,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
 set -u
 if [ -n "${COMPACT:-}" ]; then
     : "${TEST_FILES:=tests/test_render.py tests/test_mpc.py}" "${TESTS_LIMIT:=90}" "${SWEEP_LIMIT:=180}" "${PROFILE_LIMIT:=50}"
-    : "${SWEEP_ARGS:=--variants base S G,Q,c80 T G,D,c80 G,K G,K,c80 G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
+    : "${SWEEP_ARGS:=--variants base G,D,c80 G,P P G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
 fi
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu} BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache}
 mkdir -p "$OUT"
@@ -66,7 +61,7 @@ stage() {  # stage NAME SECONDS LOG COMMAND...
     shift 3
     echo "== $name (limit ${limit}s)" | tee -a "$OUT/card.txt"
     local t0=$SECONDS
-    timeout "$limit" "$@" 2>&1 | grep -v "CUDA warning" > "$log"
+    timeout -s INT -k 15 "$limit" "$@" 2>&1 | grep -v "CUDA warning" > "$log"  # (SIGINT: pytest reports its failures so far)
     echo "== $name: exit ${PIPESTATUS[0]}, $((SECONDS - t0)) s" | tee -a "$OUT/card.txt"
     tail -n "${TAIL:-20}" "$log"
 }

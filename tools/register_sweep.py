@@ -8,23 +8,20 @@ A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = co
 registers; every other variant builds the compositor from composite_shared's defaults, records and the
 compiler's registers, plus its letters), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `P` two pixels a lane (`lane_pixels=2`: blocks of half
-a tile's pixels, each record read from shared memory once for both), `V` the cull as record masks
-(`record_masks=True`, with `P` on 8x8 tiles: one warp a tile; its lanes test a record each at the gather and
-the blend loop visits only the records that reach a half's rows), `X` each lane's own mask over the batch
+a tile's pixels, each record read from shared memory once for both), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
 for the warp's largest count; the default on 8x8 tiles since the seventeenth session), `W` the warp cull
 instead (`pixel_masks=False`, the default before), `G` the compositor gathering Gaussians (`gather=True`: it
 projects each Gaussian of its list itself, the binning writes keys only, no records; with `c80` the GPU default
 since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each lane's mask a turn of its blend loop
-(`unroll=2`, with X or G: both alphas before either blend), `K` (with G) the gather reading each Gaussian's packed
-64-byte row (`packed=True`: three float4 loads, the colour itself at SH degree 0), `S` the counted render reading its counts before it
+(`unroll=2`, with X or G: both alphas before either blend), `S` the counted render reading its counts before it
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
-names another), `T` the gathering render's keys written through shared memory, a block's slot range together
-(render.STAGED_KEY_WRITES, `splat.write_splats_staged`), `Q` each lane loading its next list entry while the batch
-blends (`prefetch=True`), and `b<N>` count_splats' and write_splats' blocks of N
+names another), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
-twentieth: none could hold the lane masks or the gather.) For each: the headline render (512 views of the test
+twentieth: none could hold the lane masks or the gather; `V` the record masks, `K` the packed Gaussian rows, `Q` the
+next entry's prefetch and `T` the keys written through shared memory went in the twenty-eighth: on an H200 P,V drew
+the headline in 17.46 ms against base's 10.44, K and Q in 10.49 and 10.56, and T's kernel faulted.) For each: the headline render (512 views of the test
 field at 64x48, 8x8 tiles, shared compositor) and one MPC step (N = 64, K = 8, 2 px LOD, CUDA graph), wall ms
 per call (median of --repeats after warm-up, device synchronised) and device ms by kernel (Warp's CUDA
 activity timing), and the render's largest |RGB| difference from `base` (a budget changes only register
@@ -62,17 +59,15 @@ KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared 
 ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
 ORIGINAL_FACTORY = composite.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
-FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "V": ("record_masks", True), "X": ("pixel_masks", True),
-         "W": ("pixel_masks", False), "G": ("gather", True), "D": ("unroll", 2), "S": ("overlap", False), "K": ("packed", True), "T": ("staged", True),
-         "Q": ("prefetch", True)}
-COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "record_masks", "pixel_masks", "gather", "unroll", "packed", "prefetch")
+FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
+         "D": ("unroll", 2), "S": ("overlap", False)}
+COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "pixel_masks", "gather", "unroll")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
-    `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `V` -> {"record_masks": True}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `K` -> {"packed": True}; `T` -> {"staged": True}; `Q` -> {"prefetch": True};
-    `base` -> {}."""
+    `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `base` -> {}."""
     if text == "base":
         return {}
     out: dict = {}
@@ -100,7 +95,6 @@ def install(budgets: dict) -> None:
         setattr(splat, name, kernel)
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
-    render_module.STAGED_KEY_WRITES = budgets.get("staged", False)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
@@ -119,7 +113,7 @@ def fastest(sweep: dict, tolerance: float = 1e-3) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "S", "G,Q,c80", "T", "G,D,c80", "G,K", "G,K,c80", "G,D", "G,c72", "G,F", "G,P", "X", "W", "P", "P,V", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "G,D,c80", "G,D", "G,c72", "G,F", "G,P", "P", "S", "X", "W", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
