@@ -292,3 +292,21 @@ def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
     assert tool.compare(a, b) == 0
     (b / "m.sass").write_text("")
     assert tool.compare(a, b) == 1
+
+
+def test_device_kernel_cache_lists_what_a_gpu_launches():
+    """tools/device_kernel_cache.py prebuilds what a GPU render launches: the four kernel modules, the renderer's own
+    GPU build of the shared compositor (render.GPU_SHARED_BUILD at its register budget) and the records build per
+    tile size, each module with the block size its launch uses, and the one-thread-a-tile builds."""
+    from beings_warp import render
+    from beings_warp.kernels import composite
+
+    tool = _tool("device_kernel_cache")
+    builds = dict(tool.cuda_builds())
+    gpu_8x8 = composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS.get(64))
+    assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_own_gather"
+    assert {"beings_warp.kernels.splat", "beings_warp.kernels.composite", "beings_warp.kernels.descriptors", "beings_warp.kernels.mpc",
+            "composite_shared_256", "composite_tiles_256", "cell_histograms_8"} <= set(builds)
+    for pixels in tool.SHARED_PIXELS:
+        kernel = composite.composite_shared(pixels)
+        assert builds[kernel.key].options["block_dim"] == kernel.shared_threads  # a block per tile, as the renderer launches it

@@ -9,18 +9,20 @@
 #   3. beings bench: render sweep against gsplat and one call per view, floor, MPC grid, one episode per task;
 #   4. a short GPU eval of 3DGS+BEINGS with the defaults (EVAL_TRIALS seeds per task).
 #
-# Here first (a new checkout has neither): bash ../shared/device/prepare-warp.sh; bash tools/device_wheels.sh.
+# Here first (a new checkout has neither): bash ../shared/device/prepare-warp.sh; bash tools/device_wheels.sh; and the
+# card's kernel cache (tools/device_kernel_cache.py's docstring: the card's Warp in .device-warp/host, about 90 s, 3.5 MB).
 # Procedure on this project's device machine (warp-lang travels in two parts; a path not named in a call's
 # carry is removed there, so call 1 copies part a out of the tree):
-#   call 1, carry [".device-warp/a", ".whl"]:
-#     cp .device-warp/a/warp.part.00 /tmp/wp.part.00; python3 -m pip install -q --no-index --no-deps --no-compile
+#   call 1, carry [".device-warp/a", ".whl", ".device-cache"]:
+#     cp .device-warp/a/warp.part.00 /tmp/wp.part.00; mkdir -p /tmp/warp-cache && cp -r .device-cache/* /tmp/warp-cache/; python3 -m pip install -q --no-index --no-deps --no-compile
 #     --no-cache-dir --target /tmp/site .whl/*.whl; cd /tmp && (TORCH_CUDA_ARCH_LIST=9.0 MAX_JOBS=14
 #     PYTHONPATH=/tmp/site setsid nohup python3 -c "from gsplat.cuda._backend import _C" > /tmp/gsplat_build.log 2>&1 &)
 #   call 2 at once (a machine stays warm 30 s after a call), carry [".device-warp/b"]:
 #     cat /tmp/wp.part.00 .device-warp/b/warp.part.01 | python3 -c "import sys,tarfile;
 #     tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall('/tmp/site')" &&
 #     export PYTHONPATH=/tmp/site:$PWD && bash tools/gpu_sitting.sh
-# While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD;` (2026-12-15: a warm
+# While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD WARP_CACHE_PATH=/tmp/warp-cache;` (this
+# script sets the cache itself) (2026-12-15: a warm
 # machine took four more calls this way, each within 30 s of the last).
 # The next sitting (planned 2026-12-21, after the twenty-eighth session's H200 sitting; calls 2-4 on one warm machine):
 #   call 2: the extraction above, then TEST_FILES=tests/test_render.py TESTS_K="both_compositors or counted_render or gathering"
@@ -53,8 +55,15 @@ if [ -n "${COMPACT:-}" ]; then
     : "${SWEEP_ARGS:=--variants base G,D,c80 G,P P G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
 fi
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu} BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache}
+export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warp-cache}  # call 1 copies the prebuilt kernels there (tools/device_kernel_cache.py)
 mkdir -p "$OUT"
 { date -u; nvidia-smi -L; python3 -c "import warp, torch; print('warp', warp.__version__, 'torch', torch.__version__)"; } 2>&1 | tee "$OUT/card.txt"
+# The kernel modules' load times (a prebuilt module loads in well under a second; the splat module compiles in
+# about 25 s) and, at the end, the builds the prebuilt cache lacked (what Warp compiled into it during this call)
+ls "$WARP_CACHE_PATH"/*/ 2>/dev/null | sort > /tmp/cache_before.txt
+python3 -c "import time, warp as wp; wp.init(); from beings_warp.kernels import composite, descriptors, mpc, splat
+for m in (splat, composite, descriptors, mpc): t = time.perf_counter(); wp.load_module(m, device='cuda:0'); print(f'load {m.__name__}: {time.perf_counter() - t:.2f} s')" 2>&1 | grep "^load" | tee -a "$OUT/card.txt"
+trap '{ echo "== compiled in this call (the prebuilt cache lacked them):"; ls "$WARP_CACHE_PATH"/*/ 2>/dev/null | sort | comm -13 /tmp/cache_before.txt -; } >> "$OUT/card.txt"' EXIT
 
 stage() {  # stage NAME SECONDS LOG COMMAND...
     local name=$1 limit=$2 log=$3
