@@ -1,6 +1,7 @@
 """Build, here and without a GPU, the sm_90 kernel cache that a fresh device machine would otherwise compile
 on the card before its first launches (the twenty-eighth session's H200 sitting spent about 16 s a CUDA test,
-26 tests in 420 s, mostly in NVRTC), so a sitting's calls go to tests and timings instead.
+26 tests in 420 s; here NVRTC takes 25 s for the binning module and 2-6 s a compositor build, and a render test
+builds several), so a sitting's calls go to tests and timings instead.
 
     pip install --no-deps --target .device-warp/host "warp-lang==$(cat .device-warp/version)"   # once: the card's Warp
     PYTHONPATH=.device-warp/host:. python tools/device_kernel_cache.py [--out .device-cache] [--arch 90]
