@@ -30,6 +30,9 @@ import warp as wp  # noqa: E402
 SHARED_PIXELS = (9, 16, 25, 64, 144, 256, 1024)  # the tests' and the defaults' tile sizes (3, 4, 5, 8, 12, 16, 32 px sides)
 TILE_PIXELS = (9, 25, 64, 144, 256)  # the one-thread-a-tile compositor: tiles up to 16x16 on a GPU
 HISTOGRAM_BINS = (8,)  # VladConfig.bins
+# 8x8 builds the next sitting's register sweep asks for (tools/gpu_sitting.sh's header: G,D,c80 G,P P G,c72 G,F)
+SWEEP_64 = (dict(gather=True, unroll=2, max_registers=80), dict(gather=True, lane_pixels=2), dict(lane_pixels=2),
+            dict(gather=True, max_registers=72), dict(gather=True, fast_math=True))
 
 
 def cuda_builds() -> list[tuple[str, object]]:
@@ -38,15 +41,17 @@ def cuda_builds() -> list[tuple[str, object]]:
     from beings_warp import render
     from beings_warp.kernels import composite, descriptors, mpc, splat
 
-    builds = [(m.__name__, wp.get_module(m.__name__)) for m in (splat, composite, descriptors, mpc)]  # default blocks of 256
+    builds = {m.__name__: wp.get_module(m.__name__) for m in (splat, composite, descriptors, mpc)}  # default blocks of 256
+    shared = []
     for pixels in SHARED_PIXELS:
         gpu = {**render.GPU_SHARED_BUILD, "max_registers": render.GPU_SHARED_REGISTERS.get(pixels)}  # a GPU renderer's own build
-        for options in (gpu, {}):  # and the records build (the tests compare the two)
-            kernel = composite.composite_shared(pixels, **options)
-            builds.append((kernel.key, kernel.module))
-    builds += [(f"composite_tiles_{p}", composite.composite_tiles(p).module) for p in TILE_PIXELS]
-    builds += [(f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS]
-    return builds
+        shared += [composite.composite_shared(pixels, **options) for options in (gpu, {**gpu, "gather": False}, {})]  # and records
+        # at its budget and at the compiler's (the tests compare them)
+    shared += [composite.composite_shared(64, **options) for options in SWEEP_64]
+    builds.update((kernel.key, kernel.module) for kernel in shared)  # (one entry a build: equal options give one kernel)
+    builds.update((f"composite_tiles_{p}", composite.composite_tiles(p).module) for p in TILE_PIXELS)
+    builds.update((f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS)
+    return list(builds.items())
 
 
 def main() -> int:
