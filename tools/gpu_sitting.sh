@@ -10,7 +10,7 @@
 #   4. a short GPU eval of 3DGS+BEINGS with the defaults (EVAL_TRIALS seeds per task).
 #
 # Here first (a new checkout has neither): bash ../shared/device/prepare-warp.sh; bash tools/device_wheels.sh; and the
-# card's kernel cache (tools/device_kernel_cache.py's docstring: the card's Warp in .device-warp/host, about 90 s, 3.5 MB).
+# card's kernel cache (tools/device_kernel_cache.py's docstring: the card's Warp in .device-warp/host, about 110 s, 4.3 MB).
 # Procedure on this project's device machine (warp-lang travels in two parts; a path not named in a call's
 # carry is removed there, so call 1 copies part a out of the tree):
 #   call 1, carry [".device-warp/a", ".whl", ".device-cache"]:
