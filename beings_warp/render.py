@@ -236,6 +236,12 @@ NARROW_SORT_KEYS = True
 # step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
 GPU_SHARED_BUILD = {"gather": True}
 GPU_SHARED_REGISTERS = {64: 80}
+
+
+def gpu_shared_build(pixels: int) -> dict:
+    """composite_shared's options on a GPU for tiles of `pixels`: GPU_SHARED_BUILD at GPU_SHARED_REGISTERS' budget."""
+    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels)}
+
 # A counted render of a batch size seen before launches write_splats into buffers sized from that earlier call
 # (headroom x its counts) before it reads the counts back, so the device works while the host waits for them (on
 # a GPU the copy's event, not the stream) and launches the sort; the sort still takes exactly the counted pairs,
@@ -582,7 +588,7 @@ class Renderer:
         """composite_shared's options for tiles of `pixels` on this device (GPU_SHARED_BUILD on GPUs; none on CPUs)."""
         if not self.device.is_cuda:
             return {}
-        return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels)}
+        return gpu_shared_build(pixels)
 
     def _key_format(self, call_views: int) -> KeyFormat:
         """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""

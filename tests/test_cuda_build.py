@@ -303,7 +303,7 @@ def test_device_kernel_cache_lists_what_a_gpu_launches():
 
     tool = _tool("device_kernel_cache")
     builds = dict(tool.cuda_builds())
-    gpu_8x8 = composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS.get(64))
+    gpu_8x8 = composite.composite_shared(64, **render.gpu_shared_build(64))
     assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_own_gather"
     assert {"beings_warp.kernels.splat", "beings_warp.kernels.composite", "beings_warp.kernels.descriptors", "beings_warp.kernels.mpc",
             "composite_shared_256", "composite_tiles_256", "cell_histograms_8"} <= set(builds)

@@ -228,10 +228,8 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
         other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
-        # a GPU's compiler contracts each compositor's (and on a GPU the shared one's own projection's) arithmetic in
-        # its own way: 1e-5 there, as for the gathering build (test_shared_compositor_gathering_gaussians_renders_the_records_images)
         for x, y in zip(out.numpy(), ref.numpy()):
-            np.testing.assert_allclose(x, y, atol=2e-6 if device == "cpu" else 1e-5, err_msg=f"seed {seed}, tile {tile}, {compositor} against {other}")
+            np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}, {compositor} against {other}")
     with pytest.raises(ValueError, match="compositor"):
         RenderConfig(compositor="scanline")
     with pytest.raises(ValueError, match="composite_tiles: pixels must be a tile's pixel count"):

@@ -44,7 +44,7 @@ def cuda_builds() -> list[tuple[str, object]]:
     builds = {m.__name__: wp.get_module(m.__name__) for m in (splat, composite, descriptors, mpc)}  # default blocks of 256
     shared = []
     for pixels in SHARED_PIXELS:
-        gpu = {**render.GPU_SHARED_BUILD, "max_registers": render.GPU_SHARED_REGISTERS.get(pixels)}  # a GPU renderer's own build
+        gpu = render.gpu_shared_build(pixels)  # a GPU renderer's own build
         shared += [composite.composite_shared(pixels, **options) for options in (gpu, {**gpu, "gather": False}, {})]  # and records
         # at its budget and at the compiler's (the tests compare them)
     shared += [composite.composite_shared(64, **options) for options in SWEEP_64]
@@ -75,8 +75,6 @@ def main() -> int:
         print(f"{name}: {time.perf_counter() - t:.1f} s", flush=True)
     for source in cache.glob("*/*.cu"):  # the device loads the cubin and its meta; the source only rebuilds
         source.unlink()
-    for stray in cache.glob("*/*.cpp"):
-        stray.unlink()
     size = sum(f.stat().st_size for f in cache.rglob("*") if f.is_file())
     print(f"{cache}: {len(list(cache.iterdir()))} modules, {size / 1e6:.1f} MB, {time.perf_counter() - t0:.0f} s (warp {wp.__version__}, sm_{args.arch})")
     return 0
