@@ -228,8 +228,11 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
         out, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=tile, compositor=compositor))
         other = "tiles" if compositor != "tiles" else "pixels"
         ref = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor=other)).render(_views())
+        # GPUs: each compositor's own float contractions (FMA) in alpha, T and the depth sum; on an H100 (2026-12-21)
+        # a few pixels of 12,600 differed by up to 1.8e-5 at depth 4.4 (4e-6 relative), hence 1e-5 relative there
+        rtol = 0.0 if device == "cpu" else 1e-5
         for x, y in zip(out.numpy(), ref.numpy()):
-            np.testing.assert_allclose(x, y, atol=2e-6, err_msg=f"seed {seed}, tile {tile}, {compositor} against {other}")
+            np.testing.assert_allclose(x, y, atol=2e-6, rtol=rtol, err_msg=f"seed {seed}, tile {tile}, {compositor} against {other}")
     with pytest.raises(ValueError, match="compositor"):
         RenderConfig(compositor="scanline")
     with pytest.raises(ValueError, match="composite_tiles: pixels must be a tile's pixel count"):
@@ -675,22 +678,26 @@ def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch
 
 def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, monkeypatch):
     """The records buffer holds record_fields floats a record and Warp arrays stop at 2^31 - 1 elements: a batch
-    that would need more (on the GPU: 1,280 views of the 215k test field) is split into view sub-batches, with
-    the same images and counts (the limit is lowered here to a few views' records)."""
+    that would need more (1,280 views of the 215k test field with a compositor that reads records; the GPU's default
+    gathers and holds none) is split into view sub-batches, with the same images and counts (the limit is lowered
+    here to a few views' records)."""
     import beings_warp.render as render_module
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(48, 32, 80.0)
     mats = _views()
-    first = Renderer(scene, camera, device=device, cpu_threads=1)
-    whole, fields = first.render(mats), first.record_fields  # floats a record: 12 with the tile compositor, else 10
-    most = max(Renderer(scene, camera, device=device).render(m[None]).num_records for m in mats)
+    # a compositor that reads records (the GPU default gathers: it holds no records buffer, and never splits for one)
+    config = RenderConfig(compositor="tiles")
+    first = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
+    whole, fields = first.render(mats), first.record_fields  # floats a record: 12 with the tile compositor
+    assert fields == 12
+    most = max(Renderer(scene, camera, device=device, config=config).render(m[None]).num_records for m in mats)
     # a limit the (view, Gaussian) pre-split lets through whole, under the whole batch's records, over one view's
     monkeypatch.setattr(render_module, "_MAX_PAIRS", max(scene.num_gaussians * len(mats), (most + 1) * fields))
     assert whole.num_records * fields > render_module._MAX_PAIRS, f"seed {seed}: the batch should pass the limit"
     for sync in (True, False):
-        renderer = Renderer(scene, camera, device=device, cpu_threads=1)
+        renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
         split = renderer.render(mats, sync=sync)
         assert split.check() and (split.num_records, split.num_intersections) == (whole.num_records, whole.num_intersections)
         assert max(renderer._workspaces[0].reserve) < len(mats), "rendered in sub-batches"
