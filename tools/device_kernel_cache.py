@@ -30,9 +30,9 @@ import warp as wp  # noqa: E402
 SHARED_PIXELS = (9, 16, 25, 64, 144, 256, 1024)  # the tests' and the defaults' tile sizes (3, 4, 5, 8, 12, 16, 32 px sides)
 TILE_PIXELS = (9, 25, 64, 144, 256)  # the one-thread-a-tile compositor: tiles up to 16x16 on a GPU
 HISTOGRAM_BINS = (8,)  # VladConfig.bins
-# 8x8 builds the next sitting's register sweep asks for (tools/gpu_sitting.sh's header: G,D,c80 G,P P G,c72 G,F)
+# 8x8 builds the next sitting's register sweep asks for (tools/gpu_sitting.sh's header: G,D,c80 G,P P G,c72 G,F G,F,c80)
 SWEEP_64 = (dict(gather=True, unroll=2, max_registers=80), dict(gather=True, lane_pixels=2), dict(lane_pixels=2),
-            dict(gather=True, max_registers=72), dict(gather=True, fast_math=True))
+            dict(gather=True, max_registers=72), dict(gather=True, fast_math=True), dict(gather=True, fast_math=True, max_registers=80))
 
 
 def cuda_builds() -> list[tuple[str, object]]:
@@ -51,6 +51,10 @@ def cuda_builds() -> list[tuple[str, object]]:
     builds.update((kernel.key, kernel.module) for kernel in shared)  # (one entry a build: equal options give one kernel)
     builds.update((f"composite_tiles_{p}", composite.composite_tiles(p).module) for p in TILE_PIXELS)
     builds.update((f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS)
+    sys.path.insert(0, str(ROOT / "tools"))
+    import register_sweep  # the sweep's `M`: the binning kernels with fast math, each in a module of its own
+
+    builds.update((f"{name}_fast_math", register_sweep.binning_kernel(name, fast_math=True).module) for name in register_sweep.BINNING)
     return list(builds.items())
 
 

@@ -16,7 +16,9 @@ projects each Gaussian of its list itself, the binning writes keys only, no reco
 since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each lane's mask a turn of its blend loop
 (`unroll=2`, with X or G: both alphas before either blend), `S` the counted render reading its counts before it
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
-names another), and `b<N>` count_splats' and write_splats' blocks of N
+names another), `M` the binning kernels (chunk_visibility, count_splats, write_splats) built with fast math (approximate
+division, sqrt and log in the projection, its support and the depth key; the images differ in the last bits, and
+a Gaussian at a tile's edge may bin one tile differently), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
 twentieth: none could hold the lane masks or the gather; `V` the record masks, `K` the packed Gaussian rows, `Q` the
@@ -56,18 +58,19 @@ from beings_warp.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared factory
-ORIGINAL = {name: getattr(splat, name) for name in KERNELS.values()}
+BINNING = ("chunk_visibility", "count_splats", "write_splats")  # the kernels `M` builds with fast math
+ORIGINAL = {name: getattr(splat, name) for name in BINNING}
 ORIGINAL_FACTORY = composite.composite_shared
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
-         "D": ("unroll", 2), "S": ("overlap", False)}
+         "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True)}
 COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "pixel_masks", "gather", "unroll")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
     `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `base` -> {}."""
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `M` -> {"binning_fast_math": True}; `base` -> {}."""
     if text == "base":
         return {}
     out: dict = {}
@@ -84,15 +87,32 @@ def parse_variant(text: str) -> dict:
     return out
 
 
-def install(budgets: dict) -> None:
-    """Swap the budgeted kernels into beings_warp.kernels.splat and the compositor build into .composite (the others, and
-    with `base` all, back to the originals)."""
-    for letter, name in KERNELS.items():
-        cap = budgets.get(letter)
-        kernel = ORIGINAL[name] if cap is None else wp.kernel(ORIGINAL[name].func, cuda_max_registers=cap, module="unique")
-        if cap is not None and name == "write_splats":  # generic over the sort keys' type
+_BINNING_BUILDS: dict = {}
+
+
+def binning_kernel(name: str, max_registers: int | None = None, fast_math: bool = False):
+    """kernels.splat's binning kernel `name` as built for a variant: in a module of its own with a register budget
+    (`__maxnreg__`) and/or Warp's fast_math (on CUDA `--use_fast_math`: approximate division, sqrt, log and exp in
+    the projection, the support and the depth key); the original where neither is asked. Built once a build
+    (tools/device_kernel_cache.py prebuilds the sweep's)."""
+    if max_registers is None and not fast_math:
+        return ORIGINAL[name]
+    key = (name, max_registers, fast_math)
+    if key not in _BINNING_BUILDS:
+        kernel = wp.kernel(ORIGINAL[name].func, cuda_max_registers=max_registers, module="unique",
+                           module_options={"fast_math": True} if fast_math else None)
+        if name == "write_splats":  # generic over the sort keys' type
             splat.key_overloads(kernel)
-        setattr(splat, name, kernel)
+        _BINNING_BUILDS[key] = kernel
+    return _BINNING_BUILDS[key]
+
+
+def install(budgets: dict) -> None:
+    """Swap the budgeted (or fast-math) binning kernels into beings_warp.kernels.splat and the compositor build into
+    .composite (the others, and with `base` all, back to the originals)."""
+    caps = {name: budgets.get(letter) for letter, name in KERNELS.items()}
+    for name in BINNING:
+        setattr(splat, name, binning_kernel(name, caps.get(name), bool(budgets.get("binning_fast_math"))))
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
