@@ -63,6 +63,10 @@ class RenderConfig:
     lod_pixels: float | None = None
     lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
     lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1
+    # Build the binning and blending kernels with fast math (approximate division, sqrt, log, exp): None, the
+    # default, on GPUs (GPU_FAST_MATH: the render 11 % faster on an H100), off on CPUs (exact, the same bits on any
+    # number of threads); True or False on any device.
+    fast_math: bool | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -81,6 +85,8 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.lod_levels must be an integer in 1..8, got {self.lod_levels!r}")
         if self.compositor not in COMPOSITORS:
             raise ValueError(f"RenderConfig.compositor must be one of {COMPOSITORS}, got {self.compositor!r}")
+        if self.fast_math not in (None, True, False):
+            raise ValueError(f"RenderConfig.fast_math must be True, False or None (on GPUs only), got {self.fast_math!r}")
         if len(self.background) != 3:
             raise ValueError(f"RenderConfig.background must be RGB, got {self.background}")
 
@@ -236,11 +242,28 @@ NARROW_SORT_KEYS = True
 # step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
 GPU_SHARED_BUILD = {"gather": True}
 GPU_SHARED_REGISTERS = {64: 80}
+# GPUs build the binning kernels (`fast_math_kernels`) and the compositors with Warp's fast_math (CUDA
+# `--use_fast_math`, as gsplat builds its own kernels): division, sqrt, log and exp in the projection, the support,
+# the depth key and alpha as the approximate instructions. H100, 512 views of the test field at 64x48
+# (tools/register_sweep.py, twenty-ninth session, G,c80 / M / G,F,c80,M): write_splats 1.77 / 1.11 / 1.11 ms,
+# count_splats 0.95 / 0.76 / 0.76, chunk_visibility 0.36 / 0.25 / 0.26, the compositor 4.38 / 4.39 / 4.11, the
+# render 11.25 / 10.28 / 9.64 ms; `beings bench` in one call 10.74 -> 9.56 ms against gsplat's 19.51 / 19.37 (1.82x ->
+# 2.03x); the images differ by at most 0.017 in a pixel (mean |RGB| from gsplat's unchanged, 0.00136).
+# RenderConfig.fast_math=False builds them exactly; CPUs build them exactly unless it is True.
+GPU_FAST_MATH = True
 
 
-def gpu_shared_build(pixels: int) -> dict:
-    """composite_shared's options on a GPU for tiles of `pixels`: GPU_SHARED_BUILD at GPU_SHARED_REGISTERS' budget."""
-    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels)}
+def gpu_shared_build(pixels: int, fast_math: bool | None = None) -> dict:
+    """composite_shared's options on a GPU for tiles of `pixels`: GPU_SHARED_BUILD at GPU_SHARED_REGISTERS' budget,
+    with fast math where `fast_math` (None: GPU_FAST_MATH)."""
+    fast = GPU_FAST_MATH if fast_math is None else bool(fast_math)
+    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels), "fast_math": fast}
+
+
+def fast_math_kernels() -> tuple:
+    """The kernels a fast-math renderer launches as `splat.kernel_build(kernel, fast_math=True)` (the shared and tile
+    compositors take it as a build option): the binning passes and the per-pixel compositor."""
+    return (splat.chunk_visibility, splat.count_splats, splat.write_splats, splat.bin_splats_serial, composite.composite_pixels)
 
 # A counted render of a batch size seen before launches write_splats into buffers sized from that earlier call
 # (headroom x its counts) before it reads the counts back, so the device works while the host waits for them (on
@@ -422,7 +445,9 @@ class Renderer:
                              "'shared' or 'pixels' take larger tiles")
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
-        self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2) if self.compositor == "tiles" else None  # (built here, not in a thread)
+        self.fast_math = bool(config.fast_math) if config.fast_math is not None else bool(d.is_cuda and GPU_FAST_MATH)
+        tiles_build = {"fast_math": True} if self.fast_math else {}
+        self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2, **tiles_build) if self.compositor == "tiles" else None  # (built here, not in a thread)
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -569,7 +594,7 @@ class Renderer:
             ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
             b = ws.bufs
             wp.launch(
-                splat.bin_splats_serial,
+                self._kernel(splat.bin_splats_serial),
                 dim=1,
                 inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, rec_cap, pair_cap, keys.depth_bits, int(gather)],
                 outputs=[_records_view(b["records"], self.record_fields), b["keys"], b["values"], totals],
@@ -585,10 +610,16 @@ class Renderer:
         return num_records, num_pairs
 
     def _shared_build(self, pixels: int) -> dict:
-        """composite_shared's options for tiles of `pixels` on this device (GPU_SHARED_BUILD on GPUs; none on CPUs)."""
+        """composite_shared's options for tiles of `pixels` on this device (GPU_SHARED_BUILD on GPUs; on CPUs none but
+        fast math where asked)."""
         if not self.device.is_cuda:
-            return {}
-        return gpu_shared_build(pixels)
+            return {"fast_math": True} if self.fast_math else {}
+        return gpu_shared_build(pixels, self.fast_math)
+
+    def _kernel(self, kernel):
+        """`kernel` as this renderer launches it: built with fast math where `self.fast_math` (`splat.kernel_build`).
+        The caller passes the module's attribute at launch time (tools/register_sweep.py swaps them)."""
+        return splat.kernel_build(kernel, fast_math=True) if self.fast_math else kernel
 
     def _key_format(self, call_views: int) -> KeyFormat:
         """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
@@ -610,10 +641,10 @@ class Renderer:
         n = num_views * num_chunks
         counts, ends, shown, flags, drawn_ends, drawn = ws.first(("counts", "ends", "shown", "drawn_flags", "drawn_ends", "drawn"), n)
         # the drawn (view, chunk) pairs packed in order, counted, scanned: no host sync, threads past the last pair stop at once
-        wp.launch(splat.chunk_visibility, dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[flags], device=d)
+        wp.launch(self._kernel(splat.chunk_visibility), dim=(num_views, num_chunks), inputs=[self._splats, viewmats, self._optics], outputs=[flags], device=d)
         wp.utils.array_scan(flags, drawn_ends, inclusive=True)
         wp.launch(splat.compact_drawn, dim=n, inputs=[flags, drawn_ends], outputs=[drawn], device=d)
-        wp.launch(splat.count_splats, dim=n, inputs=[self._splats, viewmats, self._optics, drawn, drawn_ends], outputs=[counts, shown], device=d,
+        wp.launch(self._kernel(splat.count_splats), dim=n, inputs=[self._splats, viewmats, self._optics, drawn, drawn_ends], outputs=[counts, shown], device=d,
                   block_dim=BINNING_BLOCK_DIM)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
@@ -670,7 +701,7 @@ class Renderer:
         ws.ensure("keys", pair_cap, {"keys": keys.dtype, "values": int}, factor=2)  # radix sort double buffer
         b = ws.bufs
         if pair_cap > 0:
-            wp.launch(splat.write_splats, dim=binned[0].shape[0],
+            wp.launch(self._kernel(splat.write_splats), dim=binned[0].shape[0],
                       inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned, rec_cap, pair_cap, keys.depth_bits, int(gather)],
                       outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device, block_dim=BINNING_BLOCK_DIM)
         return b
@@ -718,7 +749,7 @@ class Renderer:
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                 wp.launch(shared, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:
-            wp.launch(composite.composite_pixels, dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
+            wp.launch(self._kernel(composite.composite_pixels), dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
         clock.lap("composite")
         return num_records, num_pairs, pending
 

@@ -564,7 +564,7 @@ def composite_shared(
 _TILE_KERNELS: dict = {}
 
 
-def composite_tiles(pixels: int):
+def composite_tiles(pixels: int, fast_math: bool = False):
     """The same blending as `composite_pixels`, one thread per tile (v, ty, tx), splat-major (for CPUs): the
     kernel for tiles of `pixels` pixels (tile_size^2, a compile-time constant), built once.
 
@@ -576,9 +576,11 @@ def composite_tiles(pixels: int):
     (6-8 % less time than keeping them in the output arrays on an AMD EPYC core, the image bit for bit:
     BENCHMARKS.md's twenty-second session).
     Launch with `wp.launch(composite_tiles(tile_size ** 2), dim=(views, tiles_y, tiles_x), ...)`.
+    fast_math: built with Warp's fast_math (as `composite_shared`'s).
     """
-    if pixels in _TILE_KERNELS:
-        return _TILE_KERNELS[pixels]
+    key = (pixels, bool(fast_math))
+    if key in _TILE_KERNELS:
+        return _TILE_KERNELS[key]
     side = math.isqrt(pixels)
     if side < 1 or side * side != pixels:
         raise ValueError(f"composite_tiles: pixels must be a tile's pixel count (a square), got {pixels}")
@@ -653,7 +655,7 @@ def composite_tiles(pixels: int):
                 q = (i - i0) * SIDE + j - j0
                 finish_pixel(v, i, j, wp.vec3(red[q], green[q], blue[q]), depth[q], wp.abs(trans[q]), background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}"
-    built = wp.kernel(kernel, module="unique")
-    _TILE_KERNELS[pixels] = built
+    kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}" + ("_fast" if fast_math else "")
+    built = wp.kernel(kernel, module="unique", module_options={"fast_math": True} if fast_math else None)
+    _TILE_KERNELS[key] = built
     return built

@@ -18,7 +18,8 @@ arrays; the device is the caller's choice):
    kept members again and writes the record (with the
    SH colour) and one key per tile (16x16 by default) touched, key = (view * tiles + tile)
    << 32 | depth_q, depth_q = ln(t_z / near) / ln(far / near) * 4e9 (`depth_key`). No
-   atomics: the order, and so the image, is the same on every device and every run.
+   atomics: the order, and so the image, is the same on every run (GPUs build with fast math by
+   default, `kernel_build`, so their last bits differ from a CPU's).
    On CPUs `bin_splats_serial` does steps 1 and 2 in one pass on one thread (a CPU
    launch runs on one thread anyway), projecting each Gaussian once, into the same slots.
 3. Warp's radix sort over the keys, then `tile_ranges` finds each tile's run. The
@@ -735,3 +736,23 @@ def key_overloads(kernel):
 
 for _kernel in (write_splats, bin_splats_serial, pad_keys, tile_ranges):
     key_overloads(_kernel)
+
+_BUILDS: dict = {}
+
+
+def kernel_build(kernel, max_registers: int | None = None, fast_math: bool = False):
+    """`kernel` (any module's) rebuilt in a module of its own with a CUDA register budget (`__maxnreg__`; None
+    keeps the kernel's own) and/or Warp's fast_math (CUDA `--use_fast_math`: division, sqrt, log and exp as the
+    approximate instructions, denormals flushed; the renderer's GPU default, `render.GPU_FAST_MATH`); the kernel
+    itself where neither changes it. Built once a (kernel, build); generic kernels keep their key overloads."""
+    max_registers = max_registers if max_registers is not None else kernel.options.get("cuda_max_registers")
+    if max_registers == kernel.options.get("cuda_max_registers") and not fast_math:
+        return kernel
+    key = (kernel.key, id(kernel), max_registers, fast_math)
+    if key not in _BUILDS:
+        build = wp.kernel(kernel.func, cuda_max_registers=max_registers, module="unique",
+                          module_options={"fast_math": True} if fast_math else None)
+        if kernel.is_generic:
+            key_overloads(build)
+        _BUILDS[key] = (kernel, build)  # (the kernel kept alive with its id)
+    return _BUILDS[key][1]

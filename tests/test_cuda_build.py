@@ -296,17 +296,24 @@ def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
 
 def test_device_kernel_cache_lists_what_a_gpu_launches():
     """tools/device_kernel_cache.py prebuilds what a GPU render launches: the four kernel modules, the renderer's own
-    GPU build of the shared compositor (render.GPU_SHARED_BUILD at its register budget) and the records build per
-    tile size, each module with the block size its launch uses, and the one-thread-a-tile builds."""
+    GPU build of the shared compositor (render.GPU_SHARED_BUILD at its register budget, with fast math and exact) and
+    the records build per tile size, each module with the block size its launch uses, the one-thread-a-tile builds,
+    and the fast-math builds of the binning kernels and the per-pixel compositor."""
     from beings_warp import render
     from beings_warp.kernels import composite
 
     tool = _tool("device_kernel_cache")
     builds = dict(tool.cuda_builds())
     gpu_8x8 = composite.composite_shared(64, **render.gpu_shared_build(64))
-    assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_own_gather"
+    assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_fast_own_gather"
     assert {"beings_warp.kernels.splat", "beings_warp.kernels.composite", "beings_warp.kernels.descriptors", "beings_warp.kernels.mpc",
-            "composite_shared_256", "composite_tiles_256", "cell_histograms_8"} <= set(builds)
+            "composite_shared_256", "composite_tiles_256", "composite_tiles_256_fast", "cell_histograms_8"} <= set(builds)
+    from beings_warp.kernels import splat
+
+    for k in (splat.chunk_visibility, splat.count_splats, splat.write_splats, composite.composite_pixels):  # the GPU's fast-math builds
+        assert k in render.fast_math_kernels() and builds[f"{k.key}_fast_math"] is splat.kernel_build(k, fast_math=True).module
+    exact_8x8 = composite.composite_shared(64, **render.gpu_shared_build(64, fast_math=False))  # RenderConfig(fast_math=False)
+    assert builds[exact_8x8.key] is exact_8x8.module and exact_8x8.key == "composite_shared_64_r80_own_gather"
     for pixels in tool.SHARED_PIXELS:
         kernel = composite.composite_shared(pixels)
         assert builds[kernel.key].options["block_dim"] == kernel.shared_threads  # a block per tile, as the renderer launches it

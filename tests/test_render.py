@@ -251,6 +251,34 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
     assert Renderer(scene, camera, device=device, config=RenderConfig(compositor=compositor)).record_fields == (10 if compositor == "pixels" else 12)
 
 
+def test_fast_math_builds_match_the_reference_and_the_exact_build(device):
+    """RenderConfig.fast_math: the binning and blending kernels built with Warp's fast_math (the GPU default,
+    render.GPU_FAST_MATH) render every compositor within the reference's tolerance and within a few 1e-3 of the
+    exact build (fresh seed); CPUs build exactly unless asked (Warp's CPU builds change no bit with it here), and a
+    bad value is refused."""
+    from beings_warp import render
+    from beings_warp.kernels import splat
+
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(64, 48, 80.0)
+    for compositor in ("shared", "pixels", "tiles"):
+        fast, _, _ = _check_against_reference(scene, camera, _views(), device, RenderConfig(tile_size=8, compositor=compositor, fast_math=True))
+        exact = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=8, compositor=compositor, fast_math=False))
+        assert not exact.fast_math
+        diff = np.abs(fast.rgb.numpy() - exact.render(_views()).rgb.numpy())
+        assert diff.max() < 0.02 and diff.mean() < 1e-4, f"seed {seed}, {compositor}: fast math moved the image by {diff.max():.3g} (mean {diff.mean():.2g})"
+    assert Renderer(scene, camera, device=device).fast_math == (device != "cpu" and render.GPU_FAST_MATH)
+    with pytest.raises(ValueError, match="RenderConfig.fast_math must be True, False or None.*'yes'"):
+        RenderConfig(fast_math="yes")
+    # the builds: once each, the kernel itself where nothing changes, a generic kernel's key overloads kept
+    assert splat.kernel_build(splat.count_splats) is splat.count_splats
+    build = splat.kernel_build(splat.write_splats, fast_math=True)
+    assert build is splat.kernel_build(splat.write_splats, fast_math=True) and build is not splat.write_splats
+    assert build.module.options["fast_math"] and build.is_generic and len(build.overloads) == len(splat.KEY_DTYPES)
+    assert composite.composite_tiles(64, fast_math=True) is not composite.composite_tiles(64)
+
+
 def test_chunk_culling_keeps_every_splat_that_shows(device):
     """Chunks skipped as out of view hold no Gaussian that reaches the image: splats around all four
     edges render as the reference does, and the chunk size changes no bit and no count."""

@@ -44,17 +44,17 @@ def cuda_builds() -> list[tuple[str, object]]:
     builds = {m.__name__: wp.get_module(m.__name__) for m in (splat, composite, descriptors, mpc)}  # default blocks of 256
     shared = []
     for pixels in SHARED_PIXELS:
-        gpu = render.gpu_shared_build(pixels)  # a GPU renderer's own build
-        shared += [composite.composite_shared(pixels, **options) for options in (gpu, {**gpu, "gather": False}, {})]  # and records
+        gpu = render.gpu_shared_build(pixels)  # a GPU renderer's own build (fast math), its exact build, and records
+        exact = {**gpu, "fast_math": False}
+        shared += [composite.composite_shared(pixels, **options) for options in (gpu, exact, {**gpu, "gather": False}, {**exact, "gather": False}, {})]
         # at its budget and at the compiler's (the tests compare them)
     shared += [composite.composite_shared(64, **options) for options in SWEEP_64]
     builds.update((kernel.key, kernel.module) for kernel in shared)  # (one entry a build: equal options give one kernel)
-    builds.update((f"composite_tiles_{p}", composite.composite_tiles(p).module) for p in TILE_PIXELS)
+    builds.update((f"composite_tiles_{p}{'_fast' if fast else ''}", composite.composite_tiles(p, fast).module) for p in TILE_PIXELS for fast in (False, True))
     builds.update((f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS)
-    sys.path.insert(0, str(ROOT / "tools"))
-    import register_sweep  # the sweep's `M`: the binning kernels with fast math, each in a module of its own
-
-    builds.update((f"{name}_fast_math", register_sweep.binning_kernel(name, fast_math=True).module) for name in register_sweep.BINNING)
+    # the GPU's fast-math builds (render.GPU_FAST_MATH), each in a module of its own
+    builds.update((f"{k.key}_fast_math", splat.kernel_build(k, fast_math=True).module) for k in render.fast_math_kernels() if k is not splat.bin_splats_serial)
+    # (bin_splats_serial runs on CPUs only)
     return list(builds.items())
 
 

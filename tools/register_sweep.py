@@ -4,9 +4,10 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
     python tools/register_sweep.py --device cuda [--variants base c64 c80,w64 ...] [--repeats 7] [--out sweep.json]
 
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
-(e.g. `c64,w64`; `base` = the compiler's choice for all, and the compositor the renderer's own build: on a GPU gathering Gaussians at 80
-registers; every other variant builds the compositor from composite_shared's defaults, records and the
-compiler's registers, plus its letters), `F` the compositor built with
+(e.g. `c64,w64`; `base` = the compiler's choice for all, and the renderer's own builds: on a GPU the compositor gathering Gaussians at 80
+registers, it and the binning with fast math (render.GPU_FAST_MATH, since the twenty-ninth session: `G,F,c80,M`; `G,c80` is the
+exact build before it); every other variant builds the compositor from composite_shared's defaults, records, exact and the
+compiler's registers, and the binning exactly, plus its letters), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `P` two pixels a lane (`lane_pixels=2`: blocks of half
 a tile's pixels, each record read from shared memory once for both), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
@@ -61,6 +62,7 @@ KERNELS = {"n": "count_splats", "w": "write_splats"}  # c: the composite_shared 
 BINNING = ("chunk_visibility", "count_splats", "write_splats")  # the kernels `M` builds with fast math
 ORIGINAL = {name: getattr(splat, name) for name in BINNING}
 ORIGINAL_FACTORY = composite.composite_shared
+ORIGINAL_FAST_MATH = render_module.GPU_FAST_MATH
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
          "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True)}
@@ -87,32 +89,14 @@ def parse_variant(text: str) -> dict:
     return out
 
 
-_BINNING_BUILDS: dict = {}
-
-
-def binning_kernel(name: str, max_registers: int | None = None, fast_math: bool = False):
-    """kernels.splat's binning kernel `name` as built for a variant: in a module of its own with a register budget
-    (`__maxnreg__`) and/or Warp's fast_math (on CUDA `--use_fast_math`: approximate division, sqrt, log and exp in
-    the projection, the support and the depth key); the original where neither is asked. Built once a build
-    (tools/device_kernel_cache.py prebuilds the sweep's)."""
-    if max_registers is None and not fast_math:
-        return ORIGINAL[name]
-    key = (name, max_registers, fast_math)
-    if key not in _BINNING_BUILDS:
-        kernel = wp.kernel(ORIGINAL[name].func, cuda_max_registers=max_registers, module="unique",
-                           module_options={"fast_math": True} if fast_math else None)
-        if name == "write_splats":  # generic over the sort keys' type
-            splat.key_overloads(kernel)
-        _BINNING_BUILDS[key] = kernel
-    return _BINNING_BUILDS[key]
-
-
 def install(budgets: dict) -> None:
     """Swap the budgeted (or fast-math) binning kernels into beings_warp.kernels.splat and the compositor build into
     .composite (the others, and with `base` all, back to the originals)."""
     caps = {name: budgets.get(letter) for letter, name in KERNELS.items()}
     for name in BINNING:
-        setattr(splat, name, binning_kernel(name, caps.get(name), bool(budgets.get("binning_fast_math"))))
+        setattr(splat, name, splat.kernel_build(ORIGINAL[name], max_registers=caps.get(name)))
+    # base: the renderer's defaults (on a GPU its binning with fast math); a variant: exact binning unless it names M
+    render_module.GPU_FAST_MATH = ORIGINAL_FAST_MATH if not budgets else bool(budgets.get("binning_fast_math"))
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
