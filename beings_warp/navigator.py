@@ -103,6 +103,7 @@ class NavigatorConfig:
     cpu_threads: int | None = None  # threads the CPU renderer splits views over (None: the core count, at most 8)
     tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: 16 on CPU, 8 on CUDA (faster at 64x48 there)
     compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
+    fast_math: bool | None = None  # RenderConfig.fast_math for its views (None: on GPUs; the vocabulary is fitted exactly)
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
     arrival_slack: float = 0.1
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
@@ -136,6 +137,8 @@ class NavigatorConfig:
         check_number("NavigatorConfig", "arrival_slack", self.arrival_slack, 0.0)
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
+        if not (self.fast_math is None or isinstance(self.fast_math, bool)):
+            raise ValueError(f"NavigatorConfig.fast_math must be True, False or None (on GPUs only), got {self.fast_math!r}")
 
 
 # The command line's rollout views (pixels of the screen-space LOD) on any device: on the test field a 32 x 5
@@ -250,7 +253,7 @@ class Navigator:
         self.motion = motion or BlimpModel()
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
-        render_config = RenderConfig(tile_size=config.tile_size or (16 if self.device.is_cpu else 8), compositor=config.compositor)
+        render_config = RenderConfig(tile_size=config.tile_size or (16 if self.device.is_cpu else 8), compositor=config.compositor, fast_math=config.fast_math)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         if config.prediction_voxel is not None:
@@ -268,7 +271,15 @@ class Navigator:
             return np.concatenate([rng.uniform(rng_lo, rng_hi, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))], axis=1)
 
         if extractor is None:
-            self.extractor = fit_or_load_vocabulary(self.renderer, sample_poses, config.vlad)
+            # fitted on exact renders (RenderConfig.fast_math=False): k-means is chaotic in its inputs' last bits (an
+            # H100 with fast math fitted a 64-view vocabulary whose prior peaked 1.2 m from the goal, 0.08 m exact, the
+            # prior's views themselves fast either way); a one-off set-up cost, and the cache (shared by every device
+            # and build) then holds an exact build's vocabulary
+            fit_renderer = self.renderer
+            if self.renderer.fast_math:
+                fit_renderer = Renderer(scene, self.view_camera, str(self.device), replace(render_config, fast_math=False), cpu_threads=config.cpu_threads)
+            self.extractor = fit_or_load_vocabulary(fit_renderer, sample_poses, config.vlad)
+            del fit_renderer
         else:
             if not callable(getattr(extractor, "describe", None)):
                 raise ValueError(f"extractor: a {type(extractor).__name__} has no describe(rgb) method")

@@ -95,6 +95,7 @@ def test_navigator_config_refuses_a_negative_seed_and_garbage_fields():
                           (lambda: NavigatorConfig(belief_dims=4), "NavigatorConfig.belief_dims must be 2 .* or 3 .*, got 4"),
                           (lambda: NavigatorConfig(view_width=8), "NavigatorConfig.view_width must be an integer >= 16, got 8"),
                           (lambda: NavigatorConfig(prior_temperature=0.0), "prior_temperature must be a finite number > 0, got 0.0"),
+                          (lambda: NavigatorConfig(fast_math=1), "NavigatorConfig.fast_math must be True, False or None .*, got 1"),
                           (lambda: LastMileConfig(margin=-0.1), "LastMileConfig.margin must be a finite number >= 0, got -0.1"),
                           (lambda: VladConfig(words=float("nan")), "VladConfig.words must be an integer >= 1, got nan")):  # fmt: skip
         with pytest.raises(ValueError, match=message):

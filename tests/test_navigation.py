@@ -136,6 +136,30 @@ def test_similarity_prior_peaks_near_the_goal(one_device):
     assert nav.belief.mass_at(goal[:2]) > 20 * nav.belief.mass_at(np.array(field.task("medium").start)[:2])
 
 
+def test_the_vocabulary_is_fitted_on_exact_renders(one_device, monkeypatch, tmp_path):
+    """NavigatorConfig.fast_math reaches every view renderer, and the vocabulary is fitted on an exact build whatever
+    the views use (k-means is chaotic in its inputs' last bits): the same vocabulary as an exact navigator's."""
+    import beings_warp.navigator as navigator_module
+    from beings_warp.navigator import Navigator
+
+    monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path / "cache"))  # fitted here, not loaded
+    fitted_with = []
+    fit = navigator_module.fit_or_load_vocabulary
+    monkeypatch.setattr(navigator_module, "fit_or_load_vocabulary", lambda renderer, *a: fitted_with.append(renderer.fast_math) or fit(renderer, *a))
+    field = scenes.load("test-field", spacing=0.3)
+    m = field.manifest
+    vocabularies = []
+    for fast in (True, False):
+        config = NavigatorConfig(vlad=VladConfig(fit_views=8, words=4), fast_math=fast, prediction_lod=2.0)
+        nav = Navigator(field.splats("easy").scene, field.goal_image("easy", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
+        assert nav.renderer.fast_math is fast and nav.rollout_renderer.fast_math is fast
+        vocabularies.append(nav.extractor.vocabulary)
+        for path in (tmp_path / "cache").rglob("vlad-*.npy"):
+            path.unlink()  # the exact navigator fits again
+    assert fitted_with == [False, False]
+    np.testing.assert_array_equal(vocabularies[0], vocabularies[1])
+
+
 @pytest.mark.parametrize("verify", [True, False])
 def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, verify):
     """The last mile ends at the start pose, far from the goal (rendered D well above the map's best view):

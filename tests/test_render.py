@@ -271,6 +271,8 @@ def test_fast_math_builds_match_the_reference_and_the_exact_build(device):
     assert Renderer(scene, camera, device=device).fast_math == (device != "cpu" and render.GPU_FAST_MATH)
     with pytest.raises(ValueError, match="RenderConfig.fast_math must be True, False or None.*'yes'"):
         RenderConfig(fast_math="yes")
+    with pytest.raises(ValueError, match="RenderConfig.fast_math must be True, False or None.*got 1"):
+        RenderConfig(fast_math=1)
     # the builds: once each, the kernel itself where nothing changes, a generic kernel's key overloads kept
     assert splat.kernel_build(splat.count_splats) is splat.count_splats
     build = splat.kernel_build(splat.write_splats, fast_math=True)
