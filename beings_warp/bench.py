@@ -257,7 +257,10 @@ def graph_row(renderer: Renderer, vm: wp.array, full_rgb: np.ndarray, sync, repe
     per replay, whether its counts fitted the reserve, and its largest |RGB| difference from the counted render.
     {"ours_graph_error": ...} where the views take counted passes (memory, max_pairs) or the capture fails."""
     try:
-        if not renderer.render(vm, sync=False).check():  # sizes the reserve and grows the buffers outside the capture
+        first = renderer.render(vm, sync=False)
+        if not first.pending:  # counted sub-batches (memory, max_pairs) sync: a capture would fail (CUDA error 906)
+            return {"ours_graph_error": "the views render in counted passes, which sync"}
+        if not first.check():  # sizes the reserve and grows the buffers outside the capture
             renderer.render(vm, sync=False).check()
         generation = renderer.buffers_generation
         with wp.ScopedCapture(renderer.device) as capture:

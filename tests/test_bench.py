@@ -87,6 +87,26 @@ def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():
     assert set(row) == {"gsplat_packed_tile16_ms"}
 
 
+def test_graph_row_declines_views_that_render_in_counted_passes(device):
+    """Views that take counted sub-batches (here RenderConfig.max_pairs below the batch's pairs) sync between
+    passes, so the bench's graph row reports them and captures nothing (a capture would fail with CUDA error 906)."""
+    import warp as wp
+
+    from beings_warp import Camera, RenderConfig, Renderer
+
+    rng = np.random.default_rng()
+    scene = random_scene(3000, seed=int(rng.integers(1 << 30)), sh_degree=1)
+    poses = np.column_stack([rng.uniform(-0.5, 0.5, (6, 3)), rng.uniform(-0.4, 0.4, 6)])  # facing the box (+x)
+    probe = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device)
+    vm = probe.view_matrices(poses)
+    most = max(probe.render(vm[i : i + 1]).num_intersections for i in range(len(poses)))
+    renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(max_pairs=most + 1))
+    full = renderer.render(vm).rgb.numpy()
+    assert probe.render(vm).num_intersections > most + 1, "the batch should need several passes"
+    row = bench.graph_row(renderer, vm, full, lambda: wp.synchronize_device(device), repeats=1)
+    assert row == {"ours_graph_error": "the views render in counted passes, which sync"}
+
+
 def test_graph_row_replays_the_counted_render_on_cuda(device):
     """The bench's CUDA-graph figure: a sync-free render captured once and replayed gives the counted images."""
     if not device.startswith("cuda"):
