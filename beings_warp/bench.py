@@ -346,8 +346,8 @@ def _gsplat_row(gsplat, torch, g, scene, renderer, mats, ours_rgb, cfg, tsync) -
     v = len(mats)
     call = gsplat_caller(gsplat, torch, g, scene, renderer)
     row, best = gsplat_fastest(torch, call, vm, scene.num_gaussians, (16, 8), cfg.repeats, tsync)
-    if best is None:
-        return row
+    if best is None:  # every layout ran out of memory or was skipped (unpacked past 4e8 (view, splat) pairs)
+        return row | {"gsplat_error": f"no layout fitted in memory for {v} views of {scene.num_gaussians} splats"}
     t, packed, tile = best
     theirs = call(vm, packed, tile)[0].clamp(0, 1).cpu().numpy()
     lv = min(v, cfg.loop_views)

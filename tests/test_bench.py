@@ -87,6 +87,26 @@ def test_gsplat_fastest_picks_the_quickest_layout_and_skips_what_does_not_fit():
     assert set(row) == {"gsplat_packed_tile16_ms"}
 
 
+def test_a_gsplat_row_says_when_no_layout_fits(monkeypatch):
+    """Where every gsplat layout runs out of memory (2,048 views of the 1M room on an H100), the row says so."""
+    import types
+
+    class OOM(Exception):
+        pass
+
+    def call(vm, packed, tile):
+        raise OOM
+
+    fake_torch = types.SimpleNamespace(OutOfMemoryError=OOM, cuda=types.SimpleNamespace(empty_cache=lambda: None),
+                                       as_tensor=lambda mats, device=None: types.SimpleNamespace(shape=mats.shape))
+    monkeypatch.setattr(bench, "gsplat_caller", lambda *args: call)
+    scene = types.SimpleNamespace(num_gaussians=1000)
+    mats = np.zeros((6, 4, 4), np.float32)
+    row = bench._gsplat_row(None, fake_torch, {"means": types.SimpleNamespace(device=None)}, scene, None, mats, None,
+                            types.SimpleNamespace(repeats=1), lambda: None)
+    assert row == {"gsplat_error": "no layout fitted in memory for 6 views of 1000 splats"}
+
+
 def test_graph_row_declines_views_that_render_in_counted_passes(device):
     """Views that take counted sub-batches (here RenderConfig.max_pairs below the batch's pairs) sync between
     passes, so the bench's graph row reports them and captures nothing (a capture would fail with CUDA error 906)."""

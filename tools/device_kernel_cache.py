@@ -30,9 +30,10 @@ import warp as wp  # noqa: E402
 SHARED_PIXELS = (9, 16, 25, 64, 144, 256, 1024)  # the tests' and the defaults' tile sizes (3, 4, 5, 8, 12, 16, 32 px sides)
 TILE_PIXELS = (9, 25, 64, 144, 256)  # the one-thread-a-tile compositor: tiles up to 16x16 on a GPU
 HISTOGRAM_BINS = (8,)  # VladConfig.bins
-# 8x8 builds the next sitting's register sweep asks for (tools/gpu_sitting.sh's header: G,D,c80 G,P P G,c72 G,F G,F,c80)
-SWEEP_64 = (dict(gather=True, unroll=2, max_registers=80), dict(gather=True, lane_pixels=2), dict(lane_pixels=2),
-            dict(gather=True, max_registers=72), dict(gather=True, fast_math=True), dict(gather=True, fast_math=True, max_registers=80))
+# 8x8 builds the register sweep's default variants ask for (G,c80 is the GPU's exact build, listed above):
+# G,F,D,c80,M  G,F,c72,M  G,F,P,M
+SWEEP_64 = (dict(gather=True, fast_math=True, unroll=2, max_registers=80), dict(gather=True, fast_math=True, max_registers=72),
+            dict(gather=True, fast_math=True, lane_pixels=2))
 
 
 def cuda_builds() -> list[tuple[str, object]]:

@@ -24,18 +24,15 @@
 # While the machine stays warm, later calls start with `export PYTHONPATH=/tmp/site:$PWD WARP_CACHE_PATH=/tmp/warp-cache;` (this
 # script sets the cache itself) (2026-12-15: a warm
 # machine took four more calls this way, each within 30 s of the last).
-# The next sitting (planned 2026-12-21, after the twenty-eighth session's H200 sitting; calls 2-4 on one warm machine):
-#   call 2: the extraction above, then TEST_FILES=tests/test_render.py TESTS_K="both_compositors or counted_render or gathering"
-#     TESTS_LIMIT=200 SWEEP_LIMIT=150 SWEEP_ARGS="--variants base G,D,c80 G,P P base" SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
-#     BENCH_LIMIT=170 BENCH_ARGS="--views 512 --resolutions 64x48 --scenes field --samples 64 --horizons 8 --render-lods --tasks"
-#     bash tools/gpu_sitting.sh   (first the three CUDA cases of test_both_compositors_match_reference_and_each_other, which
-#     failed on the H200 unseen: the one-thread-a-tile compositor on CUDA, or the 2e-6 between compositors)
-#   call 3: TEST_FILES="tests/test_similarity.py tests/test_navigation.py tests/test_mpc.py" SKIP_SWEEP=1 SKIP_SORT_KEYS=1
-#     SKIP_PROFILE=1 SKIP_BENCH=1 SKIP_EVAL=1 TESTS_LIMIT=560 bash tools/gpu_sitting.sh   (the learned extractor on CUDA among them)
-#   call 4: python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
-#     --out $OUT/bench.json   (all 30 render cases, the MPC grid, the episodes)
-# CUDA tests take about 16 s each on a fresh machine (each builds its kernels: 26 in 420 s on the H200), so the whole
-# suite on cuda is more than one call; the stages stop on SIGINT, so pytest still reports what failed before its limit.
+# The twenty-ninth session (2026-12-21) ran four H100 machines this way: with the prebuilt cache the whole CUDA suite
+# takes about 90 s of one call (TESTS_LIMIT=170, no TEST_FILES), so a sitting of two calls holds the suite, a sweep
+# and a narrowed bench. The next sitting (planned):
+#   call 2: the extraction above, then TESTS_LIMIT=170 SWEEP_LIMIT=150 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
+#     BENCH_LIMIT=230 BENCH_ARGS="--views 512 2048 --resolutions 64x48 96x72 --scenes field --samples 64 --horizons 8"
+#     bash tools/gpu_sitting.sh   (the suite; the sweep's default list: base (fast math), G,c80 (exact), the fast
+#     builds with two set bits a turn, 72 registers, two pixels a lane; the 96x72 cases not yet run with fast math)
+#   call 3: python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
+#     --views 64 256 1024 --out $OUT/bench.json   (the view counts not yet run with fast math, the MPC grid, the episodes)
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s (once 90 s, 2026-12-21 15:37 UTC); below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
 # status says can_start_another (2026-12-20, at 284 s left; 2026-12-21, at 309 s): stop calling there.
@@ -48,11 +45,11 @@
 # gsplat compiles in the background from call 1 (about 75 s on 16 cores); the bench, third, finds it built.
 # Writes 8 files under $OUT (the device machine sends back about 8 a call: 2026-12-15 it left out the rest).
 # COMPACT=1: a sitting of one call for a short budget (about 330 s of limits): the render and MPC tests, the sweep's
-# open decisions (base G,D,c80 G,P P G,c72 G,F base), the profile; no sort-key A/B, bench or eval (each still settable as above).
+# open decisions (base G,c80 G,F,D,c80,M G,F,c72,M base), the profile; no sort-key A/B, bench or eval (each still settable as above).
 set -u
 if [ -n "${COMPACT:-}" ]; then
     : "${TEST_FILES:=tests/test_render.py tests/test_mpc.py}" "${TESTS_LIMIT:=90}" "${SWEEP_LIMIT:=180}" "${PROFILE_LIMIT:=50}"
-    : "${SWEEP_ARGS:=--variants base G,D,c80 G,P P G,c72 G,F base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
+    : "${SWEEP_ARGS:=--variants base G,c80 G,F,D,c80,M G,F,c72,M base}" "${SKIP_SORT_KEYS:=1}" "${SKIP_BENCH:=1}" "${SKIP_EVAL:=1}"
 fi
 export PYTHONUNBUFFERED=1 OUT=${OUT:-/tmp/gpu} BEINGS_CACHE_DIR=${BEINGS_CACHE_DIR:-/tmp/beings-cache}
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warp-cache}  # call 1 copies the prebuilt kernels there (tools/device_kernel_cache.py)
