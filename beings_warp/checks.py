@@ -1,10 +1,15 @@
-"""Field checks for the configuration dataclasses: one ValueError naming the class, field and value."""
+"""Field checks for the configuration dataclasses (one ValueError naming the class, field and value), and the
+check that a robot's pose lies in the scene's frame."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .scene import GaussianScene
 
 
 def check_int(owner: str, name: str, value, minimum: int) -> None:
@@ -37,3 +42,33 @@ def check_box(owner: str, lo, hi, names: tuple[str, str] = ("search_lo", "search
         raise ValueError(f"{owner}: {a} and {b} must be {size} finite numbers ({axes}) each, {a} < {b} on "
                          f"every axis, got {a}={lo!r}, {b}={hi!r}")
     return lo_a, hi_a
+
+
+def _box_text(lo: np.ndarray, hi: np.ndarray) -> str:
+    return ", ".join(f"{axis} {a:.2f}..{b:.2f}" for axis, a, b in zip("xyz", lo, hi))
+
+
+def pose_frame_box(scene: GaussianScene, search_lo: np.ndarray, search_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box a robot's positions may lie in: the Gaussian means' box and the search box together, grown by half
+    its largest side on every axis. Refuses a search box that misses the means' box (the two in different frames)."""
+    g_lo, g_hi = (np.asarray(b, dtype=np.float64) for b in scene.bounds())
+    if np.any(search_hi < g_lo) or np.any(search_lo > g_hi):
+        raise ValueError(
+            f"search box ({_box_text(search_lo, search_hi)}) does not overlap the box of the scene's Gaussians "
+            f"({_box_text(g_lo, g_hi)}, {scene.source}): are the two in the same frame?"
+        )
+    lo, hi = np.minimum(g_lo, search_lo), np.maximum(g_hi, search_hi)
+    margin = 0.5 * float(np.max(hi - lo))
+    return lo - margin, hi + margin
+
+
+def check_pose_in_frame(pose: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> None:
+    """Refuse a pose whose position lies outside `pose_frame_box`: one reported in another frame than the scene's,
+    whose rollouts would render the room from outside and whose belief update would search no cell."""
+    lo, hi = box
+    if np.any(pose[:3] < lo) or np.any(pose[:3] > hi):
+        x, y, z = pose[:3]
+        raise ValueError(
+            f"pose ({x:.2f}, {y:.2f}, {z:.2f}) lies outside {_box_text(lo, hi)}, the scene's Gaussians and the "
+            "search box grown by half their largest side: is the pose in the scene's frame (x, y, z in metres, z up)?"
+        )

@@ -392,6 +392,8 @@ class EvalCommand:
     """Render the MPC's rollout views from the splats merged per voxel of this size (m); 0: the splats as given."""
     prediction_lod: float | None = None
     """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px."""
+    extractor: Path | None = None
+    """A learned descriptor for D in place of the VLAD, for every method: as `beings run --extractor`."""
 
     def main(self, say) -> None:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -414,8 +416,16 @@ class EvalCommand:
             scene=self.scene, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=self.trials,
             device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
+            extractor=None if self.extractor is None else str(self.extractor),
         )
         device = resolve_device(self.device)
+        if self.extractor is not None:  # refused in one line before any folder or episode (the workers load it again)
+            from .similarity import TorchExtractor
+
+            try:
+                TorchExtractor.load(self.extractor, str(device))
+            except ValueError as exc:
+                raise CliError(f"--extractor: {exc}") from None
         _check_output("--out", self.out, folder=True)  # after the options' checks: a refused option leaves no empty folder
         workers = self.workers or ((os.cpu_count() or 1) if device.is_cpu else 1)
         check_resumable(cfg, self.out, device.is_cpu)  # before the first line of output

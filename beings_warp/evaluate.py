@@ -43,6 +43,7 @@ class SweepConfig:
     prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
     prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px
     camera_gap: bool = True
+    extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
 
     def __post_init__(self) -> None:
         method_registry.check(self.methods)
@@ -87,11 +88,11 @@ def _append(out: Path, row: dict) -> None:
 
 def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """What the episodes of this sweep run with on this kind of device: N, K and the rollout views'
-    merge or level of detail (N and K default differently on CPUs and GPUs)."""
+    merge or level of detail, and the learned descriptor's file if any (N and K default differently on CPUs and GPUs)."""
     from .navigator import prediction_for
 
     return {"samples": cfg.samples or (32 if on_cpu else 64), "horizon": cfg.horizon or (5 if on_cpu else 8),
-            **prediction_for(cfg.prediction_voxel, cfg.prediction_lod)}
+            **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 
 _RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap")  # sweep.json fields the episodes depend on
@@ -129,7 +130,12 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
     wp.config.quiet = True
     from .scenes import load
 
-    _WORKER.update(cfg=cfg, device=device, field=load(cfg.scene, spacing=cfg.spacing), cpu_threads=cpu_threads)
+    extractor = None
+    if cfg.extractor is not None:  # loaded once a worker
+        from .similarity import TorchExtractor
+
+        extractor = TorchExtractor.load(cfg.extractor, device)
+    _WORKER.update(cfg=cfg, device=device, field=load(cfg.scene, spacing=cfg.spacing), cpu_threads=cpu_threads, extractor=extractor)
 
 
 def _run_one(job: tuple[str, str, int]) -> dict:
@@ -149,7 +155,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     t0 = time.perf_counter()
     rec = run_episode(
         _WORKER["field"], task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps,
-        camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method,
+        camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],
     )
     row = rec.to_dict()
     row.pop("config", None)

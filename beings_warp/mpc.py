@@ -44,7 +44,8 @@ import numpy as np
 import warp as wp
 
 from .belief import GridBelief
-from .checks import check_box, check_int, check_number
+from .camera import as_poses
+from .checks import check_box, check_int, check_number, check_pose_in_frame, pose_frame_box
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
@@ -141,6 +142,7 @@ class MonteCarloMPC:
         self.config = config
         self.motion = motion or BlimpModel()
         self.search_lo, self.search_hi = check_box("MonteCarloMPC", search_lo, search_hi)
+        self.pose_box = pose_frame_box(renderer.scene, self.search_lo, self.search_hi)  # where `plan`'s states may lie
         self.rng = np.random.default_rng(seed)
         self.device = renderer.device
         self.sequences: np.ndarray | None = None
@@ -345,8 +347,12 @@ class MonteCarloMPC:
         return w, best
 
     def plan(self, state, belief: GridBelief, goal_descriptor: wp.array) -> PlanResult:
+        """One control step from `state` (x, y, z, yaw in the scene's frame) against the belief b and the goal's
+        descriptor: sample, roll out, render and describe, cost J, resample; the best first control. Refuses a
+        state that is not finite or lies outside the scene's and the search box's frame (`check_pose_in_frame`)."""
         cfg = self.config
-        state = np.asarray(state, dtype=np.float64)
+        state = as_poses(state)[0]  # (x, y, z, yaw), finite
+        check_pose_in_frame(state, self.pose_box)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         if cfg.random:

@@ -34,7 +34,7 @@ import warp as wp
 
 from .belief import GridBelief
 from .camera import Camera, as_poses
-from .checks import check_box, check_int, check_number
+from .checks import check_box, check_int, check_number, check_pose_in_frame, pose_frame_box
 from .device import resolve_device
 from .last_mile import LastMile, LastMileConfig
 from .motion import BlimpModel
@@ -49,36 +49,6 @@ from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
     """The search box's corners (x, y, z) as float64, checked: three finite numbers each, lo < hi on every axis."""
     return check_box("search box", search_lo, search_hi)
-
-
-def _box_text(lo: np.ndarray, hi: np.ndarray) -> str:
-    return ", ".join(f"{axis} {a:.2f}..{b:.2f}" for axis, a, b in zip("xyz", lo, hi))
-
-
-def pose_frame_box(scene: GaussianScene, search_lo: np.ndarray, search_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The box a robot's positions may lie in: the Gaussian means' box and the search box together, grown by half
-    its largest side on every axis. Refuses a search box that misses the means' box (the two in different frames)."""
-    g_lo, g_hi = (np.asarray(b, dtype=np.float64) for b in scene.bounds())
-    if np.any(search_hi < g_lo) or np.any(search_lo > g_hi):
-        raise ValueError(
-            f"search box ({_box_text(search_lo, search_hi)}) does not overlap the box of the scene's Gaussians "
-            f"({_box_text(g_lo, g_hi)}, {scene.source}): are the two in the same frame?"
-        )
-    lo, hi = np.minimum(g_lo, search_lo), np.maximum(g_hi, search_hi)
-    margin = 0.5 * float(np.max(hi - lo))
-    return lo - margin, hi + margin
-
-
-def check_pose_in_frame(pose: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> None:
-    """Refuse a pose whose position lies outside `pose_frame_box`: one reported in another frame than the scene's,
-    whose rollouts would render the room from outside and whose belief update would search no cell."""
-    lo, hi = box
-    if np.any(pose[:3] < lo) or np.any(pose[:3] > hi):
-        x, y, z = pose[:3]
-        raise ValueError(
-            f"pose ({x:.2f}, {y:.2f}, {z:.2f}) lies outside {_box_text(lo, hi)}, the scene's Gaussians and the "
-            "search box grown by half their largest side: is the pose in the scene's frame (x, y, z in metres, z up)?"
-        )
 
 
 @dataclass(frozen=True)

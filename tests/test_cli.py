@@ -270,3 +270,31 @@ def test_run_takes_a_learned_descriptor(tmp_path, capsys, one_device):
     assert main([*argv, "--extractor", str(bad)]) == 2
     err = capsys.readouterr().err
     assert f"--extractor: {bad}: not a torch.export (.pt2) or TorchScript module" in err and "preparing" not in err and "Traceback" not in err
+
+
+def test_eval_takes_a_learned_descriptor(tmp_path, capsys, one_device):
+    """`beings eval --extractor F.pt2`: every episode's D from the module, named in its row; a resumed sweep without
+    it is refused (the table would mix descriptors); a file that is no module is refused before any folder exists."""
+    import json
+
+    torch = pytest.importorskip("torch")
+    model = torch.nn.Sequential(torch.nn.Conv2d(3, 8, 5, stride=2), torch.nn.ReLU()).eval()
+    program = torch.export.export(model, (torch.rand(2, 3, 48, 64),), dynamic_shapes=({0: torch.export.Dim("views")},))
+    path = tmp_path / "descriptor.pt2"
+    torch.export.save(program, str(path))
+    out = tmp_path / "eval"
+    argv = ["eval", "--methods", "3DGS+BEINGS", "--tasks", "easy", "--trials", "1", "--device", one_device, "--spacing", "0.15",
+            "--max-steps", "2", "--samples", "8", "--horizon", "3", "--workers", "1", "--out", str(out)]
+    assert main([*argv, "--extractor", str(path)]) == 0
+    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["extractor"] == str(path) and all(0.0 <= d <= 1.0 for d in rows[0]["dissimilarity"])
+    assert json.loads((out / "sweep.json").read_text())["extractor"] == str(path)
+    capsys.readouterr()
+    assert main([*argv, "--trials", "2"]) == 2  # the same folder with the VLAD
+    assert f"ran with extractor={str(path)!r}, this run would use extractor=None" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt2"
+    bad.write_text("no module")
+    assert main([*argv, "--out", str(tmp_path / "other"), "--extractor", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"--extractor: {bad}: not a torch.export (.pt2) or TorchScript module" in err and "Traceback" not in err
+    assert not (tmp_path / "other").exists()

@@ -122,6 +122,11 @@ def test_mpc_lowers_the_cost(room, one_device):
         state = mpc.motion.step(state, plan.control)
     assert d_at(state) < d0 - 0.05
     assert best[-1] < best[0]
+    # a state the planner cannot have: NaN, the wrong shape, or in another frame (far outside the room's box)
+    for bad, message in ((np.array([np.nan, 0.0, 1.2, 0.0]), "poses must be finite"), (np.zeros(3), r"poses must have shape \(4,\)"),
+                         (np.array([40.0, 0.0, 1.2, 0.0]), r"pose \(40.00, 0.00, 1.20\) lies outside .* the scene's frame")):
+        with pytest.raises(ValueError, match=message):
+            mpc.plan(bad, belief, goal_desc)
 
 
 def test_sync_free_step_equals_the_counted_step(room, device):
