@@ -236,6 +236,13 @@ CUDA_TILES_MAX_SIDE = 16
 # less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
 # field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
 NARROW_SORT_KEYS = True
+# A call whose tile numbers pass 32 - DEPTH_KEY_BITS = 16 bits (on 8x8 tiles at 64x48, from 1,366 views) sorts int64 keys:
+# five 8-bit passes over 12-byte pairs instead of four over 8. On: such a call renders in counted passes of at most
+# 2^16 - 1 tiles each, each sorting uint32 keys with the same 16 depth bits, so the images are the same bit for bit; the
+# passes sync, so such a call takes no CUDA graph (an MPC step of that many views runs eagerly). Off until a GPU times
+# it (tools/register_sweep.py variant `N`, at --views 2048: the int64 sort is where 2,048 views of the test field lose
+# their ratio to gsplat, 1.68x against 2.01x at 512; an AMD EPYC core renders them in about half the time with uint32).
+SPLIT_FOR_NARROW_KEYS = False
 # composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
 # at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /
 # G,c80): render 12.86 / 11.43 / 10.96 ms, write_splats 3.51 / 1.78 / 1.78, composite 4.51 / 4.66 / 4.38, the MPC
@@ -543,6 +550,7 @@ class Renderer:
         2^31 (view, Gaussian) pairs, the pair budget or the memory for its counts; (records, pairs, pending)."""
         n = viewmats.shape[0]
         per = self._views_per_pass(n, ws)
+        per = min(per, self._narrow_pass_views(call_views) or per)
         if per == n:
             try:
                 return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views)
@@ -622,8 +630,19 @@ class Renderer:
         return splat.kernel_build(kernel, fast_math=True) if self.fast_math else kernel
 
     def _key_format(self, call_views: int) -> KeyFormat:
-        """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on)."""
+        """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on; with
+        SPLIT_FOR_NARROW_KEYS also for calls rendered in passes that fit them, `_narrow_pass_views`)."""
+        if self._narrow_pass_views(call_views):
+            return KeyFormat.for_call(32 - splat.DEPTH_KEY_BITS, True)
         return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
+
+    def _narrow_pass_views(self, call_views: int) -> int:
+        """With SPLIT_FOR_NARROW_KEYS, the most views a pass of a call of call_views views may take so that its tile
+        numbers and the spare tile fit 32 - DEPTH_KEY_BITS bits, where the call's would not (0: no such split)."""
+        limit = (1 << (32 - splat.DEPTH_KEY_BITS)) - 1  # tile numbers 0 .. limit, the spare tile's among them
+        if not (NARROW_SORT_KEYS and SPLIT_FOR_NARROW_KEYS) or call_views * self.tiles_per_view <= limit:
+            return 0
+        return limit // self.tiles_per_view  # 0 where one view's tiles alone pass the limit: int64 keys then
 
     def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat, gather: bool = False) -> tuple:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order

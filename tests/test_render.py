@@ -820,6 +820,42 @@ def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
     assert r._key_format(65535 // 48)[:2] == (wp.uint32, 16) and r._key_format(65536 // 48 + 1)[:2] == (wp.int64, 32)
 
 
+def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them(device, monkeypatch):
+    """render.SPLIT_FOR_NARROW_KEYS: a call whose tile numbers pass 32 - DEPTH_KEY_BITS bits renders in counted passes
+    whose tiles fit them, with uint32 keys, giving the int64 keys' images bit for bit (counted and sync-free, two CPU
+    threads; DEPTH_KEY_BITS raised to 26 so that 12 views of 48 tiles pass the 6 bits left: a view a pass); a view
+    whose tiles alone pass them keeps int64 keys (fresh seed)."""
+    import warp as wp
+
+    from beings_warp import render as render_module
+    from beings_warp.kernels import splat
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
+    cam = Camera.from_fov(64, 48, 80.0)
+    monkeypatch.setattr(splat, "DEPTH_KEY_BITS", 26)
+    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
+    images, counts = {}, {}
+    for split in (False, True):
+        monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", split)
+        r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
+        assert r._key_format(12)[:2] == ((wp.uint32, 26) if split else (wp.int64, 32)) and r._narrow_pass_views(12) == (1 if split else 0)
+        counted = r.render(poses)
+        free = r.render(poses, sync=False)
+        assert free.check()
+        images[split] = (counted.numpy(), free.numpy())
+        counts[split] = (counted.num_records, counted.num_intersections, free.num_records, free.num_intersections)
+        assert max(max(ws.reserve) for ws in r._workspaces if ws.reserve) == (1 if split else 6), "a view a pass when split"
+    assert counts[True] == counts[False]
+    assert (images[True][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
+    for a, b in zip(images[True], images[False]):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", True)
+    small_tiles = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=4, compositor="pixels"))  # 192 tiles a view > 63
+    assert small_tiles._narrow_pass_views(12) == 0 and small_tiles._key_format(12).dtype == wp.int64
+
+
 def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
     """splat.sort_key and render.sort_pairs on fresh random (tile, depth key) pairs in record order, for a call
     of b tile bits: uint32 and int64 keys both give the stable order by (tile, depth_q >> b) with ties in record

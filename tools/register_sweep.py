@@ -19,7 +19,9 @@ since the eighteenth session, render.GPU_SHARED_BUILD), `D` two set bits of each
 launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays the renderer's build unless the variant
 names another), `M` the binning kernels (chunk_visibility, count_splats, write_splats) built with fast math (approximate
 division, sqrt and log in the projection, its support and the depth key; the images differ in the last bits, and
-a Gaussian at a tile's edge may bin one tile differently), and `b<N>` count_splats' and write_splats' blocks of N
+a Gaussian at a tile's edge may bin one tile differently), `N` calls past 16-bit tile numbers rendered in passes with uint32
+sort keys (render.SPLIT_FOR_NARROW_KEYS; only calls of more than 1,365 views at 64x48: time it with --views 2048; the images
+the same bit for bit), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
 twentieth: none could hold the lane masks or the gather; `V` the record masks, `K` the packed Gaussian rows, `Q` the
@@ -65,14 +67,15 @@ ORIGINAL_FACTORY = composite.composite_shared
 ORIGINAL_FAST_MATH = render_module.GPU_FAST_MATH
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
-         "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True)}
+         "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True),
+         "N": ("narrow_split", True)}
 COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "pixel_masks", "gather", "unroll")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
     `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `M` -> {"binning_fast_math": True}; `base` -> {}."""
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `M` -> {"binning_fast_math": True}; `N` -> {"narrow_split": True}; `base` -> {}."""
     if text == "base":
         return {}
     out: dict = {}
@@ -99,6 +102,7 @@ def install(budgets: dict) -> None:
     render_module.GPU_FAST_MATH = ORIGINAL_FAST_MATH if not budgets else bool(budgets.get("binning_fast_math"))
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
+    render_module.SPLIT_FOR_NARROW_KEYS = budgets.get("narrow_split", False)
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
