@@ -241,7 +241,8 @@ NARROW_SORT_KEYS = True
 # 2^16 - 1 tiles each, each sorting uint32 keys with the same 16 depth bits, so the images are the same bit for bit; the
 # passes sync, so such a call takes no CUDA graph (an MPC step of that many views runs eagerly). Off until a GPU times
 # it (tools/register_sweep.py variant `N`, at --views 2048: the int64 sort is where 2,048 views of the test field lose
-# their ratio to gsplat, 1.68x against 2.01x at 512; an AMD EPYC core renders them in about half the time with uint32).
+# their ratio to gsplat, 1.68x against 2.01x at 512; on one AMD EPYC thread, 2,048 views of the test field at 64x48 with
+# 8x8 tiles: the sort 9.65 -> 5.63 s, project+bin 23.6 -> 18.1 s, the images equal, tools/sort_keys_ab.py --split).
 SPLIT_FOR_NARROW_KEYS = False
 # composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
 # at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /

@@ -70,6 +70,8 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
 
     (gpu,) = tool.module_rows(composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
     assert gpu[0] == "composite_shared_64_r80_own_gather" and gpu[2] <= 80 and gpu[3] == 0, gpu
+    (fast,) = tool.module_rows(composite.composite_shared(64, **render.gpu_shared_build(64)).module, 64, ARCH)  # the default, fast math
+    assert fast[0] == "composite_shared_64_r80_fast_own_gather" and fast[2] <= 80 and fast[3] == 0, fast
     # and with two set bits a turn of its blend loop (the sweep's G,D,c80): the same budget, no spills either
     (pairs,) = tool.module_rows(composite.composite_shared(64, gather=True, unroll=2, max_registers=80).module, 64, ARCH)
     assert pairs[0] == "composite_shared_64_r80_own_gather_pairs" and pairs[2] <= 80 and pairs[3] == 0, pairs

@@ -2,7 +2,10 @@
 the time differs. Renders the test field's views with the device synchronised after each stage
 (Renderer.render's `timings`), the two key types alternating, and prints the median ms of each stage.
 
-    python tools/sort_keys_ab.py [--device cpu] [--views 160] [--lod 2] [--tile-size 16] [--repeats 3]
+    python tools/sort_keys_ab.py [--device cpu] [--views 160] [--lod 2] [--tile-size 16] [--repeats 3] [--split]
+
+--split: the uint32 side also renders a call past 16-bit tile numbers (e.g. 2,048 views at 64x48 with 8x8 tiles) in
+passes that fit uint32 keys (render.SPLIT_FOR_NARROW_KEYS), where it would otherwise sort int64 keys too.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def main() -> None:
     ap.add_argument("--lod", type=float, default=2.0, help="screen-space LOD in pixels (0: the splats as given)")
     ap.add_argument("--tile-size", type=int, default=16)
     ap.add_argument("--repeats", type=int, default=3, help="rounds of (int64, uint32), 3 timed renders each")
+    ap.add_argument("--split", action="store_true", help="uint32 keys past 16-bit tile numbers too, in passes (render.SPLIT_FOR_NARROW_KEYS)")
     args = ap.parse_args()
     device = resolve_device(args.device)
     scene = scenes.load("test-field").splats("hard").scene
@@ -43,6 +47,7 @@ def main() -> None:
     for _ in range(args.repeats):
         for narrow in (False, True):
             render_module.NARROW_SORT_KEYS = narrow
+            render_module.SPLIT_FOR_NARROW_KEYS = narrow and args.split
             r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=str(device), config=config)
             vm = r.view_matrices(poses)
             images[narrow] = r.render(vm).numpy()  # warm-up (and the image compared below)
@@ -50,10 +55,10 @@ def main() -> None:
                 t: dict[str, float] = {}
                 r.render(vm, timings=t)
                 runs[narrow].append(t)
-    render_module.NARROW_SORT_KEYS = True
+    render_module.NARROW_SORT_KEYS, render_module.SPLIT_FOR_NARROW_KEYS = True, False
     same = all(np.array_equal(a, b) for a, b in zip(images[False], images[True]))
     print(f"# {machine_name(device)}, {args.views} views 64x48, LOD {args.lod} px, {args.tile_size}x{args.tile_size} tiles, "
-          f"median of {3 * args.repeats}; images equal: {same}\n")
+          f"median of {3 * args.repeats}{', uint32 in passes where needed (--split)' if args.split else ''}; images equal: {same}\n")
     stages = list(runs[True][0])
     print("| keys | " + " | ".join(f"{s} ms" for s in stages) + " |\n|---|" + "---|" * len(stages))
     for narrow in (False, True):
