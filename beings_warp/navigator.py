@@ -43,7 +43,7 @@ from .occupancy import Occupancy
 from .priors import cell_heading_poses
 from .render import RenderConfig, Renderer
 from .scene import GaussianScene
-from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or_load_vocabulary
+from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or_load_vocabulary, vocabulary_cache_path
 
 
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +108,7 @@ class NavigatorConfig:
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
-            raise ValueError(f"NavigatorConfig.fast_math must be True, False or None (on GPUs only), got {self.fast_math!r}")
+            raise ValueError(f"NavigatorConfig.fast_math must be True, False or None (None: on GPUs only), got {self.fast_math!r}")
 
 
 # The command line's rollout views (pixels of the screen-space LOD) on any device: on the test field a 32 x 5
@@ -246,7 +246,7 @@ class Navigator:
             # prior's views themselves fast either way); a one-off set-up cost, and the cache (shared by every device
             # and build) then holds an exact build's vocabulary
             fit_renderer = self.renderer
-            if self.renderer.fast_math:
+            if self.renderer.fast_math and not vocabulary_cache_path(scene, self.view_camera, config.vlad).is_file():  # (else loaded)
                 fit_renderer = Renderer(scene, self.view_camera, str(self.device), replace(render_config, fast_math=False), cpu_threads=config.cpu_threads)
             self.extractor = fit_or_load_vocabulary(fit_renderer, sample_poses, config.vlad)
             del fit_renderer

@@ -86,7 +86,7 @@ class RenderConfig:
         if self.compositor not in COMPOSITORS:
             raise ValueError(f"RenderConfig.compositor must be one of {COMPOSITORS}, got {self.compositor!r}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
-            raise ValueError(f"RenderConfig.fast_math must be True, False or None (on GPUs only), got {self.fast_math!r}")
+            raise ValueError(f"RenderConfig.fast_math must be True, False or None (None: on GPUs only), got {self.fast_math!r}")
         if len(self.background) != 3:
             raise ValueError(f"RenderConfig.background must be RGB, got {self.background}")
 
