@@ -53,6 +53,9 @@ def cuda_builds() -> list[tuple[str, object]]:
     builds.update((kernel.key, kernel.module) for kernel in shared)  # (one entry a build: equal options give one kernel)
     builds.update((f"composite_tiles_{p}{'_fast' if fast else ''}", composite.composite_tiles(p, fast).module) for p in TILE_PIXELS for fast in (False, True))
     builds.update((f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS)
+    # the sweep's binning budgets with fast math (G,F,c80,M,n64,w64: 64 registers, 32 warps an SM against 72's 24, a few spills)
+    builds.update((f"{k.key}_r64_fast_math", splat.kernel_build(splat.kernel_build(k, max_registers=64), fast_math=True).module)
+                  for k in (splat.count_splats, splat.write_splats))
     # the GPU's fast-math builds (render.GPU_FAST_MATH), each in a module of its own
     builds.update((f"{k.key}_fast_math", splat.kernel_build(k, fast_math=True).module) for k in render.fast_math_kernels() if k is not splat.bin_splats_serial)
     # (bin_splats_serial runs on CPUs only)

@@ -121,7 +121,7 @@ def fastest(sweep: dict, tolerance: float = 1e-3) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "G,c80", "G,F,D,c80,M", "G,F,c72,M", "G,F,P,M", "S", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "G,c80", "G,F,c80,M,n64,w64", "G,F,D,c80,M", "G,F,c72,M", "G,F,P,M", "S", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
