@@ -35,6 +35,7 @@ import warp as wp
 from .atomic import write_text
 from .camera import Camera, as_view_matrices
 from .device import resolve_device
+from . import render as render_module
 from .render import RenderConfig, Renderer, RenderResult
 
 RESOLUTIONS = {"64x48": (64, 48), "96x72": (96, 72), "160x120": (160, 120), "320x240": (320, 240)}
@@ -117,6 +118,12 @@ class BenchConfig:
     prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px)
     render_lods: tuple[float, ...] | None = None  # the same views also with the screen-space LOD at each (px); GPU: 0.5 1; CPU: none
     seed: int = 0
+    exact_math: bool = False  # our kernels built exactly on GPUs too (RenderConfig.fast_math=False; default: fast math there)
+
+    @property
+    def fast_math(self) -> bool | None:
+        """RenderConfig.fast_math for every renderer and navigator of the run (None: the device's default)."""
+        return False if self.exact_math else None
 
     def resolved(self, device) -> "BenchConfig":
         gpu = device.is_cuda
@@ -200,8 +207,8 @@ def bench_render(cfg: BenchConfig, device, say=print, rows: list | None = None, 
         for res in cfg.resolutions:
             w, h = RESOLUTIONS[res]
             cam = Camera.from_fov(w, h, 90.0)
-            renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
-            lod_renderers = {tau: Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor, lod_pixels=tau))
+            renderer = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor, fast_math=cfg.fast_math))
+            lod_renderers = {tau: Renderer(scene, cam, device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor, lod_pixels=tau, fast_math=cfg.fast_math))
                              for tau in cfg.render_lods}  # fmt: skip
             for v in cfg.views:
                 mats = as_view_matrices(poses[:v]).astype(np.float32)
@@ -403,7 +410,7 @@ def bench_floor(cfg: BenchConfig, device, rows: list[dict], say=print) -> dict:
     scene, poses = field_views(512, cfg.seed)
     row = next((r for r in rows if (r["scene"], r["resolution"], r["views"]) == ("field", "64x48", 512) and "ours_ms" in r), None)
     if row is None:  # the sweep did not time this case: time it here
-        renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor))
+        renderer = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=cfg.tile_size, compositor=cfg.compositor, fast_math=cfg.fast_math))
         vm = renderer.view_matrices(poses)
         out = renderer.render(vm)
         row = {"ours_ms": 1e3 * median_time(lambda: renderer.render(vm), lambda: wp.synchronize_device(device), cfg.repeats),
@@ -433,6 +440,7 @@ def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, sav
         for k in cfg.horizons:
             ncfg = NavigatorConfig(
                 mpc=MPCConfig(num_samples=n, horizon=k), view_width=64, view_height=48, tile_size=cfg.tile_size, compositor=cfg.compositor, **prediction,
+                fast_math=cfg.fast_math,
             )
             nav = Navigator(f.splats("hard").scene, goal, f.camera, f.manifest.search_min, f.manifest.search_max, ncfg, device=str(device))
             plan = lambda: nav.mpc.plan(state, nav.belief, nav.goal_descriptor)  # noqa: E731
@@ -458,7 +466,8 @@ def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None
 
     f = scenes.load("test-field")
     n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
-    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, **prediction_for(cfg.prediction_voxel, cfg.prediction_lod))
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, fast_math=cfg.fast_math,
+                           **prediction_for(cfg.prediction_voxel, cfg.prediction_lod))
     rows = [] if rows is None else rows
     for task in cfg.tasks:
         t0 = time.perf_counter()
@@ -489,13 +498,15 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
         "machine": machine_name(device), "device": str(device), "warp": wp.__version__, "python": platform.python_version(),
         "gsplat": getattr(gsplat, "__version__", None), "torch": getattr(torch, "__version__", None) or _installed("torch"), "config": asdict(cfg),
         "command": " ".join(sys.argv), "cpu_count": os.cpu_count(),
+        "fast_math": bool(device.is_cuda and render_module.GPU_FAST_MATH and not cfg.exact_math),  # our kernels' build
     }  # fmt: skip
     if device.is_cuda:
         try:
             info["nvidia_smi"] = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout.strip()
         except (OSError, subprocess.SubprocessError):
             pass
-    say(f"# {info['machine']} ({device}), warp {wp.__version__}, gsplat {info['gsplat']}, torch {info['torch']}; median of {cfg.repeats}")
+    say(f"# {info['machine']} ({device}), warp {wp.__version__}, gsplat {info['gsplat']}, torch {info['torch']}; median of {cfg.repeats}; "
+        f"our kernels {'with fast math' if info['fast_math'] else 'exact'}")
     result = BenchResult(info)
     saved = (lambda: write(result, out)) if out is not None else (lambda: None)
     saved()
@@ -511,7 +522,8 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
 def markdown(result: BenchResult) -> str:
     """The three tables, Markdown."""
     f = lambda x, spec=".2f": "n/a" if x is None else format(x, spec)  # noqa: E731
-    lines = [f"Machine: {result.info['machine']} ({result.info['device']}), warp {result.info['warp']}, gsplat {result.info['gsplat']}", ""]
+    build = {True: ", our kernels with fast math", False: ", our kernels exact"}.get(result.info.get("fast_math"), "")
+    lines = [f"Machine: {result.info['machine']} ({result.info['device']}), warp {result.info['warp']}, gsplat {result.info['gsplat']}{build}", ""]
     lines += ["| scene | splats | resolution | views | ours ms | views/s | one call per view ms | ours as a CUDA graph ms | gsplat batched ms | gsplat / ours | gsplat / ours as a graph | gsplat per view ms | mean abs RGB diff |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in result.render:

@@ -486,6 +486,8 @@ class BenchCommand:
     """MPC rollouts with the screen-space LOD (pixels); 0: off. Default (neither) as `beings run`: 2 px."""
     render_lods: tuple[float, ...] | None = None
     """Also render each batch at these screen-space LODs (px), compared with the splats as given (GPU: 0.5 1; CPU: none; none: --render-lods alone)."""
+    exact_math: bool = False
+    """Build our kernels exactly on a GPU too (RenderConfig.fast_math=False; the default there is fast math, as gsplat's build)."""
 
     def main(self, say) -> None:
         from . import bench
@@ -497,6 +499,7 @@ class BenchCommand:
             horizons=self.horizons, tasks=tuple(self.tasks), repeats=self.repeats, loop_views=self.loop_views, gsplat=self.gsplat,
             tile_size=self.tile_size, compositor=self.compositor, prediction_voxel=self.prediction_voxel,
             prediction_lod=self.prediction_lod, render_lods=None if self.render_lods is None else tuple(self.render_lods),
+            exact_math=self.exact_math,
         )
         result = bench.run(cfg, say, self.out)
         if self.out is not None:

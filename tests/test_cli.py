@@ -127,6 +127,11 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
     assert data["info"]["machine"] and data["info"]["warp"]
+    assert data["info"]["fast_math"] == (one_device != "cpu")  # our kernels' build: fast math on GPUs (render.GPU_FAST_MATH)
+    assert ("our kernels with fast math" if one_device != "cpu" else "our kernels exact") in printed
+    from beings_warp import bench
+
+    assert bench.BenchConfig().fast_math is None and bench.BenchConfig(exact_math=True).fast_math is False  # --exact-math
     (row,) = data["render"]
     assert row["views"] == 4 and row["ours_ms"] > 0 and row["ours_loop_ms"] > 0 and row["records"] > 0
     # the same views with the 2 px LOD: fewer records, an image close to the full one (not the same)
