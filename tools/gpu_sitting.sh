@@ -33,10 +33,9 @@
 #     builds with two set bits a turn, 72 registers, two pixels a lane; the 96x72 cases not yet run with fast math)
 #   call 3: python3 tools/register_sweep.py --device cuda --repeats 5 --views 2048 --skip-mpc --variants base N base N
 #     (render.SPLIT_FOR_NARROW_KEYS: 2,048 views in two passes with uint32 keys against one with int64, the images equal;
-#     160x120 at 8x8 tiles passes 16 bits from 219 views, so N may matter there too), then
-#     python3 -m beings_warp.cli bench --device cuda --repeats 3 --loop-views 4 --views 512 2048 --resolutions 160x120
-#     --scenes field --tile-size 16 --samples 64 --horizons 8 --render-lods   (ours at 16x16 tiles, where 512 views fit
-#     uint32 keys: the bench's 8x8 tiles gave 1.44x gsplat at 160x120, gsplat picking its faster of 8 and 16), then
+#     160x120 at 8x8 tiles passes 16 bits from 219 views, so the same sweep with --views 512 --resolution 160x120: there the
+#     test field's 512 views bin about 51 M pairs, 17 % more than at 64x48, and sort int64 keys; 16x16 tiles would fit uint32
+#     but walk lists of 934 entries a tile against 330, about 3x the compositor's pixel work, counted on the CPU), then
 #     then python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
 #     --views 64 256 1024 --out $OUT/bench.json   (the view counts not yet run with fast math, the MPC grid, the episodes)
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s (once 90 s, 2026-12-21 15:37 UTC); below about

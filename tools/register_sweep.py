@@ -20,7 +20,8 @@ launches write_splats (render.OVERLAP_COUNT_READBACK off; the compositor stays t
 names another), `M` the binning kernels (chunk_visibility, count_splats, write_splats) built with fast math (approximate
 division, sqrt and log in the projection, its support and the depth key; the images differ in the last bits, and
 a Gaussian at a tile's edge may bin one tile differently), `N` calls past 16-bit tile numbers rendered in passes with uint32
-sort keys (render.SPLIT_FOR_NARROW_KEYS; only calls of more than 1,365 views at 64x48: time it with --views 2048; the images
+sort keys (render.SPLIT_FOR_NARROW_KEYS; only calls of more than 1,365 views at 64x48 or 218 at 160x120: time it with
+--views 2048, or --resolution 160x120; the images
 the same bit for bit), and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
@@ -125,6 +126,7 @@ def main() -> None:
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
+    ap.add_argument("--resolution", default="64x48", help="the render's view size, WxH (the MPC step stays at 64x48)")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
     ap.add_argument("--out", type=Path, default=None)
@@ -135,6 +137,12 @@ def main() -> None:
     field = scenes.load("test-field")
     scene = field.splats("hard").scene
     _, poses = field_views(args.views)
+    try:
+        width, height = (int(x) for x in args.resolution.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"register_sweep: --resolution must read WxH, e.g. 160x120, got {args.resolution!r}") from None
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise SystemExit(f"register_sweep: --resolution must lie within 16..4096 pixels a side, got {args.resolution!r}")
     goal = field.goal_image("hard", device=str(device))
     state = np.array(field.task("hard").start)
     out: dict = {"device": machine_name(device), "variants": []}
@@ -144,7 +152,7 @@ def main() -> None:
         install(budgets)
         row: dict = {"variant": label, "budgets": budgets}
         try:
-            r = Renderer(scene, Camera.from_fov(64, 48, 90.0), device=device, config=RenderConfig(tile_size=8, compositor="shared"))
+            r = Renderer(scene, Camera.from_fov(width, height, 90.0), device=device, config=RenderConfig(tile_size=8, compositor="shared"))
             vm = r.view_matrices(poses)
             rgb = r.render(vm).rgb.numpy()
             if reference is None:
