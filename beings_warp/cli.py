@@ -279,6 +279,8 @@ class RunCommand:
     """Rollout views at the screen-space LOD: each 0.24 m cell from the coarsest merge spanning <= this many px; 0: off. Default (neither): 2 px."""
     extractor: Path | None = None
     """A learned descriptor for D in place of the VLAD: a torch.export .pt2 file (dynamic batch, 3 x 48 x 64 views) or TorchScript."""
+    exact_math: bool = False
+    """Build the renderer's kernels exactly on a GPU too (NavigatorConfig.fast_math=False; the default there is fast math)."""
 
     def main(self, say) -> None:
         import json as _json
@@ -317,7 +319,8 @@ class RunCommand:
         field = load(self.scene, spacing=self.spacing)
         field.task(self.task)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
-        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), **prediction_for(self.prediction_voxel, self.prediction_lod))
+        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), fast_math=False if self.exact_math else None,
+                                 **prediction_for(self.prediction_voxel, self.prediction_lod))
         logger = None
         if self.viewer or self.save is not None:
             from .viz import EpisodeLogger
@@ -394,6 +397,8 @@ class EvalCommand:
     """Or with the screen-space level of detail at this many pixels; 0: off. Default (neither): 2 px."""
     extractor: Path | None = None
     """A learned descriptor for D in place of the VLAD, for every method: as `beings run --extractor`."""
+    exact_math: bool = False
+    """Build the renderer's kernels exactly on a GPU too, as `beings run --exact-math`."""
 
     def main(self, say) -> None:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -416,7 +421,7 @@ class EvalCommand:
             scene=self.scene, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=self.trials,
             device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
-            extractor=None if self.extractor is None else str(self.extractor),
+            extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
         )
         device = resolve_device(self.device)
         if self.extractor is not None:  # refused in one line before any folder or episode (the workers load it again)

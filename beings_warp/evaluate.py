@@ -44,6 +44,7 @@ class SweepConfig:
     prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px
     camera_gap: bool = True
     extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
+    exact_math: bool = False  # the renderer's kernels built exactly on a GPU too (NavigatorConfig.fast_math=False)
 
     def __post_init__(self) -> None:
         method_registry.check(self.methods)
@@ -95,7 +96,7 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
             **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 
-_RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap")  # sweep.json fields the episodes depend on
+_RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap", "exact_math")  # sweep.json fields the episodes depend on
 
 
 def check_resumable(cfg: SweepConfig, out: Path, on_cpu: bool) -> None:
@@ -150,7 +151,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     n, k = run["samples"], run["horizon"]
     nav_cfg = NavigatorConfig(
         mpc=MPCConfig(num_samples=n, horizon=k), cpu_threads=_WORKER["cpu_threads"],
-        prediction_voxel=run["prediction_voxel"], prediction_lod=run["prediction_lod"],
+        prediction_voxel=run["prediction_voxel"], prediction_lod=run["prediction_lod"], fast_math=False if cfg.exact_math else None,
     )  # workers share the cores
     t0 = time.perf_counter()
     rec = run_episode(

@@ -49,7 +49,8 @@ def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
 
     on_cpu = one_device == "cpu"
     check_resumable(replace(cfg, trials=3, tasks=["easy", "hard"]), out, on_cpu)
-    for change, name in (({"prediction_lod": 1.0}, "prediction_lod"), ({"horizon": 3}, "horizon"), ({"spacing": 0.25}, "spacing")):
+    for change, name in (({"prediction_lod": 1.0}, "prediction_lod"), ({"horizon": 3}, "horizon"), ({"spacing": 0.25}, "spacing"),
+                         ({"exact_math": True}, "exact_math"), ({"extractor": "descriptor.pt2"}, "extractor")):
         with pytest.raises(ValueError, match=f"{name}=") as err:
             Sweep(replace(cfg, **change), out).run(workers=1)
         assert str(out) in str(err.value)
