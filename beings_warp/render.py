@@ -454,6 +454,14 @@ class Renderer:
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
         self.fast_math = bool(config.fast_math) if config.fast_math is not None else bool(d.is_cuda and GPU_FAST_MATH)
+        if self.fast_math:  # built and loaded here, not in the CPU threads a render runs in (two threads building one
+            # kernel at once left a fast bin_splats_serial without its launch metadata, CI, 2026-12-21)
+            launched = [splat.chunk_visibility, splat.count_splats, splat.write_splats] + ([splat.bin_splats_serial] if d.is_cpu else [])
+            launched += [composite.composite_pixels] if self.compositor == "pixels" else []
+            for kernel in launched:
+                wp.load_module(self._kernel(kernel).module, device=d, block_dim=BINNING_BLOCK_DIM if kernel in (splat.count_splats, splat.write_splats) else None)
+        if self.compositor == "shared":  # (built here too: `_render_views` runs in those threads)
+            composite.composite_shared(config.tile_size**2, **self._shared_build(config.tile_size**2))
         tiles_build = {"fast_math": True} if self.fast_math else {}
         self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2, **tiles_build) if self.compositor == "tiles" else None  # (built here, not in a thread)
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]

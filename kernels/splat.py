@@ -54,6 +54,7 @@ without the host sync sorts a reserved number of keys; `pad_keys` sends
 those past the device's count to the spare tile.
 """
 
+import threading
 from typing import Any
 
 import warp as wp
@@ -738,6 +739,7 @@ for _kernel in (write_splats, bin_splats_serial, pad_keys, tile_ranges):
     key_overloads(_kernel)
 
 _BUILDS: dict = {}
+_BUILDS_LOCK = threading.Lock()  # a build made once even where CPU render threads ask for it at once
 
 
 def kernel_build(kernel, max_registers: int | None = None, fast_math: bool = False):
@@ -749,10 +751,11 @@ def kernel_build(kernel, max_registers: int | None = None, fast_math: bool = Fal
     if max_registers == kernel.options.get("cuda_max_registers") and not fast_math:
         return kernel
     key = (kernel.key, id(kernel), max_registers, fast_math)
-    if key not in _BUILDS:
-        build = wp.kernel(kernel.func, cuda_max_registers=max_registers, module="unique",
-                          module_options={"fast_math": True} if fast_math else None)
-        if kernel.is_generic:
-            key_overloads(build)
-        _BUILDS[key] = (kernel, build)  # (the kernel kept alive with its id)
-    return _BUILDS[key][1]
+    with _BUILDS_LOCK:
+        if key not in _BUILDS:
+            build = wp.kernel(kernel.func, cuda_max_registers=max_registers, module="unique",
+                              module_options={"fast_math": True} if fast_math else None)
+            if kernel.is_generic:
+                key_overloads(build)
+            _BUILDS[key] = (kernel, build)  # (the kernel kept alive with its id)
+        return _BUILDS[key][1]
