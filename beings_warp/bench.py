@@ -498,7 +498,7 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
         "machine": machine_name(device), "device": str(device), "warp": wp.__version__, "python": platform.python_version(),
         "gsplat": getattr(gsplat, "__version__", None), "torch": getattr(torch, "__version__", None) or _installed("torch"), "config": asdict(cfg),
         "command": " ".join(sys.argv), "cpu_count": os.cpu_count(),
-        "fast_math": bool(device.is_cuda and render_module.GPU_FAST_MATH and not cfg.exact_math),  # our kernels' build
+        "fast_math": render_module.resolve_fast_math(cfg.fast_math, device),  # our kernels' build
     }  # fmt: skip
     if device.is_cuda:
         try:

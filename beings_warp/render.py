@@ -268,6 +268,12 @@ def gpu_shared_build(pixels: int, fast_math: bool | None = None) -> dict:
     return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels), "fast_math": fast}
 
 
+def resolve_fast_math(fast_math: bool | None, device) -> bool:
+    """Whether a renderer with RenderConfig.fast_math = `fast_math` on `device` builds with fast math (None: on GPUs,
+    where GPU_FAST_MATH)."""
+    return bool(fast_math) if fast_math is not None else bool(device.is_cuda and GPU_FAST_MATH)
+
+
 def fast_math_kernels() -> tuple:
     """The kernels a fast-math renderer launches as `splat.kernel_build(kernel, fast_math=True)` (the shared and tile
     compositors take it as a build option): the binning passes and the per-pixel compositor."""
@@ -453,12 +459,12 @@ class Renderer:
                              "'shared' or 'pixels' take larger tiles")
         # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
-        self.fast_math = bool(config.fast_math) if config.fast_math is not None else bool(d.is_cuda and GPU_FAST_MATH)
+        self.fast_math = resolve_fast_math(config.fast_math, d)
         if self.fast_math:  # built and loaded here, not in the CPU threads a render runs in (two threads building one
             # kernel at once left a fast bin_splats_serial without its launch metadata, CI, 2026-12-21)
-            launched = [splat.chunk_visibility, splat.count_splats, splat.write_splats] + ([splat.bin_splats_serial] if d.is_cpu else [])
-            launched += [composite.composite_pixels] if self.compositor == "pixels" else []
-            for kernel in launched:
+            unused = {splat.bin_splats_serial} if d.is_cuda else set()  # (a GPU bins counted)
+            unused |= {composite.composite_pixels} if self.compositor != "pixels" else set()
+            for kernel in (k for k in fast_math_kernels() if k not in unused):
                 wp.load_module(self._kernel(kernel).module, device=d, block_dim=BINNING_BLOCK_DIM if kernel in (splat.count_splats, splat.write_splats) else None)
         if self.compositor == "shared":  # (built here too: `_render_views` runs in those threads)
             composite.composite_shared(config.tile_size**2, **self._shared_build(config.tile_size**2))

@@ -750,7 +750,7 @@ def kernel_build(kernel, max_registers: int | None = None, fast_math: bool = Fal
     max_registers = max_registers if max_registers is not None else kernel.options.get("cuda_max_registers")
     if max_registers == kernel.options.get("cuda_max_registers") and not fast_math:
         return kernel
-    key = (kernel.key, id(kernel), max_registers, fast_math)
+    key = (id(kernel), max_registers, fast_math)
     with _BUILDS_LOCK:
         if key not in _BUILDS:
             build = wp.kernel(kernel.func, cuda_max_registers=max_registers, module="unique",

@@ -50,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import warp as wp  # noqa: E402
 
-from bench_render import machine_name  # noqa: E402
+from bench_render import RESOLUTIONS, machine_name  # noqa: E402
 from gpu_profile import profile  # noqa: E402
 
 import beings_warp.render as render_module  # noqa: E402
@@ -126,7 +126,7 @@ def main() -> None:
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
-    ap.add_argument("--resolution", default="64x48", help="the render's view size, WxH (the MPC step stays at 64x48)")
+    ap.add_argument("--resolution", default="64x48", choices=list(RESOLUTIONS), help="the render's view size (the MPC step stays at 64x48)")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-mpc", action="store_true")
     ap.add_argument("--out", type=Path, default=None)
@@ -137,12 +137,7 @@ def main() -> None:
     field = scenes.load("test-field")
     scene = field.splats("hard").scene
     _, poses = field_views(args.views)
-    try:
-        width, height = (int(x) for x in args.resolution.lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"register_sweep: --resolution must read WxH, e.g. 160x120, got {args.resolution!r}") from None
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise SystemExit(f"register_sweep: --resolution must lie within 16..4096 pixels a side, got {args.resolution!r}")
+    width, height = RESOLUTIONS[args.resolution]
     goal = field.goal_image("hard", device=str(device))
     state = np.array(field.task("hard").start)
     out: dict = {"device": machine_name(device), "variants": []}
