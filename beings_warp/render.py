@@ -243,13 +243,21 @@ NARROW_SORT_KEYS = True
 # it (tools/register_sweep.py variant `N`, at --views 2048: the int64 sort is where 2,048 views of the test field lose
 # their ratio to gsplat, 1.68x against 2.01x at 512; on one AMD EPYC thread, 2,048 views of the test field at 64x48 with
 # 8x8 tiles: the sort 9.65 -> 5.63 s, project+bin 23.6 -> 18.1 s, the images equal, tools/sort_keys_ab.py --split).
-SPLIT_FOR_NARROW_KEYS = False
+# On since the thirtieth session: H100 (GPU-07195556), the test field's views with the compositor's two bits a turn
+# (tools/register_sweep.py --views 2048, G,F,D,c80,M / G,F,D,c80,M,N): 2,048 views at 64x48 40.84 -> 35.02 ms, 512 at
+# 160x120 13.28 -> 11.95, the images equal; `beings bench` in one call 35.23 ms against gsplat's 71.52 (2.03x, 1.68x before).
+SPLIT_FOR_NARROW_KEYS = True
 # composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
 # at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /
 # G,c80): render 12.86 / 11.43 / 10.96 ms, write_splats 3.51 / 1.78 / 1.78, composite 4.51 / 4.66 / 4.38, the MPC
 # step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
 GPU_SHARED_BUILD = {"gather": True}
 GPU_SHARED_REGISTERS = {64: 80}
+# ... and by tile pixels, how many of a lane's set mask bits a turn of its blend loop takes (`unroll`: two alphas in
+# flight before either blend, the image bit for bit; pixel-mask builds only, so tiles of at most 8x8). H100
+# (GPU-07195556), 512 views of the test field at 64x48 (tools/register_sweep.py, thirtieth session, base / G,F,D,c80,M):
+# the compositor 4.11 -> 3.75 ms, the render 9.42 -> 9.04, the MPC step N = 64, K = 8 (graph) 2.80 -> 2.65 ms.
+GPU_SHARED_UNROLL = {64: 2}
 # GPUs build the binning kernels (`fast_math_kernels`) and the compositors with Warp's fast_math (CUDA
 # `--use_fast_math`, as gsplat builds its own kernels): division, sqrt, log and exp in the projection, the support,
 # the depth key and alpha as the approximate instructions. H100, 512 views of the test field at 64x48
@@ -263,9 +271,9 @@ GPU_FAST_MATH = True
 
 def gpu_shared_build(pixels: int, fast_math: bool | None = None) -> dict:
     """composite_shared's options on a GPU for tiles of `pixels`: GPU_SHARED_BUILD at GPU_SHARED_REGISTERS' budget,
-    with fast math where `fast_math` (None: GPU_FAST_MATH)."""
+    GPU_SHARED_UNROLL's bits a turn, with fast math where `fast_math` (None: GPU_FAST_MATH)."""
     fast = GPU_FAST_MATH if fast_math is None else bool(fast_math)
-    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels), "fast_math": fast}
+    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels), "unroll": GPU_SHARED_UNROLL.get(pixels, 1), "fast_math": fast}
 
 
 def resolve_fast_math(fast_math: bool | None, device) -> bool:

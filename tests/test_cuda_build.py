@@ -71,7 +71,7 @@ def test_shared_compositor_builds_without_spills_and_keeps_a_budget():
     (gpu,) = tool.module_rows(composite.composite_shared(64, **render.GPU_SHARED_BUILD, max_registers=render.GPU_SHARED_REGISTERS[64]).module, 64, ARCH)
     assert gpu[0] == "composite_shared_64_r80_own_gather" and gpu[2] <= 80 and gpu[3] == 0, gpu
     (fast,) = tool.module_rows(composite.composite_shared(64, **render.gpu_shared_build(64)).module, 64, ARCH)  # the default, fast math
-    assert fast[0] == "composite_shared_64_r80_fast_own_gather" and fast[2] <= 80 and fast[3] == 0, fast
+    assert fast[0] == "composite_shared_64_r80_fast_own_gather_pairs" and fast[2] <= 80 and fast[3] == 0, fast
     # and with two set bits a turn of its blend loop (the sweep's G,D,c80): the same budget, no spills either
     (pairs,) = tool.module_rows(composite.composite_shared(64, gather=True, unroll=2, max_registers=80).module, 64, ARCH)
     assert pairs[0] == "composite_shared_64_r80_own_gather_pairs" and pairs[2] <= 80 and pairs[3] == 0, pairs
@@ -144,7 +144,7 @@ def test_register_sweep_swaps_reach_the_renderer():
     sys.path.insert(0, str(tools))  # the sweep imports its sibling tools
     try:
         sweep = _tool("register_sweep")
-        original = render.splat.write_splats
+        original, split_default = render.splat.write_splats, render.SPLIT_FOR_NARROW_KEYS
         sweep.install(sweep.parse_variant("w64,c40,b128"))
         assert render.splat.write_splats is not original and render.BINNING_BLOCK_DIM == 128
         assert render.composite.composite_shared(64).key == "composite_shared_64_r40_own"
@@ -161,11 +161,16 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.composite.composite_shared(64, gather=True, max_registers=80).key == "composite_shared_64_own"
         sweep.install(sweep.parse_variant("G,D,c80"))  # two set bits a turn of the blend loop
         assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
+        assert render.composite.composite_shared(256).key == "composite_shared_256_r80_gather"  # 16x16 tiles: no masks, one bit a turn
+        sweep.install(sweep.parse_variant("N"))  # calls past 16-bit tile numbers split; base keeps the renderer's default
+        assert render.SPLIT_FOR_NARROW_KEYS
+        sweep.install(sweep.parse_variant("G,c80"))
+        assert not render.SPLIT_FOR_NARROW_KEYS
         sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
         assert not render.OVERLAP_COUNT_READBACK and render.composite.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and render.OVERLAP_COUNT_READBACK
-        assert render.composite.composite_shared is factory
+        assert render.composite.composite_shared is factory and render.SPLIT_FOR_NARROW_KEYS == split_default
         for gone in ("w64,x9", "G,Q", "P,V", "G,K", "T"):  # (V, K, Q and T went in the twenty-eighth session)
             with pytest.raises(SystemExit, match=gone.split(",")[-1]):
                 sweep.parse_variant(gone)
@@ -298,7 +303,7 @@ def test_ptx_snapshot_compares_machine_code_where_it_has_it(tmp_path):
 
 def test_device_kernel_cache_lists_what_a_gpu_launches():
     """tools/device_kernel_cache.py prebuilds what a GPU render launches: the four kernel modules, the renderer's own
-    GPU build of the shared compositor (render.GPU_SHARED_BUILD at its register budget, with fast math and exact) and
+    GPU build of the shared compositor (render.GPU_SHARED_BUILD at its register budget and GPU_SHARED_UNROLL, with fast math and exact) and
     the records build per tile size, each module with the block size its launch uses, the one-thread-a-tile builds,
     and the fast-math builds of the binning kernels and the per-pixel compositor."""
     from beings_warp import render
@@ -307,7 +312,7 @@ def test_device_kernel_cache_lists_what_a_gpu_launches():
     tool = _tool("device_kernel_cache")
     builds = dict(tool.cuda_builds())
     gpu_8x8 = composite.composite_shared(64, **render.gpu_shared_build(64))
-    assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_fast_own_gather"
+    assert builds[gpu_8x8.key] is gpu_8x8.module and gpu_8x8.key == "composite_shared_64_r80_fast_own_gather_pairs"
     assert {"beings_warp.kernels.splat", "beings_warp.kernels.composite", "beings_warp.kernels.descriptors", "beings_warp.kernels.mpc",
             "composite_shared_256", "composite_tiles_256", "composite_tiles_256_fast", "cell_histograms_8"} <= set(builds)
     from beings_warp.kernels import splat
@@ -315,7 +320,7 @@ def test_device_kernel_cache_lists_what_a_gpu_launches():
     for k in (splat.chunk_visibility, splat.count_splats, splat.write_splats, composite.composite_pixels):  # the GPU's fast-math builds
         assert k in render.fast_math_kernels() and builds[f"{k.key}_fast_math"] is splat.kernel_build(k, fast_math=True).module
     exact_8x8 = composite.composite_shared(64, **render.gpu_shared_build(64, fast_math=False))  # RenderConfig(fast_math=False)
-    assert builds[exact_8x8.key] is exact_8x8.module and exact_8x8.key == "composite_shared_64_r80_own_gather"
+    assert builds[exact_8x8.key] is exact_8x8.module and exact_8x8.key == "composite_shared_64_r80_own_gather_pairs"
     for pixels in tool.SHARED_PIXELS:
         kernel = composite.composite_shared(pixels)
         assert builds[kernel.key].options["block_dim"] == kernel.shared_threads  # a block per tile, as the renderer launches it

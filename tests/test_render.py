@@ -815,6 +815,7 @@ def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
     monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
+    monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", False)  # (on: such a call renders in passes, the next test)
     r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8))
     assert r.tiles_per_view == 48
     assert r._key_format(65535 // 48)[:2] == (wp.uint32, 16) and r._key_format(65536 // 48 + 1)[:2] == (wp.int64, 32)
@@ -823,7 +824,7 @@ def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
 def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them(device, monkeypatch):
     """render.SPLIT_FOR_NARROW_KEYS: a call whose tile numbers pass 32 - DEPTH_KEY_BITS bits renders in counted passes
     whose tiles fit them, with uint32 keys, giving the int64 keys' images bit for bit (counted and sync-free, two CPU
-    threads; DEPTH_KEY_BITS raised to 26 so that 12 views of 48 tiles pass the 6 bits left: a view a pass); a view
+    threads where a CPU; DEPTH_KEY_BITS raised to 26 so that 12 views of 48 tiles pass the 6 bits left: a view a pass); a view
     whose tiles alone pass them keeps int64 keys (fresh seed)."""
     import warp as wp
 
@@ -845,7 +846,8 @@ def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them
         assert free.check()
         images[split] = (counted.numpy(), free.numpy())
         counts[split] = (counted.num_records, counted.num_intersections, free.num_records, free.num_intersections)
-        assert max(max(ws.reserve) for ws in r._workspaces if ws.reserve) == (1 if split else 6), "a view a pass when split"
+        whole = 6 if r.device.is_cpu else 12  # a CPU thread's half of the call; a GPU takes the call at once
+        assert max(max(ws.reserve) for ws in r._workspaces if ws.reserve) == (1 if split else whole), "a view a pass when split"
     assert counts[True] == counts[False]
     assert (images[True][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
     for a, b in zip(images[True], images[False]):

@@ -66,6 +66,7 @@ BINNING = ("chunk_visibility", "count_splats", "write_splats")  # the kernels `M
 ORIGINAL = {name: getattr(splat, name) for name in BINNING}
 ORIGINAL_FACTORY = composite.composite_shared
 ORIGINAL_FAST_MATH = render_module.GPU_FAST_MATH
+ORIGINAL_SPLIT = render_module.SPLIT_FOR_NARROW_KEYS
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
          "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True),
@@ -103,13 +104,20 @@ def install(budgets: dict) -> None:
     render_module.GPU_FAST_MATH = ORIGINAL_FAST_MATH if not budgets else bool(budgets.get("binning_fast_math"))
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
-    render_module.SPLIT_FOR_NARROW_KEYS = budgets.get("narrow_split", False)
+    render_module.SPLIT_FOR_NARROW_KEYS = ORIGINAL_SPLIT if not budgets else bool(budgets.get("narrow_split"))
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
     # base: the renderer's own build (render.GPU_SHARED_BUILD on a GPU); a variant: the factory's defaults (records, the
-    # compiler's registers) with its options
-    composite.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **options))
+    # compiler's registers) with its options, `D` left out of a
+    # compositor with tiles of more than 8x8 (no pixel masks there)
+    composite.composite_shared = ORIGINAL_FACTORY if not options else (lambda batch, **renderer_options: ORIGINAL_FACTORY(batch, **tile_options(options, batch)))
+
+
+def tile_options(options: dict, pixels: int) -> dict:
+    """A variant's compositor options for tiles of `pixels`: `D` (two mask bits a turn) only where pixel masks build
+    (tiles of at most 8x8; an MPC step's or a prior's larger tiles keep one)."""
+    return {k: v for k, v in options.items() if not (k == "unroll" and pixels > 64)}
 
 
 def fastest(sweep: dict, tolerance: float = 1e-3) -> str:
