@@ -574,7 +574,6 @@ class Renderer:
         n = viewmats.shape[0]
         per = self._views_per_pass(n, ws)
         per = min(per, self._narrow_pass_views(call_views) or per)
-        per = -(-n // -(-n // per))  # as few passes, of equal size (no short last pass leaving the device idle)
         if per == n:
             try:
                 return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views)
