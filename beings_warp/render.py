@@ -173,6 +173,7 @@ class _Workspace:
         self.early = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
         self.early_event = wp.Event(device) if device.is_cuda else None
         self._views: dict = {}  # (names, n) -> the buffers' first n elements (`first`), until a reallocation
+        self.segments: tuple | None = None  # a segmented call's (segment views, key starts a_s), `Renderer._bin_counted`
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -247,6 +248,12 @@ NARROW_SORT_KEYS = True
 # (tools/register_sweep.py --views 2048, G,F,D,c80,M / G,F,D,c80,M,N): 2,048 views at 64x48 40.84 -> 35.02 ms, 512 at
 # 160x120 13.28 -> 11.95, the images equal; `beings bench` in one call 35.23 ms against gsplat's 71.52 (2.03x, 1.68x before).
 SPLIT_FOR_NARROW_KEYS = True
+# ... and a counted call so split renders in ONE pass whose keys sort in segments of that many views (uint32 keys of
+# each segment's own tiles, `Renderer._bin_counted`), composited in one launch: the passes' extra syncs and
+# compositor launches (each with its tail) go. The images are the same bit for bit. CPUs bin serially in one
+# pass, where the segments' counted binning would project twice: they keep the passes (SEGMENTED_ON_CPUS, for tests).
+SEGMENTED_NARROW_KEYS = False
+SEGMENTED_ON_CPUS = False
 # composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
 # at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /
 # G,c80): render 12.86 / 11.43 / 10.96 ms, write_splats 3.51 / 1.78 / 1.78, composite 4.51 / 4.66 / 4.38, the MPC
@@ -573,7 +580,13 @@ class Renderer:
         2^31 (view, Gaussian) pairs, the pair budget or the memory for its counts; (records, pairs, pending)."""
         n = viewmats.shape[0]
         per = self._views_per_pass(n, ws)
-        per = min(per, self._narrow_pass_views(call_views) or per)
+        narrow = self._narrow_pass_views(call_views)
+        if narrow and narrow < n and per == n and sync and SEGMENTED_NARROW_KEYS and (self.device.is_cuda or SEGMENTED_ON_CPUS):
+            try:  # one pass, its keys sorted in segments that fit uint32 keys
+                return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views, segment_views=narrow)
+            except _TooManyPairs:
+                per = max(1, n // 2)
+        per = min(per, narrow or per)
         if per == n:
             try:
                 return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views)
@@ -667,13 +680,17 @@ class Renderer:
             return 0
         return limit // self.tiles_per_view  # 0 where one view's tiles alone pass the limit: int64 keys then
 
-    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat, gather: bool = False) -> tuple:
+    def _bin_counted(self, viewmats: wp.array, ws: "_Workspace", clock, sync: bool, keys: KeyFormat, gather: bool = False,
+                     segment_views: int = 0) -> tuple:
         """Records and sort keys in two parallel passes (GPUs): the drawn (view, chunk) pairs packed in order
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
         slots (gather: keys only, their values Gaussians). A counted call of a batch size seen before launches
         write_splats sized from the reserve first and reads the counts while it runs (`OVERLAP_COUNT_READBACK`).
-        (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False."""
+        (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False.
+        segment_views > 0 (counted calls only): the keys of views [s S, s S + S) (S = segment_views) number their tiles
+        from the segment's first and fill [2 a_s, 2 a_s + 2 n_s) of the key buffers (n_s keys and the sort's scratch);
+        the counts are read with every a_s (`segment_starts`), kept as `ws.segments` for `_render_views`."""
         num_views = viewmats.shape[0]
         d = self.device
         num_chunks = self._chunk_centre.shape[0]
@@ -690,6 +707,19 @@ class Renderer:
                   block_dim=BINNING_BLOCK_DIM)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
+        ws.segments = None
+        if segment_views:  # counted: the segments' starts read with the totals (no early write: it needs them)
+            num_segments = -(-num_views // segment_views)
+            starts = wp.empty(num_segments + 1, dtype=int, device=d)
+            wp.launch(splat.segment_starts, dim=num_segments + 1, inputs=[drawn_ends, ends, num_views, num_chunks, segment_views], outputs=[starts], device=d)
+            num_records, num_pairs = self._counted(ends, ws, num_views, gather)
+            ws.segments = (segment_views, [int(a) for a in starts.numpy()])
+            rec_cap, pair_cap = num_records, num_pairs
+            clock.lap("project")
+            self._write_splats(viewmats, ws, (drawn, drawn_ends, counts, shown, ends), rec_cap, pair_cap, keys, gather, segment_views)
+            if pair_cap > 0:
+                clock.lap("bin")
+            return num_records, num_pairs, pair_cap, None
         early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
         if early:
             wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
@@ -733,10 +763,11 @@ class Renderer:
         ws.reserve[num_views] = (num_records, num_pairs)
         return num_records, num_pairs
 
-    def _write_splats(self, viewmats: wp.array, ws: "_Workspace", binned: tuple, rec_cap: int, pair_cap: int, keys: KeyFormat, gather: bool) -> dict:
+    def _write_splats(self, viewmats: wp.array, ws: "_Workspace", binned: tuple, rec_cap: int, pair_cap: int, keys: KeyFormat, gather: bool,
+                      segment_views: int = 0) -> dict:
         """Launch write_splats over the (view, chunk) pairs `binned` (drawn, drawn_ends, counts, shown, ends) into
-        buffers of at least rec_cap records (one where gather: none is written) and pair_cap keys; the workspace's
-        buffers."""
+        buffers of at least rec_cap records (one where gather: none is written) and pair_cap keys (segment_views:
+        their segments' keys, `_bin_counted`); the workspace's buffers."""
         if gather:  # no records: none is limited
             rec_cap = _MAX_PAIRS
         ws.ensure("records", 1 if gather else rec_cap, {"records": float}, factor=self.record_fields)
@@ -744,14 +775,18 @@ class Renderer:
         b = ws.bufs
         if pair_cap > 0:
             wp.launch(self._kernel(splat.write_splats), dim=binned[0].shape[0],
-                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned, rec_cap, pair_cap, keys.depth_bits, int(gather)],
+                      inputs=[self._splats, viewmats, self._optics, self.tiles_x, self.tiles_per_view, *binned, rec_cap, pair_cap, keys.depth_bits, int(gather),
+                              segment_views],
                       outputs=[ws.records(self.record_fields), b["keys"], b["values"]], device=self.device, block_dim=BINNING_BLOCK_DIM)
         return b
 
-    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None) -> tuple:
+    def _render_views(self, viewmats: wp.array, ws: "_Workspace", rgb, alpha, depth, clock, sync: bool = True, call_views: int | None = None,
+                      segment_views: int = 0) -> tuple:
         """Project, bin, sort and composite `viewmats` into the given output arrays; (records, pairs, None), or for
         a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws)). call_views: the views of
-        the render() call this pass is part of (default: this pass's), which set the sort's depth bits."""
+        the render() call this pass is part of (default: this pass's), which set the sort's depth bits.
+        segment_views > 0 (counted): its keys sorted in segments of that many views, each with uint32 keys of its
+        own tiles, then composited in one launch (`_bin_counted`, `SEGMENTED_NARROW_KEYS`)."""
         num_views = viewmats.shape[0]
         cfg, d = self.config, self.device
         num_tiles = num_views * self.tiles_per_view
@@ -762,22 +797,35 @@ class Renderer:
         pixels = cfg.tile_size * cfg.tile_size
         shared = composite.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
         gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
-        if d.is_cpu and sync:
+        if d.is_cpu and sync and not segment_views:
             num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)
             pair_cap, pending = num_pairs, None
         else:
-            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys, gather)
+            num_records, num_pairs, pair_cap, pending = self._bin_counted(viewmats, ws, clock, sync, keys, gather, segment_views)
         b = ws.bufs
         records = ws.records(self.record_fields)
         b["tile_start"].zero_()
         b["tile_end"].zero_()
-        if pair_cap > 0:
+        if segment_views and pair_cap > 0:  # each segment's keys and scratch in [2 a_s, 2 a_{s+1}): sorted, ranged
+            tpv = self.tiles_per_view
+            starts = ws.segments[1]
+            for s, (a, a_next) in enumerate(zip(starts[:-1], starts[1:])):
+                n_s = a_next - a
+                if n_s > 0:
+                    sort_pairs(b["keys"][2 * a : 2 * a_next], b["values"][2 * a : 2 * a_next], n_s, keys, max(1, int(segment_views * tpv).bit_length()))
+            clock.lap("sort")
+            for s, (a, a_next) in enumerate(zip(starts[:-1], starts[1:])):
+                if a_next > a:
+                    seg_tiles = segment_views * tpv  # (the last segment's own tiles are fewer; its spare, write_splats', is this)
+                    wp.launch(splat.tile_ranges, dim=a_next - a, inputs=[b["keys"], 2 * a, a_next - a, keys.depth_bits, s * segment_views * tpv, seg_tiles, num_tiles],
+                              outputs=[b["tile_start"], b["tile_end"]], device=d)
+        elif pair_cap > 0:
             sort_pairs(b["keys"], b["values"], pair_cap, keys, max(1, int(num_tiles).bit_length()))  # the spare tile num_tiles included
             clock.lap("sort")
             wp.launch(
                 splat.tile_ranges,
                 dim=pair_cap,
-                inputs=[b["keys"], pair_cap, keys.depth_bits],
+                inputs=[b["keys"], 0, pair_cap, keys.depth_bits, 0, num_tiles, num_tiles],
                 outputs=[b["tile_start"], b["tile_end"]],
                 device=d,
             )

@@ -551,10 +551,13 @@ def write_splat(
 def write_pair(
     s: Splats, viewmats: wp.array(dtype=wp.mat44), cam: Optics, tiles_x: int, tiles_per_view: int, j: int, drawn: wp.array(dtype=int),
     counts: wp.array(dtype=wp.vec2i), shown_members: wp.array(dtype=int), ends: wp.array(dtype=wp.vec2i), record_limit: int, key_limit: int,
-    depth_bits: int, gather: int, records: wp.array2d(dtype=float), keys: wp.array(dtype=Any), values: wp.array(dtype=int),
+    depth_bits: int, gather: int, segment_views: int, drawn_ends: wp.array(dtype=int), records: wp.array2d(dtype=float), keys: wp.array(dtype=Any),
+    values: wp.array(dtype=int),
 ):
     """`write_splats`' work for the j-th drawn pair: its shown members' records and keys at its scanned slots
-    the spare tile's keys in any slots left."""
+    the spare tile's keys in any slots left. segment_views > 0: its keys number the tiles from its segment's
+    first (views [s S, s S + S), S = segment_views) and land `segment_pair_start` slots further on, so that
+    segment s's keys and its sort's scratch fill [2 a_s, 2 a_{s+1}) (a_s: the pairs of the segments before it)."""
     cnt = counts[j]
     if cnt[0] > 0:
         n_chunks = s.chunk_centre.shape[0]
@@ -568,6 +571,14 @@ def write_pair(
         off = e[1] - cnt[1]
         stop = wp.min(e[1], key_limit)
         base = v * tiles_per_view
+        spare_tile = viewmats.shape[0] * tiles_per_view
+        if segment_views > 0:
+            first_view = (v // segment_views) * segment_views
+            shift = segment_pair_start(drawn_ends, ends, first_view * n_chunks)
+            off += shift
+            stop += shift
+            base = (v - first_view) * tiles_per_view
+            spare_tile = segment_views * tiles_per_view  # past every tile of the segment: tile_ranges maps it to the call's spare
         centre = camera_centre(vm)  # view-dependent colour along mu - camera centre
         first = s.chunk_start[c]
         mask = shown_members[j]
@@ -579,7 +590,7 @@ def write_pair(
             if p.ntiles > 0 and rec < rec_stop:
                 off = write_splat(records, keys, values, rec, off, stop, p, s, g, centre, gather, base, tiles_x, cam, depth_bits)
                 rec += 1
-        spare = sort_key(keys, viewmats.shape[0] * tiles_per_view, wp.int64(0), depth_bits)
+        spare = sort_key(keys, spare_tile, wp.int64(0), depth_bits)
         while off < stop:  # only if this pass found fewer tiles than count_splats did (or records hit their limit)
             keys[off] = spare
             values[off] = 0
@@ -602,6 +613,7 @@ def write_splats(
     key_limit: int,
     depth_bits: int,
     gather: int,
+    segment_views: int,
     records: wp.array2d(dtype=float),
     keys: wp.array(dtype=Any),
     values: wp.array(dtype=int),
@@ -616,11 +628,13 @@ def write_splats(
     record_limit / key_limit (the buffers' sizes; a render that needs more is
     incomplete and its caller renders again with larger buffers).
     gather 1: no records (nor their SH colours), each key's value the Gaussian's index (`write_splat`).
+    segment_views > 0: keys of segment-local tiles, each segment's keys in its own stretch (`write_pair`), sorted
+    segment by segment (uint32 keys where the call's tile numbers would not fit them).
     """
     j = wp.tid()
     if j < drawn_ends[drawn_ends.shape[0] - 1]:
         write_pair(s, viewmats, cam, tiles_x, tiles_per_view, j, drawn, counts, shown_members, ends, record_limit, key_limit, depth_bits, gather,
-                   records, keys, values)
+                   segment_views, drawn_ends, records, keys, values)
 
 
 @wp.kernel
@@ -672,27 +686,57 @@ def pad_keys(ends: wp.array(dtype=wp.vec2i), num_tiles: int, depth_bits: int, ke
         values[k] = 0
 
 
+@wp.func
+def segment_pair_start(drawn_ends: wp.array(dtype=int), ends: wp.array(dtype=wp.vec2i), first_pair: int) -> int:
+    """The keys of the drawn (view, chunk) pairs before index first_pair (= first view x chunks): the scanned pair
+    count `ends` of the last drawn pair before it (`drawn_ends`: the drawn pairs' inclusive scan)."""
+    if first_pair == 0:
+        return 0
+    before = drawn_ends[first_pair - 1]
+    if before == 0:
+        return 0
+    return ends[before - 1][1]
+
+
+@wp.kernel
+def segment_starts(drawn_ends: wp.array(dtype=int), ends: wp.array(dtype=wp.vec2i), num_views: int, num_chunks: int, segment_views: int,
+                   out: wp.array(dtype=int)):
+    """out[s] = a_s, the keys of the segments before segment s (views [s S, s S + S)), for s = 0 .. ceil(V / S); the
+    last entry is the call's total."""
+    s = wp.tid()
+    out[s] = segment_pair_start(drawn_ends, ends, wp.min(s * segment_views, num_views) * num_chunks)
+
+
 @wp.kernel
 def tile_ranges(
     keys: wp.array(dtype=Any),
+    first: int,
     count: int,
     depth_bits: int,
+    tile_base: int,
+    tile_count: int,
+    spare_tile: int,
     tile_start: wp.array(dtype=int),
     tile_end: wp.array(dtype=int),
 ):
-    """[tile_start, tile_end) of each global tile in the sorted key list (both zeroed by the caller)."""
+    """[tile_start, tile_end) of each tile in the sorted keys [first, first + count) (both zeroed by the caller), as
+    positions in the whole key list: a key's tile t is tile tile_base + t of the call, or the call's spare tile
+    where t >= tile_count (a segment's own numbering, `write_splats`; the whole call's: 0, its tiles + 1)."""
     k = wp.tid()
-    tile = key_tile(keys, k, depth_bits)
+    t = key_tile(keys, first + k, depth_bits)
+    tile = spare_tile
+    if t < tile_count:
+        tile = tile_base + t
     if k == 0:
-        tile_start[tile] = 0
+        tile_start[tile] = first
     else:
-        if key_tile(keys, k - 1, depth_bits) != tile:
-            tile_start[tile] = k
+        if key_tile(keys, first + k - 1, depth_bits) != t:
+            tile_start[tile] = first + k
     if k == count - 1:
-        tile_end[tile] = count
+        tile_end[tile] = first + count
     else:
-        if key_tile(keys, k + 1, depth_bits) != tile:
-            tile_end[tile] = k + 1
+        if key_tile(keys, first + k + 1, depth_bits) != t:
+            tile_end[tile] = first + k + 1
 
 
 # Packed records: REC_FIELDS floats per (view, Gaussian) kept, one row per field of a (REC_FIELDS, R) array:

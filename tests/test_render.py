@@ -858,6 +858,43 @@ def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them
     assert small_tiles._narrow_pass_views(12) == 0 and small_tiles._key_format(12).dtype == wp.int64
 
 
+def test_a_counted_call_past_the_narrow_keys_tile_bits_can_sort_in_segments_in_one_pass(device, monkeypatch):
+    """render.SEGMENTED_NARROW_KEYS: such a call renders in one pass whose keys sort segment by segment (a segment of
+    views whose tiles fit the uint32 keys' tile bits, numbered from its first), composited in one launch, giving the
+    int64 keys' images and counts bit for bit, and the split passes' too; with 1, 2 and 5 views a segment (the last
+    one short), counted and sync-free (the sync-free call takes the passes), on a CPU through the GPU's counted
+    binning (SEGMENTED_ON_CPUS; fresh seed)."""
+    from beings_warp import render as render_module
+    from beings_warp.kernels import splat
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
+    cam = Camera.from_fov(64, 48, 80.0)  # 48 tiles a view of 8x8
+    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
+    monkeypatch.setattr(render_module, "SEGMENTED_ON_CPUS", True)
+    for depth_bits, per_segment in ((26, 1), (25, 2), (24, 5)):  # 63, 127, 255 tiles a segment at most
+        monkeypatch.setattr(splat, "DEPTH_KEY_BITS", depth_bits)
+        images, counts = {}, {}
+        for mode in ("int64", "passes", "segments"):
+            monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", mode != "int64")
+            monkeypatch.setattr(render_module, "SEGMENTED_NARROW_KEYS", mode == "segments")
+            r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
+            assert r._narrow_pass_views(12) == (0 if mode == "int64" else per_segment)
+            counted = r.render(poses)
+            segments, views = r._workspaces[0].segments, 6 if r.device.is_cpu else 12  # (a CPU thread's half of the call)
+            assert (segments is not None and segments[0] == per_segment and len(segments[1]) == -(-views // per_segment) + 1) == (mode == "segments")
+            free = r.render(poses, sync=False)
+            assert free.check()
+            images[mode] = (counted.numpy(), free.numpy())
+            counts[mode] = (counted.num_records, counted.num_intersections)
+        assert counts["segments"] == counts["int64"] == counts["passes"]
+        assert (images["int64"][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
+        for mode in ("passes", "segments"):
+            for a, b in zip(images[mode], images["int64"]):
+                for x, y in zip(a, b):
+                    np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {mode}, {per_segment} views a segment")
+
+
 def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
     """splat.sort_key and render.sort_pairs on fresh random (tile, depth key) pairs in record order, for a call
     of b tile bits: uint32 and int64 keys both give the stable order by (tile, depth_q >> b) with ties in record

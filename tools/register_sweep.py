@@ -22,7 +22,9 @@ division, sqrt and log in the projection, its support and the depth key; the ima
 a Gaussian at a tile's edge may bin one tile differently), `N` calls past 16-bit tile numbers rendered in passes with uint32
 sort keys (render.SPLIT_FOR_NARROW_KEYS; only calls of more than 1,365 views at 64x48 or 218 at 160x120: time it with
 --views 2048, or --resolution 160x120; the images
-the same bit for bit), and `b<N>` count_splats' and write_splats' blocks of N
+the same bit for bit), `E` such calls in one pass instead, their keys sorted in segments that fit uint32 keys
+(render.SEGMENTED_NARROW_KEYS; N's condition, one compositor launch, no syncs between passes; the images the same),
+and `b<N>` count_splats' and write_splats' blocks of N
 threads (render.BINNING_BLOCK_DIM, default 256). (`m`, write_splats a thread per member, lost on an H100 in the
 seventeenth session and is gone; `L`, `U` and `B`, the fields layout, no cull and the update in a branch, went in the
 twentieth: none could hold the lane masks or the gather; `V` the record masks, `K` the packed Gaussian rows, `Q` the
@@ -67,17 +69,18 @@ ORIGINAL = {name: getattr(splat, name) for name in BINNING}
 ORIGINAL_FACTORY = composite.composite_shared
 ORIGINAL_FAST_MATH = render_module.GPU_FAST_MATH
 ORIGINAL_SPLIT = render_module.SPLIT_FOR_NARROW_KEYS
+ORIGINAL_SEGMENTED = render_module.SEGMENTED_NARROW_KEYS
 # one-letter variants: composite_shared's keyword arguments (COMPOSITOR_OPTIONS)
 FLAGS = {"F": ("fast_math", True), "P": ("lane_pixels", 2), "X": ("pixel_masks", True), "W": ("pixel_masks", False), "G": ("gather", True),
          "D": ("unroll", 2), "S": ("overlap", False), "M": ("binning_fast_math", True),
-         "N": ("narrow_split", True)}
+         "N": ("narrow_split", True), "E": ("segmented", True)}
 COMPOSITOR_OPTIONS = ("fast_math", "lane_pixels", "pixel_masks", "gather", "unroll")
 
 
 def parse_variant(text: str) -> dict:
     """`c64,w80` -> {"c": 64, "w": 80}; `b128` -> {"block": 128};
     `F` -> {"fast_math": True}; `P` -> {"lane_pixels": 2}; `X` -> {"pixel_masks": True}; `W` -> {"pixel_masks": False};
-    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `M` -> {"binning_fast_math": True}; `N` -> {"narrow_split": True}; `base` -> {}."""
+    `G` -> {"gather": True}; `D` -> {"unroll": 2}; `S` -> {"overlap": False}; `M` -> {"binning_fast_math": True}; `N` -> {"narrow_split": True}; `E` -> {"segmented": True}; `base` -> {}."""
     if text == "base":
         return {}
     out: dict = {}
@@ -104,7 +107,8 @@ def install(budgets: dict) -> None:
     render_module.GPU_FAST_MATH = ORIGINAL_FAST_MATH if not budgets else bool(budgets.get("binning_fast_math"))
     render_module.BINNING_BLOCK_DIM = budgets.get("block", 256)
     render_module.OVERLAP_COUNT_READBACK = budgets.get("overlap", True)
-    render_module.SPLIT_FOR_NARROW_KEYS = ORIGINAL_SPLIT if not budgets else bool(budgets.get("narrow_split"))
+    render_module.SPLIT_FOR_NARROW_KEYS = ORIGINAL_SPLIT if not budgets else bool(budgets.get("narrow_split") or budgets.get("segmented"))
+    render_module.SEGMENTED_NARROW_KEYS = ORIGINAL_SEGMENTED if not budgets else bool(budgets.get("segmented"))
     options = {k: budgets[k] for k in COMPOSITOR_OPTIONS if k in budgets}  # the rest keep the factory's defaults
     if "c" in budgets:
         options["max_registers"] = budgets["c"]
