@@ -174,6 +174,14 @@ class _Workspace:
         self.early_event = wp.Event(device) if device.is_cuda else None
         self._views: dict = {}  # (names, n) -> the buffers' first n elements (`first`), until a reallocation
         self.segments: tuple | None = None  # a segmented call's (segment views, key starts a_s), `Renderer._bin_counted`
+        self._segment_buffers: dict = {}
+
+    def segment_buffers(self, n: int) -> tuple[wp.array, wp.array]:
+        """n segment starts on the device and their host copy (pinned on a GPU), kept per n."""
+        if n not in self._segment_buffers:
+            cuda = self.device.is_cuda
+            self._segment_buffers[n] = (wp.empty(n, dtype=int, device=self.device), wp.zeros(n, dtype=int, device="cpu", pinned=cuda))
+        return self._segment_buffers[n]
 
     generation = 0  # counts reallocations of any workspace (a captured CUDA graph holds their addresses)
 
@@ -708,18 +716,28 @@ class Renderer:
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
         ws.segments = None
-        if segment_views:  # counted: the segments' starts read with the totals (no early write: it needs them)
-            num_segments = -(-num_views // segment_views)
-            starts = wp.empty(num_segments + 1, dtype=int, device=d)
-            wp.launch(splat.segment_starts, dim=num_segments + 1, inputs=[drawn_ends, ends, num_views, num_chunks, segment_views], outputs=[starts], device=d)
-            num_records, num_pairs = self._counted(ends, ws, num_views, gather)
-            ws.segments = (segment_views, [int(a) for a in starts.numpy()])
-            rec_cap, pair_cap = num_records, num_pairs
+        if segment_views:  # counted: the segments' starts read with the totals, while write_splats runs where it can
+            dev_starts, host_starts = ws.segment_buffers(-(-num_views // segment_views) + 1)
+            wp.launch(splat.segment_starts, dim=dev_starts.shape[0], inputs=[drawn_ends, ends, num_views, num_chunks, segment_views], outputs=[dev_starts], device=d)
+            wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)
+            wp.copy(host_starts, dev_starts)  # (pinned on a GPU: no wait here)
+            if ws.early_event is not None:
+                d.stream.record_event(ws.early_event)
             clock.lap("project")
-            self._write_splats(viewmats, ws, (drawn, drawn_ends, counts, shown, ends), rec_cap, pair_cap, keys, gather, segment_views)
-            if pair_cap > 0:
+            binned = (drawn, drawn_ends, counts, shown, ends)
+            early = OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
+            if early:  # (its slots come from the device's scan: the host needs the starts only for the sorts)
+                rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
+                self._write_splats(viewmats, ws, binned, rec_cap, pair_cap, keys, gather, segment_views)
+            if ws.early_event is not None:
+                wp.synchronize_event(ws.early_event)
+            num_records, num_pairs = self._counted(None, ws, num_views, gather)
+            ws.segments = (segment_views, [int(a) for a in host_starts.numpy()])
+            if not early or num_pairs > pair_cap or (not gather and num_records > rec_cap):  # none yet, or the reserve was short
+                self._write_splats(viewmats, ws, binned, num_records, num_pairs, keys, gather, segment_views)
+            if num_pairs > 0:
                 clock.lap("bin")
-            return num_records, num_pairs, pair_cap, None
+            return num_records, num_pairs, num_pairs, None
         early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
         if early:
             wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)

@@ -862,7 +862,8 @@ def test_a_counted_call_past_the_narrow_keys_tile_bits_can_sort_in_segments_in_o
     """render.SEGMENTED_NARROW_KEYS: such a call renders in one pass whose keys sort segment by segment (a segment of
     views whose tiles fit the uint32 keys' tile bits, numbered from its first), composited in one launch, giving the
     int64 keys' images and counts bit for bit, and the split passes' too; with 1, 2 and 5 views a segment (the last
-    one short), counted and sync-free (the sync-free call takes the passes), on a CPU through the GPU's counted
+    one short), counted (first, and again with a reserve: written before the counts are read) and sync-free
+    (the sync-free call takes the passes), on a CPU through the GPU's counted
     binning (SEGMENTED_ON_CPUS; fresh seed)."""
     from beings_warp import render as render_module
     from beings_warp.kernels import splat
@@ -885,8 +886,9 @@ def test_a_counted_call_past_the_narrow_keys_tile_bits_can_sort_in_segments_in_o
             assert (segments is not None and segments[0] == per_segment and len(segments[1]) == -(-views // per_segment) + 1) == (mode == "segments")
             free = r.render(poses, sync=False)
             assert free.check()
-            images[mode] = (counted.numpy(), free.numpy())
-            counts[mode] = (counted.num_records, counted.num_intersections)
+            again = r.render(poses[::-1].copy())  # counted with a reserve: write_splats launched before the counts are read
+            images[mode] = (counted.numpy(), free.numpy(), tuple(x[::-1] for x in again.numpy()))
+            counts[mode] = (counted.num_records, counted.num_intersections, again.num_records, again.num_intersections)
         assert counts["segments"] == counts["int64"] == counts["passes"]
         assert (images["int64"][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
         for mode in ("passes", "segments"):
