@@ -163,14 +163,16 @@ def test_register_sweep_swaps_reach_the_renderer():
         assert render.composite.composite_shared(64).key == "composite_shared_64_r80_own_gather_pairs"
         assert render.composite.composite_shared(256).key == "composite_shared_256_r80_gather"  # 16x16 tiles: no masks, one bit a turn
         sweep.install(sweep.parse_variant("N"))  # calls past 16-bit tile numbers split; base keeps the renderer's default
-        assert render.SPLIT_FOR_NARROW_KEYS
+        assert render.SPLIT_FOR_NARROW_KEYS and not render.SEGMENTED_NARROW_KEYS
+        sweep.install(sweep.parse_variant("E"))  # ... in one pass of segments (which needs the split's condition)
+        assert render.SPLIT_FOR_NARROW_KEYS and render.SEGMENTED_NARROW_KEYS
         sweep.install(sweep.parse_variant("G,c80"))
-        assert not render.SPLIT_FOR_NARROW_KEYS
+        assert not render.SPLIT_FOR_NARROW_KEYS and not render.SEGMENTED_NARROW_KEYS
         sweep.install(sweep.parse_variant("S"))  # counts read before write_splats; the renderer's own compositor
         assert not render.OVERLAP_COUNT_READBACK and render.composite.composite_shared is factory
         sweep.install(sweep.parse_variant("base"))
         assert render.splat.write_splats is original and render.BINNING_BLOCK_DIM == 256 and render.OVERLAP_COUNT_READBACK
-        assert render.composite.composite_shared is factory and render.SPLIT_FOR_NARROW_KEYS == split_default
+        assert render.composite.composite_shared is factory and render.SPLIT_FOR_NARROW_KEYS == split_default and render.SEGMENTED_NARROW_KEYS
         for gone in ("w64,x9", "G,Q", "P,V", "G,K", "T"):  # (V, K, Q and T went in the twenty-eighth session)
             with pytest.raises(SystemExit, match=gone.split(",")[-1]):
                 sweep.parse_variant(gone)

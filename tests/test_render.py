@@ -626,8 +626,8 @@ def test_shared_compositor_gathering_gaussians_renders_the_records_images(device
                 for x, y in zip(got.numpy(), want.numpy()):
                     if device == "cpu":
                         np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
-                    else:
-                        np.testing.assert_allclose(x, y, atol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
+                    else:  # the projection compiled into two kernels: FMA contractions differ (H200, thirtieth session: 6 of 8,960 depths by 1.3e-5 at 2.19, 5.8e-6 relative)
+                        np.testing.assert_allclose(x, y, atol=1e-5, rtol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
     finally:
         composite.composite_shared = factory
 
@@ -836,6 +836,7 @@ def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them
     cam = Camera.from_fov(64, 48, 80.0)
     monkeypatch.setattr(splat, "DEPTH_KEY_BITS", 26)
     monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
+    monkeypatch.setattr(render_module, "SEGMENTED_NARROW_KEYS", False)  # (a GPU's counted call takes one pass of segments: the next test)
     images, counts = {}, {}
     for split in (False, True):
         monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", split)
