@@ -26,18 +26,15 @@
 # machine took four more calls this way, each within 30 s of the last).
 # The twenty-ninth session (2026-12-21) ran four H100 machines this way: with the prebuilt cache the whole CUDA suite
 # takes about 90 s of one call (TESTS_LIMIT=170, no TEST_FILES), so a sitting of two calls holds the suite, a sweep
-# and a narrowed bench. The next sitting (planned):
-#   call 2: the extraction above, then TESTS_LIMIT=170 SWEEP_LIMIT=150 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
-#     BENCH_LIMIT=230 BENCH_ARGS="--views 512 2048 --resolutions 64x48 96x72 --scenes field --samples 64 --horizons 8"
-#     bash tools/gpu_sitting.sh   (the suite; the sweep's default list: base (fast math), G,c80 (exact), the fast
-#     builds with two set bits a turn, 72 registers, two pixels a lane; the 96x72 cases not yet run with fast math)
-#   call 3: python3 tools/register_sweep.py --device cuda --repeats 5 --views 2048 --skip-mpc --variants base N base N
-#     (render.SPLIT_FOR_NARROW_KEYS: 2,048 views in two passes with uint32 keys against one with int64, the images equal;
-#     160x120 at 8x8 tiles passes 16 bits from 219 views, so the same sweep with --views 512 --resolution 160x120: there the
-#     test field's 512 views bin about 51 M pairs, 17 % more than at 64x48, and sort int64 keys; 16x16 tiles would fit uint32
-#     but walk lists of 934 entries a tile against 330, about 3x the compositor's pixel work, counted on the CPU), then
-#     then python3 tools/with_variant.py fastest:/tmp/keep/sweep.json bench --device cuda --repeats 3 --loop-views 8
-#     --views 64 256 1024 --out $OUT/bench.json   (the view counts not yet run with fast math, the MPC grid, the episodes)
+# and a narrowed bench. The thirtieth session (2026-12-21 night) ran its sittings so on an H100 and three H200s (each
+# machine with the whole working tree, .device-warp/a, .whl and .device-cache under the 64 MiB a call carries: prune
+# .device-cache by rebuilding it, 6.6 MB, when it grows past about 8 MB). The next sitting (planned):
+#   call 2: the extraction above, then TESTS_LIMIT=170 SWEEP_LIMIT=120 SKIP_SORT_KEYS=1 SKIP_PROFILE=1 SKIP_EVAL=1
+#     BENCH_LIMIT=250 BENCH_ARGS="--resolutions 64x48 96x72 160x120 --scenes field --samples 64 256 --horizons 8 --render-lods"
+#     bash tools/gpu_sitting.sh   (the suite, last run whole at d3aaf17; the sweep's default list; the segments'
+#     bench on an H100, which ran them only on H200s)
+#   call 3: python3 -m beings_warp.cli bench --device cuda --repeats 3 --loop-views 8 --scenes room1m --render-lods
+#     --tasks easy medium hard --out $OUT/bench_room.json  (the room with the segments; the MPC grid)
 # Budget: a failed start costs 90 s (H100 pool) to 180 s (either card; 2026-12-21 one nvidia-h200 try alone cost 180); a call into a cooling pool 15 s (once 90 s, 2026-12-21 15:37 UTC); below about
 # 330 s left a call is refused with "too little device-machine time is left" and still costs 90 s, even where
 # status says can_start_another (2026-12-20, at 284 s left; 2026-12-21, at 309 s): stop calling there.

@@ -6,8 +6,9 @@ shared compositor took 122 registers a thread, so 16 warps an SM, 25 % occupancy
 A variant names per-kernel budgets (`__maxnreg__`): c = composite_shared, n = count_splats, w = write_splats
 (e.g. `c64,w64`; `base` = the compiler's choice for all, and the renderer's own builds: on a GPU the compositor gathering Gaussians at 80
 registers, it and the binning with fast math (render.GPU_FAST_MATH, since the twenty-ninth session: `G,F,c80,M`; `G,c80` is the
-exact build before it); every other variant builds the compositor from composite_shared's defaults, records, exact and the
-compiler's registers, and the binning exactly, plus its letters), `F` the compositor built with
+exact build before it), two mask bits a turn and segmented uint32 keys past 16-bit tile numbers (the thirtieth: `G,F,D,c80,M,E`);
+every other variant builds the compositor from composite_shared's defaults, records, exact and the
+compiler's registers, and the binning exactly, with int64 keys past 16-bit tile numbers, plus its letters), `F` the compositor built with
 fast math (exp as ex2.approx; its image differs in the last bits), `P` two pixels a lane (`lane_pixels=2`: blocks of half
 a tile's pixels, each record read from shared memory once for both), `X` each lane's own mask over the batch
 (`pixel_masks=True`: a pixel a lane, the lane blends only the records whose box holds its pixel, its warp in step
@@ -134,7 +135,7 @@ def fastest(sweep: dict, tolerance: float = 1e-3) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda")
-    ap.add_argument("--variants", nargs="+", default=["base", "G,c80", "G,F,c80,M,n64,w64", "G,F,D,c80,M", "G,F,c72,M", "G,F,P,M", "S", "base"],
+    ap.add_argument("--variants", nargs="+", default=["base", "G,F,c80,M", "G,F,D,c72,M", "G,F,D,c80,M,N", "G,F,D,c80,M,n64,w64", "G,c80", "S", "base"],
                     help="variants in order (the default: the open decisions first, so a sweep cut short by its time "
                          "limit still answers them, and base again last: how far the card drifts over the sweep)")
     ap.add_argument("--views", type=int, default=512)
