@@ -258,8 +258,9 @@ NARROW_SORT_KEYS = True
 SPLIT_FOR_NARROW_KEYS = True
 # ... and a counted call so split renders in ONE pass whose keys sort in segments of that many views (uint32 keys of
 # each segment's own tiles, `Renderer._bin_counted`), composited in one launch: the passes' extra syncs and
-# compositor launches (each with its tail) go; write_splats still runs while the counts come back. The images are the same bit for bit. CPUs bin serially in one
-# pass, where the segments' counted binning would project twice: they keep the passes (SEGMENTED_ON_CPUS, for tests).
+# compositor launches (each with its tail) go; write_splats still runs while the counts come back. The images are
+# the same bit for bit. CPUs bin serially in one pass, where the segments' counted binning would project twice:
+# they keep the passes (SEGMENTED_ON_CPUS, for tests).
 # NVIDIA H200 (thirtieth session, tools/register_sweep.py, split passes / segments, alternated, median of 5 each):
 # 2,048 views of the test field at 64x48 34.53 / 34.45 -> 33.34 / 33.22 ms; 512 at 160x120 12.00 / 11.71 -> 11.44 / 11.07;
 # 1,024 at 160x120 22.98 / 23.36 -> 21.48 / 21.72; 2,048 at 96x72 38.42 / 37.77 -> 36.59 / 36.46; the compositor 1.3 ms
