@@ -720,36 +720,25 @@ class Renderer:
                   block_dim=BINNING_BLOCK_DIM)
         wp.utils.array_scan(counts, ends, inclusive=True)
         pending = None
-        ws.segments = None
-        if segment_views:  # counted: the segments' starts read with the totals, while write_splats runs where it can
+        ws.segments = host_starts = None
+        if segment_views:  # (counted calls only) each segment's key offset a_s, copied back with the counts
             dev_starts, host_starts = ws.segment_buffers(-(-num_views // segment_views) + 1)
             wp.launch(splat.segment_starts, dim=dev_starts.shape[0], inputs=[drawn_ends, ends, num_views, num_chunks, segment_views], outputs=[dev_starts], device=d)
-            wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)
-            wp.copy(host_starts, dev_starts)  # (pinned on a GPU: no wait here)
+        early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
+        if early or segment_views:  # the counts (and starts) copied back without waiting: write_splats' slots come from the device's scan
+            wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
+            if host_starts is not None:
+                wp.copy(host_starts, dev_starts)
             if ws.early_event is not None:
-                d.stream.record_event(ws.early_event)
-            clock.lap("project")
-            binned = (drawn, drawn_ends, counts, shown, ends)
-            early = OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
-            if early:  # (its slots come from the device's scan: the host needs the starts only for the sorts)
-                rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
-                self._write_splats(viewmats, ws, binned, rec_cap, pair_cap, keys, gather, segment_views)
+                d.stream.record_event(ws.early_event)  # (the stream the copy and the launches use)
+        if early:
+            rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
+            num_records = num_pairs = -1
+        elif segment_views:  # no reserve yet: wait for the counts
             if ws.early_event is not None:
                 wp.synchronize_event(ws.early_event)
             num_records, num_pairs = self._counted(None, ws, num_views, gather)
-            ws.segments = (segment_views, [int(a) for a in host_starts.numpy()])
-            if not early or num_pairs > pair_cap or (not gather and num_records > rec_cap):  # none yet, or the reserve was short
-                self._write_splats(viewmats, ws, binned, num_records, num_pairs, keys, gather, segment_views)
-            if num_pairs > 0:
-                clock.lap("bin")
-            return num_records, num_pairs, num_pairs, None
-        early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
-        if early:
-            wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
-            if ws.early_event is not None:
-                d.stream.record_event(ws.early_event)  # (the stream the copy and the launches use)
-            rec_cap, pair_cap = self._reserved(ws.reserve[num_views])
-            num_records = num_pairs = -1
+            rec_cap, pair_cap = num_records, num_pairs
         elif sync or num_views not in ws.reserve:
             num_records, num_pairs = self._counted(ends, ws, num_views, gather)  # the one host sync: sizes the sort
             rec_cap, pair_cap = num_records, num_pairs
@@ -760,7 +749,7 @@ class Renderer:
             pending = (ws.counted, (rec_cap, pair_cap), ws, num_views)
         clock.lap("project")
         binned = (drawn, drawn_ends, counts, shown, ends)
-        write = lambda rec_cap, pair_cap: self._write_splats(viewmats, ws, binned, rec_cap, pair_cap, keys, gather)  # noqa: E731
+        write = lambda rec_cap, pair_cap: self._write_splats(viewmats, ws, binned, rec_cap, pair_cap, keys, gather, segment_views)  # noqa: E731
         b = write(rec_cap, pair_cap)
         if early:  # the counts, read while write_splats runs; the sort takes exactly the counted pairs
             if ws.early_event is not None:
@@ -770,6 +759,8 @@ class Renderer:
             pair_cap = num_pairs
             if short:  # the reserve was too small: write again at the counted size
                 b = write(num_records, num_pairs)
+        if host_starts is not None:  # (read after the event: the sorts need them)
+            ws.segments = (segment_views, [int(a) for a in host_starts.numpy()])
         if pending is not None and pair_cap > 0:  # keys past the device's count go to the spare tile, sorted last
             wp.launch(splat.pad_keys, dim=pair_cap, inputs=[ends, num_tiles, keys.depth_bits], outputs=[b["keys"], b["values"]], device=d)
         if pair_cap > 0:
