@@ -41,11 +41,10 @@ class RenderConfig:
     far: float = 1000.0  # and beyond far
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tile_size: int = splat.TILE_SIZE  # tile side in pixels: 16 as 3DGS; 8 composites fewer splats per pixel at low resolution
-    # "pixels": one thread per pixel walks its tile's list; "shared": the same, the list read in batches
-    # gathered into shared memory by the tile's block (GPUs, tiles up to 32x32: on an H100, 512 views of the
-    # test field at 64x48 with 8x8 tiles in 22.1 ms against 28.9, tools/gpu_profile.py); "tiles": one thread
-    # per tile, each splat visiting only the pixels of its box (CPUs: 2.4x less CPU time at 64x48,
-    # tools/composite_profile.py); "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles).
+    # "pixels": one thread per pixel walks its tile's list (any tile size); "shared": the same, the list read in
+    # batches gathered into shared memory by the tile's block, each lane projecting the Gaussian it gathers (GPUs,
+    # tiles up to 32x32); "tiles": one thread per tile, each splat visiting only the pixels of its box (CPUs);
+    # "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles). docs/performance.md has the timings.
     compositor: str = "auto"
     # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
     # whose bounding ball is out of view; None picks 64 on CPUs, and on GPUs 4 (H100, 512 views of 200k
@@ -63,10 +62,20 @@ class RenderConfig:
     lod_pixels: float | None = None
     lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
     lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1
-    # Build the binning and blending kernels with fast math (approximate division, sqrt, log, exp): None, the
-    # default, on GPUs (GPU_FAST_MATH: the render 11 % faster on an H100), off on CPUs (exact, the same bits on any
-    # number of threads); True or False on any device.
+    # Build the binning and blending kernels with fast math (approximate division, sqrt, log, exp; CUDA's
+    # --use_fast_math, as gsplat builds its own): None, the default, on GPUs (faster there; the images differ from the
+    # exact build's in the last bits), off on CPUs (exact, the same bits on any number of threads).
     fast_math: bool | None = None
+    # How the (view, Gaussian) pairs are binned into tiles: "counted" counts them in parallel, scans the counts
+    # and writes each pair's keys at its slot (the GPU's way; on a CPU it projects twice); "serial" counts and
+    # writes in one pass on one thread (CPUs only: a CPU launch runs on one thread anyway); "auto": serial on a CPU,
+    # counted on a GPU. The images are the same either way.
+    binning: str = "auto"
+    # The fewest top bits of a Gaussian's depth key (`splat.depth_key`) a sort key keeps: Gaussians of one tile whose
+    # keys agree in those bits keep their record order. A call whose tile numbers need more than 32 - depth_key_bits
+    # bits sorts in segments (or passes) of views that fit 32-bit keys. More bits order near-equal depths more finely
+    # but split a call sooner; 16 keeps a depth step of 1.4e-4 t_z at the default near and far.
+    depth_key_bits: int = splat.DEPTH_KEY_BITS
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -85,6 +94,10 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.lod_levels must be an integer in 1..8, got {self.lod_levels!r}")
         if self.compositor not in COMPOSITORS:
             raise ValueError(f"RenderConfig.compositor must be one of {COMPOSITORS}, got {self.compositor!r}")
+        if self.binning not in BINNINGS:
+            raise ValueError(f"RenderConfig.binning must be one of {BINNINGS}, got {self.binning!r}")
+        if not isinstance(self.depth_key_bits, int) or not 8 <= self.depth_key_bits <= 28:
+            raise ValueError(f"RenderConfig.depth_key_bits must be an integer in 8..28, got {self.depth_key_bits!r}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
             raise ValueError(f"RenderConfig.fast_math must be True, False or None (None: on GPUs only), got {self.fast_math!r}")
         if len(self.background) != 3:
@@ -134,18 +147,20 @@ class RenderResult:
 
 class KeyFormat(NamedTuple):
     """The sort keys of a render call whose tile numbers take b bits (`splat.sort_key`: tile << D | depth_q >> (32 - D)):
-    uint32 with D = 32 - b where that leaves D >= DEPTH_KEY_BITS, sorted from bit 0; else int64 with D = 32, sorted
-    from bit min(b, 16). Either way the sort reads the tile and the depth key's top 32 - min(b, 16) bits."""
+    uint32 with D = 32 - b where that leaves D >= the config's depth_key_bits (16), sorted from bit 0; else int64 with D = 32,
+    sorted from bit min(b, 16). Either way the sort reads the tile and the depth key's top 32 - min(b, 16) bits."""
 
     dtype: type
     depth_bits: int  # D
     begin_bit: int  # the lowest key bit the sort reads
 
     @staticmethod
-    def for_call(call_tile_bits: int, narrow: bool = True) -> "KeyFormat":
-        if narrow and call_tile_bits <= 32 - splat.DEPTH_KEY_BITS:
+    def for_call(call_tile_bits: int, min_depth_bits: int = splat.DEPTH_KEY_BITS, narrow: bool = True) -> "KeyFormat":
+        """The keys of a call of `call_tile_bits` tile bits keeping at least `min_depth_bits` depth bits (uint32 where
+        they fit, unless not `narrow`)."""
+        if narrow and call_tile_bits <= 32 - min_depth_bits:
             return KeyFormat(wp.uint32, 32 - call_tile_bits, 0)
-        return KeyFormat(wp.int64, 32, min(call_tile_bits, 32 - splat.DEPTH_KEY_BITS))
+        return KeyFormat(wp.int64, 32, min(call_tile_bits, 32 - min_depth_bits))
 
 
 def sort_pairs(keys: wp.array, values: wp.array, count: int, fmt: KeyFormat, tile_bits: int) -> None:
@@ -168,7 +183,7 @@ class _Workspace:
         self.reserve: dict[int, tuple[int, int]] = {}
         # a sync=False render's (records, pairs) as counted on the device, copied back without waiting (pinned on GPUs)
         self.counted = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
-        # a counted render's (records, pairs), copied back while write_splats runs (`OVERLAP_COUNT_READBACK`), and
+        # a counted render's (records, pairs), copied back while write_splats runs (`Renderer._bin_counted`), and
         # the event after that copy
         self.early = wp.zeros(1, dtype=wp.vec2i, device="cpu", pinned=device.is_cuda)
         self.early_event = wp.Event(device) if device.is_cuda else None
@@ -225,6 +240,7 @@ def _span(array: wp.array, a: int, b: int) -> wp.array:
 
 
 COMPOSITORS = ("auto", "pixels", "shared", "tiles")
+BINNINGS = ("auto", "serial", "counted")
 _MAX_PAIRS = 2**31 - 1
 # the GPU binning's per-(view, chunk) buffers: counts and their scan, shown-member masks, the drawn-pair flags, their scan and list
 _PAIR_FIELDS = {"counts": wp.vec2i, "ends": wp.vec2i, "shown": int, "drawn_flags": int, "drawn_ends": int, "drawn": int}
@@ -233,73 +249,17 @@ _PAIR_BYTES = sum(wp.types.type_size_in_bytes(t) for t in _PAIR_FIELDS.values())
 # Python threads inside the shared compositor at once corrupt each other's tiles (the allocation counter
 # runs past the 256 KiB arena and the process aborts, or images differ): its CPU launches take turns.
 _CPU_TILE_KERNEL_LOCK = threading.Lock()
-# Threads a block for count_splats and write_splats on a GPU (registers bound their resident warps: 79 and 96
-# registers, tools/cuda_registers.py; tools/register_sweep.py times other sizes)
+# Threads a block for count_splats and write_splats on a GPU (their registers bound the resident warps: tools/cuda_registers.py)
 BINNING_BLOCK_DIM = 256
 # The largest tile side the one-thread-a-tile compositor ("tiles", for CPUs) takes on a GPU: its thread keeps the
-# tile's state in local memory, which the driver reserves for every thread the card can hold (sm_90 NVRTC cubin,
-# tools/cuda_registers.py's frame size: 5,120 bytes a thread for 16x16 tiles, 40,960 for 32x32, 163,840 for 64x64, so
-# about 1.4, 11 and 44 GB on an H100's 270,336 resident threads). CPUs take every size RenderConfig allows.
+# tile's state in local memory, which the driver reserves for every thread the card can hold (sm_90: 5,120 bytes a
+# thread for 16x16 tiles, 40,960 for 32x32, tools/cuda_registers.py). CPUs take every size RenderConfig allows.
 CUDA_TILES_MAX_SIDE = 16
-# Sort keys as uint32 where a call's tile numbers fit 16 bits (the same sorted bits as the int64 keys, 4 bytes
-# less a key to write and move per sort pass), int64 past that. Intel Xeon (one thread), 160 views of the test
-# field at 64x48, 2 px LOD, 16x16 tiles: the sort 16-17 ms against 20-24 (tools/sort_keys_ab.py; untimed on a GPU).
-NARROW_SORT_KEYS = True
-# A call whose tile numbers pass 32 - DEPTH_KEY_BITS = 16 bits (on 8x8 tiles at 64x48, from 1,366 views) sorts int64 keys:
-# five 8-bit passes over 12-byte pairs instead of four over 8. On: such a call renders in counted passes of at most
-# 2^16 - 1 tiles each, each sorting uint32 keys with the same 16 depth bits, so the images are the same bit for bit; the
-# passes sync, so such a call takes no CUDA graph (an MPC step of that many views runs eagerly). Off until a GPU times
-# it (tools/register_sweep.py variant `N`, at --views 2048: the int64 sort is where 2,048 views of the test field lose
-# their ratio to gsplat, 1.68x against 2.01x at 512; on one AMD EPYC thread, 2,048 views of the test field at 64x48 with
-# 8x8 tiles: the sort 9.65 -> 5.63 s, project+bin 23.6 -> 18.1 s, the images equal, tools/sort_keys_ab.py --split).
-# On since the thirtieth session: H100 (GPU-07195556), the test field's views with the compositor's two bits a turn
-# (tools/register_sweep.py --views 2048, G,F,D,c80,M / G,F,D,c80,M,N): 2,048 views at 64x48 40.84 -> 35.02 ms, 512 at
-# 160x120 13.28 -> 11.95, the images equal; `beings bench` in one call 35.23 ms against gsplat's 71.52 (2.03x, 1.68x before).
-SPLIT_FOR_NARROW_KEYS = True
-# ... and a counted call so split renders in ONE pass whose keys sort in segments of that many views (uint32 keys of
-# each segment's own tiles, `Renderer._bin_counted`), composited in one launch: the passes' extra syncs and
-# compositor launches (each with its tail) go; write_splats still runs while the counts come back. The images are
-# the same bit for bit. CPUs bin serially in one pass, where the segments' counted binning would project twice:
-# they keep the passes (SEGMENTED_ON_CPUS, for tests).
-# NVIDIA H200 (thirtieth session, tools/register_sweep.py, split passes / segments, alternated, median of 5 each):
-# 2,048 views of the test field at 64x48 34.53 / 34.45 -> 33.34 / 33.22 ms; 512 at 160x120 12.00 / 11.71 -> 11.44 / 11.07;
-# 1,024 at 160x120 22.98 / 23.36 -> 21.48 / 21.72; 2,048 at 96x72 38.42 / 37.77 -> 36.59 / 36.46; the compositor 1.3 ms
-# less at 2,048 views (13.50 -> 12.24), the images equal. A sync-free call (an MPC step's graph) keeps the passes.
-SEGMENTED_NARROW_KEYS = True
-SEGMENTED_ON_CPUS = False
-# composite_shared's build on GPUs, by tile pixels: gathering Gaussians (the binning writes keys only, no records),
-# at 80 registers for 8x8 tiles. H100, 512 views of the test field at 64x48 (tools/register_sweep.py, base / G /
-# G,c80): render 12.86 / 11.43 / 10.96 ms, write_splats 3.51 / 1.78 / 1.78, composite 4.51 / 4.66 / 4.38, the MPC
-# step N = 64, K = 8 (2 px LOD, CUDA graph) 3.20 / 3.16 / 3.09 ms, the images equal. CPUs read records.
-GPU_SHARED_BUILD = {"gather": True}
-GPU_SHARED_REGISTERS = {64: 80}
-# ... and by tile pixels, how many of a lane's set mask bits a turn of its blend loop takes (`unroll`: two alphas in
-# flight before either blend, the image bit for bit; pixel-mask builds only, so tiles of at most 8x8). H100
-# (GPU-07195556), 512 views of the test field at 64x48 (tools/register_sweep.py, thirtieth session, base / G,F,D,c80,M):
-# the compositor 4.11 -> 3.75 ms, the render 9.42 -> 9.04, the MPC step N = 64, K = 8 (graph) 2.80 -> 2.65 ms.
-GPU_SHARED_UNROLL = {64: 2}
-# GPUs build the binning kernels (`fast_math_kernels`) and the compositors with Warp's fast_math (CUDA
-# `--use_fast_math`, as gsplat builds its own kernels): division, sqrt, log and exp in the projection, the support,
-# the depth key and alpha as the approximate instructions. H100, 512 views of the test field at 64x48
-# (tools/register_sweep.py, twenty-ninth session, G,c80 / M / G,F,c80,M): write_splats 1.77 / 1.11 / 1.11 ms,
-# count_splats 0.95 / 0.76 / 0.76, chunk_visibility 0.36 / 0.25 / 0.26, the compositor 4.38 / 4.39 / 4.11, the
-# render 11.25 / 10.28 / 9.64 ms; `beings bench` in one call 10.74 -> 9.56 ms against gsplat's 19.51 / 19.37 (1.82x ->
-# 2.03x); the images differ by at most 0.017 in a pixel (mean |RGB| from gsplat's unchanged, 0.00136).
-# RenderConfig.fast_math=False builds them exactly; CPUs build them exactly unless it is True.
-GPU_FAST_MATH = True
-
-
-def gpu_shared_build(pixels: int, fast_math: bool | None = None) -> dict:
-    """composite_shared's options on a GPU for tiles of `pixels`: GPU_SHARED_BUILD at GPU_SHARED_REGISTERS' budget,
-    GPU_SHARED_UNROLL's bits a turn, with fast math where `fast_math` (None: GPU_FAST_MATH)."""
-    fast = GPU_FAST_MATH if fast_math is None else bool(fast_math)
-    return {**GPU_SHARED_BUILD, "max_registers": GPU_SHARED_REGISTERS.get(pixels), "unroll": GPU_SHARED_UNROLL.get(pixels, 1), "fast_math": fast}
 
 
 def resolve_fast_math(fast_math: bool | None, device) -> bool:
-    """Whether a renderer with RenderConfig.fast_math = `fast_math` on `device` builds with fast math (None: on GPUs,
-    where GPU_FAST_MATH)."""
-    return bool(fast_math) if fast_math is not None else bool(device.is_cuda and GPU_FAST_MATH)
+    """Whether a renderer with RenderConfig.fast_math = `fast_math` on `device` builds with fast math (None: on GPUs)."""
+    return bool(fast_math) if fast_math is not None else bool(device.is_cuda)
 
 
 def fast_math_kernels() -> tuple:
@@ -307,13 +267,7 @@ def fast_math_kernels() -> tuple:
     compositors take it as a build option): the binning passes and the per-pixel compositor."""
     return (splat.chunk_visibility, splat.count_splats, splat.write_splats, splat.bin_splats_serial, composite.composite_pixels)
 
-# A counted render of a batch size seen before launches write_splats into buffers sized from that earlier call
-# (headroom x its counts) before it reads the counts back, so the device works while the host waits for them (on
-# a GPU the copy's event, not the stream) and launches the sort; the sort still takes exactly the counted pairs,
-# and a reserve that proves short writes again at the counted size. Off: the host reads the counts, then sizes
-# and launches write_splats, the device idle in between. H200, 512 views of the test field at 64x48 (register sweep,
-# twenty-eighth session): the render 10.41-10.47 ms on, 10.59 off, the images equal.
-OVERLAP_COUNT_READBACK = True
+
 _BUDGET_CHECK_FROM = 1 << 22  # without RenderConfig.max_pairs, smaller passes (about 300 MB of buffers) skip the free-memory query
 
 
@@ -485,19 +439,24 @@ class Renderer:
             raise ValueError(f"RenderConfig.compositor 'tiles' on {d} needs tiles of at most {CUDA_TILES_MAX_SIDE}x{CUDA_TILES_MAX_SIDE} pixels (a thread holds "
                              f"its tile in local memory, which the driver reserves for every resident thread), got tile_size {config.tile_size}; "
                              "'shared' or 'pixels' take larger tiles")
-        # floats a record: the per-pixel compositor never reads the extent's two rows (the tile and shared ones cull with them)
+        # floats a record: the per-pixel compositor never reads the extent's two rows (the tile one culls with them); the
+        # shared one reads no records (its sort values are Gaussians, which it projects as it gathers them)
         self.record_fields = int(splat.REC_BLEND) if self.compositor == "pixels" else splat.REC_FIELDS
+        self.gathers = self.compositor == "shared"
+        self.binning = config.binning if config.binning != "auto" else ("serial" if d.is_cpu else "counted")
+        if self.binning == "serial" and d.is_cuda:
+            raise ValueError(f"RenderConfig.binning 'serial' runs on CPUs only (one thread), got device {d}; 'counted' bins on a GPU")
         self.fast_math = resolve_fast_math(config.fast_math, d)
         if self.fast_math:  # built and loaded here, not in the CPU threads a render runs in (two threads building one
-            # kernel at once left a fast bin_splats_serial without its launch metadata, CI, 2026-12-21)
-            unused = {splat.bin_splats_serial} if d.is_cuda else set()  # (a GPU bins counted)
+            # kernel at once can leave it without Warp's launch metadata)
+            unused = {splat.bin_splats_serial} if self.binning == "counted" else set()
             unused |= {composite.composite_pixels} if self.compositor != "pixels" else set()
             for kernel in (k for k in fast_math_kernels() if k not in unused):
                 wp.load_module(self._kernel(kernel).module, device=d, block_dim=BINNING_BLOCK_DIM if kernel in (splat.count_splats, splat.write_splats) else None)
-        if self.compositor == "shared":  # (built here too: `_render_views` runs in those threads)
-            composite.composite_shared(config.tile_size**2, **self._shared_build(config.tile_size**2))
-        tiles_build = {"fast_math": True} if self.fast_math else {}
-        self._tiles_kernel = composite.composite_tiles(config.tile_size ** 2, **tiles_build) if self.compositor == "tiles" else None  # (built here, not in a thread)
+        # the tile-sized compositors' builds, made here too, not in those threads
+        pixels = config.tile_size**2
+        self._shared_kernel = composite.composite_shared(pixels, fast_math=self.fast_math) if self.compositor == "shared" else None
+        self._tiles_kernel = composite.composite_tiles(pixels, fast_math=self.fast_math) if self.compositor == "tiles" else None
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -576,12 +535,12 @@ class Renderer:
         return _MAX_PAIRS // 2 if not free else int(min(_MAX_PAIRS // 2, max(1 << 20, free // 2 // 72)))
 
     def _views_per_pass(self, n: int, ws: "_Workspace") -> int:
-        """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and on a GPU the per-(view, chunk)
+        """The most of n views one pass takes: (view, Gaussian) pairs (every LOD level's) under 2^31, and with counted binning the per-(view, chunk)
         buffers of `_PAIR_FIELDS` (32 bytes a pair) within half the free memory plus what this workspace holds for them
         (asked only past 256 MB: 2,048 views of a 1M-splat scene need 4.1 GB)."""
         per = max(1, min(n, _MAX_PAIRS // max(1, self.num_splats)))
         bytes_per_view = _PAIR_BYTES * self._chunk_centre.shape[0]
-        if self.device.is_cuda and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
+        if self.binning == "counted" and per * bytes_per_view > _BUDGET_CHECK_FROM * 64:
             free = self._free_bytes()
             if free:
                 held = _PAIR_BYTES * max(0, ws.capacity.get("pairs", 0))
@@ -594,8 +553,8 @@ class Renderer:
         n = viewmats.shape[0]
         per = self._views_per_pass(n, ws)
         narrow = self._narrow_pass_views(call_views)
-        if narrow and narrow < n and per == n and sync and SEGMENTED_NARROW_KEYS and (self.device.is_cuda or SEGMENTED_ON_CPUS):
-            try:  # one pass, its keys sorted in segments that fit uint32 keys
+        if narrow and narrow < n and per == n and sync and self.binning == "counted":
+            try:  # one pass, its keys sorted in segments that fit uint32 keys (serial binning and sync-free calls take passes)
                 return self._render_views(viewmats, ws, rgb, alpha, depth, clock, sync, call_views, segment_views=narrow)
             except _TooManyPairs:
                 per = max(1, n // 2)
@@ -639,7 +598,7 @@ class Renderer:
         """CPUs: records and sort keys in one serial pass (`bin_splats_serial`), its buffers sized from the last call
         with as many views (x headroom); a pass that finds them too small runs again at the exact size (the
         first call of a batch size: a pass that only counts, then one that writes). gather: keys whose values are
-        Gaussians, no records (`composite_shared(gather=True)`). (records, pairs)."""
+        Gaussians, no records (the shared compositor's). (records, pairs)."""
         num_views, d = viewmats.shape[0], self.device
         ws.ensure("totals", 2, {"totals": wp.int64})
         totals = ws.bufs["totals"]
@@ -666,30 +625,23 @@ class Renderer:
         clock.lap("project+bin")
         return num_records, num_pairs
 
-    def _shared_build(self, pixels: int) -> dict:
-        """composite_shared's options for tiles of `pixels` on this device (GPU_SHARED_BUILD on GPUs; on CPUs none but
-        fast math where asked)."""
-        if not self.device.is_cuda:
-            return {"fast_math": True} if self.fast_math else {}
-        return gpu_shared_build(pixels, self.fast_math)
-
     def _kernel(self, kernel):
-        """`kernel` as this renderer launches it: built with fast math where `self.fast_math` (`splat.kernel_build`).
-        The caller passes the module's attribute at launch time (tools/register_sweep.py swaps them)."""
+        """`kernel` as this renderer launches it: built with fast math where `self.fast_math` (`splat.kernel_build`)."""
         return splat.kernel_build(kernel, fast_math=True) if self.fast_math else kernel
 
     def _key_format(self, call_views: int) -> KeyFormat:
-        """The sort keys of a render call of call_views views (uint32 only while NARROW_SORT_KEYS is on; with
-        SPLIT_FOR_NARROW_KEYS also for calls rendered in passes that fit them, `_narrow_pass_views`)."""
+        """The sort keys of a render call of call_views views: uint32 where its tile numbers fit them or it renders in
+        segments or passes that fit them (`_narrow_pass_views`), int64 where one view's tiles alone do not."""
+        min_bits = self.config.depth_key_bits
         if self._narrow_pass_views(call_views):
-            return KeyFormat.for_call(32 - splat.DEPTH_KEY_BITS, True)
-        return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), NARROW_SORT_KEYS)
+            return KeyFormat.for_call(32 - min_bits, min_bits)
+        return KeyFormat.for_call(max(1, int(call_views * self.tiles_per_view).bit_length()), min_bits)
 
     def _narrow_pass_views(self, call_views: int) -> int:
-        """With SPLIT_FOR_NARROW_KEYS, the most views a pass of a call of call_views views may take so that its tile
-        numbers and the spare tile fit 32 - DEPTH_KEY_BITS bits, where the call's would not (0: no such split)."""
-        limit = (1 << (32 - splat.DEPTH_KEY_BITS)) - 1  # tile numbers 0 .. limit, the spare tile's among them
-        if not (NARROW_SORT_KEYS and SPLIT_FOR_NARROW_KEYS) or call_views * self.tiles_per_view <= limit:
+        """The most views a segment or pass of a call of call_views views may take so that its tile numbers and the
+        spare tile fit 32 - depth_key_bits bits, where the call's would not (0: no such split)."""
+        limit = (1 << (32 - self.config.depth_key_bits)) - 1  # tile numbers 0 .. limit, the spare tile's among them
+        if call_views * self.tiles_per_view <= limit:
             return 0
         return limit // self.tiles_per_view  # 0 where one view's tiles alone pass the limit: int64 keys then
 
@@ -699,7 +651,7 @@ class Renderer:
         (`chunk_visibility`, a scan, `compact_drawn`), `count_splats` over them, a scan, one host
         sync to size the buffers (none for sync=False: sized from the reserve), `write_splats` at the scanned
         slots (gather: keys only, their values Gaussians). A counted call of a batch size seen before launches
-        write_splats sized from the reserve first and reads the counts while it runs (`OVERLAP_COUNT_READBACK`).
+        write_splats sized from the reserve first and reads the counts while it runs (the device busy while the host waits).
         (records, pairs, pairs to sort, pending) with records = pairs = -1 and pending set for sync=False.
         segment_views > 0 (counted calls only): the keys of views [s S, s S + S) (S = segment_views) number their tiles
         from the segment's first and fill [2 a_s, 2 a_s + 2 n_s) of the key buffers (n_s keys and the sort's scratch);
@@ -724,7 +676,7 @@ class Renderer:
         if segment_views:  # (counted calls only) each segment's key offset a_s, copied back with the counts
             dev_starts, host_starts = ws.segment_buffers(-(-num_views // segment_views) + 1)
             wp.launch(splat.segment_starts, dim=dev_starts.shape[0], inputs=[drawn_ends, ends, num_views, num_chunks, segment_views], outputs=[dev_starts], device=d)
-        early = sync and OVERLAP_COUNT_READBACK and num_views in ws.reserve  # write_splats first, sized from the reserve
+        early = sync and num_views in ws.reserve  # write_splats first, sized from the reserve
         if early or segment_views:  # the counts (and starts) copied back without waiting: write_splats' slots come from the device's scan
             wp.copy(ws.early, ends, src_offset=ends.shape[0] - 1, count=1)  # (pinned on a GPU: no wait here)
             if host_starts is not None:
@@ -800,7 +752,7 @@ class Renderer:
         a sync=False call (-1, -1, (the device's last scan entry, the reserve used, ws)). call_views: the views of
         the render() call this pass is part of (default: this pass's), which set the sort's depth bits.
         segment_views > 0 (counted): its keys sorted in segments of that many views, each with uint32 keys of its
-        own tiles, then composited in one launch (`_bin_counted`, `SEGMENTED_NARROW_KEYS`)."""
+        own tiles, then composited in one launch (`_bin_counted`)."""
         num_views = viewmats.shape[0]
         cfg, d = self.config, self.device
         num_tiles = num_views * self.tiles_per_view
@@ -809,9 +761,8 @@ class Renderer:
         # the call is split (CPU threads, memory, array limits) a view's image is the same (ties keep record order)
         keys = self._key_format(call_views or num_views)
         pixels = cfg.tile_size * cfg.tile_size
-        shared = composite.composite_shared(pixels, **self._shared_build(pixels)) if self.compositor == "shared" else None
-        gather = bool(getattr(shared, "gathers", False))  # its keys' values are Gaussians: no records
-        if d.is_cpu and sync and not segment_views:
+        shared, gather = self._shared_kernel, self.gathers  # a gathering compositor's keys' values are Gaussians: no records
+        if self.binning == "serial" and sync and not segment_views:
             num_records, num_pairs = self._bin_serial(viewmats, ws, clock, keys, gather)
             pair_cap, pending = num_pairs, None
         else:
@@ -848,8 +799,8 @@ class Renderer:
         if self.compositor == "tiles":
             wp.launch(self._tiles_kernel, dim=(num_views, self.tiles_y, self.tiles_x), inputs=args, outputs=out, device=d)
         elif self.compositor == "shared":
-            threads = shared.shared_threads  # a tile's block: its pixels, or half of them with two a lane
-            args[4:4] = [self._splats, viewmats, self._optics]  # (what a gathering build projects from)
+            threads = shared.shared_threads  # a tile's block: a lane a pixel
+            args[3:4] = [self._splats, viewmats, self._optics]  # (no records: what it projects the Gaussians it gathers from)
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                 wp.launch(shared, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:

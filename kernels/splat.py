@@ -132,7 +132,7 @@ def quat_rotation(q: wp.vec4) -> wp.mat33:
 @wp.func
 def cull_reach(extent: float) -> float:
     """A support box's half width widened by 1 % + 0.1 px against rounding in the conic (the cull's margin:
-    thin splats' float32 alpha reaches at most 5e-4 of a half width beyond the box, tools/cull_stats.py --edges)."""
+    thin splats' float32 alpha reaches at most 5e-4 of a half width beyond the box)."""
     return extent * 1.01 + 0.1
 
 
@@ -529,7 +529,7 @@ def write_splat(
     """Record `rec` of shown Gaussian g (its SH colour along mu - centre, the camera centre), and one key (`sort_key`
     of the global tile and the depth key) per tile its ellipse reaches from slot `off` on (none at or past `stop`),
     each key's value rec; returns the next free key slot. gather != 0 (a renderer whose compositor projects the
-    Gaussians itself, `composite_shared(gather=True)`): no record, each key's value g."""
+    Gaussians itself, the shared compositor): no record, each key's value g."""
     value = rec
     if gather != 0:
         value = g
@@ -789,7 +789,7 @@ _BUILDS_LOCK = threading.Lock()  # a build made once even where CPU render threa
 def kernel_build(kernel, max_registers: int | None = None, fast_math: bool = False):
     """`kernel` (any module's) rebuilt in a module of its own with a CUDA register budget (`__maxnreg__`; None
     keeps the kernel's own) and/or Warp's fast_math (CUDA `--use_fast_math`: division, sqrt, log and exp as the
-    approximate instructions, denormals flushed; the renderer's GPU default, `render.GPU_FAST_MATH`); the kernel
+    approximate instructions, denormals flushed; the renderer's GPU default); the kernel
     itself where neither changes it. Built once a (kernel, build); generic kernels keep their key overloads."""
     max_registers = max_registers if max_registers is not None else kernel.options.get("cuda_max_registers")
     if max_registers == kernel.options.get("cuda_max_registers") and not fast_math:

@@ -252,11 +252,10 @@ def test_both_compositors_match_reference_and_each_other(device, compositor):
 
 
 def test_fast_math_builds_match_the_reference_and_the_exact_build(device):
-    """RenderConfig.fast_math: the binning and blending kernels built with Warp's fast_math (the GPU default,
-    render.GPU_FAST_MATH) render every compositor within the reference's tolerance and within a few 1e-3 of the
+    """RenderConfig.fast_math: the binning and blending kernels built with Warp's fast_math (the GPU default)
+    render every compositor within the reference's tolerance and within a few 1e-3 of the
     exact build (fresh seed); CPUs build exactly unless asked (Warp's CPU builds change no bit with it here), and a
     bad value is refused."""
-    from beings_warp import render
     from beings_warp.kernels import splat
 
     seed = np.random.SeedSequence().entropy % (2**31)
@@ -268,7 +267,7 @@ def test_fast_math_builds_match_the_reference_and_the_exact_build(device):
         assert not exact.fast_math
         diff = np.abs(fast.rgb.numpy() - exact.render(_views()).rgb.numpy())
         assert diff.max() < 0.02 and diff.mean() < 1e-4, f"seed {seed}, {compositor}: fast math moved the image by {diff.max():.3g} (mean {diff.mean():.2g})"
-    assert Renderer(scene, camera, device=device).fast_math == (device != "cpu" and render.GPU_FAST_MATH)
+    assert Renderer(scene, camera, device=device).fast_math == (device != "cpu")
     with pytest.raises(ValueError, match="RenderConfig.fast_math must be True, False or None.*'yes'"):
         RenderConfig(fast_math="yes")
     with pytest.raises(ValueError, match="RenderConfig.fast_math must be True, False or None.*got 1"):
@@ -471,35 +470,29 @@ def test_sync_free_render_matches_and_reports_overflow(device):
     np.testing.assert_array_equal(again.numpy()[0], counted.numpy()[0])
 
 
-@pytest.mark.parametrize("gather", [False, True])
-def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, gather):
+@pytest.mark.parametrize("compositor", ["pixels", "shared"])
+def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeypatch, compositor):
     """A counted render of a batch size seen before launches write_splats into buffers sized from that call's
-    counts (x headroom) before it reads its own (render.OVERLAP_COUNT_READBACK; on a GPU it waits for the copy's
-    event, not the stream): the same images and counts as reading them first, the sort over exactly the counted
-    pairs; a reserve too small (from sparser views) writes again at the counted size. Records, and keys of
-    Gaussians for the gathering compositor. (On a CPU the GPU's counted binning stands in for the serial one.)"""
+    counts (x headroom) before it reads its own (on a GPU it waits for the copy's event, not the stream): the same
+    images and counts as the first call, which reads them first, the sort over exactly the counted pairs; a
+    reserve too small (from sparser views) writes again at the counted size. Records, and keys of Gaussians for
+    the gathering shared compositor; RenderConfig.binning="counted" on a CPU too."""
     from beings_warp import render as render_module
-    from beings_warp.kernels import composite
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(400, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(48, 32, 80.0)
-    config = RenderConfig(tile_size=8, compositor="shared" if gather else "auto")
-    if device == "cpu":
-        monkeypatch.setattr(Renderer, "_bin_serial", lambda self, vm, ws, clock, keys, gather=False: self._bin_counted(vm, ws, clock, True, keys, gather)[:2])
-    factory = composite.composite_shared
-    monkeypatch.setattr(composite, "composite_shared", lambda batch, **build: factory(batch, **{**build, "gather": gather}) if build or gather else factory(batch))
-    monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", False)
-    want = Renderer(scene, camera, device=device, config=config, cpu_threads=1).render(_views())
-    records, pairs = want.num_records, want.num_intersections
-    assert pairs > records > 0, f"seed {seed}: views too empty to test"
-    monkeypatch.setattr(render_module, "OVERLAP_COUNT_READBACK", True)
+    config = RenderConfig(tile_size=8, compositor=compositor, binning="counted")
     written, sorted_counts = [], []
     write, sort = Renderer._write_splats, render_module.sort_pairs
     monkeypatch.setattr(Renderer, "_write_splats", lambda self, *a: written.append(a[4]) or write(self, *a))  # its pair_cap
     monkeypatch.setattr(render_module, "sort_pairs", lambda keys, values, count, *a: sorted_counts.append(count) or sort(keys, values, count, *a))
     renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
-    got = [renderer.render(_views()), renderer.render(_views())]  # no reserve yet: counts read first; then written first
+    assert renderer.binning == "counted" and renderer.gathers == (compositor == "shared")
+    want = renderer.render(_views())  # no reserve yet: the counts read first
+    records, pairs = want.num_records, want.num_intersections
+    assert pairs > records > 0, f"seed {seed}: views too empty to test"
+    got = [renderer.render(_views())]  # then written first
     ws = renderer._workspaces[0]
     ws.reserve[len(_views())] = (records // 3, pairs // 3)
     got.append(renderer.render(_views()))  # a reserve too small: written twice
@@ -510,6 +503,16 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
         assert (result.num_records, result.num_intersections) == (records, pairs)
         for x, y in zip(result.numpy(), want.numpy()):
             np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    serial = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=8, compositor=compositor), cpu_threads=1) if device == "cpu" else None
+    if serial is not None:  # the CPU's own binning: the same images
+        assert serial.binning == "serial"
+        for x, y in zip(serial.render(_views()).numpy(), want.numpy()):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
+    else:
+        with pytest.raises(ValueError, match="binning 'serial' runs on CPUs only"):
+            Renderer(scene, camera, device=device, config=RenderConfig(binning="serial"))
+    with pytest.raises(ValueError, match="RenderConfig.binning must be one of"):
+        RenderConfig(binning="parallel")
 
 
 @pytest.mark.parametrize("keys", ["uint32", "int64"])
@@ -553,11 +556,11 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
 
 
 def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
-    """The shared-memory compositor's block logic (64 or 256 threads gathering each batch together, stopping
-    when all are done), run on the CPU with Warp's cooperative CPU blocks in a fresh process: bit-equal to
-    the per-pixel compositor, with the warp cull, with two pixels a lane (blocks of half a tile), with the cull as record masks (a lane's test of its record, one block sum) and gathering the Gaussians
-    (each lane projecting the one it loads), and with each lane loading its next entry a batch ahead. (Without CPU blocks each
-    thread is its own block; the other tests cover that.)"""
+    """The shared-memory compositor's block logic (16 to 256 threads gathering each batch together, each lane
+    projecting the Gaussian it loads, stopping when all are done), run on the CPU with Warp's cooperative CPU
+    blocks in a fresh process: bit-equal to the per-pixel compositor with each lane's own mask (tiles up to 8x8;
+    5x5, whose warps' rows do not start at a row's first pixel) and with the warp cull (16x16). (Without CPU
+    blocks each thread is its own block; the other tests cover that.)"""
     import subprocess
     import sys
     import textwrap
@@ -571,21 +574,12 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         scene = random_scene(600, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
         cam = Camera.from_fov(70, 45, 80.0)
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
-        from beings_warp.kernels import composite, splat
-        factory = composite.composite_shared
-        # (options, tiles): the warp cull (16x16 tiles' build); two pixels a lane (5: a pixel short of two a lane,
-        # rows not warp-aligned); each lane's own mask (tiles up to 8x8)
-        variants = [(dict(pixel_masks=False), (8, 16)), (dict(lane_pixels=2), (5, 8, 16)),
-                    (dict(pixel_masks=True), (4, 5, 8)), (dict(gather=True), (5, 8, 16)), (dict(gather=True, lane_pixels=2), (8,)),
-                    (dict(pixel_masks=True, unroll=2), (4, 5, 8)), (dict(gather=True, unroll=2), (5, 8))]
-        for options, tiles in variants:
-            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
-            for tile in tiles:
-                a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
-                b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
-                assert (a[1] > 0.5).mean() > 0.1
-                for x, y in zip(a, b):
-                    np.testing.assert_array_equal(x, y, err_msg=str(options))
+        for tile in (4, 5, 8, 16):
+            a = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="pixels")).render(poses).numpy()
+            b = Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor="shared")).render(poses).numpy()
+            assert (a[1] > 0.5).mean() > 0.1
+            for x, y in zip(a, b):
+                np.testing.assert_array_equal(x, y, err_msg=str(tile))
         print("ok")
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
@@ -593,43 +587,32 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
 
 
 def test_shared_compositor_gathering_gaussians_renders_the_records_images(device):
-    """`composite_shared(gather=True)`: the sort's values are Gaussians and the compositor projects each one it
-    gathers into its tile's view; the binning writes keys only, and no record buffer is held. The images are
-    those of the record-reading build (bit for bit on a CPU, where both builds compute the same floats; within
-    float rounding on a GPU, whose compiler may contract the two builds' projections differently), counted and
-    sync-free, with the view-dependent colours of SH degree 2, and the record and pair counts the same. GPUs gather
-    by default (render.GPU_SHARED_BUILD), CPUs read records."""
-    from beings_warp.kernels import composite
-
+    """The shared compositor's sort values are Gaussians and it projects each one it gathers into its tile's view;
+    the binning writes keys only, and no record buffer is held. The images are those of the per-pixel compositor,
+    which reads records (bit for bit on a CPU, where both compute the same floats; within float rounding on a GPU,
+    whose compiler may contract the two kernels' projections differently), counted and sync-free, with the
+    view-dependent colours of SH degree 2, and the record and pair counts the same."""
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
     camera = Camera.from_fov(56, 40, 80.0)
     mats = _views()
-    factory = composite.composite_shared
-    default = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=8, compositor="shared"))
-    assert factory(64, **default._shared_build(64)).gathers == (device != "cpu")  # the GPU default; a CPU reads records
-    try:
-        for tile in (8, 16):
-            config = RenderConfig(tile_size=tile, compositor="shared")
-            composite.composite_shared = lambda batch, **build: factory(batch, gather=False)
-            want = Renderer(scene, camera, device=device, config=config).render(mats)
-            composite.composite_shared = lambda batch, **build: factory(batch, gather=True)
-            for sync in (True, False):
-                renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
-                got = renderer.render(mats, sync=True)
-                if not sync:
-                    got = renderer.render(mats, sync=False)
-                    assert got.check()
-                assert (got.num_records, got.num_intersections) == (want.num_records, want.num_intersections)
-                assert renderer._workspaces[0].capacity["records"] == 1, "a gathering render holds no records"
-                assert (want.numpy()[1] > 0.5).mean() > 0.1, f"seed {seed}: the views should be mostly covered"
-                for x, y in zip(got.numpy(), want.numpy()):
-                    if device == "cpu":
-                        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
-                    else:  # the projection compiled into two kernels: FMA contractions differ (H200, thirtieth session: 6 of 8,960 depths by 1.3e-5 at 2.19, 5.8e-6 relative)
-                        np.testing.assert_allclose(x, y, atol=1e-5, rtol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
-    finally:
-        composite.composite_shared = factory
+    for tile in (8, 16):
+        want = Renderer(scene, camera, device=device, config=RenderConfig(tile_size=tile, compositor="pixels")).render(mats)
+        config = RenderConfig(tile_size=tile, compositor="shared")
+        for sync in (True, False):
+            renderer = Renderer(scene, camera, device=device, config=config, cpu_threads=1)
+            got = renderer.render(mats, sync=True)
+            if not sync:
+                got = renderer.render(mats, sync=False)
+                assert got.check()
+            assert (got.num_records, got.num_intersections) == (want.num_records, want.num_intersections)
+            assert renderer._workspaces[0].capacity["records"] == 1, "a gathering render holds no records"
+            assert (want.numpy()[1] > 0.5).mean() > 0.1, f"seed {seed}: the views should be mostly covered"
+            for x, y in zip(got.numpy(), want.numpy()):
+                if device == "cpu":
+                    np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
+                else:  # the projection compiled into two kernels: FMA contractions differ (seen on an H200: 6 of 8,960 depths by 1.3e-5 at 2.19)
+                    np.testing.assert_allclose(x, y, atol=1e-5, rtol=1e-5, err_msg=f"seed {seed}, tile {tile}, sync {sync}")
 
 
 def test_shared_compositor_on_several_cpu_threads(cpu_only):
@@ -684,11 +667,10 @@ def test_batches_over_the_pair_budget_render_in_view_sub_batches(device):
         RenderConfig(max_pairs=0)
 
 
-def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch):
-    """On a GPU the per-(view, chunk) buffers take _PAIR_BYTES a pair: with (pretend) little free memory, a batch is
-    rendered in view sub-batches sized to it, with the same images."""
-    if device == "cpu":
-        pytest.skip("the CPU bins in one serial pass, without count buffers")
+def test_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch):
+    """The counted binning's per-(view, chunk) buffers take _PAIR_BYTES a pair: with (pretend) little free memory, a
+    batch is rendered in view sub-batches sized to it, with the same images (on a CPU with RenderConfig.binning
+    "counted": its serial binning holds no such buffers)."""
     import beings_warp.render as render_module
 
     seed = np.random.SeedSequence().entropy % (2**31)
@@ -696,7 +678,7 @@ def test_gpu_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch
     camera = Camera.from_fov(48, 32, 80.0)
     mats = _views()
     whole = Renderer(scene, camera, device=device).render(mats)
-    renderer = Renderer(scene, camera, device=device, config=RenderConfig(chunk_size=1))
+    renderer = Renderer(scene, camera, device=device, config=RenderConfig(chunk_size=1, binning="counted"), cpu_threads=1)
     monkeypatch.setattr(render_module, "_BUDGET_CHECK_FROM", 1)
     # half of it: two views' buffers (one chunk a Gaussian)
     monkeypatch.setattr(Renderer, "_free_bytes", lambda self: 2 * render_module._PAIR_BYTES * scene.num_gaussians * 2)
@@ -749,25 +731,16 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
     render = lambda c: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=8, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
     a = render("pixels")
     assert (a[1] > 0.99).mean() > 0.3, f"seed {seed}: too few saturated pixels to test the exit"
-    from beings_warp.kernels import composite
-
-    factory = composite.composite_shared
-    try:
-        # the default (a lane's own mask on 8x8 tiles); the warp cull; two pixels a lane
-        for options in ({}, {"pixel_masks": False}, {"lane_pixels": 2}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
-            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
-            for x, y in zip(a, render("shared")):
-                np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {options}")
-    finally:
-        composite.composite_shared = factory
+    for x, y in zip(a, render("shared")):  # a lane's own mask, on 8x8 tiles
+        np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
 
 
 def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     """The shared compositor's warp cull skips a record only where its support box (widened by 1 % + 0.1 px)
     misses the warp's pixel rows: on splats up to 10,000 times longer than wide, close to the camera (their
     conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
-    one pixel a lane and two, with the cull per record or as each lane's own mask (8x8 tiles, and
-    5x5 whose warps' rows do not start at a row's first pixel)."""
+    as each lane's own mask (8x8 tiles, and 5x5 whose warps' rows do not start at a row's first pixel) and as the
+    warp cull (16x16)."""
     from beings_warp.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -776,123 +749,63 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     rng = np.random.default_rng(seed)
     poses = np.column_stack([rng.uniform(-0.3, 0.3, (3, 2)), np.zeros(3), rng.uniform(-0.4, 0.4, 3)])
     render = lambda c, tile=8: Renderer(scene, cam, device="cpu", config=RenderConfig(tile_size=tile, compositor=c), cpu_threads=1).render(poses).numpy()  # noqa: E731
-    from beings_warp.kernels import composite
-
-    factory = composite.composite_shared
-    try:
-        # one pixel a lane; two (the cull per half of the tile's rows); a lane's own mask, and with two of its set bits a turn
-        for options in ({}, {"lane_pixels": 2}, {"pixel_masks": True}, {"pixel_masks": True, "unroll": 2}):
-            composite.composite_shared = lambda batch, options=options, **build: factory(batch, **options)
-            for tile in (8, 5):
-                for x, y in zip(render("pixels", tile), render("shared", tile)):
-                    np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}, {options}")
-    finally:
-        composite.composite_shared = factory
+    for tile in (8, 5, 16):
+        for x, y in zip(render("pixels", tile), render("shared", tile)):
+            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, tile {tile}")
 
 
-def test_narrow_sort_keys_sort_the_same_bits(device, monkeypatch):
-    """uint32 sort keys (tile << D | depth_q >> (32 - D)) give the images of int64 keys bit for bit, counted
-    and sync-free, on several CPU threads, for Gaussians whose depths differ by less than the finest bits the
-    sort reads; a call whose tile numbers pass 16 bits keeps int64 keys (fresh seed)."""
+def test_key_formats_and_how_a_call_splits_for_them(device):
+    """uint32 sort keys while a call's tile numbers fit 32 - depth_key_bits bits (with the config's 16 at 64x48 on
+    8x8 tiles: 1,365 views), segments or passes of views that fit them past that, int64 keys where one view's
+    tiles alone do not fit."""
     import warp as wp
 
-    from beings_warp import render as render_module
-
-    seed = int(np.random.SeedSequence().entropy % (2**31))
-    scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
+    scene = random_scene(50, seed=0)
     cam = Camera.from_fov(64, 48, 80.0)
-    images = {}
-    for narrow in (True, False):
-        monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", narrow)
-        r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
-        assert r._key_format(12).dtype == (wp.uint32 if narrow else wp.int64)
-        counted = r.render(poses)
-        free = r.render(poses, sync=False)
-        assert free.check()
-        images[narrow] = (counted.numpy(), free.numpy())
-    assert (images[True][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
-    for a, b in zip(images[True], images[False]):
-        for x, y in zip(a, b):
-            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
-    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
-    monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", False)  # (on: such a call renders in passes, the next test)
     r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8))
     assert r.tiles_per_view == 48
-    assert r._key_format(65535 // 48)[:2] == (wp.uint32, 16) and r._key_format(65536 // 48 + 1)[:2] == (wp.int64, 32)
+    assert r._key_format(65535 // 48)[:2] == (wp.uint32, 16) and r._narrow_pass_views(65535 // 48) == 0
+    assert r._key_format(65536 // 48 + 1)[:2] == (wp.uint32, 16) and r._narrow_pass_views(65536 // 48 + 1) == 65535 // 48
+    fine = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, depth_key_bits=26))  # 6 tile bits: one view
+    assert fine._key_format(1)[:2] == (wp.uint32, 26) and fine._key_format(12)[:2] == (wp.uint32, 26) and fine._narrow_pass_views(12) == 1
+    small_tiles = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=4, depth_key_bits=26))  # 192 tiles a view > 63
+    assert small_tiles._narrow_pass_views(12) == 0 and small_tiles._key_format(12)[:2] == (wp.int64, 32)
+    with pytest.raises(ValueError, match="depth_key_bits must be an integer in 8..28"):
+        RenderConfig(depth_key_bits=30)
 
 
-def test_calls_past_the_narrow_keys_tile_bits_can_render_in_passes_that_fit_them(device, monkeypatch):
-    """render.SPLIT_FOR_NARROW_KEYS: a call whose tile numbers pass 32 - DEPTH_KEY_BITS bits renders in counted passes
-    whose tiles fit them, with uint32 keys, giving the int64 keys' images bit for bit (counted and sync-free, two CPU
-    threads where a CPU; DEPTH_KEY_BITS raised to 26 so that 12 views of 48 tiles pass the 6 bits left: a view a pass); a view
-    whose tiles alone pass them keeps int64 keys (fresh seed)."""
-    import warp as wp
-
-    from beings_warp import render as render_module
-    from beings_warp.kernels import splat
-
+def test_a_call_past_the_narrow_keys_tile_bits_renders_the_int64_keys_images(device):
+    """A call whose tile numbers pass 32 - depth_key_bits bits: counted, in one pass whose keys sort segment by segment
+    (a segment of views whose tiles fit the uint32 keys' tile bits, numbered from its first), composited in one launch;
+    sync-free, and with the CPU's serial binning, in passes of such views. Each gives, bit for bit, the images
+    of int64 keys reading the same depth bits (a view whose tiles alone pass the bits: 4x4 tiles, which do
+    not change the image), on near-equal depths, with 1 and 2 views a segment (depth_key_bits 26, 25; the last
+    segment short), counted (first, and again with a reserve: written before the counts are read), on two CPU
+    threads where a CPU (fresh seed)."""
     seed = int(np.random.SeedSequence().entropy % (2**31))
     scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
-    cam = Camera.from_fov(64, 48, 80.0)
-    monkeypatch.setattr(splat, "DEPTH_KEY_BITS", 26)
-    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
-    monkeypatch.setattr(render_module, "SEGMENTED_NARROW_KEYS", False)  # (a GPU's counted call takes one pass of segments: the next test)
-    images, counts = {}, {}
-    for split in (False, True):
-        monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", split)
-        r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
-        assert r._key_format(12)[:2] == ((wp.uint32, 26) if split else (wp.int64, 32)) and r._narrow_pass_views(12) == (1 if split else 0)
-        counted = r.render(poses)
-        free = r.render(poses, sync=False)
-        assert free.check()
-        images[split] = (counted.numpy(), free.numpy())
-        counts[split] = (counted.num_records, counted.num_intersections, free.num_records, free.num_intersections)
-        whole = 6 if r.device.is_cpu else 12  # a CPU thread's half of the call; a GPU takes the call at once
-        assert max(max(ws.reserve) for ws in r._workspaces if ws.reserve) == (1 if split else whole), "a view a pass when split"
-    assert counts[True] == counts[False]
-    assert (images[True][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
-    for a, b in zip(images[True], images[False]):
-        for x, y in zip(a, b):
-            np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}")
-    monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", True)
-    small_tiles = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=4, compositor="pixels"))  # 192 tiles a view > 63
-    assert small_tiles._narrow_pass_views(12) == 0 and small_tiles._key_format(12).dtype == wp.int64
-
-
-def test_a_counted_call_past_the_narrow_keys_tile_bits_can_sort_in_segments_in_one_pass(device, monkeypatch):
-    """render.SEGMENTED_NARROW_KEYS: such a call renders in one pass whose keys sort segment by segment (a segment of
-    views whose tiles fit the uint32 keys' tile bits, numbered from its first), composited in one launch, giving the
-    int64 keys' images and counts bit for bit, and the split passes' too; with 1, 2 and 5 views a segment (the last
-    one short), counted (first, and again with a reserve: written before the counts are read) and sync-free
-    (the sync-free call takes the passes), on a CPU through the GPU's counted
-    binning (SEGMENTED_ON_CPUS; fresh seed)."""
-    from beings_warp import render as render_module
-    from beings_warp.kernels import splat
-
-    seed = int(np.random.SeedSequence().entropy % (2**31))
-    scene, poses = _dense_views(seed, 12)  # near-equal depths: the sort's finest depth bits decide the order
-    cam = Camera.from_fov(64, 48, 80.0)  # 48 tiles a view of 8x8
-    monkeypatch.setattr(render_module, "NARROW_SORT_KEYS", True)
-    monkeypatch.setattr(render_module, "SEGMENTED_ON_CPUS", True)
-    for depth_bits, per_segment in ((26, 1), (25, 2), (24, 5)):  # 63, 127, 255 tiles a segment at most
-        monkeypatch.setattr(splat, "DEPTH_KEY_BITS", depth_bits)
+    poses = poses[:11]  # (segments of two views: the last one short, on the GPU and on the second CPU thread)
+    cam = Camera.from_fov(64, 48, 80.0)  # 48 tiles a view of 8x8, 192 of 4x4
+    binnings = ("counted", "serial") if device == "cpu" else ("counted",)
+    for depth_bits, per_segment in ((26, 1), (25, 2)):  # 63, 127 tiles a segment at most
         images, counts = {}, {}
-        for mode in ("int64", "passes", "segments"):
-            monkeypatch.setattr(render_module, "SPLIT_FOR_NARROW_KEYS", mode != "int64")
-            monkeypatch.setattr(render_module, "SEGMENTED_NARROW_KEYS", mode == "segments")
-            r = Renderer(scene, cam, device=device, config=RenderConfig(tile_size=8, compositor="pixels"), cpu_threads=2)
-            assert r._narrow_pass_views(12) == (0 if mode == "int64" else per_segment)
+        for mode in ("int64",) + binnings:
+            config = RenderConfig(tile_size=4 if mode == "int64" else 8, compositor="pixels", depth_key_bits=depth_bits, binning="auto" if mode == "int64" else mode)
+            r = Renderer(scene, cam, device=device, config=config, cpu_threads=2)
+            assert r._narrow_pass_views(11) == (0 if mode == "int64" else per_segment)
             counted = r.render(poses)
-            segments, views = r._workspaces[0].segments, 6 if r.device.is_cpu else 12  # (a CPU thread's half of the call)
-            assert (segments is not None and segments[0] == per_segment and len(segments[1]) == -(-views // per_segment) + 1) == (mode == "segments")
+            segments, views = r._workspaces[0].segments, 5 if r.device.is_cpu else 11  # (the first CPU thread's part of the call: 5 of 11)
+            assert (segments is not None and segments[0] == per_segment and len(segments[1]) == -(-views // per_segment) + 1) == (mode == "counted")
+            if mode == "serial":  # passes of per_segment views each
+                assert max(max(ws.reserve) for ws in r._workspaces if ws.reserve) == per_segment
             free = r.render(poses, sync=False)
             assert free.check()
             again = r.render(poses[::-1].copy())  # counted with a reserve: write_splats launched before the counts are read
             images[mode] = (counted.numpy(), free.numpy(), tuple(x[::-1] for x in again.numpy()))
-            counts[mode] = (counted.num_records, counted.num_intersections, again.num_records, again.num_intersections)
-        assert counts["segments"] == counts["int64"] == counts["passes"]
+            counts[mode] = (counted.num_records, counted.num_intersections, free.num_records, free.num_intersections, again.num_records, again.num_intersections)
         assert (images["int64"][0][1] > 0.5).mean() > 0.1, f"seed {seed}: views too empty"
-        for mode in ("passes", "segments"):
+        for mode in binnings:
+            assert counts[mode] == counts[binnings[0]], f"seed {seed}, {mode}"  # (4x4 tiles bin other records and pairs: none that reach a pixel centre)
             for a, b in zip(images[mode], images["int64"]):
                 for x, y in zip(a, b):
                     np.testing.assert_array_equal(x, y, err_msg=f"seed {seed}, {mode}, {per_segment} views a segment")

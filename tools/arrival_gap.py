@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from beings_warp import scenes  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402

@@ -4,20 +4,18 @@ launched with, and the counts are read from the cubin's .nv.info section (the fi
 reports: on an H200 it gave 122 registers for composite_shared_64 with the batch gathered by
 wp.tile_load_indexed, 96 for write_splats, 79 for count_splats, 40 for chunk_visibility, the same as here).
 
-    python tools/cuda_registers.py [--arch 90] [--max-registers 64 80]
+    python tools/cuda_registers.py [--arch 90]
 
 Resident warps per SM follow: 65,536 registers / (registers x block threads, in blocks), at most 64 warps
-and 32 blocks. A register budget (`__maxnreg__`, --max-registers) trades spills (the local bytes) for warps.
+and 32 blocks. A register budget (`__maxnreg__`, composite.SHARED_MAX_REGISTERS) trades spills (the local bytes)
+for warps.
 """
 
 from __future__ import annotations
 
 import argparse
 import struct
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
 
@@ -97,20 +95,15 @@ def module_rows(module, block_threads: int, arch: int) -> list[tuple[str, int, i
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--arch", type=int, default=90)
-    ap.add_argument("--max-registers", type=int, nargs="*", default=[], help="also the compositors under these budgets")
     args = ap.parse_args()
     wp.init()
     rows = []
     for module in (splat, composite, descriptors, mpc):  # launched with Warp's default block of 256 threads
         rows += module_rows(wp.get_module(module.__name__), 256, args.arch)
-    for pixels in (64, 256):  # the shared compositor runs one block per tile (8x8, 16x16), of half its pixels with two a lane
-        for cap in [None, *args.max_registers]:
-            for lanes in (1, 2):
-                kernel = composite.composite_shared(pixels, max_registers=cap, lane_pixels=lanes)
-                rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
-    for kernel in (composite.composite_shared(64, pixel_masks=True),  # each lane's own mask
-                   composite.composite_shared(64, gather=True)):  # projecting the Gaussians it gathers
-        rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
+    for pixels in (64, 256):  # the shared compositor runs one block per tile (8x8: each lane's own mask; 16x16: the warp cull)
+        for fast in (False, True):
+            kernel = composite.composite_shared(pixels, fast_math=fast)
+            rows += module_rows(kernel.module, kernel.shared_threads, args.arch)
     rows += module_rows(descriptors.cell_histograms(8).module, 256, args.arch)
     for pixels in (64, 256, 1024, 4096):  # a thread a tile (the CPU's compositor), its tile in local memory: frames grow with the tile
         rows += module_rows(composite.composite_tiles(pixels).module, 256, args.arch)

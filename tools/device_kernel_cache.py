@@ -1,7 +1,6 @@
-"""Build, here and without a GPU, the sm_90 kernel cache that a fresh device machine would otherwise compile
-on the card before its first launches (the twenty-eighth session's H200 sitting spent about 16 s a CUDA test,
-26 tests in 420 s; here NVRTC takes 25 s for the binning module and 2-6 s a compositor build, and a render test
-builds several), so a sitting's calls go to tests and timings instead.
+"""Build, on a machine without a GPU, the sm_90 (H100, H200) kernel cache that a fresh GPU host would otherwise
+compile before its first launches (NVRTC takes about 25 s for the binning module and 2-6 s a compositor build,
+and a render test builds several), for a host whose time is short or that has no compiler cache of its own.
 
     pip install --no-deps --target .device-warp/host "warp-lang==$(cat .device-warp/version)"   # once: the card's Warp
     PYTHONPATH=.device-warp/host:. python tools/device_kernel_cache.py [--out .device-cache] [--arch 90]
@@ -23,17 +22,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import warp as wp  # noqa: E402
 
 SHARED_PIXELS = (9, 16, 25, 64, 144, 256, 1024)  # the tests' and the defaults' tile sizes (3, 4, 5, 8, 12, 16, 32 px sides)
 TILE_PIXELS = (9, 25, 64, 144, 256)  # the one-thread-a-tile compositor: tiles up to 16x16 on a GPU
 HISTOGRAM_BINS = (8,)  # VladConfig.bins
-# 8x8 builds the register sweep's default variants ask for (G,c80 is the GPU's exact build, listed above):
-# G,F,D,c80,M  G,F,c72,M  G,F,P,M
-SWEEP_64 = (dict(gather=True, fast_math=True, unroll=2, max_registers=80), dict(gather=True, fast_math=True, max_registers=72),
-            dict(gather=True, fast_math=True, lane_pixels=2))
 
 
 def cuda_builds() -> list[tuple[str, object]]:
@@ -43,22 +37,12 @@ def cuda_builds() -> list[tuple[str, object]]:
     from beings_warp.kernels import composite, descriptors, mpc, splat
 
     builds = {m.__name__: wp.get_module(m.__name__) for m in (splat, composite, descriptors, mpc)}  # default blocks of 256
-    shared = []
-    for pixels in SHARED_PIXELS:
-        gpu = render.gpu_shared_build(pixels)  # a GPU renderer's own build (fast math), its exact build, and records
-        exact = {**gpu, "fast_math": False}
-        shared += [composite.composite_shared(pixels, **options) for options in (gpu, exact, {**gpu, "gather": False}, {**exact, "gather": False}, {})]
-        # at its budget and at the compiler's (the tests compare them)
-    shared += [composite.composite_shared(64, **options) for options in SWEEP_64]
-    builds.update((kernel.key, kernel.module) for kernel in shared)  # (one entry a build: equal options give one kernel)
+    shared = [composite.composite_shared(pixels, fast_math=fast) for pixels in SHARED_PIXELS for fast in (True, False)]  # a GPU's default, and exact
+    builds.update((kernel.key, kernel.module) for kernel in shared)
     builds.update((f"composite_tiles_{p}{'_fast' if fast else ''}", composite.composite_tiles(p, fast).module) for p in TILE_PIXELS for fast in (False, True))
     builds.update((f"cell_histograms_{b}", descriptors.cell_histograms(b).module) for b in HISTOGRAM_BINS)
-    # the sweep's binning budgets with fast math (G,F,c80,M,n64,w64: 64 registers, 32 warps an SM against 72's 24, a few spills)
-    builds.update((f"{k.key}_r64_fast_math", splat.kernel_build(splat.kernel_build(k, max_registers=64), fast_math=True).module)
-                  for k in (splat.count_splats, splat.write_splats))
-    # the GPU's fast-math builds (render.GPU_FAST_MATH), each in a module of its own
+    # the fast-math builds of the binning and the per-pixel compositor, each in a module of its own (bin_splats_serial runs on CPUs only)
     builds.update((f"{k.key}_fast_math", splat.kernel_build(k, fast_math=True).module) for k in render.fast_math_kernels() if k is not splat.bin_splats_serial)
-    # (bin_splats_serial runs on CPUs only)
     return list(builds.items())
 
 

@@ -16,13 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
 from beings_warp.bench import field_views, machine_name  # noqa: E402

@@ -7,13 +7,11 @@ obstacles, start and goal poses, shortest paths) and the three tasks' goal image
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from beings_warp import scenes  # noqa: E402
 from beings_warp.figures import draw_map  # noqa: E402

@@ -7,12 +7,9 @@ sideways, and turned; observations through the camera-gap model, as the robot se
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from beings_warp import scenes  # noqa: E402
 from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
