@@ -11,7 +11,7 @@ kernel cache lays it out (a module's hash does not depend on the checkout's path
 device's Warp must be this Warp's version (a cache is per version): run it with the version in
 .device-warp/version. On the device, copy OUT/<version> to ~/.cache/warp/ (Warp's default cache) before the
 first launch; a module whose build differs there (other code, options or block size) is compiled as before.
-Warp's load lines ("(cached)" or "(compiled)") show which were found: tools/gpu_sitting.sh prints them first.
+Warp's load lines ("(cached)" or "(compiled)") show which were found: tools/gpu_checks.sh prints them first.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The pure-Python wheels a GPU sitting installs there (the device machine has CUDA, torch, NumPy, OpenCV and
-# pytest but no network): gsplat 1.5.3 (the bench's comparison; it compiles its CUDA code there) with its
+# The pure-Python wheels an offline CUDA host installs (one with CUDA, torch, NumPy, OpenCV and
+# pytest but no network, such as this project's GPU machines): gsplat 1.5.3 (the bench's comparison; it compiles its CUDA code there) with its
 # dependencies, plyfile (the scenes' PLY reader) and tyro (the `beings` command line). Writes the ignored
-# .whl/ (about 9 MB; listed in .git/info/exclude), which call 1 of tools/gpu_sitting.sh carries with
+# .whl/ (about 9 MB; listed in .git/info/exclude), which a GPU run carries with
 # .device-warp/a (made by ../shared/device/prepare-warp.sh).
 set -euo pipefail
 root=$(git rev-parse --show-toplevel)

@@ -6,7 +6,7 @@
 #
 #   for c in aec3277 1a58a0d; do rm -rf .ab/$c && mkdir -p .ab/$c && git archive $c beings_warp kernels scenes tools \
 #       pyproject.toml | tar -x -C .ab/$c; done     (/.ab/ in .git/info/exclude)
-#   bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d    (warp-lang and plyfile importable from /tmp/site: tools/gpu_sitting.sh's header)
+#   bash tools/gpu_ab.sh .ab/aec3277 .ab/1a58a0d    (warp-lang and plyfile importable from /tmp/site: tools/gpu_checks.sh's header)
 # Each tree is laid out as installed (tools/stage_package.sh) under /tmp/pkg-<name>; each profile compiles its
 # tree's kernels first (tens of seconds on a fresh machine). Limits (s): PROFILE_LIMIT 75
 # per profile, TESTS_LIMIT 90 (SKIP_TESTS=1: none); ROUNDS (default 1), REPEATS (default 7), TEST_FILES (default tests/test_mpc.py);

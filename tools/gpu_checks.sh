@@ -12,7 +12,7 @@
 # PROFILE_LIMIT 60, BENCH_LIMIT 250, EVAL_LIMIT 100, AB_LIMIT 75 a tree.
 #
 # Where warp-lang, plyfile and tyro are importable (pip, or PYTHONPATH), run it from the repository's root:
-#     bash tools/gpu_sitting.sh
+#     bash tools/gpu_checks.sh
 # The package itself need not be installed: it is laid out under /tmp/pkg (tools/stage_package.sh) and imported
 # from there. On a host without network access, bring warp-lang as ../shared/device/prepare-warp.sh packs it
 # (unpacked into /tmp/site), the pure-Python wheels of tools/device_wheels.sh (.whl/, installed with
