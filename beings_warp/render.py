@@ -44,21 +44,18 @@ class RenderConfig:
     # "pixels": one thread per pixel walks its tile's list (any tile size); "shared": the same, the list read in
     # batches gathered into shared memory by the tile's block, each lane projecting the Gaussian it gathers (GPUs,
     # tiles up to 32x32); "tiles": one thread per tile, each splat visiting only the pixels of its box (CPUs);
-    # "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles). docs/performance.md has the timings.
+    # "auto": "tiles" on a CPU, "shared" on a GPU ("pixels" past 32x32 tiles), the fastest of the three on each.
     compositor: str = "auto"
-    # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks
-    # whose bounding ball is out of view; None picks 64 on CPUs, and on GPUs 4 (H100, 512 views of 200k
-    # splats at 64x48: 30.5 ms with 4, 34.0 with 1, 39.6 with 16), or 16 with an LOD of 2 px or coarser
-    # (H200, MPC step 64 x 8 at 2 px: 3.35 ms with 16, 4.09 with 8, 4.93 with 4; but 512 views of the 1M
-    # room at 0.5 px: 38.8 ms with 4, 67.2 with 16, write_splats walking every member of a drawn chunk).
+    # Gaussians per chunk: the projection passes (one thread per (view, chunk) on GPUs) skip chunks whose bounding
+    # ball is out of view. None picks 64 on CPUs, and on GPUs 4, or 16 with an LOD of 2 px or coarser (the fastest
+    # measured on the test field's views; a larger chunk costs write_splats a walk over every member of a drawn chunk).
     chunk_size: int | None = None
     # The most (record, tile) pairs one pass sorts: a batch that needs more is rendered in view sub-batches
     # (the same images). None: as many as half the device's free memory holds (about 72 bytes a pair).
     max_pairs: int | None = None
     # Screen-space level of detail (lod.LevelStack): each cell of side lod_voxel 2^(lod_levels-1) is drawn
     # from the coarsest merge whose voxel projects to at most lod_pixels pixels there; None draws the
-    # scene as given. On the test field at 64x48, 2 px: mean |RGB| 0.036 from it with 15x fewer records;
-    # 1 px: 0.009 with 5x fewer (tools/lod_quality.py).
+    # scene as given. Coarser is faster and further from the full render (tools/lod_quality.py measures both).
     lod_pixels: float | None = None
     lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
     lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1

@@ -1,6 +1,6 @@
 """Image dissimilarity D(I_g, I) in [0, 1] (and Q = 1 - D) for whole batches of views.
 
-The default is a weight-free VLAD (DESIGN.md): dense SIFT-like patch
+The default is a weight-free VLAD (docs/design.md): dense SIFT-like patch
 descriptors, a vocabulary of K visual words fitted by k-means on renders of
 the scene itself (cached per scene), residual aggregation with intra- and L2
 normalisation, and D = (1 - cos) / 2. Everything per view runs in Warp on the

@@ -244,7 +244,7 @@ def cover_ballots(cover: int, lane: int) -> int:
 
 
 # CUDA register budget a thread of the shared compositor's build, by tile pixels (`__maxnreg__`; absent: the
-# compiler's choice): 80 for 8x8 tiles trades a few spills for more resident blocks (docs/performance.md).
+# compiler's choice): 80 for 8x8 tiles keeps more blocks resident without spills (tools/cuda_registers.py counts them).
 SHARED_MAX_REGISTERS = {64: 80}
 
 

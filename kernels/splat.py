@@ -741,7 +741,7 @@ def tile_ranges(
 
 # Packed records: REC_FIELDS floats per (view, Gaussian) kept, one row per field of a (REC_FIELDS, R) array:
 # neighbouring threads of write_splats write neighbouring records, so a field's stores land together
-# (a record per row was 2.6 ms slower to write at 512 views of 200k splats on an H100, BENCHMARKS.md).
+# (a record per row was slower to write on a GPU).
 REC_MEAN = 0  # mean2d x, y
 REC_CONIC = 2  # conic a, b, c
 REC_OPACITY = 5
