@@ -7,7 +7,7 @@ to the goal) and not finding the goal revises
 
     p_i <- p_i (1 - q_i) / (1 - p_i q_i),     p_r <- p_r / (1 - p_i q_i)  for r != i,
 
-so the masses still sum to 1; q_i = 0 changes nothing.
+so the masses still sum to 1; q_i = 0 changes nothing (`search_update`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from .checks import check_box
+
+
+def search_update(masses: np.ndarray, cell: int, q: float) -> np.ndarray:
+    """The belief after an unsuccessful search of `cell` with detection probability q (DESIGN.md step 2; the
+    paper's Eqs. revise and update): masses (M,) in flat cell order, p = masses[cell],
+
+        p <- p (1 - q) / (1 - p q),     r <- r / (1 - p q)  for every other cell's r.
+
+    The masses where 1 - p q <= 0 (all mass in the cell and a certain detection: nothing left to learn)."""
+    p = masses[cell]
+    norm = 1.0 - p * q
+    if norm <= 0.0:
+        return masses
+    out = masses.copy()  # (in place on a copy: the masses keep their dtype)
+    out /= norm
+    out[cell] = p * (1.0 - q) / norm
+    return out
 
 
 @dataclass
@@ -77,15 +94,8 @@ class GridBelief:
             raise ValueError(f"detection probability q must lie in [0, 1], got {q}")
         if not self.covers(position):
             return
-        flat = self.masses.reshape(-1)
         i = int(self.cell_index(np.asarray(position))[()])
-        p = flat[i]
-        norm = 1.0 - p * q
-        if norm <= 0.0:  # all mass in this cell and a certain detection: nothing left to learn
-            return
-        flat /= norm
-        flat[i] = p * (1.0 - q) / norm
-        self.masses = flat.reshape(self.shape)
+        self.masses = search_update(self.masses.reshape(-1), i, q).reshape(self.shape)
 
     def entropy(self) -> float:
         """Shannon entropy (nats) of the belief."""

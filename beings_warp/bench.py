@@ -34,7 +34,7 @@ import warp as wp
 
 from .atomic import write_text
 from .camera import Camera, as_view_matrices
-from .device import resolve_device
+from .device import DeviceDefaults, resolve_device
 from . import render as render_module
 from .render import RenderConfig, Renderer, RenderResult
 
@@ -106,13 +106,13 @@ class BenchConfig:
     views: tuple[int, ...] | None = None  # GPU: 64 256 512 1024 2048; CPU: 16 64
     resolutions: tuple[str, ...] | None = None  # GPU: 64x48 96x72 160x120; CPU: 64x48
     scenes: tuple[str, ...] | None = None  # "field" and/or "room1m"; CPU: field
-    samples: tuple[int, ...] | None = None  # MPC N; GPU: 32 64 128 256; CPU: 32
-    horizons: tuple[int, ...] | None = None  # MPC K; GPU: 5 8 10; CPU: 5
+    samples: tuple[int, ...] | None = None  # MPC N; GPU: 32 64 128 256; CPU: the CPU's default N (DeviceDefaults)
+    horizons: tuple[int, ...] | None = None  # MPC K; GPU: 5 8 10; CPU: the CPU's default K
     tasks: tuple[str, ...] = ("easy", "medium", "hard")  # episodes (empty: none)
     repeats: int = 5
     loop_views: int = 16
     gsplat: bool = True  # compare with gsplat where it imports and the device is CUDA
-    tile_size: int | None = None  # our rasteriser's tile side (default: the navigator's, 8 on CUDA, 16 on CPU)
+    tile_size: int | None = None  # our rasteriser's tile side (default: the navigator's on the device, DeviceDefaults)
     compositor: str = "auto"
     prediction_voxel: float | None = None  # MPC rollouts from splats merged per voxel (m); 0: off
     prediction_lod: float | None = None  # or with the screen-space LOD (px); neither: the command line's (2 px)
@@ -127,14 +127,15 @@ class BenchConfig:
 
     def resolved(self, device) -> "BenchConfig":
         gpu = device.is_cuda
+        defaults = DeviceDefaults.for_device(device)
         pick = lambda value, g, c: tuple(value) if value is not None else (g if gpu else c)  # noqa: E731
         out = BenchConfig(**asdict(self))
         out.views = pick(self.views, (64, 256, 512, 1024, 2048), (16, 64))
         out.resolutions = pick(self.resolutions, ("64x48", "96x72", "160x120"), ("64x48",))
         out.scenes = pick(self.scenes, ("field", "room1m"), ("field",))
-        out.samples = pick(self.samples, (32, 64, 128, 256), (32,))
-        out.horizons = pick(self.horizons, (5, 8, 10), (5,))
-        out.tile_size = self.tile_size or (8 if gpu else 16)
+        out.samples = pick(self.samples, (32, 64, 128, 256), (defaults.samples,))
+        out.horizons = pick(self.horizons, (5, 8, 10), (defaults.horizon,))
+        out.tile_size = self.tile_size or defaults.tile_size
         out.render_lods = pick(self.render_lods, (0.5, 1.0), ())
         for tau in out.render_lods:
             try:
@@ -465,8 +466,8 @@ def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None
     from .sim import run_episode
 
     f = scenes.load("test-field")
-    n, k = (64, 8) if device.is_cuda else (32, 5)  # as `beings run`
-    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), compositor=cfg.compositor, fast_math=cfg.fast_math,
+    defaults = DeviceDefaults.for_device(device)  # as `beings run`
+    ncfg = NavigatorConfig(mpc=MPCConfig(num_samples=defaults.samples, horizon=defaults.horizon), compositor=cfg.compositor, fast_math=cfg.fast_math,
                            **prediction_for(cfg.prediction_voxel, cfg.prediction_lod))
     rows = [] if rows is None else rows
     for task in cfg.tasks:

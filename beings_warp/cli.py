@@ -10,11 +10,16 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Union
+from typing import TYPE_CHECKING, Annotated, Union
 
 import numpy as np
 
 from .atomic import write_text
+
+if TYPE_CHECKING:
+    import warp as wp
+
+    from .navigator import NavigatorConfig
 
 try:  # tyro is only needed to parse the command line; the dataclasses work without it
     from tyro.conf import Positional
@@ -257,10 +262,10 @@ class RunCommand:
     """Seeds the controller's sampling and the simulated robot's noise: the same seed gives the same episode on the CPU."""
     method: str = "3DGS+BEINGS"
     """A row of the paper's table (see `beings eval --help`); the default is BEINGS."""
-    samples: int = 64
-    """N control sequences a step; left at 64 with --horizon at 8, the CPU runs 32 x 5."""
-    horizon: int = 8
-    """K controls per sequence (see --samples for the CPU's default)."""
+    samples: int | None = None
+    """N control sequences a step (default: the device's, beings_warp.device.DeviceDefaults: 32 on CPU, 64 on CUDA)."""
+    horizon: int | None = None
+    """K controls per sequence (default: the device's: 5 on CPU, 8 on CUDA)."""
     max_steps: int = 50
     """Control steps before the episode counts as failed."""
     viewer: bool = False
@@ -282,17 +287,28 @@ class RunCommand:
     exact_math: bool = False
     """Build the renderer's kernels exactly on a GPU too (NavigatorConfig.fast_math=False; the default there is fast math)."""
 
+    def navigator_config(self, device: wp.Device) -> NavigatorConfig:
+        """The NavigatorConfig this command runs on `device` (a Warp device): N and K as given, else the device's
+        (DeviceDefaults), the rollout views' merge or LOD (`prediction_for`) and the kernels' math."""
+        from .device import DeviceDefaults
+        from .mpc import MPCConfig
+        from .navigator import NavigatorConfig, prediction_for
+
+        defaults = DeviceDefaults.for_device(device)
+        n = defaults.samples if self.samples is None else self.samples
+        k = defaults.horizon if self.horizon is None else self.horizon
+        return NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), fast_math=False if self.exact_math else None,
+                               **prediction_for(self.prediction_voxel, self.prediction_lod))
+
     def main(self, say) -> None:
         import json as _json
 
         from .device import resolve_device
-        from .mpc import MPCConfig
-        from .navigator import NavigatorConfig, prediction_for
         from .scenes import load
         from .sim import CameraGap, run_episode
 
         device = resolve_device(self.device)
-        if self.samples <= 0 or self.horizon <= 0 or self.max_steps <= 0:
+        if any(v is not None and v <= 0 for v in (self.samples, self.horizon)) or self.max_steps <= 0:
             raise CliError(f"--samples, --horizon and --max-steps must be positive, got {self.samples}, {self.horizon}, {self.max_steps}")
         if self.seed < 0:
             raise CliError(f"--seed must be a non-negative integer, got {self.seed}")
@@ -308,9 +324,6 @@ class RunCommand:
                 extractor = TorchExtractor.load(self.extractor, str(device))
             except ValueError as exc:
                 raise CliError(f"--extractor: {exc}") from None
-        n, k = self.samples, self.horizon
-        if device.is_cpu and (n, k) == (64, 8):
-            n, k = 32, 5
         if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
         from . import methods
@@ -319,8 +332,8 @@ class RunCommand:
         field = load(self.scene, spacing=self.spacing)
         field.task(self.task)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
-        config = NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), fast_math=False if self.exact_math else None,
-                                 **prediction_for(self.prediction_voxel, self.prediction_lod))
+        config = self.navigator_config(device)
+        n, k = config.mpc.num_samples, config.mpc.horizon
         logger = None
         if self.viewer or self.save is not None:
             from .viz import EpisodeLogger
@@ -384,9 +397,9 @@ class EvalCommand:
     out: Path = Path("eval")
     """Folder for episodes.jsonl (one line per finished episode; a rerun resumes), table.md/.csv and plots."""
     samples: int | None = None
-    """N rollouts (default 64 on CUDA, 32 on CPU)."""
+    """N rollouts (default: the device's, as `beings run`)."""
     horizon: int | None = None
-    """K steps (default 8 on CUDA, 5 on CPU)."""
+    """K steps (default: the device's, as `beings run`)."""
     max_steps: int = 50
     """Control steps before an episode counts as failed."""
     spacing: float | None = None
@@ -482,7 +495,7 @@ class BenchCommand:
     gsplat: bool = True
     """Compare with gsplat's rasterization() where it is installed (CUDA only)."""
     tile_size: int | None = None
-    """Our rasteriser's tile side in pixels (default: the navigator's, 8 on a GPU, 16 on a CPU)."""
+    """Our rasteriser's tile side in pixels (default: the navigator's on the device, DeviceDefaults)."""
     compositor: str = "auto"
     """The renderer's compositor (RenderConfig.compositor; auto: the device's default)."""
     prediction_voxel: float | None = None
@@ -532,19 +545,24 @@ COMMANDS = {
 }  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse(argv: list[str] | None = None):
+    """The command object (one of COMMANDS' dataclasses) of a command line, e.g. parse(["run", "--samples", "64"])."""
     import tyro  # imported here so the library core runs where tyro is not installed
 
-    from .manifest import ManifestError
-    from .scene import SceneError
-
-    command = tyro.cli(
+    return tyro.cli(
         Union[tuple(Annotated[cls, tyro.conf.subcommand(name)] for name, cls in COMMANDS.items())],  # noqa: UP007
         args=argv,
         config=(tyro.conf.OmitSubcommandPrefixes,),
         prog="beings",
         description="BEINGS image-goal navigation with 3D Gaussian Splatting in NVIDIA Warp.",
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .manifest import ManifestError
+    from .scene import SceneError
+
+    command = parse(argv)
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
         command.main(say)

@@ -20,45 +20,22 @@ revised by search) V gives the robot a direction at any distance.
 
 from __future__ import annotations
 
-from itertools import product
-
 import numpy as np
 
 from .belief import GridBelief
+from .grid_paths import GridGraph
 
 
 def grid_geodesics(free: np.ndarray, cell: np.ndarray, blocked_factor: float = 10.0) -> np.ndarray:
-    """All-pairs shortest path lengths (M, M) between the cells of a 2-D grid, 8-connected.
+    """All-pairs shortest path lengths g (M, M) between the cells of a 2-D grid, 8-connected.
 
-    free: (nx, ny) bool; cell: (2,) cell sizes. An edge costs its length times the mean
-    of its endpoints' factors (1 free, blocked_factor blocked). Bellman-Ford relaxation
-    over the 8 neighbour shifts, vectorised over all sources; exact once it stops changing.
+    free: (nx, ny) bool; cell: (2,) cell sizes (cx, cy). A move by (a, b) cells costs its length
+    hypot(a cx, b cy) times the mean of its endpoints' factors (1 free, blocked_factor blocked; corners
+    may be cut): grid_paths.GridGraph, every cell a node.
     """
-    nx, ny = free.shape
-    m = nx * ny
-    factor = np.where(free, 1.0, float(blocked_factor)).reshape(-1)
-    dist = np.full((m, nx, ny), np.inf)
-    dist.reshape(m, m)[np.arange(m), np.arange(m)] = 0.0
-    fac = factor.reshape(nx, ny)
-    shifts = [(a, b) for a, b in product((-1, 0, 1), repeat=2) if (a, b) != (0, 0)]
-    for _ in range(4 * (nx + ny) * int(np.ceil(blocked_factor))):
-        changed = False
-        for a, b in shifts:
-            length = float(np.hypot(a * cell[0], b * cell[1]))
-            # target cells (i, j) reached from (i - a, j - b)
-            ti = slice(max(a, 0), nx + min(a, 0))
-            tj = slice(max(b, 0), ny + min(b, 0))
-            si = slice(max(-a, 0), nx + min(-a, 0))
-            sj = slice(max(-b, 0), ny + min(-b, 0))
-            step = length * 0.5 * (fac[ti, tj] + fac[si, sj])
-            cand = dist[:, si, sj] + step
-            better = cand < dist[:, ti, tj]
-            if better.any():
-                dist[:, ti, tj] = np.where(better, cand, dist[:, ti, tj])
-                changed = True
-        if not changed:
-            break
-    return dist.reshape(m, m)
+    factors = np.where(free, 1.0, float(blocked_factor))
+    step_lengths = np.array([[np.hypot(a * cell[0], b * cell[1]) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
+    return GridGraph.build(factors, step_lengths, corner_cutting=True).distances()
 
 
 class CostToGo:

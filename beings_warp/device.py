@@ -1,8 +1,9 @@
-"""Device selection: the caller names a Warp device, or gets CUDA when present."""
+"""Device selection: the caller names a Warp device, or gets CUDA when present; each kind's defaults."""
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import warp as wp
 
@@ -20,6 +21,25 @@ def resolve_device(device: str | None = None) -> wp.context.Device:
         return wp.get_device(device)
     except Exception as exc:  # Warp raises RuntimeError/ValueError for unknown aliases
         raise ValueError(f"device {device!r}: unknown Warp device ({exc})") from None
+
+
+@dataclass(frozen=True)
+class DeviceDefaults:
+    """What runs when the caller does not say, per kind of device: the MPC's N control sequences of horizon K
+    and the navigator's rasteriser tile side (pixels). Where a caller gives a value, it is used as given.
+
+    CPU: 32 x 5 (a step in about 0.2 s on 2 cores) and 16 px tiles; CUDA: 64 x 8 and 8 px tiles (faster at the
+    64x48 predicted views there). BENCHMARKS.md has the timings behind them."""
+
+    samples: int  # N
+    horizon: int  # K
+    tile_size: int  # RenderConfig.tile_size of the navigator's renderers
+
+    @classmethod
+    def for_device(cls, device: wp.Device | str) -> DeviceDefaults:
+        """The defaults of a Warp device, or of one named by its alias ("cpu", "cuda", "cuda:N")."""
+        on_cpu = device.is_cpu if isinstance(device, wp.Device) else str(device).startswith("cpu")
+        return cls(samples=32, horizon=5, tile_size=16) if on_cpu else cls(samples=64, horizon=8, tile_size=8)
 
 
 def cpu_thread_count(device: wp.context.Device, requested: int | None = None) -> int:

@@ -36,8 +36,8 @@ class SweepConfig:
     methods: list[str] = field(default_factory=lambda: list(method_registry.METHODS))
     trials: int = 50
     device: str = "auto"
-    samples: int | None = None  # N (None: the navigator's default, 32 on CPU)
-    horizon: int | None = None  # K
+    samples: int | None = None  # N (None: the device's default, DeviceDefaults)
+    horizon: int | None = None  # K (None: the device's default)
     max_steps: int = 50
     spacing: float | None = None  # splat spacing override (coarser = faster)
     prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
@@ -90,9 +90,12 @@ def _append(out: Path, row: dict) -> None:
 def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """What the episodes of this sweep run with on this kind of device: N, K and the rollout views'
     merge or level of detail, and the learned descriptor's file if any (N and K default differently on CPUs and GPUs)."""
+    from .device import DeviceDefaults
     from .navigator import prediction_for
 
-    return {"samples": cfg.samples or (32 if on_cpu else 64), "horizon": cfg.horizon or (5 if on_cpu else 8),
+    defaults = DeviceDefaults.for_device("cpu" if on_cpu else "cuda")
+    return {"samples": defaults.samples if cfg.samples is None else cfg.samples,
+            "horizon": defaults.horizon if cfg.horizon is None else cfg.horizon,
             **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 

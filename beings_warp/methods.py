@@ -21,7 +21,7 @@ BEINGS_VARIANTS = {
     "BEINGS w/o MC": lambda c: replace(c, mpc=replace(c.mpc, monte_carlo=False)),  # one-step primitives only
     "Random": lambda c: replace(c, mpc=replace(c.mpc, random=True)),  # both off
     "BEINGS (paper's J)": lambda c: NavigatorConfig.paper(
-        mpc=replace(c.mpc, goal_weight=0.0, belief_floor=1e-6, straight_lines=False, best_prefix=False), vlad=c.vlad,
+        mpc=c.mpc.as_paper(), vlad=c.vlad,
         view_width=c.view_width, view_height=c.view_height, prediction_voxel=c.prediction_voxel, prediction_lod=c.prediction_lod, cpu_threads=c.cpu_threads, seed=c.seed,
     ),  # the method as written, run with the caller's resources
 }

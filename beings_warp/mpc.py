@@ -12,19 +12,21 @@ Each step, with N control sequences U^n of horizon K:
 3. render the N*K predicted views in ONE batched call, describe them and get
    D(I_g, render(s)) on the device;
 4. J^n = min_t [sum_{tau <= t} C(s_tau, u_tau) / (P(s_tau) Q(s_tau)) + w_D D(I_t, I_g) + w_P (1 - P(s_t)) + w_G V(s_t)]
-   on the device (kernels/mpc.py): the best stopping point of each rollout;
-   MPCConfig.paper() gives the paper's J (t = K only, w_P = w_G = 0, P in L);
+   on the device (kernels/mpc.py `rollout_costs`, its parameters from
+   `rollout_cost_parameters`): the best stopping point of each rollout;
+   MPCConfig.as_paper() gives the paper's J (t = K only, w_P = w_G = 0, P in L);
    V is the belief's cost-to-go (beings_warp/cost_to_go.py);
-5. weights w^n = exp(-(J^n - min J) / temperature), normalised;
+5. weights w^n = exp(-(J^n - min J) / temperature), normalised (`importance_weights`);
 6. act: the first control of the lowest-cost sequence;
-7. resample N sequences by systematic resampling of w, shift each by one step
-   and append a fresh control.
+7. resample N sequences by systematic resampling of w (`systematic_resample`),
+   shift each by one step and append a fresh control.
 
-The rollouts (step 2, F as kernels/mpc.py `rollout_states`, with the view
-matrices), the renders, D and J run on the device from one upload of the
-step's inputs (the controls, the robot's state, the belief's masses and V),
-and J, D, the collisions and the states come back in copies enqueued behind
-them. On a GPU all of it is enqueued without a host sync (the renderer's
+The rollouts (step 2: the kernel kernels/mpc.py `rollout_states` builds around
+the motion model's Warp F, `motion.warp_step`, with the view matrices; a model
+without one is rolled out on the host), the renders, D and J run on the
+device from one upload of the step's inputs (the controls, the robot's state,
+the belief's masses and V), and J, D, the collisions and the states come back
+in copies enqueued behind them. On a GPU all of it is enqueued without a host sync (the renderer's
 sync-free mode, its buffers sized from the previous step); while the device
 works the host draws the random numbers of this step's resampling and the
 next step's perturbation, then waits once. `MonteCarloMPC.cuda_graph` (on by
@@ -38,7 +40,7 @@ random admissible controls.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import warp as wp
@@ -49,6 +51,7 @@ from .checks import check_box, check_int, check_number, check_pose_in_frame, pos
 from .cost_to_go import CostToGo
 from .kernels import mpc as mk
 from .motion import BlimpModel
+from .occupancy import Occupancy
 from .render import RenderResult
 from .similarity import dissimilarity
 
@@ -84,10 +87,16 @@ class MPCConfig:
     monte_carlo: bool = True  # False: one-step primitives only (the paper's "MC off" ablation)
     random: bool = False  # True: random controls (the paper's "both off" ablation)
 
+    def as_paper(self) -> MPCConfig:
+        """This config with the paper's J = w_D D(I_K, I_g) + sum_t C / (P Q): no V (w_G = 0), P back in L
+        (floor 1e-6), the terminal terms at s_K only, no straight lines; N, K, w_D (so D counts against
+        metres) and the rest kept."""
+        return replace(self, goal_weight=0.0, belief_floor=1e-6, straight_lines=False, best_prefix=False)
+
     @classmethod
     def paper(cls, **overrides) -> "MPCConfig":
-        """The paper's J = D(I_K, I_g) + sum C / (P Q) (w_D kept, so D counts against metres), no straight lines."""
-        return cls(**({"goal_weight": 0.0, "belief_floor": 1e-6, "straight_lines": False, "best_prefix": False} | overrides))
+        """The default config with the paper's J (`as_paper`), then `overrides`."""
+        return replace(cls().as_paper(), **overrides)
 
     def __post_init__(self) -> None:
         for name in ("num_samples", "horizon", "collision_checks"):
@@ -100,9 +109,19 @@ class MPCConfig:
         check_number("MPCConfig", "noise", self.noise, 0.0, 1.0)
 
 
+def importance_weights(costs: np.ndarray, temperature: float) -> np.ndarray:
+    """The rollouts' normalised importance weights w^n = exp(-(J^n - min J) / T) / sum_m exp(-(J^m - min J) / T).
+
+    The paper's w^n = e^{-J^n}, with a temperature T (J's units are C's, hundreds) and the shift by min J, which
+    leaves the normalised weights unchanged and keeps the largest exp at 1 in floating point (as MPPI does).
+    """
+    w = np.exp(-(costs - costs.min()) / temperature)
+    return w / w.sum()
+
+
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator | None, n: int | None = None, offset: float | None = None) -> np.ndarray:
-    """Indices drawn by systematic resampling: one uniform offset (drawn from rng, or given in [0, 1)), n evenly
-    spaced positions on the CDF."""
+    """Indices drawn by systematic resampling: one uniform offset o (drawn from rng, or given in [0, 1)), the n
+    evenly spaced positions (o + j) / n, j = 0..n-1, looked up on the CDF of the normalised weights."""
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or len(w) == 0 or np.any(w < 0) or not np.isfinite(w).all() or w.sum() <= 0:
         raise ValueError("weights must be a non-empty vector of finite, non-negative numbers with a positive sum")
@@ -115,6 +134,22 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator | None, n:
         raise ValueError(f"systematic_resample: offset must lie in [0, 1), got {offset}")
     positions = (offset + np.arange(n)) / n
     return np.searchsorted(cdf, positions, side="right").clip(0, len(w) - 1)
+
+
+def rollout_cost_parameters(config: MPCConfig, belief: GridBelief, occupancy: Occupancy, search_lo: np.ndarray, search_hi: np.ndarray) -> mk.RolloutCost:
+    """The parameters of J (kernels/mpc.py `rollout_costs`) from the MPC's config, the belief's grid, the
+    occupancy's frame and the search box; the variant J_BEST_PREFIX where config.best_prefix, else J_PAPER."""
+    cost = mk.RolloutCost()
+    cost.belief_lo = wp.vec3(*np.append(belief.lo, 0.0)[:3])
+    cost.belief_cell = wp.vec3(*np.append(belief.cell_size, 1.0)[:3])
+    cost.belief_nx, cost.belief_ny, cost.belief_nz = tuple(belief.shape) + (1,) * (3 - belief.dims)
+    cost.search_lo, cost.search_hi = wp.vec3(*search_lo), wp.vec3(*search_hi)
+    cost.occupancy_origin, cost.voxel = wp.vec3(*occupancy.origin), float(occupancy.voxel)
+    cost.move_cost, cost.collision_cost = config.move_cost, config.collision_cost
+    cost.terminal_weight, cost.belief_weight, cost.belief_floor = config.terminal_weight, config.belief_weight, config.belief_floor
+    cost.goal_weight, cost.q_min, cost.collision_checks = config.goal_weight, config.q_min, config.collision_checks
+    cost.variant = mk.J_BEST_PREFIX if config.best_prefix else mk.J_PAPER
+    return cost
 
 
 @dataclass
@@ -155,8 +190,6 @@ class MonteCarloMPC:
         # inputs' shapes, the goal or the renderer's buffers change, or a reserve was short): on by default on
         # GPUs (H100, N = 64, K = 8 with the 2 px LOD: 5.7 ms a step against 6.6 eager, tools/gpu_profile.py)
         self.cuda_graph = self.device.is_cuda
-        # F on the device (kernels/mpc.py rollout_states) unless the motion model brings its own step()
-        self.device_rollout = type(self.motion).step is BlimpModel.step and type(self.motion).rollout is BlimpModel.rollout
         self._draws: dict | None = None  # random numbers drawn while the device worked, for the next perturbation
         self._inputs: dict | None = None
         self._graph: _CapturedStep | None = None
@@ -166,6 +199,12 @@ class MonteCarloMPC:
         n = config.num_samples if config.monte_carlo else len(self.primitives())
         self._costs = wp.empty(n, dtype=float, device=self.device)
         self._collisions = wp.empty(n, dtype=int, device=self.device)
+
+    @property
+    def device_rollout(self) -> bool:
+        """Whether the device rolls the controls out (the motion model has a Warp F, `warp_step`); else the host
+        does, with the model's NumPy F."""
+        return self.motion.warp_step is not None
 
     def primitives(self) -> np.ndarray:
         """One-step motion primitives: +- the bound on each movable axis, and standing still."""
@@ -269,24 +308,16 @@ class MonteCarloMPC:
         cost kernel into self._costs and copy J, the collisions, D and the states back to b["out"]; (D, views)."""
         cfg, d, occ = self.config, self.device, self.occupancy
         n = b["key"][0]
-        wp.launch(mk.rollout_states, dim=n, inputs=[b["start"], b["controls"], int(self.device_rollout)],
-                  outputs=[b["states"], b["viewmats"]], device=d)
+        if self.device_rollout:
+            wp.launch(mk.rollout_states(self.motion.warp_step), dim=n, inputs=[b["start"], b["controls"]],
+                      outputs=[b["states"], b["viewmats"]], device=d)
+        else:  # the host rolled the controls out with the model's NumPy F (uploaded into b["states"])
+            wp.launch(mk.state_view_matrices, dim=n, inputs=[b["states"]], outputs=[b["viewmats"]], device=d)
         views = self.renderer.render(b["viewmats"], sync=sync)
         dis = dissimilarity(goal_descriptor, self.extractor.describe(views.rgb))
-        shape3 = tuple(belief.shape) + (1,) * (3 - belief.dims)
-        wp.launch(
-            mk.rollout_costs,
-            dim=n,
-            inputs=[
-                b["step"], b["states"], b["controls"], dis, b["masses"],
-                wp.vec3(*np.append(belief.lo, 0.0)[:3]), wp.vec3(*np.append(belief.cell_size, 1.0)[:3]), *shape3,
-                wp.vec3(*self.search_lo), wp.vec3(*self.search_hi), occ.grid, wp.vec3(*occ.origin), float(occ.voxel),
-                cfg.move_cost, cfg.collision_cost, cfg.terminal_weight, cfg.belief_weight, cfg.belief_floor,
-                b["to_go"], cfg.goal_weight, int(cfg.best_prefix), cfg.q_min, cfg.collision_checks,
-            ],
-            outputs=[self._costs[:n], self._collisions[:n]],
-            device=d,
-        )  # fmt: skip
+        cost = rollout_cost_parameters(cfg, belief, occ, self.search_lo, self.search_hi)
+        wp.launch(mk.rollout_costs, dim=n, inputs=[b["step"], b["states"], b["controls"], dis, b["masses"], occ.grid, b["to_go"], cost],
+                  outputs=[self._costs[:n], self._collisions[:n]], device=d)
         out = b["out"]  # copied back behind the work, without waiting: plan() waits once
         for dest, src in ((out["costs"], self._costs[:n]), (out["collisions"], self._collisions[:n]), (out["dissimilarity"], dis),
                           (out["states"], b["states"])):
@@ -336,8 +367,7 @@ class MonteCarloMPC:
         """Steps 5 and 7: the weights w and the best sequence of J; with Monte Carlo on, the next sequences
         (systematic resampling with the offset drawn ahead, the best kept first, shifted, the drawn controls
         appended). (w, best)."""
-        w = np.exp(-(costs - costs.min()) / self.config.temperature)
-        w /= w.sum()
+        w = importance_weights(costs, self.config.temperature)
         best = int(np.argmin(costs))
         if self.config.monte_carlo:
             idx = systematic_resample(w, None, offset=self._draws["offset"])

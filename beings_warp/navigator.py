@@ -7,9 +7,9 @@ For a real robot:
         u = nav.step(image, pose)      # image: the robot's camera frame; pose: (x, y, z, yaw)
         robot.apply(u)                 # u = (vx, vy, vz, omega) per step, body frame
 
-Each step: D(I_g, I) of the observation (q = 1 - D); while D >= epsilon the
-belief is revised at the robot's cell with q and the Monte Carlo MPC plans
-(the search stage). Once D < epsilon the last mile begins (last_mile.py): a
+Each step: D(I_g, I) of the observation (q = 1 - D, kernels/mpc.py
+`q_from_dissimilarity_np`); while D >= epsilon the belief is revised at the
+robot's cell with q and the Monte Carlo MPC plans (the search stage). Once D < epsilon the last mile begins (last_mile.py): a
 greedy descent of rendered D to its local minimum; then the goal is reached
 and the control is zero.
 
@@ -35,7 +35,8 @@ import warp as wp
 from .belief import GridBelief
 from .camera import Camera, as_poses
 from .checks import check_box, check_int, check_number, check_pose_in_frame, pose_frame_box
-from .device import resolve_device
+from .device import DeviceDefaults, resolve_device
+from .kernels.mpc import q_from_dissimilarity_np
 from .last_mile import LastMile, LastMileConfig
 from .motion import BlimpModel
 from .mpc import MonteCarloMPC, MPCConfig, PlanResult
@@ -71,7 +72,7 @@ class NavigatorConfig:
     # or with the screen-space level of detail: each cell from the coarsest merge projecting to <= this many pixels
     prediction_lod: float | None = None
     cpu_threads: int | None = None  # threads the CPU renderer splits views over (None: the core count, at most 8)
-    tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: 16 on CPU, 8 on CUDA (faster at 64x48 there)
+    tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: the device's (DeviceDefaults)
     compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
     fast_math: bool | None = None  # RenderConfig.fast_math for its views (None: on GPUs; the vocabulary is fitted exactly)
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
@@ -223,7 +224,8 @@ class Navigator:
         self.motion = motion or BlimpModel()
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
-        render_config = RenderConfig(tile_size=config.tile_size or (16 if self.device.is_cpu else 8), compositor=config.compositor, fast_math=config.fast_math)
+        tile_size = config.tile_size or DeviceDefaults.for_device(self.device).tile_size
+        render_config = RenderConfig(tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         if config.prediction_voxel is not None:
@@ -343,7 +345,7 @@ class Navigator:
             self.history.append(StepInfo(d, True, None, time.perf_counter() - t0, "reached", np.zeros(4)))
             return np.zeros(4)
         if self.config.bayes_update:
-            self.belief.update(pose[: self.belief.dims] if self.belief.dims == 3 else pose[:2], 1.0 - d)
+            self.belief.update(pose[: self.belief.dims] if self.belief.dims == 3 else pose[:2], q_from_dissimilarity_np(d))
         plan = self.mpc.plan(pose, self.belief, self.goal_descriptor)
         self.history.append(StepInfo(d, False, plan, time.perf_counter() - t0, "search", plan.control))
         return plan.control

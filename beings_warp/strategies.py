@@ -15,21 +15,22 @@ descent). They differ in where they go next:
 - `Uniformly`: exploration goals drawn uniformly over free space, a new one
   after reaching it or after `timeout` steps.
 
-Motion: a waypoint follower on an 8-connected grid path (0.2 m cells) through
-the planner's occupancy (from the splats, as BEINGS uses): turn toward the
-next path point (at most the yaw bound), else move forward (at most the
-forward bound), one control axis per step as the blimp needs.
+Motion: a waypoint follower on an 8-connected grid path (0.2 m cells, the
+shortest paths of grid_paths.py) through the planner's occupancy (from the
+splats, as BEINGS uses): turn toward the next path point (at most the yaw
+bound), else move forward (at most the forward bound), one control axis per
+step as the blimp needs.
 """
 
 from __future__ import annotations
 
-import heapq
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .belief import GridBelief
+from .grid_paths import GridGraph
 from .last_mile import LastMile
 from .motion import wrap_angle
 
@@ -46,7 +47,8 @@ class StrategyStep:
 
 
 class FreeSpaceGrid:
-    """8-connected shortest paths over the x-y grid of free columns at the robot's height band."""
+    """8-connected shortest paths over the x-y grid of free columns at the robot's height band: free cells only,
+    a move by (a, b) cells `cell` * sqrt(a^2 + b^2) metres long, no corner cutting (grid_paths.GridGraph)."""
 
     def __init__(self, occupancy, lo, hi, cell: float = 0.2, z_range: tuple[float, float] = (0.8, 1.4), inflate: int = 1) -> None:
         self.lo = np.asarray(lo[:2], float)
@@ -67,6 +69,9 @@ class FreeSpaceGrid:
             blocked = grown
         self.free = ~blocked
         self.centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
+        step_lengths = np.array([[cell * np.hypot(a, b) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
+        self.graph = GridGraph.build(np.where(self.free, 1.0, np.inf), step_lengths, corner_cutting=False)
+        self._distances: dict[tuple[int, int], np.ndarray] = {}  # the last few sources' distances
 
     def index(self, p) -> tuple[int, int]:
         ij = np.floor((np.asarray(p[:2], float) - self.lo) / self.cell).astype(int)
@@ -81,33 +86,13 @@ class FreeSpaceGrid:
     def distances(self, source) -> np.ndarray:
         """Path length (m) from `source` (x, y) to every cell; inf where unreachable (the last few kept)."""
         start = self.nearest_free(self.index(source))
-        cache = self.__dict__.setdefault("_distance_cache", {})
+        cache = self._distances
         if start in cache:
             return cache[start]
-        dist = self._dijkstra(start)
+        dist = self.graph.distances(int(np.ravel_multi_index(start, self.shape))).reshape(self.shape)
         if len(cache) >= 16:
             cache.pop(next(iter(cache)))
         cache[start] = dist
-        return dist
-
-    def _dijkstra(self, start: tuple[int, int]) -> np.ndarray:
-        dist = np.full(self.shape, np.inf)
-        dist[start] = 0.0
-        heap = [(0.0, start)]
-        steps = [(a, b, self.cell * np.hypot(a, b)) for a in (-1, 0, 1) for b in (-1, 0, 1) if (a, b) != (0, 0)]
-        while heap:
-            d, (i, j) = heapq.heappop(heap)
-            if d > dist[i, j]:
-                continue
-            for a, b, length in steps:
-                ti, tj = i + a, j + b
-                if 0 <= ti < self.shape[0] and 0 <= tj < self.shape[1] and self.free[ti, tj]:
-                    if a and b and not (self.free[i + a, j] and self.free[i, j + b]):
-                        continue  # no corner cutting
-                    nd = d + length
-                    if nd < dist[ti, tj]:
-                        dist[ti, tj] = nd
-                        heapq.heappush(heap, (nd, (ti, tj)))
         return dist
 
     def line_free(self, a, b) -> bool:

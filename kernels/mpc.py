@@ -1,31 +1,38 @@
-"""Warp kernels of the Monte Carlo MPC: occupancy from splats and the rollout cost J.
+"""Warp kernels of the Monte Carlo MPC: occupancy from splats, the rollouts and the rollout cost J.
 
 `splat_occupancy`, dim G: marks every voxel of a grid whose centre lies within
 r + 2 sigma_max of an opaque Gaussian's mean (r the robot radius), so a voxel
 lookup answers "would the robot, centred here, touch the scene?".
 
-`rollout_states`, dim N: the motion model F (beings_warp/motion.py, the blimp's kinematics) applied
-along each control sequence from the robot's state s_0,
-    x' = x + cos(yaw) vx - sin(yaw) vy,  y' = y + sin(yaw) vx + cos(yaw) vy,  z' = z + vz,
-    yaw' = wrap(yaw + omega),
-and the camera-from-world matrix of every predicted pose (the renderer's view matrices; camera x right,
-y down, z forward along the yaw, as beings_warp/camera.py).
+`rollout_states(F)`, dim N: the kernel built around a motion model's Warp F
+(beings_warp/motion.py: a model's `warp_step`, e.g. the blimp's kinematics)
+that applies F along each control sequence from the robot's state s_0 and
+writes the camera-from-world matrix of every predicted pose (the renderer's
+view matrices; camera x right, y down, z forward along the yaw, as
+beings_warp/camera.py). `state_view_matrices` writes those matrices alone, for
+states a model without a Warp F rolled out on the host.
 
 `rollout_costs`, dim N: for rollout n with states s_1..s_K (s_0 the robot),
     C_t = 50 |u_t|_translation + 1000 [collision on s_{t-1} -> s_t or s_t outside the search bounds]
-    L_t = C_t / (max(P(s_t), floor) Q(s_t)),   Q = max(1 - D(render(s_t)), q_min)
+    L_t = C_t / (max(P(s_t), floor) Q(s_t)),   Q = max(q(D(render(s_t))), q_min),  q(D) = 1 - D
     T_t = w_D D(I_t, I_g) + w_P (1 - P(s_t)) + w_G V(s_t)
-    J_n = min_t (sum_{tau <= t} L_tau + T_t)    (best_prefix; else sum_t L_t + T_K, the paper's form)
-where P(s) is the belief mass of the cell holding s, normalised by the
-largest mass (so L keeps the units of C; the ranking is the paper's). The
-w_P term (ours, not the paper's) makes ending a rollout in an already searched
-cell cost more. V is the belief's cost-to-go (expected free-space distance to
-the goal, beings_warp/cost_to_go.py), bilinear between x-y cell centres.
-best_prefix (ours) scores a sequence by its best stopping point: the robot
+    J_n = min_t (sum_{tau <= t} L_tau + T_t)    (J_BEST_PREFIX; J_PAPER: sum_t L_t + T_K, the paper's form)
+with its parameters in one `RolloutCost` struct (the variant a named field).
+P(s) is the belief mass of the cell holding s, normalised by the largest
+mass (so L keeps the units of C; the ranking is the paper's). The w_P term
+(ours, not the paper's) makes ending a rollout in an already searched cell
+cost more. V is the belief's cost-to-go (expected free-space distance to the
+goal, beings_warp/cost_to_go.py), bilinear between x-y cell centres.
+J_BEST_PREFIX (ours) scores a sequence by its best stopping point: the robot
 replans every step, so a rollout that passes the goal's view at t < K is as
 good as its first t steps, not penalised for turning away afterwards.
+q(D) is `q_from_dissimilarity` (its NumPy twin `q_from_dissimilarity_np`
+gives the belief's update the same q).
 """
 
+import functools
+
+import numpy as np
 import warp as wp
 
 
@@ -104,12 +111,6 @@ def bilinear_cell_values(p: wp.vec3, values: wp.array2d(dtype=float), lo: wp.vec
 
 
 @wp.func
-def wrap_angle(a: float) -> float:
-    """a into [-pi, pi)."""
-    return a - 2.0 * wp.pi * wp.floor((a + wp.pi) / (2.0 * wp.pi))
-
-
-@wp.func
 def pose_view_matrix(s: wp.vec4) -> wp.mat44:
     """Camera-from-world [R^T | -R^T p] of pose (x, y, z, yaw), R's columns the camera axes in the world:
     x = (sin yaw, -cos yaw, 0), y = (0, 0, -1), z = (cos yaw, sin yaw, 0)."""
@@ -123,29 +124,80 @@ def pose_view_matrix(s: wp.vec4) -> wp.mat44:
     )  # fmt: skip
 
 
-@wp.kernel
-def rollout_states(
-    start: wp.array(dtype=wp.vec4),
-    controls: wp.array2d(dtype=wp.vec4),
-    integrate: int,
-    states: wp.array2d(dtype=wp.vec4),
-    viewmats: wp.array(dtype=wp.mat44),
-):
-    """States s_1..s_K of sequence n from s_0 = start[0] under F (integrate = 1; 0: states are given, as
-    from a motion model of the caller's), and their view matrices viewmats[n K + t]."""
-    n = wp.tid()
-    horizon = controls.shape[1]
-    s = start[0]
-    for t in range(horizon):
-        if integrate != 0:
-            u = controls[n, t]
-            c = wp.cos(s[3])
-            sn = wp.sin(s[3])
-            s = wp.vec4(s[0] + c * u[0] - sn * u[1], s[1] + sn * u[0] + c * u[1], s[2] + u[2], wrap_angle(s[3] + u[3]))
+@wp.func
+def q_from_dissimilarity(dissimilarity: float) -> float:
+    """The paper's Q(s) = 1 - D(I_g, H(s)) = q_i: the success rate of finding the goal from a view whose
+    dissimilarity to the goal image is D (`q_from_dissimilarity_np` is its NumPy twin)."""
+    return 1.0 - dissimilarity
+
+
+def q_from_dissimilarity_np(dissimilarity: float | np.ndarray) -> float | np.ndarray:
+    """`q_from_dissimilarity` on the host (the belief's update): q = 1 - D, for a number or an array."""
+    return 1.0 - dissimilarity
+
+
+@functools.cache
+def rollout_states(step: wp.Function) -> wp.Kernel:
+    """The rollout kernel of a motion model's Warp F, `step(s: wp.vec4, u: wp.vec4) -> wp.vec4` (e.g.
+    beings_warp/motion.py `blimp_step_warp`), built once per F. dim N: inputs start (1,) vec4 = s_0 and
+    controls (N, K) vec4; outputs states[n, t] = s_{t+1} = F(s_t, u_t) and viewmats[n K + t] =
+    pose_view_matrix(s_{t+1})."""
+
+    def kernel(
+        start: wp.array(dtype=wp.vec4),
+        controls: wp.array2d(dtype=wp.vec4),
+        states: wp.array2d(dtype=wp.vec4),
+        viewmats: wp.array(dtype=wp.mat44),
+    ):
+        n = wp.tid()
+        horizon = controls.shape[1]
+        s = start[0]
+        for t in range(horizon):
+            s = step(s, controls[n, t])
             states[n, t] = s
-        else:
-            s = states[n, t]
-        viewmats[n * horizon + t] = pose_view_matrix(s)
+            viewmats[n * horizon + t] = pose_view_matrix(s)
+
+    kernel.__name__ = kernel.__qualname__ = f"rollout_states_{step.key}"
+    return wp.kernel(kernel, module="unique")
+
+
+@wp.kernel
+def state_view_matrices(states: wp.array2d(dtype=wp.vec4), viewmats: wp.array(dtype=wp.mat44)):
+    """dim N: viewmats[n K + t] = pose_view_matrix(states[n, t]), for states rolled out on the host (a motion
+    model without a Warp F)."""
+    n = wp.tid()
+    horizon = states.shape[1]
+    for t in range(horizon):
+        viewmats[n * horizon + t] = pose_view_matrix(states[n, t])
+
+
+J_PAPER = wp.constant(0)  # RolloutCost.variant: J = sum_t L_t + T_K, the terminal terms at s_K (the paper's form)
+J_BEST_PREFIX = wp.constant(1)  # RolloutCost.variant: J = min_t (sum_{tau <= t} L_tau + T_t) (ours)
+
+
+@wp.struct
+class RolloutCost:
+    """The parameters of J (`rollout_costs`): the belief's grid, the search box, the occupancy grid's frame,
+    the weights of C, L and T, and which J (`variant`: J_PAPER or J_BEST_PREFIX)."""
+
+    belief_lo: wp.vec3  # the belief grid's lower corner (z 0 for an x-y belief)
+    belief_cell: wp.vec3  # its cell sizes (z 1 for an x-y belief)
+    belief_nx: int  # its cells per axis (nz 1 for an x-y belief)
+    belief_ny: int
+    belief_nz: int
+    search_lo: wp.vec3  # states outside [search_lo, search_hi] count as collisions
+    search_hi: wp.vec3
+    occupancy_origin: wp.vec3  # corner of the occupancy grid's voxel (0, 0, 0)
+    voxel: float  # its voxel size
+    move_cost: float  # C per metre moved
+    collision_cost: float  # C per collision
+    terminal_weight: float  # w_D
+    belief_weight: float  # w_P
+    belief_floor: float  # floor on P / max P in L
+    goal_weight: float  # w_G
+    q_min: float  # floor on Q in L
+    collision_checks: int  # occupancy lookups per predicted step
+    variant: int  # J_PAPER or J_BEST_PREFIX
 
 
 @wp.kernel
@@ -155,31 +207,15 @@ def rollout_costs(
     controls: wp.array2d(dtype=wp.vec4),
     dissim: wp.array(dtype=float),
     belief: wp.array(dtype=float),
-    belief_lo: wp.vec3,
-    belief_cell_size: wp.vec3,
-    belief_nx: int,
-    belief_ny: int,
-    belief_nz: int,
-    search_lo: wp.vec3,
-    search_hi: wp.vec3,
     occupied: wp.array3d(dtype=wp.uint8),
-    occ_origin: wp.vec3,
-    voxel: float,
-    move_cost: float,
-    collision_cost: float,
-    terminal_weight: float,
-    belief_weight: float,
-    belief_floor: float,
     cost_to_go: wp.array2d(dtype=float),
-    goal_weight: float,
-    best_prefix: int,
-    q_min: float,
-    checks_per_step: int,
+    cost: RolloutCost,
     costs: wp.array(dtype=float),
     collisions: wp.array(dtype=int),
 ):
-    """J of rollout n; step = (robot x, y, z, largest belief mass), in device memory so that a captured
-    CUDA graph of the MPC step reads each step's values."""
+    """J of rollout n (the module's formula, with `cost`'s parameters) and its collision count; step = (robot x,
+    y, z, largest belief mass), in device memory so that a captured CUDA graph of the MPC step reads each step's
+    values; dissim[n K + t] = D of the view at s_{t+1}; belief the masses in flat cell order."""
     n = wp.tid()
     horizon = states.shape[1]
     total = float(0.0)
@@ -187,31 +223,35 @@ def rollout_costs(
     hits = int(0)
     prev = wp.vec3(step[0], step[1], step[2])
     belief_max = step[3]
+    checks = cost.collision_checks
     for t in range(horizon):
         s = states[n, t]
         p = wp.vec3(s[0], s[1], s[2])
         u = controls[n, t]
-        c = move_cost * wp.length(wp.vec3(u[0], u[1], u[2]))
+        c = cost.move_cost * wp.length(wp.vec3(u[0], u[1], u[2]))
         hit = int(0)
-        for m in range(1, checks_per_step + 1):
-            q = prev + (p - prev) * (float(m) / float(checks_per_step))
-            if is_occupied(q, occupied, occ_origin, voxel) == 1:
+        for m in range(1, checks + 1):
+            q = prev + (p - prev) * (float(m) / float(checks))
+            if is_occupied(q, occupied, cost.occupancy_origin, cost.voxel) == 1:
                 hit = 1
-        if p[0] < search_lo[0] or p[1] < search_lo[1] or p[2] < search_lo[2]:
+        lo = cost.search_lo
+        hi = cost.search_hi
+        if p[0] < lo[0] or p[1] < lo[1] or p[2] < lo[2]:
             hit = 1
-        if p[0] > search_hi[0] or p[1] > search_hi[1] or p[2] > search_hi[2]:
+        if p[0] > hi[0] or p[1] > hi[1] or p[2] > hi[2]:
             hit = 1
-        c = c + collision_cost * float(hit)
+        c = c + cost.collision_cost * float(hit)
         hits += hit
-        mass = belief[belief_cell(p, belief_lo, belief_cell_size, belief_nx, belief_ny, belief_nz)] / belief_max
+        cell = belief_cell(p, cost.belief_lo, cost.belief_cell, cost.belief_nx, cost.belief_ny, cost.belief_nz)
+        mass = belief[cell] / belief_max
         d = dissim[n * horizon + t]
-        quality = wp.max(1.0 - d, q_min)
-        total += c / (wp.max(mass, belief_floor) * quality)
+        quality = wp.max(q_from_dissimilarity(d), cost.q_min)
+        total += c / (wp.max(mass, cost.belief_floor) * quality)
         to_go = float(0.0)
-        if goal_weight != 0.0:
-            to_go = goal_weight * bilinear_cell_values(p, cost_to_go, belief_lo, belief_cell_size)
-        here = total + terminal_weight * d + belief_weight * (1.0 - mass) + to_go
-        if t == 0 or (best_prefix != 0 and here < best) or (best_prefix == 0 and t == horizon - 1):
+        if cost.goal_weight != 0.0:
+            to_go = cost.goal_weight * bilinear_cell_values(p, cost_to_go, cost.belief_lo, cost.belief_cell)
+        here = total + cost.terminal_weight * d + cost.belief_weight * (1.0 - mass) + to_go
+        if t == 0 or (cost.variant == J_BEST_PREFIX and here < best) or (cost.variant == J_PAPER and t == horizon - 1):
             best = here
         prev = p
     costs[n] = best

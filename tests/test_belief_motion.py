@@ -1,12 +1,13 @@
-"""Belief update (hand-computed numbers) and the motion model's constraints."""
+"""Belief update (hand-computed numbers, and the published revision on fresh masses) and the motion model's
+constraints and forms."""
 
 import math
 
 import numpy as np
 import pytest
 
-from beings_warp.belief import GridBelief
-from beings_warp.motion import BlimpModel, GroundRobotModel, wrap_angle
+from beings_warp.belief import GridBelief, search_update
+from beings_warp.motion import BlimpModel, GroundRobotModel, blimp_step_warp, wrap_angle
 
 
 def test_update_by_hand():
@@ -20,6 +21,24 @@ def test_update_by_hand():
     norm = 1 - p * 0.5
     np.testing.assert_allclose(b.masses[1, 0], p * 0.5 / norm)
     np.testing.assert_allclose(b.masses[0, 0], (0.1 / 0.85) / norm)
+
+
+def test_search_update_is_the_papers_revision():
+    """p_i <- p_i (1 - q_i) / (1 - p_i q_i), r <- r / (1 - p_i q_i) for every other cell, on fresh masses; the
+    input is left as it was, and a certain detection of all the mass changes nothing."""
+    rng = np.random.default_rng()
+    masses = rng.dirichlet(np.ones(30))
+    i, q = int(rng.integers(30)), float(rng.uniform(0.0, 1.0))
+    before = masses.copy()
+    got = search_update(masses, i, q)
+    p = before[i]
+    want = np.array([p * (1 - q) / (1 - p * q) if j == i else r / (1 - p * q) for j, r in enumerate(before)])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    assert got.sum() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_array_equal(masses, before)
+    one = np.zeros(4)
+    one[2] = 1.0
+    np.testing.assert_array_equal(search_update(one, 2, 1.0), one)
 
 
 def test_mass_stays_one_and_q_zero_changes_nothing():
@@ -85,6 +104,31 @@ def test_only_one_component_per_step_within_bounds():
     ug = g.sample(rng, (300,))
     assert np.all(ug[:, 1] == 0) and np.all(ug[:, 2] == 0) and (ug[:, 0] != 0).any() and (ug[:, 3] != 0).any()
     assert np.all(g.project(raw)[:, 1:3] == 0)
+
+
+def test_a_motion_model_owns_its_warp_form():
+    """The blimp (and the ground robot, the blimp's F on fewer axes) carry their Warp F; a subclass that replaces
+    the NumPy F without giving its Warp form has none (its rollouts stay in NumPy); one that gives it keeps it."""
+    from dataclasses import dataclass
+
+    assert BlimpModel().warp_step is blimp_step_warp and GroundRobotModel().warp_step is blimp_step_warp
+
+    @dataclass(frozen=True)
+    class Faster(BlimpModel):
+        def step(self, states, controls):
+            return super().step(states, 2.0 * np.asarray(controls))
+
+    @dataclass(frozen=True)
+    class OwnRollout(BlimpModel):
+        def rollout(self, state, controls):
+            return super().rollout(state, controls)
+
+    @dataclass(frozen=True)
+    class Declared(Faster):
+        warp_step = blimp_step_warp  # (a stand-in: a real class would give its own F's Warp form)
+
+    assert Faster().warp_step is None and OwnRollout().warp_step is None and Declared().warp_step is blimp_step_warp
+    assert Faster.__dataclass_fields__.keys() == BlimpModel.__dataclass_fields__.keys()  # warp_step is no field
 
 
 def test_motion_model_and_camera_gap_refuse_bad_fields():

@@ -81,6 +81,33 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
         assert "not both" in capsys.readouterr().err
 
 
+def test_run_uses_an_explicit_n_and_k_as_given_and_the_devices_defaults_otherwise():
+    """`beings run --samples 64 --horizon 8` on a CPU runs 64 x 8 (the config the command builds); an option left
+    out takes the device's default (DeviceDefaults), as eval and bench do."""
+    from beings_warp import bench
+    from beings_warp.cli import parse
+    from beings_warp.device import DeviceDefaults, resolve_device
+    from beings_warp.evaluate import SweepConfig, episode_settings
+
+    cpu = resolve_device("cpu")
+
+    def n_k(*flags):
+        mpc = parse(["run", "--device", "cpu", *flags]).navigator_config(cpu).mpc
+        return mpc.num_samples, mpc.horizon
+
+    assert n_k("--samples", "64", "--horizon", "8") == (64, 8)
+    assert n_k() == (32, 5) == (DeviceDefaults.for_device(cpu).samples, DeviceDefaults.for_device(cpu).horizon)
+    assert n_k("--samples", "16") == (16, 5) and n_k("--horizon", "8") == (32, 8)
+    assert DeviceDefaults.for_device("cuda:0") == DeviceDefaults(samples=64, horizon=8, tile_size=8)
+    assert DeviceDefaults.for_device("cpu").tile_size == 16
+    sweep = SweepConfig(methods=["3DGS+BEINGS"])
+    assert [episode_settings(sweep, True)[k] for k in ("samples", "horizon")] == [32, 5]
+    assert [episode_settings(sweep, False)[k] for k in ("samples", "horizon")] == [64, 8]
+    assert [episode_settings(SweepConfig(methods=["3DGS+BEINGS"], samples=64, horizon=8), True)[k] for k in ("samples", "horizon")] == [64, 8]
+    resolved = bench.BenchConfig(device="cpu", tasks=()).resolved(cpu)
+    assert (resolved.samples, resolved.horizons, resolved.tile_size) == ((32,), (5,), 16)
+
+
 def test_navigator_config_refuses_a_negative_seed_and_garbage_fields():
     from beings_warp.navigator import NavigatorConfig
 
@@ -127,7 +154,7 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
     assert data["info"]["machine"] and data["info"]["warp"]
-    assert data["info"]["fast_math"] == (one_device != "cpu")  # our kernels' build: fast math on GPUs (render.GPU_FAST_MATH)
+    assert data["info"]["fast_math"] == (one_device != "cpu")  # our kernels' build: fast math on GPUs
     assert ("our kernels with fast math" if one_device != "cpu" else "our kernels exact") in printed
     from beings_warp import bench
 

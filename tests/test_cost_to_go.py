@@ -1,4 +1,5 @@
-"""The belief's cost-to-go: grid geodesics against Dijkstra, V = G pi, and the bilinear lookup."""
+"""Grid shortest paths against Dijkstra (the cost-to-go's geodesics, the free-space grid's distances and paths),
+V = G pi, and the bilinear lookup."""
 
 import heapq
 from itertools import product
@@ -7,6 +8,8 @@ import numpy as np
 
 from beings_warp.belief import GridBelief
 from beings_warp.cost_to_go import CostToGo, grid_geodesics
+from beings_warp.grid_paths import GridGraph
+from beings_warp.strategies import FreeSpaceGrid
 
 
 def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:
@@ -56,6 +59,44 @@ def test_geodesics_match_dijkstra_on_random_obstacles():
         np.testing.assert_allclose(g, g.T, rtol=1e-12)
 
 
+def dijkstra_free_cells(free: np.ndarray, cell: float, source: tuple[int, int]) -> np.ndarray:
+    """Moves of cell * hypot(a, b) between free cells only, a diagonal only where both cells it passes are free."""
+    nx, ny = free.shape
+    dist = np.full((nx, ny), np.inf)
+    dist[source] = 0.0
+    heap = [(0.0, source)]
+    while heap:
+        d, (i, j) = heapq.heappop(heap)
+        if d > dist[i, j]:
+            continue
+        for a, b in product((-1, 0, 1), repeat=2):
+            ti, tj = i + a, j + b
+            if (a, b) == (0, 0) or not (0 <= ti < nx and 0 <= tj < ny) or not free[ti, tj]:
+                continue
+            if a and b and not (free[ti, j] and free[i, tj]):
+                continue
+            nd = d + cell * np.hypot(a, b)
+            if nd < dist[ti, tj]:
+                dist[ti, tj] = nd
+                heapq.heappush(heap, (nd, (ti, tj)))
+    return dist
+
+
+def test_grid_graph_without_corner_cutting_matches_dijkstra_on_random_grids():
+    rng = np.random.default_rng()
+    for _ in range(4):
+        nx, ny = rng.integers(3, 12, 2)
+        free = rng.random((nx, ny)) > 0.3
+        cell = float(rng.uniform(0.1, 0.6))
+        lengths = np.array([[cell * np.hypot(a, b) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
+        graph = GridGraph.build(np.where(free, 1.0, np.inf), lengths, corner_cutting=False)
+        for s in map(tuple, np.argwhere(free)[:5]):
+            got = graph.distances(int(np.ravel_multi_index(s, (nx, ny)))).reshape(nx, ny)
+            want = dijkstra_free_cells(free, cell, s)
+            assert np.array_equal(np.isinf(got), np.isinf(want))
+            np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-12)
+
+
 class _Walls:
     """Occupancy stand-in: a wall along x = 0 for y < 1 at every height."""
 
@@ -89,3 +130,17 @@ def test_cost_to_go_goes_round_a_wall_and_follows_the_belief():
     mid = 0.5 * (centres[0] + centres[1])
     np.testing.assert_allclose(ctg.at(vals, mid), 0.5 * (vals[0, 0] + vals[0, 1]), rtol=1e-12)
     np.testing.assert_allclose(ctg.at(vals, [-9.0, -9.0]), vals[0, 0], rtol=1e-12)
+
+
+def test_free_space_grid_goes_round_a_wall():
+    """FreeSpaceGrid's distances are Dijkstra's over its free cells; its path descends them from the start's cell
+    through free neighbours, round the wall, to the goal."""
+    grid = FreeSpaceGrid(_Walls(), [-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], cell=0.2)
+    start, goal = np.array([-1.2, -1.5]), np.array([1.2, -1.5])
+    dist = grid.distances(goal)
+    np.testing.assert_allclose(dist, dijkstra_free_cells(grid.free, grid.cell, grid.index(goal)), rtol=1e-12)
+    assert dist[grid.index(start)] > 2.4 + 2.0  # round the wall (x = 0 for y < 1), not through it
+    path = grid.path(start, goal)
+    cells = [grid.index(start)] + [grid.index(p) for p in path[:-1]]
+    assert all(grid.free[c] for c in cells) and np.array_equal(path[-1], goal) and dist[cells[-1]] == 0.0
+    assert np.abs(np.diff(np.array(cells), axis=0)).max() == 1 and np.all(np.diff([dist[c] for c in cells]) < 0)

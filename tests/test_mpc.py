@@ -1,13 +1,17 @@
-"""Systematic resampling, the rollout cost kernel, and an MPC that lowers its cost on a small room."""
+"""Importance weights and systematic resampling, q from D, the rollout and cost kernels, the paper's J, and an MPC
+that lowers its cost on a small room."""
 
 import re
 
 import numpy as np
 import pytest
+import warp as wp
 
 from beings_warp import Camera, Renderer
 from beings_warp.belief import GridBelief
-from beings_warp.mpc import MonteCarloMPC, MPCConfig, systematic_resample
+from beings_warp.kernels import mpc as mk
+from beings_warp.motion import BlimpModel, blimp_step_warp
+from beings_warp.mpc import MonteCarloMPC, MPCConfig, importance_weights, rollout_cost_parameters, systematic_resample
 from beings_warp.occupancy import Occupancy
 from beings_warp.similarity import VladConfig, VladExtractor, dissimilarity
 from beings_warp.synthetic import demo_room
@@ -33,6 +37,36 @@ def test_systematic_resampling_reproduces_weights():
         systematic_resample(w, None, offset=1.0)
 
 
+def test_importance_weights_are_the_normalised_exp_of_minus_j_over_t():
+    """w^n = exp(-J^n / T) / sum_m exp(-J^m / T), the shift by min J only keeping exp finite."""
+    rng = np.random.default_rng()
+    costs = rng.uniform(0.0, 50.0, 40)
+    temperature = float(rng.uniform(1.0, 20.0))
+    want = np.exp(-costs / temperature) / np.exp(-costs / temperature).sum()
+    w = importance_weights(costs, temperature)
+    np.testing.assert_allclose(w, want, rtol=1e-12)
+    assert w.sum() == pytest.approx(1.0) and int(np.argmax(w)) == int(np.argmin(costs))
+    far = importance_weights(costs + 1e5, temperature)  # exp(-J / T) alone would underflow to 0 / 0
+    np.testing.assert_allclose(far, want, rtol=1e-9)
+
+
+def test_the_papers_j_is_one_set_of_overrides():
+    """MPCConfig.as_paper: the paper's J (no V, P in L, terminal terms at s_K, no straight lines), the rest kept;
+    MPCConfig.paper and the "BEINGS (paper's J)" row both take it from there."""
+    from dataclasses import replace
+
+    from beings_warp import methods
+    from beings_warp.navigator import NavigatorConfig
+
+    ours = MPCConfig(num_samples=16, horizon=3, temperature=7.0)
+    paper = ours.as_paper()
+    assert (paper.goal_weight, paper.belief_floor, paper.straight_lines, paper.best_prefix) == (0.0, 1e-6, False, False)
+    assert replace(paper, goal_weight=ours.goal_weight, belief_floor=ours.belief_floor, straight_lines=True, best_prefix=True) == ours
+    assert MPCConfig.paper() == MPCConfig().as_paper() and MPCConfig.paper(horizon=4) == replace(MPCConfig().as_paper(), horizon=4)
+    row = methods.navigator_config("BEINGS (paper's J)", NavigatorConfig(mpc=ours))
+    assert row.mpc == paper and NavigatorConfig.paper().mpc == MPCConfig.paper()
+
+
 def test_mpc_config_refuses_what_would_score_garbage():
     MPCConfig(terminal_weight=0.0, goal_weight=0.0, belief_weight=2.0, q_min=1.0)  # the edges pass
     for field, value, words in (("num_samples", 0, "an integer >= 1"), ("horizon", 2.5, "an integer >= 1"),
@@ -44,14 +78,28 @@ def test_mpc_config_refuses_what_would_score_garbage():
             MPCConfig(**{field: value})
 
 
-def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
-    """rollout_states: F along every sequence (yaw wrapping included) and the view matrices of the states,
-    against BlimpModel.rollout and camera_from_world in float64, on fresh random controls."""
-    import warp as wp
+def test_q_from_dissimilarity_in_warp_and_numpy_agree(device):
+    """q = 1 - D: the kernels' @wp.func and its NumPy twin (the belief's update), on fresh random D in [0, 1]."""
+    d = np.random.default_rng().uniform(0.0, 1.0, 257)
+    d[:2] = 0.0, 1.0
+    got = wp.empty(len(d), dtype=float, device=device)
+    wp.launch(_q_of_d, dim=len(d), inputs=[wp.array(d.astype(np.float32), dtype=float, device=device)], outputs=[got], device=device)
+    np.testing.assert_allclose(got.numpy(), mk.q_from_dissimilarity_np(d), atol=1e-7)
+    np.testing.assert_array_equal(mk.q_from_dissimilarity_np(d), 1.0 - d)
+    assert mk.q_from_dissimilarity_np(0.25) == 0.75
 
+
+@wp.kernel
+def _q_of_d(d: wp.array(dtype=float), q: wp.array(dtype=float)):
+    i = wp.tid()
+    q[i] = mk.q_from_dissimilarity(d[i])
+
+
+def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
+    """rollout_states(BlimpModel.warp_step): F along every sequence (yaw wrapping included) and the view matrices
+    of the states, against BlimpModel.rollout and camera_from_world in float64, on fresh random controls;
+    state_view_matrices: the view matrices of given states."""
     from beings_warp.camera import camera_from_world
-    from beings_warp.kernels import mpc as mk
-    from beings_warp.motion import BlimpModel
 
     rng = np.random.default_rng()
     n, k = 29, 9
@@ -64,16 +112,16 @@ def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
     wp_controls = wp.array(controls.astype(np.float32), dtype=wp.vec4, device=device)
     states = wp.zeros((n, k), dtype=wp.vec4, device=device)
     viewmats = wp.zeros(n * k, dtype=wp.mat44, device=device)
-    wp.launch(mk.rollout_states, dim=n, inputs=[wp_start, wp_controls, 1], outputs=[states, viewmats], device=device)
+    wp.launch(mk.rollout_states(model.warp_step), dim=n, inputs=[wp_start, wp_controls], outputs=[states, viewmats], device=device)
     got = states.numpy()
     np.testing.assert_allclose(got[..., :3], want[..., :3], atol=2e-5)
     yaw_err = (got[..., 3] - want[..., 3] + np.pi) % (2 * np.pi) - np.pi
     assert np.abs(yaw_err).max() < 2e-5 and got[..., 3].min() >= -np.pi - 1e-6 and got[..., 3].max() < np.pi + 1e-6
     np.testing.assert_allclose(viewmats.numpy(), camera_from_world(want.reshape(-1, 4)), atol=5e-5)
-    # integrate = 0: the given states are kept and only described by their view matrices
+    # states rolled out elsewhere (a motion model without a Warp F): only described by their view matrices
     given = np.concatenate([rng.uniform(-3, 3, (n, k, 3)), rng.uniform(-np.pi, np.pi, (n, k, 1))], -1)
     states = wp.array(given.astype(np.float32), dtype=wp.vec4, device=device)
-    wp.launch(mk.rollout_states, dim=n, inputs=[wp_start, wp_controls, 0], outputs=[states, viewmats], device=device)
+    wp.launch(mk.state_view_matrices, dim=n, inputs=[states], outputs=[viewmats], device=device)
     np.testing.assert_array_equal(states.numpy(), given.astype(np.float32))
     np.testing.assert_allclose(viewmats.numpy(), camera_from_world(given.reshape(-1, 4)), atol=5e-5)
 
@@ -230,10 +278,6 @@ def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, 
 
 @pytest.mark.parametrize("best_prefix", [True, False])
 def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
-    import warp as wp
-
-    from beings_warp.kernels import mpc as mk
-
     rng = np.random.default_rng()
     n, k, nx, ny = 37, 5, 9, 7
     cfg = MPCConfig(
@@ -259,6 +303,10 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
 
     costs = wp.empty(n, dtype=float, device=device)
     hits = wp.empty(n, dtype=int, device=device)
+    belief = GridBelief(lo, lo + cell * np.array([nx, ny]), (nx, ny), masses)
+    occupancy = Occupancy(wp.array(occ, dtype=wp.uint8, device=device), origin, voxel, 0.25)
+    params = rollout_cost_parameters(cfg, belief, occupancy, search_lo, search_hi)
+    assert params.variant == (mk.J_BEST_PREFIX if best_prefix else mk.J_PAPER)
     wp.launch(
         mk.rollout_costs,
         dim=n,
@@ -268,26 +316,9 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
             wp.array(controls.astype(np.float32), dtype=wp.vec4, device=device),
             wp.array(dis.reshape(-1).astype(np.float32), dtype=float, device=device),
             wp.array(masses.reshape(-1).astype(np.float32), dtype=float, device=device),
-            wp.vec3(*lo, 0.0),
-            wp.vec3(*cell, 1.0),
-            nx,
-            ny,
-            1,
-            wp.vec3(*search_lo),
-            wp.vec3(*search_hi),
-            wp.array(occ, dtype=wp.uint8, device=device),
-            wp.vec3(*origin),
-            voxel,
-            cfg.move_cost,
-            cfg.collision_cost,
-            cfg.terminal_weight,
-            cfg.belief_weight,
-            cfg.belief_floor,
+            occupancy.grid,
             wp.array(to_go.astype(np.float32), dtype=float, device=device),
-            cfg.goal_weight,
-            int(cfg.best_prefix),
-            cfg.q_min,
-            cfg.collision_checks,
+            params,
         ],
         outputs=[costs, hits],
         device=device,
@@ -297,26 +328,41 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
     np.testing.assert_allclose(costs.numpy(), want, rtol=2e-4, atol=1e-3)
 
 
+@wp.func
+def _sluggish_step_warp(s: wp.vec4, u: wp.vec4) -> wp.vec4:
+    """The Sluggish model's F in Warp: the blimp's F of half the control."""
+    return blimp_step_warp(s, 0.5 * u)
+
+
 def test_a_motion_model_with_its_own_step_is_rolled_out_by_it(room, one_device):
-    """The device rolls out the blimp's F; a motion model with its own step() is rolled out on the host by it,
-    and the step reports (and scores) those states."""
+    """The device rolls out a motion model's Warp F (the blimp's, or a new model's own); a model whose NumPy step()
+    has no Warp form is rolled out on the host by it; either way the step reports (and scores) its F's states."""
     from dataclasses import dataclass
 
-    from beings_warp.motion import BlimpModel
-
     @dataclass(frozen=True)
-    class Sluggish(BlimpModel):  # moves half of every control
+    class Sluggish(BlimpModel):  # moves half of every control; no Warp form of that F
         def step(self, states, controls):
             return super().step(states, 0.5 * np.asarray(controls))
 
+    @dataclass(frozen=True)
+    class SluggishOnDevice(Sluggish):  # the same F with its Warp form: one new class
+        warp_step = _sluggish_step_warp
+
+    assert Sluggish.warp_step is None and SluggishOnDevice.warp_step is _sluggish_step_warp
     config = MPCConfig(num_samples=12, horizon=3)
     mpc, renderer, extractor, lo, hi = _planner(room, one_device, config)
     assert mpc.device_rollout
     own = MonteCarloMPC(renderer, extractor, mpc.occupancy, lo, hi, config, motion=Sluggish(), seed=0)
     assert not own.device_rollout
+    on_device = MonteCarloMPC(renderer, extractor, mpc.occupancy, lo, hi, config, motion=SluggishOnDevice(), seed=0)
+    assert on_device.device_rollout
     goal_desc = extractor.describe(renderer.render(np.array([[-1.0, 0.5, 1.2, 0.3]])).rgb)
     belief = GridBelief.uniform(lo, hi, 0.5)
     state = np.array([-2.0, -0.5, 1.2, 1.6])
-    for planner in (mpc, own):
-        plan = planner.plan(state, belief, goal_desc)
-        np.testing.assert_allclose(plan.states, planner.motion.rollout(state, plan.controls), atol=2e-5)
+    plans = []
+    for planner in (mpc, own, on_device):
+        plans.append(planner.plan(state, belief, goal_desc))
+        np.testing.assert_allclose(plans[-1].states, planner.motion.rollout(state, plans[-1].controls), atol=2e-5)
+    np.testing.assert_array_equal(plans[1].controls, plans[2].controls)  # the same seed: the same sequences
+    np.testing.assert_allclose(plans[2].states, plans[1].states, atol=2e-5)  # the same F on the device and on the host
+    np.testing.assert_allclose(plans[2].dissimilarity, plans[1].dissimilarity, atol=1e-3)
