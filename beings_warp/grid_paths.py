@@ -13,7 +13,7 @@ cutting, a diagonal move also needs both cells it passes by, (i + a, j) and
 paths from s to v (0 at s, inf where none is).
 
 The grid's users: the free-space grid of the waypoint follower
-(strategies.FreeSpaceGrid: free cells only, no corner cutting) and the
+(free_space.FreeSpaceGrid: free cells only, no corner cutting) and the
 belief's cost-to-go (cost_to_go.grid_geodesics: every cell, blocked ones at a
 factor, corners cut).
 """

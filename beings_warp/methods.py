@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from .free_space import FreeSpaceGrid
 from .navigator import NavigatorConfig
 from .priors import SemanticPrior, SplatPrior, VPRPrior
-from .strategies import STRATEGIES, FreeSpaceGrid
+from .strategies import STRATEGIES
 
 BEINGS_VARIANTS = {
     "3DGS+BEINGS": lambda c: c,

@@ -360,7 +360,7 @@ class Navigator:
 
     def _approach_control(self, pose: np.ndarray) -> np.ndarray | None:
         """The next control toward the best view's pose along a free-space path; None once there."""
-        from .strategies import FreeSpaceGrid, WaypointFollower
+        from .free_space import FreeSpaceGrid, WaypointFollower
 
         if self._follower is None:
             grid = FreeSpaceGrid(self.occupancy, self.search_lo, self.search_hi)

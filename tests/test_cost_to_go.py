@@ -9,7 +9,7 @@ import numpy as np
 from beings_warp.belief import GridBelief
 from beings_warp.cost_to_go import CostToGo, grid_geodesics
 from beings_warp.grid_paths import GridGraph
-from beings_warp.strategies import FreeSpaceGrid
+from beings_warp.free_space import FreeSpaceGrid
 
 
 def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:

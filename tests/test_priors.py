@@ -7,7 +7,7 @@ from beings_warp import scenes
 from beings_warp.navigator import Navigator, NavigatorConfig
 from beings_warp.priors import SemanticPrior, SplatPrior, VPRPrior
 from beings_warp.similarity import VladConfig
-from beings_warp.strategies import FreeSpaceGrid, WaypointFollower
+from beings_warp.free_space import FreeSpaceGrid, WaypointFollower
 
 
 @pytest.fixture(autouse=True)
