@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .scene import GaussianScene
+    from beings_warp.scene.gaussians import GaussianScene
 
 
 def check_int(owner: str, name: str, value, minimum: int) -> None:

@@ -14,18 +14,20 @@ from typing import TYPE_CHECKING, Annotated, Union
 
 import numpy as np
 
-from .atomic import write_text
+from beings_warp.atomic import write_text
 
 if TYPE_CHECKING:
     import warp as wp
 
-    from .navigator import NavigatorConfig
+    from beings_warp.navigation.navigator import NavigatorConfig
 
 try:  # tyro is only needed to parse the command line; the dataclasses work without it
     from tyro.conf import Positional
     from tyro.conf import subcommand as _subcommand
 except ImportError:  # pragma: no cover - where tyro is absent (the GPU machine)
-    from typing import Optional as Positional  # any one-argument alias keeps the annotations valid
+    from typing import (
+        Optional as Positional,  # any one-argument alias keeps the annotations valid
+    )
 
     def _subcommand(name):  # type: ignore[no-redef]
         return name
@@ -85,13 +87,17 @@ class RenderCommand:
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
 
     def main(self, say) -> None:
-        from .camera import Camera
-        from .device import resolve_device
-        from .images import check_image_path, save_depth_mm, save_image
-        from .render import Renderer
-        from .scene import GaussianScene
-        from .scenes import DEFAULT_SCENE
-        from .scenes import load as load_scene
+        from beings_warp.device import resolve_device
+        from beings_warp.evaluation.catalog import DEFAULT_SCENE
+        from beings_warp.evaluation.catalog import load as load_scene
+        from beings_warp.render.camera import Camera
+        from beings_warp.render.images import (
+            check_image_path,
+            save_depth_mm,
+            save_image,
+        )
+        from beings_warp.render.renderer import Renderer
+        from beings_warp.scene.gaussians import GaussianScene
 
         if self.width <= 0 or self.height <= 0:
             raise CliError(f"--width and --height must be positive, got {self.width}x{self.height}")
@@ -125,7 +131,7 @@ class SceneList:
     """List the scenes: built-in ones and those on $BEINGS_SCENES_PATH."""
 
     def main(self, say) -> None:
-        from .scenes import list_scenes, load
+        from beings_warp.evaluation.catalog import list_scenes, load
 
         for name in list_scenes():
             field = load(name)
@@ -140,7 +146,7 @@ class SceneInfo:
     """Scene name or manifest path."""
 
     def main(self, say) -> None:
-        from .scenes import load
+        from beings_warp.evaluation.catalog import load
 
         field = load(self.name)
         m = field.manifest
@@ -175,8 +181,8 @@ class SceneBuild:
     """Ignore the cache and build again."""
 
     def main(self, say) -> None:
-        from .scene_builder import build_cached
-        from .scenes import load
+        from beings_warp.evaluation.catalog import load
+        from beings_warp.scene.builder import build_cached
 
         field = load(self.name)
         m = field.manifest
@@ -208,9 +214,9 @@ class SceneRender:
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
 
     def main(self, say) -> None:
-        from .device import resolve_device
-        from .images import check_image_path, save_image
-        from .scenes import load
+        from beings_warp.device import resolve_device
+        from beings_warp.evaluation.catalog import load
+        from beings_warp.render.images import check_image_path, save_image
 
         check_image_path(self.out)
         device = resolve_device(self.device)
@@ -290,9 +296,9 @@ class RunCommand:
     def navigator_config(self, device: wp.Device) -> NavigatorConfig:
         """The NavigatorConfig this command runs on `device` (a Warp device): N and K as given, else the device's
         (DeviceDefaults), the rollout views' merge or LOD (`prediction_for`) and the kernels' math."""
-        from .device import DeviceDefaults
-        from .mpc import MPCConfig
-        from .navigator import NavigatorConfig, prediction_for
+        from beings_warp.device import DeviceDefaults
+        from beings_warp.navigation.mpc import MPCConfig
+        from beings_warp.navigation.navigator import NavigatorConfig, prediction_for
 
         defaults = DeviceDefaults.for_device(device)
         n = defaults.samples if self.samples is None else self.samples
@@ -303,9 +309,9 @@ class RunCommand:
     def main(self, say) -> None:
         import json as _json
 
-        from .device import resolve_device
-        from .scenes import load
-        from .sim import CameraGap, run_episode
+        from beings_warp.device import resolve_device
+        from beings_warp.evaluation.catalog import load
+        from beings_warp.evaluation.sim import CameraGap, run_episode
 
         device = resolve_device(self.device)
         if any(v is not None and v <= 0 for v in (self.samples, self.horizon)) or self.max_steps <= 0:
@@ -318,7 +324,7 @@ class RunCommand:
         _check_output("--save", self.save)
         extractor = None
         if self.extractor is not None:
-            from .similarity import TorchExtractor
+            from beings_warp.navigation.similarity import TorchExtractor
 
             try:
                 extractor = TorchExtractor.load(self.extractor, str(device))
@@ -326,7 +332,7 @@ class RunCommand:
                 raise CliError(f"--extractor: {exc}") from None
         if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
-        from . import methods
+        import beings_warp.baselines.methods as methods
 
         methods.check([self.method])
         field = load(self.scene, spacing=self.spacing)
@@ -336,7 +342,7 @@ class RunCommand:
         n, k = config.mpc.num_samples, config.mpc.horizon
         logger = None
         if self.viewer or self.save is not None:
-            from .viz import EpisodeLogger
+            from beings_warp.viz import EpisodeLogger
 
             logger = EpisodeLogger(field, self.task, save=self.save, spawn=self.viewer)
         v, lod = config.prediction_voxel, config.prediction_lod
@@ -414,11 +420,25 @@ class EvalCommand:
     """Build the renderer's kernels exactly on a GPU too, as `beings run --exact-math`."""
 
     def main(self, say) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
-        from . import methods as registry
-        from .device import resolve_device
-        from .evaluate import Sweep, SweepConfig, check_resumable, table_markdown, read_episodes, write_reports
+        import beings_warp.baselines.methods as registry
+        from beings_warp.device import resolve_device
+        from beings_warp.evaluation.evaluate import (
+            Sweep,
+            SweepConfig,
+            check_resumable,
+            read_episodes,
+            table_markdown,
+            write_reports,
+        )
 
         if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
@@ -427,7 +447,7 @@ class EvalCommand:
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
             if t not in ("easy", "medium", "hard"):
-                from .scenes import load
+                from beings_warp.evaluation.catalog import load
 
                 load(self.scene).task(t)  # a scene's own task names are fine; others fail with the list
         cfg = SweepConfig(
@@ -438,7 +458,7 @@ class EvalCommand:
         )
         device = resolve_device(self.device)
         if self.extractor is not None:  # refused in one line before any folder or episode (the workers load it again)
-            from .similarity import TorchExtractor
+            from beings_warp.navigation.similarity import TorchExtractor
 
             try:
                 TorchExtractor.load(self.extractor, str(device))
@@ -508,7 +528,7 @@ class BenchCommand:
     """Build our kernels exactly on a GPU too (RenderConfig.fast_math=False; the default there is fast math, as gsplat's build)."""
 
     def main(self, say) -> None:
-        from . import bench
+        import beings_warp.evaluation.bench as bench
 
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         _check_output("--out", self.out)
@@ -532,7 +552,7 @@ class DevicesCommand:
     def main(self, say) -> None:
         import warp as wp
 
-        from .device import resolve_device
+        from beings_warp.device import resolve_device
 
         default = resolve_device("auto")
         print(f"beings-warp {__import__('beings_warp').__version__}, warp-lang {wp.__version__}")
@@ -559,8 +579,8 @@ def parse(argv: list[str] | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .manifest import ManifestError
-    from .scene import SceneError
+    from beings_warp.scene.gaussians import SceneError
+    from beings_warp.scene.manifest import ManifestError
 
     command = parse(argv)
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731

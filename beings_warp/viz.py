@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import world_from_camera
+from beings_warp.render.camera import world_from_camera
 
 
 class EpisodeLogger:

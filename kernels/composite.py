@@ -13,7 +13,6 @@ into the tile's view by the lane that gathers it, and `write_splats` then writes
 """
 
 import math
-from typing import Any
 
 import warp as wp
 
@@ -28,7 +27,16 @@ from .intrinsics import (
     warp_ballot,
     warp_max,
 )
-from .splat import Optics, Splats, camera_centre, camera_point, cull_reach, frustum_limits, screen_covariance, sh_colour
+from .splat import (
+    Optics,
+    Splats,
+    camera_centre,
+    camera_point,
+    cull_reach,
+    frustum_limits,
+    screen_covariance,
+    sh_colour,
+)
 
 
 @wp.func

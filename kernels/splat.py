@@ -59,7 +59,6 @@ from typing import Any
 
 import warp as wp
 
-
 TILE_SIZE = 16
 DEPTH_KEY_MAX = 4.0e9  # the depth key's range: below 2^32 and exactly representable in float32
 DEPTH_KEY_BITS = 16  # the fewest of its top bits the sort may use (see depth_key)

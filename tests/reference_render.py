@@ -7,8 +7,8 @@ alpha = min(0.99, o exp(-sigma)), stop before T < 1e-4) but none of its code.
 
 import numpy as np
 
-from beings_warp.scene import GaussianScene, quat_to_rotmat
-from beings_warp.sh import eval_sh_colour
+from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat
+from beings_warp.scene.sh import eval_sh_colour
 
 
 def reference_project(scene: GaussianScene, camera, vm: np.ndarray, near=0.2, far=1000.0) -> dict:

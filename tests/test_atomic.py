@@ -79,7 +79,7 @@ def test_write_text_replaces_the_file_whole_and_leaves_no_sibling(tmp_path):
 def test_save_depth_mm_keeps_millimetres_in_16_bits(tmp_path):
     import cv2
 
-    from beings_warp.images import save_depth_mm
+    from beings_warp.render.images import save_depth_mm
 
     rng = np.random.default_rng()
     depth = rng.uniform(0.0, 70.0, (12, 16))  # past 65.535 m: clipped

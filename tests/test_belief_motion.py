@@ -6,8 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from beings_warp.belief import GridBelief, search_update
-from beings_warp.motion import BlimpModel, GroundRobotModel, blimp_step_warp, wrap_angle
+from beings_warp.navigation.belief import GridBelief, search_update
+from beings_warp.navigation.motion import (
+    BlimpModel,
+    GroundRobotModel,
+    blimp_step_warp,
+    wrap_angle,
+)
 
 
 def test_update_by_hand():
@@ -132,7 +137,7 @@ def test_a_motion_model_owns_its_warp_form():
 
 
 def test_motion_model_and_camera_gap_refuse_bad_fields():
-    from beings_warp.sim import CameraGap
+    from beings_warp.evaluation.sim import CameraGap
 
     for make, message in ((lambda: BlimpModel(max_translation=float("nan")), "BlimpModel.max_translation must be a finite number > 0, got nan"),
                           (lambda: GroundRobotModel(max_rotation=0.0), "GroundRobotModel.max_rotation must be a finite number > 0, got 0.0"),

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from beings_warp import bench
-from beings_warp.synthetic import random_scene
+import beings_warp.evaluation.bench as bench
+from beings_warp.scene.synthetic import random_scene
 
 
 def test_render_floor_counts_bytes_and_flops_by_hand():

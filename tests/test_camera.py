@@ -5,8 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from beings_warp import Camera, as_view_matrices, camera_from_world, look_at, world_from_camera
-from beings_warp.camera import invert_rigid
+from beings_warp import (
+    Camera,
+    as_view_matrices,
+    camera_from_world,
+    look_at,
+    world_from_camera,
+)
+from beings_warp.render.camera import invert_rigid
 
 
 def _project(camera, view, point):

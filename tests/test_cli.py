@@ -7,7 +7,7 @@ import pytest
 pytest.importorskip("tyro")
 
 from beings_warp.cli import main  # noqa: E402
-from beings_warp.synthetic import random_scene  # noqa: E402
+from beings_warp.scene.synthetic import random_scene  # noqa: E402
 
 
 def test_render_writes_image_and_depth(tmp_path, capsys, one_device):
@@ -84,10 +84,10 @@ def test_run_and_eval_refuse_bad_options_in_one_line(tmp_path, capsys, one_devic
 def test_run_uses_an_explicit_n_and_k_as_given_and_the_devices_defaults_otherwise():
     """`beings run --samples 64 --horizon 8` on a CPU runs 64 x 8 (the config the command builds); an option left
     out takes the device's default (DeviceDefaults), as eval and bench do."""
-    from beings_warp import bench
+    import beings_warp.evaluation.bench as bench
     from beings_warp.cli import parse
     from beings_warp.device import DeviceDefaults, resolve_device
-    from beings_warp.evaluate import SweepConfig, episode_settings
+    from beings_warp.evaluation.evaluate import SweepConfig, episode_settings
 
     cpu = resolve_device("cpu")
 
@@ -109,14 +109,14 @@ def test_run_uses_an_explicit_n_and_k_as_given_and_the_devices_defaults_otherwis
 
 
 def test_navigator_config_refuses_a_negative_seed_and_garbage_fields():
-    from beings_warp.navigator import NavigatorConfig
+    from beings_warp.navigation.navigator import NavigatorConfig
 
     assert NavigatorConfig(seed=3).seed == 3
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match=f"NavigatorConfig.seed must be an integer >= 0, got {bad!r}"):
             NavigatorConfig(seed=bad)
-    from beings_warp.last_mile import LastMileConfig
-    from beings_warp.similarity import VladConfig
+    from beings_warp.navigation.last_mile import LastMileConfig
+    from beings_warp.navigation.similarity import VladConfig
 
     for make, message in ((lambda: NavigatorConfig(belief_cell=float("nan")), "NavigatorConfig.belief_cell must be a finite number > 0, got nan"),
                           (lambda: NavigatorConfig(belief_dims=4), "NavigatorConfig.belief_dims must be 2 .* or 3 .*, got 4"),
@@ -130,7 +130,7 @@ def test_navigator_config_refuses_a_negative_seed_and_garbage_fields():
 
 
 def test_prediction_defaults():
-    from beings_warp.navigator import PREDICTION_LOD, prediction_for
+    from beings_warp.navigation.navigator import PREDICTION_LOD, prediction_for
 
     assert prediction_for() == {"prediction_voxel": None, "prediction_lod": PREDICTION_LOD}
     assert prediction_for(voxel=0) == {"prediction_voxel": None, "prediction_lod": None}  # 0: the splats as given
@@ -156,7 +156,7 @@ def test_bench_runs_every_part_and_writes_json(tmp_path, capsys, one_device):
     assert data["info"]["machine"] and data["info"]["warp"]
     assert data["info"]["fast_math"] == (one_device != "cpu")  # our kernels' build: fast math on GPUs
     assert ("our kernels with fast math" if one_device != "cpu" else "our kernels exact") in printed
-    from beings_warp import bench
+    import beings_warp.evaluation.bench as bench
 
     assert bench.BenchConfig().fast_math is None and bench.BenchConfig(exact_math=True).fast_math is False  # --exact-math
     (row,) = data["render"]
@@ -184,7 +184,7 @@ def test_bench_keeps_what_it_measured_when_interrupted(tmp_path, one_device, mon
     """The JSON is rewritten after every row: a run stopped in its MPC part still holds its render rows."""
     import json
 
-    from beings_warp import bench
+    import beings_warp.evaluation.bench as bench
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -203,7 +203,7 @@ def test_an_interrupted_run_keeps_its_record_so_far(tmp_path, capsys, one_device
     """--json is rewritten after every step: Ctrl-C at the third step leaves the first two steps on disk."""
     import json
 
-    from beings_warp.navigator import Navigator
+    from beings_warp.navigation.navigator import Navigator
 
     step = Navigator.step
     calls = []

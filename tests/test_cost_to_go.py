@@ -6,10 +6,10 @@ from itertools import product
 
 import numpy as np
 
-from beings_warp.belief import GridBelief
-from beings_warp.cost_to_go import CostToGo, grid_geodesics
-from beings_warp.grid_paths import GridGraph
-from beings_warp.free_space import FreeSpaceGrid
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.cost_to_go import CostToGo, grid_geodesics
+from beings_warp.navigation.free_space import FreeSpaceGrid
+from beings_warp.navigation.grid_paths import GridGraph
 
 
 def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:

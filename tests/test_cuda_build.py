@@ -114,7 +114,7 @@ def test_device_kernel_cache_lists_what_a_gpu_launches():
     """tools/device_kernel_cache.py prebuilds what a GPU render launches: the four kernel modules, the shared
     compositor per tile size with fast math and exact, each module with the block size its launch uses, the
     one-thread-a-tile builds, and the fast-math builds of the binning kernels and the per-pixel compositor."""
-    from beings_warp import render
+    import beings_warp.render.renderer as render
     from beings_warp.kernels import composite
 
     tool = _tool("device_kernel_cache")

@@ -4,8 +4,15 @@ import json
 
 import pytest
 
-from beings_warp import methods
-from beings_warp.evaluate import EPISODES_FILE, Sweep, SweepConfig, read_episodes, table_markdown, write_reports
+import beings_warp.baselines.methods as methods
+from beings_warp.evaluation.evaluate import (
+    EPISODES_FILE,
+    Sweep,
+    SweepConfig,
+    read_episodes,
+    table_markdown,
+    write_reports,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -45,7 +52,7 @@ def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
     # more trials extend the folder; other settings would mix two experiments in one table: refused
     from dataclasses import replace
 
-    from beings_warp.evaluate import check_resumable
+    from beings_warp.evaluation.evaluate import check_resumable
 
     on_cpu = one_device == "cpu"
     check_resumable(replace(cfg, trials=3, tasks=["easy", "hard"]), out, on_cpu)

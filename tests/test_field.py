@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from beings_warp import scenes
-from beings_warp.camera import Camera
-from beings_warp.ground_truth import GroundTruth
-from beings_warp.manifest import ManifestError, load_manifest
-from beings_warp.scene_builder import build_cached, build_splats
+import beings_warp.evaluation.catalog as scenes
+from beings_warp.evaluation.ground_truth import GroundTruth
+from beings_warp.render.camera import Camera
+from beings_warp.scene.builder import build_cached, build_splats
+from beings_warp.scene.manifest import ManifestError, load_manifest
 
 FIELD = Path(__file__).resolve().parents[1] / "scenes" / "test-field.toml"
 COARSE = 0.12  # splat spacing for tests: ~20k splats instead of ~200k
@@ -232,7 +232,7 @@ def test_scene_search_path(tmp_path, monkeypatch):
 
 
 def test_scene_wrapping_a_ply(tmp_path):
-    from beings_warp.synthetic import random_scene
+    from beings_warp.scene.synthetic import random_scene
 
     random_scene(50, seed=0).to_ply(tmp_path / "room.ply")
     text = HAND.replace('name = "hand"', 'name = "wrapped"\n[ply]\npath = "room.ply"\nworld_from_ply = [[1,0,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]')

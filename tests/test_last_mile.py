@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from beings_warp import Camera, Renderer
-from beings_warp.last_mile import LastMile, LastMileConfig
-from beings_warp.motion import BlimpModel
-from beings_warp.occupancy import Occupancy
-from beings_warp.similarity import VladConfig, VladExtractor
-from beings_warp.synthetic import demo_room
+from beings_warp.navigation.last_mile import LastMile, LastMileConfig
+from beings_warp.navigation.motion import BlimpModel
+from beings_warp.navigation.similarity import VladConfig, VladExtractor
+from beings_warp.scene.occupancy import Occupancy
+from beings_warp.scene.synthetic import demo_room
 
 
 @pytest.fixture(scope="module")

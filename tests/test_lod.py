@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 
 from beings_warp import Camera, Renderer
-from beings_warp.lod import merge_voxels
-from beings_warp.scene import rotmats_to_quats
-from beings_warp.scene import GaussianScene, quat_to_rotmat
-from beings_warp.synthetic import demo_room, random_scene
+from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat, rotmats_to_quats
+from beings_warp.scene.lod import merge_voxels
+from beings_warp.scene.synthetic import demo_room, random_scene
 
 
 def covariances(scene: GaussianScene) -> np.ndarray:
@@ -94,8 +93,8 @@ def test_screen_space_lod_draws_each_cell_at_its_level(device):
     """RenderConfig(lod_pixels=tau): every view equals the render of exactly the Gaussians the float64 rule picks
     (per cell, one level), and near and far views use different levels."""
     from beings_warp import RenderConfig
-    from beings_warp.lod import level_stack
-    from beings_warp.scene import GaussianScene
+    from beings_warp.scene.gaussians import GaussianScene
+    from beings_warp.scene.lod import level_stack
 
     rng = np.random.default_rng()
     scene = random_scene(3000, seed=int(rng.integers(1 << 30)), sh_degree=1, lo=(2.0, -1.0, -0.5), hi=(5.0, 1.0, 0.5), scale_range=(0.01, 0.06))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from beings_warp import metrics
+import beings_warp.evaluation.metrics as metrics
 
 
 def test_path_cost_and_spc_by_hand():

@@ -8,13 +8,19 @@ import pytest
 import warp as wp
 
 from beings_warp import Camera, Renderer
-from beings_warp.belief import GridBelief
 from beings_warp.kernels import mpc as mk
-from beings_warp.motion import BlimpModel, blimp_step_warp
-from beings_warp.mpc import MonteCarloMPC, MPCConfig, importance_weights, rollout_cost_parameters, systematic_resample
-from beings_warp.occupancy import Occupancy
-from beings_warp.similarity import VladConfig, VladExtractor, dissimilarity
-from beings_warp.synthetic import demo_room
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.motion import BlimpModel, blimp_step_warp
+from beings_warp.navigation.mpc import (
+    MonteCarloMPC,
+    MPCConfig,
+    importance_weights,
+    rollout_cost_parameters,
+    systematic_resample,
+)
+from beings_warp.navigation.similarity import VladConfig, VladExtractor, dissimilarity
+from beings_warp.scene.occupancy import Occupancy
+from beings_warp.scene.synthetic import demo_room
 
 
 def test_systematic_resampling_reproduces_weights():
@@ -55,8 +61,8 @@ def test_the_papers_j_is_one_set_of_overrides():
     MPCConfig.paper and the "BEINGS (paper's J)" row both take it from there."""
     from dataclasses import replace
 
-    from beings_warp import methods
-    from beings_warp.navigator import NavigatorConfig
+    import beings_warp.baselines.methods as methods
+    from beings_warp.navigation.navigator import NavigatorConfig
 
     ours = MPCConfig(num_samples=16, horizon=3, temperature=7.0)
     paper = ours.as_paper()
@@ -99,7 +105,7 @@ def test_rollout_kernel_matches_the_motion_model_and_the_camera(device):
     """rollout_states(BlimpModel.warp_step): F along every sequence (yaw wrapping included) and the view matrices
     of the states, against BlimpModel.rollout and camera_from_world in float64, on fresh random controls;
     state_view_matrices: the view matrices of given states."""
-    from beings_warp.camera import camera_from_world
+    from beings_warp.render.camera import camera_from_world
 
     rng = np.random.default_rng()
     n, k = 29, 9

@@ -5,11 +5,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from beings_warp import scenes
-from beings_warp.mpc import MPCConfig
-from beings_warp.navigator import NavigatorConfig, as_rgb_image
-from beings_warp.similarity import VladConfig
-from beings_warp.sim import CameraGap, SimulatedRobot, run_episode
+import beings_warp.evaluation.catalog as scenes
+from beings_warp.evaluation.sim import CameraGap, SimulatedRobot, run_episode
+from beings_warp.navigation.mpc import MPCConfig
+from beings_warp.navigation.navigator import NavigatorConfig, as_rgb_image
+from beings_warp.navigation.similarity import VladConfig
 
 
 @pytest.fixture(autouse=True)
@@ -46,8 +46,8 @@ def test_goal_images_of_any_layout_and_bad_ones(tmp_path):
 def test_goal_and_observation_images_must_have_the_cameras_aspect(tmp_path):
     import cv2
 
-    from beings_warp.camera import Camera
-    from beings_warp.navigator import camera_image
+    from beings_warp.navigation.navigator import camera_image
+    from beings_warp.render.camera import Camera
 
     cam = Camera.from_fov(320, 240, 90.0)
     rng = np.random.default_rng()
@@ -124,7 +124,7 @@ def test_easy_episode_reaches_the_goal_on_a_coarse_field(one_device):
 
 def test_similarity_prior_peaks_near_the_goal(one_device):
     """Ours (the paper's prior is uniform): the belief started from D of views rendered at every cell."""
-    from beings_warp.navigator import Navigator
+    from beings_warp.navigation.navigator import Navigator
 
     field = scenes.load("test-field", spacing=0.15)
     m = field.manifest
@@ -139,8 +139,8 @@ def test_similarity_prior_peaks_near_the_goal(one_device):
 def test_the_vocabulary_is_fitted_on_exact_renders(one_device, monkeypatch, tmp_path):
     """NavigatorConfig.fast_math reaches every view renderer, and the vocabulary is fitted on an exact build whatever
     the views use (k-means is chaotic in its inputs' last bits): the same vocabulary as an exact navigator's."""
-    import beings_warp.navigator as navigator_module
-    from beings_warp.navigator import Navigator
+    import beings_warp.navigation.navigator as navigator_module
+    from beings_warp.navigation.navigator import Navigator
 
     monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path / "cache"))  # fitted here, not loaded
     fitted_with = []
@@ -169,8 +169,8 @@ def test_the_vocabulary_is_fitted_on_exact_renders(one_device, monkeypatch, tmp_
 def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, verify):
     """The last mile ends at the start pose, far from the goal (rendered D well above the map's best view):
     with the arrival check the navigator drives to the best view and descends again; without it, it stops."""
-    from beings_warp.last_mile import LastMileConfig
-    from beings_warp.navigator import Navigator
+    from beings_warp.navigation.last_mile import LastMileConfig
+    from beings_warp.navigation.navigator import Navigator
 
     field = scenes.load("test-field", spacing=0.15)
     m = field.manifest
@@ -199,7 +199,7 @@ def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, ve
 def test_merged_predictions_are_for_the_rollouts_only(one_device):
     """prediction_voxel: the MPC renders its rollouts from merged splats; the prior, the vocabulary and the
     last mile use the scene as given."""
-    from beings_warp.navigator import Navigator
+    from beings_warp.navigation.navigator import Navigator
 
     field = scenes.load("test-field", spacing=0.15)
     m = field.manifest
@@ -226,7 +226,7 @@ def test_merged_predictions_are_for_the_rollouts_only(one_device):
 
 
 def test_search_box_is_checked_before_anything_is_built():
-    from beings_warp.navigator import search_box
+    from beings_warp.navigation.navigator import search_box
 
     rng = np.random.default_rng()
     lo = rng.uniform(-5, 0, 3)
@@ -239,8 +239,8 @@ def test_search_box_is_checked_before_anything_is_built():
 
 
 def test_mpc_and_belief_check_their_boxes():
-    from beings_warp.belief import GridBelief
-    from beings_warp.mpc import MonteCarloMPC
+    from beings_warp.navigation.belief import GridBelief
+    from beings_warp.navigation.mpc import MonteCarloMPC
 
     rng = np.random.default_rng()
     lo = rng.uniform(-5, 0, 3)
@@ -257,8 +257,12 @@ def test_mpc_and_belief_check_their_boxes():
 def test_poses_and_search_boxes_in_another_frame_are_refused():
     """A search box that misses the Gaussians' box, and a pose farther outside the two than half their largest side,
     are in another frame than the scene's: one error each, naming the values."""
-    from beings_warp.navigator import Navigator, check_pose_in_frame, pose_frame_box
-    from beings_warp.scene import GaussianScene
+    from beings_warp.navigation.navigator import (
+        Navigator,
+        check_pose_in_frame,
+        pose_frame_box,
+    )
+    from beings_warp.scene.gaussians import GaussianScene
 
     rng = np.random.default_rng()
     g = 50
@@ -289,8 +293,8 @@ def test_a_learned_extractor_replaces_the_vlad(one_device):
     """Navigator(extractor=...): the belief prior, the MPC and the last mile compare views with it; an object
     without describe() or on another device is refused."""
     torch = pytest.importorskip("torch")
-    from beings_warp.navigator import Navigator
-    from beings_warp.similarity import TorchExtractor
+    from beings_warp.navigation.navigator import Navigator
+    from beings_warp.navigation.similarity import TorchExtractor
 
     field = scenes.load("test-field", spacing=0.15)
     m = field.manifest

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from beings_warp import scenes
-from beings_warp.navigator import Navigator, NavigatorConfig
-from beings_warp.priors import SemanticPrior, SplatPrior, VPRPrior
-from beings_warp.similarity import VladConfig
-from beings_warp.free_space import FreeSpaceGrid, WaypointFollower
+import beings_warp.evaluation.catalog as scenes
+from beings_warp.navigation.free_space import FreeSpaceGrid, WaypointFollower
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig
+from beings_warp.navigation.priors import SemanticPrior, SplatPrior, VPRPrior
+from beings_warp.navigation.similarity import VladConfig
 
 
 @pytest.fixture(autouse=True)

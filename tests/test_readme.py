@@ -3,8 +3,6 @@
 import re
 from pathlib import Path
 
-import pytest
-
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -15,7 +13,7 @@ def robot_loop_block() -> str:
 
 
 def test_readme_robot_loop_reaches_the_easy_goal(monkeypatch, capsys, tmp_path):
-    import beings_warp.scenes as scenes
+    import beings_warp.evaluation.catalog as scenes
 
     load = scenes.load
     # A coarser field (fewer splats) keeps the test short; the code is the README's, line for line.

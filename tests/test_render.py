@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from reference_render import reference_project, reference_render
 
-from beings_warp import Camera, GaussianScene, RenderConfig, Renderer, as_view_matrices, look_at
-from beings_warp.camera import invert_rigid
+from beings_warp import (
+    Camera,
+    GaussianScene,
+    RenderConfig,
+    Renderer,
+    as_view_matrices,
+    look_at,
+)
 from beings_warp.kernels import composite, splat
-from beings_warp.synthetic import random_scene
+from beings_warp.render.camera import invert_rigid
+from beings_warp.scene.synthetic import random_scene
 
 POSES = np.array(
     [
@@ -422,7 +429,7 @@ def test_box_cover_word_against_the_box_test_in_float64(device):
 
 
 def test_morton_order_and_chunk_bounds():
-    from beings_warp.render import chunk_bounds, chunk_starts, morton_order
+    from beings_warp.render.renderer import chunk_bounds, chunk_starts, morton_order
 
     rng = np.random.default_rng(5)
     pts = rng.uniform(-3, 7, (1000, 3)).astype(np.float32)
@@ -477,7 +484,7 @@ def test_counted_render_reads_its_counts_while_write_splats_runs(device, monkeyp
     images and counts as the first call, which reads them first, the sort over exactly the counted pairs; a
     reserve too small (from sparser views) writes again at the counted size. Records, and keys of Gaussians for
     the gathering shared compositor; RenderConfig.binning="counted" on a CPU too."""
-    from beings_warp import render as render_module
+    import beings_warp.render.renderer as render_module
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(400, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -522,7 +529,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
     slots, as count_splats + scan + write_splats (which projects again only the members count_splats found
     shown, by a 32-bit mask: all of them past the 32nd of a chunk); with buffers too small (a reserve from
     sparser views) it counts, grows them and runs again, to the same result."""
-    from beings_warp.render import _records_view, _StageClock, _Workspace
+    from beings_warp.render.renderer import _records_view, _StageClock, _Workspace
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(500, seed=seed, sh_degree=2, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -532,7 +539,7 @@ def test_serial_bin_equals_the_two_counted_passes(cpu_only, chunk_size, keys):
     counted, serial = _Workspace(renderer.device), _Workspace(renderer.device)
     import warp as wp
 
-    from beings_warp.render import KeyFormat
+    from beings_warp.render.renderer import KeyFormat
 
     fmt = renderer._key_format(len(_views())) if keys == "uint32" else KeyFormat(wp.int64, 32, 0)
     assert fmt.dtype.__name__ == keys
@@ -570,7 +577,7 @@ def test_shared_compositor_with_real_blocks_on_cpu(cpu_only, tmp_path):
         import numpy as np, warp as wp
         wp.config.enable_cpu_blocks = True
         from beings_warp import Camera, RenderConfig, Renderer
-        from beings_warp.synthetic import random_scene
+        from beings_warp.scene.synthetic import random_scene
         scene = random_scene(600, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
         cam = Camera.from_fov(70, 45, 80.0)
         poses = np.array([[0.0, 0, 0, 0], [0.4, 0.3, 0.2, 0.25]])
@@ -628,7 +635,7 @@ def test_shared_compositor_on_several_cpu_threads(cpu_only):
     script = textwrap.dedent(f"""
         import numpy as np
         from beings_warp import Camera, RenderConfig, Renderer
-        from beings_warp.synthetic import random_scene
+        from beings_warp.scene.synthetic import random_scene
         scene = random_scene(3000, seed={seed}, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
         cam = Camera.from_fov(64, 48, 80.0)
         rng = np.random.default_rng({seed})
@@ -671,7 +678,7 @@ def test_batches_whose_counts_would_not_fit_memory_split(device, monkeypatch):
     """The counted binning's per-(view, chunk) buffers take _PAIR_BYTES a pair: with (pretend) little free memory, a
     batch is rendered in view sub-batches sized to it, with the same images (on a CPU with RenderConfig.binning
     "counted": its serial binning holds no such buffers)."""
-    import beings_warp.render as render_module
+    import beings_warp.render.renderer as render_module
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -693,7 +700,7 @@ def test_batches_whose_record_buffer_would_pass_the_array_limit_split(device, mo
     that would need more (1,280 views of the 215k test field with a compositor that reads records; the GPU's default
     gathers and holds none) is split into view sub-batches, with the same images and counts (the limit is lowered
     here to a few views' records)."""
-    import beings_warp.render as render_module
+    import beings_warp.render.renderer as render_module
 
     seed = np.random.SeedSequence().entropy % (2**31)
     scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -721,7 +728,7 @@ def test_shared_compositor_masked_exit_matches_the_per_pixel_break(cpu_only):
     """The shared compositor keeps a saturated pixel in its loop with the updates masked (no divergent exit);
     the per-pixel compositor leaves its loop at T < 1e-4. Bit-equal on a scene dense enough that most pixels
     saturate (fresh seed)."""
-    from beings_warp.synthetic import random_scene
+    from beings_warp.scene.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
     scene = random_scene(3000, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
@@ -741,7 +748,7 @@ def test_shared_compositor_cull_keeps_every_pixel_of_thin_long_splats(cpu_only):
     conics the worst conditioned), the image stays bit-equal to the per-pixel compositor's (fresh seed), with
     as each lane's own mask (8x8 tiles, and 5x5 whose warps' rows do not start at a row's first pixel) and as the
     warp cull (16x16)."""
-    from beings_warp.synthetic import random_scene
+    from beings_warp.scene.synthetic import random_scene
 
     seed = int(np.random.SeedSequence().entropy % (2**31))
     scene = random_scene(800, seed=seed, sh_degree=0, lo=(0.3, -2.0, -1.5), hi=(4.0, 2.0, 1.5), scale_range=(0.0003, 3.0))
@@ -818,7 +825,7 @@ def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
     them same-tile pairs one lowest read bit apart in reverse record order, and pairs equal in the bits read."""
     import warp as wp
 
-    from beings_warp.render import KeyFormat, sort_pairs
+    from beings_warp.render.renderer import KeyFormat, sort_pairs
 
     @wp.kernel(module="unique")
     def make_keys(tiles: wp.array(dtype=int), depth_q: wp.array(dtype=wp.int64), depth_bits: int, keys: wp.array(dtype=Any)):

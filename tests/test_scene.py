@@ -5,9 +5,9 @@ import pytest
 from plyfile import PlyData, PlyElement
 
 from beings_warp import Camera, GaussianScene, Renderer, SceneError, as_view_matrices
-from beings_warp.scene import quat_to_rotmat, rotmat_to_quat
-from beings_warp.sh import eval_sh_colour, rotate_sh
-from beings_warp.synthetic import random_scene
+from beings_warp.scene.gaussians import quat_to_rotmat, rotmat_to_quat
+from beings_warp.scene.sh import eval_sh_colour, rotate_sh
+from beings_warp.scene.synthetic import random_scene
 
 
 def _rotation(rng) -> np.ndarray:

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 import warp as wp
 
-from beings_warp.similarity import TorchExtractor, VladConfig, VladExtractor, dissimilarity, kmeans
+from beings_warp.navigation.similarity import (
+    TorchExtractor,
+    VladConfig,
+    VladExtractor,
+    dissimilarity,
+    kmeans,
+)
 
 
 def _reference_descriptors(rgb: np.ndarray, cfg: VladConfig) -> np.ndarray:
@@ -195,9 +201,9 @@ def test_cpu_threads_give_the_same_descriptors(cpu_only):
 
 
 def test_cache_keys_change_with_the_kernels_code(monkeypatch):
-    from beings_warp import similarity
-    from beings_warp.camera import Camera
-    from beings_warp.synthetic import random_scene
+    import beings_warp.navigation.similarity as similarity
+    from beings_warp.render.camera import Camera
+    from beings_warp.scene.synthetic import random_scene
 
     scene, cam = random_scene(20, seed=1), Camera.from_fov(64, 48, 90.0)
     now = similarity.vocabulary_cache_path(scene, cam, VladConfig())

@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-
 from beings_warp import scenes  # noqa: E402
-from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
-from beings_warp.similarity import dissimilarity  # noqa: E402
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
+from beings_warp.navigation.similarity import dissimilarity  # noqa: E402
 
 
 def main() -> None:

@@ -30,12 +30,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import warp as wp  # noqa: E402
-
 from bench_render import random_poses, room_with, time_call  # noqa: E402
 
 from beings_warp import Camera, Renderer  # noqa: E402
-from beings_warp.bench import card_rates, render_floor  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.evaluation.bench import card_rates, render_floor  # noqa: E402
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -27,13 +27,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
 import warp as wp  # noqa: E402
-
 from bench_render import RESOLUTIONS, random_poses, room_with  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
-from beings_warp.camera import as_view_matrices  # noqa: E402
-from beings_warp.bench import field_views, gsplat_caller, gsplat_fastest, gsplat_tensors, median_time  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.evaluation.bench import (  # noqa: E402
+    field_views,
+    gsplat_caller,
+    gsplat_fastest,
+    gsplat_tensors,
+    median_time,
+)
+from beings_warp.render.camera import as_view_matrices  # noqa: E402
 
 
 def main() -> None:

@@ -25,8 +25,8 @@ import warp as wp  # noqa: E402
 
 from beings_warp import scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-from beings_warp.mpc import MPCConfig  # noqa: E402
-from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
+from beings_warp.navigation.mpc import MPCConfig  # noqa: E402
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 
 def main() -> None:

@@ -20,14 +20,17 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-
 import warp as wp  # noqa: E402
 
 from beings_warp import Camera, Renderer  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-
-from beings_warp.bench import RESOLUTIONS, machine_name, random_poses, room_with, time_call  # noqa: E402,F401 (the other tools import these from here)
+from beings_warp.evaluation.bench import (  # noqa: E402,F401 (the other tools import these from here)
+    RESOLUTIONS,
+    machine_name,
+    random_poses,
+    room_with,
+    time_call,
+)
 
 
 def bench(renderer: Renderer, poses: np.ndarray, repeats: int) -> dict:
@@ -106,7 +109,7 @@ def main() -> None:
         results["splats"].append(row)
         print(f"splats {sc.num_gaussians:8d}, batch {batch_for_sweeps} @64x48: {row['ms']:9.2f} ms  {row['views_per_s']:10.0f} views/s", flush=True)
     # the built-in test field (hard task: ~215k splats), poses spread over its search space
-    from beings_warp import scenes
+    import beings_warp.evaluation.catalog as scenes
 
     field = scenes.load("test-field")
     fscene = field.splats("hard").scene

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import struct
 
-
 import warp as wp  # noqa: E402
 
 from beings_warp.kernels import composite, descriptors, mpc, splat  # noqa: E402

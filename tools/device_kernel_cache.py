@@ -33,7 +33,7 @@ HISTOGRAM_BINS = (8,)  # VladConfig.bins
 def cuda_builds() -> list[tuple[str, object]]:
     """(name, Warp module) of every build a GPU render, MPC step or descriptor launches, each with the block size
     it is launched with among its options (composite_shared's builds carry theirs)."""
-    from beings_warp import render
+    import beings_warp.render.renderer as render
     from beings_warp.kernels import composite, descriptors, mpc, splat
 
     builds = {m.__name__: wp.get_module(m.__name__) for m in (splat, composite, descriptors, mpc)}  # default blocks of 256

@@ -30,14 +30,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import warp as wp  # noqa: E402
-
 from bench_render import machine_name  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
-from beings_warp.bench import field_views, random_poses, room_with, time_call  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-from beings_warp.mpc import MPCConfig  # noqa: E402
-from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
+from beings_warp.evaluation.bench import field_views, random_poses, room_with, time_call  # noqa: E402
+from beings_warp.navigation.mpc import MPCConfig  # noqa: E402
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 
 def profile(fn, device, repeats: int) -> dict:
@@ -69,7 +68,7 @@ def stage_ms(renderer, viewmats, repeats: int) -> dict:
 def graph_experiment(nav, state, device, repeats: int) -> dict:
     """The step's render + describe + D three ways: counted (one host sync), sync-free, and replayed as a
     CUDA graph captured from the sync-free call (wall ms per call, median)."""
-    from beings_warp.similarity import dissimilarity
+    from beings_warp.navigation.similarity import dissimilarity
 
     mpc = nav.mpc
     controls = mpc._candidates()

@@ -21,11 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-
 from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
-from beings_warp.bench import field_views, machine_name  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
-from beings_warp.lod import merge_voxels  # noqa: E402
+from beings_warp.evaluation.bench import field_views, machine_name  # noqa: E402
+from beings_warp.scene.lod import merge_voxels  # noqa: E402
 
 
 def main() -> None:

@@ -12,10 +12,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-
 from beings_warp import scenes  # noqa: E402
-from beings_warp.figures import draw_map  # noqa: E402
-from beings_warp.images import save_image  # noqa: E402
+from beings_warp.evaluation.figures import draw_map  # noqa: E402
+from beings_warp.render.images import save_image  # noqa: E402
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

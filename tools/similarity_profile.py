@@ -10,10 +10,9 @@ import argparse
 
 import numpy as np
 
-
 from beings_warp import scenes  # noqa: E402
-from beings_warp.navigator import Navigator, NavigatorConfig  # noqa: E402
-from beings_warp.sim import CameraGap  # noqa: E402
+from beings_warp.evaluation.sim import CameraGap  # noqa: E402
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
 
 OFFSETS_M = [0.0, 0.25, 0.5, 1.0, 1.5, 2.0]
 TURNS_RAD = [0.0, 0.2, 0.4, 0.8, 1.6, 3.1]

@@ -26,11 +26,11 @@ from typing import NamedTuple
 import numpy as np
 import warp as wp
 
-from .camera import Camera, as_view_matrices
-from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
-from .kernels import composite, splat
-from .lod import level_stack
-from .scene import GaussianScene
+from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, view_chunks
+from beings_warp.kernels import composite, splat
+from beings_warp.render.camera import Camera, as_view_matrices
+from beings_warp.scene.gaussians import GaussianScene
+from beings_warp.scene.lod import level_stack
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .grid_paths import GridGraph
-from .motion import wrap_angle
+from beings_warp.navigation.grid_paths import GridGraph
+from beings_warp.navigation.motion import wrap_angle
 
 
 class FreeSpaceGrid:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import GaussianScene, rotmat_to_quat
-from .sh import C0, num_sh_coeffs
+from beings_warp.scene.gaussians import GaussianScene, rotmat_to_quat
+from beings_warp.scene.sh import C0, num_sh_coeffs
 
 
 def random_scene(

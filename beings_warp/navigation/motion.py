@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 import warp as wp
 
-from .checks import check_number
+from beings_warp.checks import check_number
 
 AXIS_NAMES = ("vx", "vy", "vz", "omega")
 

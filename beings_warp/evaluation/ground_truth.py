@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import Camera, world_from_camera
-from .manifest import WALLS, Manifest, object_table
+from beings_warp.render.camera import Camera, world_from_camera
+from beings_warp.scene.manifest import WALLS, Manifest, object_table
 
 GOAL_IN_VIEW_OVERLAP = 0.5
 SCALE_RATIO = 1.5

@@ -14,12 +14,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import metrics
-from .checks import check_int, check_number
-from .ground_truth import GroundTruth
-from .motion import BlimpModel
-from .navigator import Navigator, NavigatorConfig
-from .render import Renderer
+import beings_warp.evaluation.metrics as metrics
+from beings_warp.checks import check_int, check_number
+from beings_warp.evaluation.ground_truth import GroundTruth
+from beings_warp.navigation.motion import BlimpModel
+from beings_warp.navigation.navigator import Navigator, NavigatorConfig
+from beings_warp.render.renderer import Renderer
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,7 @@ def run_episode(
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
-    method names a row of the paper's table (beings_warp.methods.METHODS); keep_views copies
+    method names a row of the paper's table (beings_warp.baselines.methods.METHODS); keep_views copies
     each step's predicted views to the host (nav.mpc.last_views) for viewers; on_record(record) is called
     with the record so far after every step (its outcome filled in as the robot stands, `complete` False) and
     once more at the end (`complete` True), so a caller can keep it on disk while the episode runs. extractor
@@ -161,7 +161,7 @@ def run_episode(
     """
     from dataclasses import replace
 
-    from . import methods
+    import beings_warp.baselines.methods as methods
 
     config = replace(methods.navigator_config(method, config), seed=seed)
     robot = SimulatedRobot(field, task, device=device, camera_gap=camera_gap, seed=seed + 1)

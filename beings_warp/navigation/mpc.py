@@ -45,15 +45,21 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import warp as wp
 
-from .belief import GridBelief
-from .camera import as_poses
-from .checks import check_box, check_int, check_number, check_pose_in_frame, pose_frame_box
-from .cost_to_go import CostToGo
-from .kernels import mpc as mk
-from .motion import BlimpModel
-from .occupancy import Occupancy
-from .render import RenderResult
-from .similarity import dissimilarity
+from beings_warp.checks import (
+    check_box,
+    check_int,
+    check_number,
+    check_pose_in_frame,
+    pose_frame_box,
+)
+from beings_warp.kernels import mpc as mk
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.cost_to_go import CostToGo
+from beings_warp.navigation.motion import BlimpModel
+from beings_warp.navigation.similarity import dissimilarity
+from beings_warp.render.camera import as_poses
+from beings_warp.render.renderer import RenderResult
+from beings_warp.scene.occupancy import Occupancy
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Built-in and user scenes by name: manifests, their splats (built and cached), tasks and ground truth.
 
-    from beings_warp import scenes
+    import beings_warp.evaluation.catalog as scenes
     field = scenes.load("test-field")
     task = field.task("hard")
     splats = field.splats("hard")            # LabelledSplats: GaussianScene + per-splat labels
@@ -20,19 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera
-from .ground_truth import GroundTruth
-from .manifest import Manifest, ManifestError, Task, load_manifest
-from .scene import GaussianScene
-from .scene_builder import LabelledSplats, build_cached
+from beings_warp.evaluation.ground_truth import GroundTruth
+from beings_warp.render.camera import Camera
+from beings_warp.scene.builder import LabelledSplats, build_cached
+from beings_warp.scene.gaussians import GaussianScene
+from beings_warp.scene.manifest import Manifest, ManifestError, Task, load_manifest
 
 DEFAULT_SCENE = "test-field"
 
 
 def scene_dirs() -> list[Path]:
     """Folders searched for <name>.toml, in order."""
-    here = Path(__file__).resolve().parent
-    dirs = [here / "scene_data", here.parent / "scenes"]
+    package = Path(__file__).resolve().parents[1]  # beings_warp/: scene_data/ where installed, ../scenes/ in a checkout
+    dirs = [package / "scene_data", package.parent / "scenes"]
     dirs += [Path(p) for p in os.environ.get("BEINGS_SCENES_PATH", "").split(os.pathsep) if p]
     return [d for d in dirs if d.is_dir()]
 
@@ -114,7 +114,7 @@ class FieldScene:
 
     def render(self, task: str | None, poses, device: str | None = None) -> np.ndarray:
         """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles."""
-        from .render import Renderer
+        from beings_warp.render.renderer import Renderer
 
         poses = np.asarray(poses, dtype=np.float64)
         rgb = Renderer(self.splats(task).scene, self.camera, device=device).render(np.atleast_2d(poses)).rgb.numpy()

@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .atomic import write_text
-from .camera import Camera, as_view_matrices
-from .device import DeviceDefaults, resolve_device
-from . import render as render_module
-from .render import RenderConfig, Renderer, RenderResult
+import beings_warp.render.renderer as render_module
+from beings_warp.atomic import write_text
+from beings_warp.device import DeviceDefaults, resolve_device
+from beings_warp.render.camera import Camera, as_view_matrices
+from beings_warp.render.renderer import RenderConfig, Renderer, RenderResult
 
 RESOLUTIONS = {"64x48": (64, 48), "96x72": (96, 72), "160x120": (160, 120), "320x240": (320, 240)}
 _ROOMS: dict[int, object] = {}
@@ -44,7 +44,7 @@ _ROOMS: dict[int, object] = {}
 
 def room_with(num_splats: int):
     """The demo room at the spacing that gives about num_splats Gaussians (39k at 0.06 m)."""
-    from .synthetic import demo_room
+    from beings_warp.scene.synthetic import demo_room
 
     if num_splats not in _ROOMS:
         _ROOMS[num_splats] = demo_room(seed=0, spacing=0.06 * np.sqrt(38992 / num_splats))
@@ -59,7 +59,7 @@ def random_poses(n: int, seed: int = 0) -> np.ndarray:
 
 def field_views(n: int, seed: int = 0, task: str = "hard") -> tuple[object, np.ndarray]:
     """The test field's splats for `task` and n poses uniform over its search box."""
-    from . import scenes
+    import beings_warp.evaluation.catalog as scenes
 
     f = scenes.load("test-field")
     lo, hi = np.array(f.manifest.search_min), np.array(f.manifest.search_max)
@@ -155,7 +155,7 @@ class BenchConfig:
             if bad:
                 raise ValueError(f"bench {name} must be positive integers, got {', '.join(map(repr, bad))}")
         if out.tasks:
-            from . import scenes
+            import beings_warp.evaluation.catalog as scenes
 
             field = scenes.load("test-field")
             for task in out.tasks:
@@ -428,9 +428,13 @@ def bench_floor(cfg: BenchConfig, device, rows: list[dict], say=print) -> dict:
 
 def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
     """One full MPC step (sample, render N K views, describe, cost, resample), split into stages, on the test field (Hard)."""
-    from . import scenes
-    from .mpc import MPCConfig
-    from .navigator import Navigator, NavigatorConfig, prediction_for
+    import beings_warp.evaluation.catalog as scenes
+    from beings_warp.navigation.mpc import MPCConfig
+    from beings_warp.navigation.navigator import (
+        Navigator,
+        NavigatorConfig,
+        prediction_for,
+    )
 
     f = scenes.load("test-field")
     goal = f.goal_image("hard", device=str(device))
@@ -460,10 +464,10 @@ def bench_mpc(cfg: BenchConfig, device, say=print, rows: list | None = None, sav
 
 def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None, saved=lambda: None) -> list[dict]:
     """One seeded 3DGS+BEINGS episode per task with the command line's defaults: wall time, steps, outcome."""
-    from . import scenes
-    from .mpc import MPCConfig
-    from .navigator import NavigatorConfig, prediction_for
-    from .sim import run_episode
+    import beings_warp.evaluation.catalog as scenes
+    from beings_warp.evaluation.sim import run_episode
+    from beings_warp.navigation.mpc import MPCConfig
+    from beings_warp.navigation.navigator import NavigatorConfig, prediction_for
 
     f = scenes.load("test-field")
     defaults = DeviceDefaults.for_device(device)  # as `beings run`
@@ -487,7 +491,7 @@ def bench_episodes(cfg: BenchConfig, device, say=print, rows: list | None = None
 def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
     """The three parts in order; with `out`, the JSON is rewritten (atomically) after every row, so an
     interrupted run keeps what it measured."""
-    from . import scenes
+    import beings_warp.evaluation.catalog as scenes
 
     device = resolve_device(cfg.device)
     cfg = cfg.resolved(device)

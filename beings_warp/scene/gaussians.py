@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import private_sibling, replace_from
-from .sh import rotate_sh, sh_degree_from_coeffs
+from beings_warp.atomic import private_sibling, replace_from
+from beings_warp.scene.sh import rotate_sh, sh_degree_from_coeffs
 
 
 class SceneError(ValueError):

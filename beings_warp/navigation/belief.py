@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .checks import check_box
+from beings_warp.checks import check_box
 
 
 def search_update(masses: np.ndarray, cell: int, q: float) -> np.ndarray:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .device import resolve_device
-from .kernels import mpc as mk
-from .scene import GaussianScene
+from beings_warp.device import resolve_device
+from beings_warp.kernels import mpc as mk
+from beings_warp.scene.gaussians import GaussianScene
 
 
 @dataclass

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .checks import check_int, check_number
-from .similarity import dissimilarity
+from beings_warp.checks import check_int, check_number
+from beings_warp.navigation.similarity import dissimilarity
 
 
 @dataclass(frozen=True)

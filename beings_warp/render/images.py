@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import private_sibling, replace_from
-
+from beings_warp.atomic import private_sibling, replace_from
 
 DEPTH_SUFFIXES = (".png", ".tif", ".tiff")  # formats that keep 16-bit depth (JPEG and most others cut it to 8 bits)
 

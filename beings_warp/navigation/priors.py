@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .belief import GridBelief
-from .similarity import describe_poses_cached, dissimilarity
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.similarity import describe_poses_cached, dissimilarity
 
 
 def _free_poses(occupancy, lo, hi, n: int, rng: np.random.Generator, heights=(0.9, 1.6)) -> np.ndarray:

@@ -32,19 +32,31 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .belief import GridBelief
-from .camera import Camera, as_poses
-from .checks import check_box, check_int, check_number, check_pose_in_frame, pose_frame_box
-from .device import DeviceDefaults, resolve_device
-from .kernels.mpc import q_from_dissimilarity_np
-from .last_mile import LastMile, LastMileConfig
-from .motion import BlimpModel
-from .mpc import MonteCarloMPC, MPCConfig, PlanResult
-from .occupancy import Occupancy
-from .priors import cell_heading_poses
-from .render import RenderConfig, Renderer
-from .scene import GaussianScene
-from .similarity import VladConfig, describe_poses_cached, dissimilarity, fit_or_load_vocabulary, vocabulary_cache_path
+from beings_warp.checks import (
+    check_box,
+    check_int,
+    check_number,
+    check_pose_in_frame,
+    pose_frame_box,
+)
+from beings_warp.device import DeviceDefaults, resolve_device
+from beings_warp.kernels.mpc import q_from_dissimilarity_np
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.last_mile import LastMile, LastMileConfig
+from beings_warp.navigation.motion import BlimpModel
+from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult
+from beings_warp.navigation.priors import cell_heading_poses
+from beings_warp.navigation.similarity import (
+    VladConfig,
+    describe_poses_cached,
+    dissimilarity,
+    fit_or_load_vocabulary,
+    vocabulary_cache_path,
+)
+from beings_warp.render.camera import Camera, as_poses
+from beings_warp.render.renderer import RenderConfig, Renderer
+from beings_warp.scene.gaussians import GaussianScene
+from beings_warp.scene.occupancy import Occupancy
 
 
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
@@ -229,7 +241,7 @@ class Navigator:
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         if config.prediction_voxel is not None:
-            from .lod import merge_voxels
+            from beings_warp.scene.lod import merge_voxels
 
             merged = merge_voxels(scene, config.prediction_voxel)
             self.rollout_renderer = Renderer(merged, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
@@ -360,7 +372,7 @@ class Navigator:
 
     def _approach_control(self, pose: np.ndarray) -> np.ndarray | None:
         """The next control toward the best view's pose along a free-space path; None once there."""
-        from .free_space import FreeSpaceGrid, WaypointFollower
+        from beings_warp.navigation.free_space import FreeSpaceGrid, WaypointFollower
 
         if self._follower is None:
             grid = FreeSpaceGrid(self.occupancy, self.search_lo, self.search_hi)

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .belief import GridBelief
-from .free_space import FreeSpaceGrid, WaypointFollower
-from .last_mile import LastMile
-from .motion import wrap_angle
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.free_space import FreeSpaceGrid, WaypointFollower
+from beings_warp.navigation.last_mile import LastMile
+from beings_warp.navigation.motion import wrap_angle
 
 
 @dataclass

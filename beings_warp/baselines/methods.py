@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from .free_space import FreeSpaceGrid
-from .navigator import NavigatorConfig
-from .priors import SemanticPrior, SplatPrior, VPRPrior
-from .strategies import STRATEGIES
+from beings_warp.baselines.strategies import STRATEGIES
+from beings_warp.navigation.free_space import FreeSpaceGrid
+from beings_warp.navigation.navigator import NavigatorConfig
+from beings_warp.navigation.priors import SemanticPrior, SplatPrior, VPRPrior
 
 BEINGS_VARIANTS = {
     "3DGS+BEINGS": lambda c: c,

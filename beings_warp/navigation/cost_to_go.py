@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .belief import GridBelief
-from .grid_paths import GridGraph
+from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.grid_paths import GridGraph
 
 
 def grid_geodesics(free: np.ndarray, cell: np.ndarray, blocked_factor: float = 10.0) -> np.ndarray:

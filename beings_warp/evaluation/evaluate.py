@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import methods as method_registry
-from .metrics import Summary, summarise
+import beings_warp.baselines.methods as method_registry
+from beings_warp.evaluation.metrics import Summary, summarise
 
 EPISODES_FILE = "episodes.jsonl"
 TASKS = ("easy", "medium", "hard")
@@ -90,8 +90,8 @@ def _append(out: Path, row: dict) -> None:
 def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """What the episodes of this sweep run with on this kind of device: N, K and the rollout views'
     merge or level of detail, and the learned descriptor's file if any (N and K default differently on CPUs and GPUs)."""
-    from .device import DeviceDefaults
-    from .navigator import prediction_for
+    from beings_warp.device import DeviceDefaults
+    from beings_warp.navigation.navigator import prediction_for
 
     defaults = DeviceDefaults.for_device("cpu" if on_cpu else "cuda")
     return {"samples": defaults.samples if cfg.samples is None else cfg.samples,
@@ -132,20 +132,20 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
     import warp as wp
 
     wp.config.quiet = True
-    from .scenes import load
+    from beings_warp.evaluation.catalog import load
 
     extractor = None
     if cfg.extractor is not None:  # loaded once a worker
-        from .similarity import TorchExtractor
+        from beings_warp.navigation.similarity import TorchExtractor
 
         extractor = TorchExtractor.load(cfg.extractor, device)
     _WORKER.update(cfg=cfg, device=device, field=load(cfg.scene, spacing=cfg.spacing), cpu_threads=cpu_threads, extractor=extractor)
 
 
 def _run_one(job: tuple[str, str, int]) -> dict:
-    from .mpc import MPCConfig
-    from .navigator import NavigatorConfig
-    from .sim import CameraGap, run_episode
+    from beings_warp.evaluation.sim import CameraGap, run_episode
+    from beings_warp.navigation.mpc import MPCConfig
+    from beings_warp.navigation.navigator import NavigatorConfig
 
     method, task, seed = job
     cfg: SweepConfig = _WORKER["cfg"]
@@ -187,7 +187,7 @@ class Sweep:
 
     def run(self, workers: int = 1, on_result=None) -> int:
         """Run the missing episodes (one process per worker); returns how many ran."""
-        from .device import resolve_device
+        from beings_warp.device import resolve_device
 
         device = resolve_device(self.config.device)
         check_resumable(self.config, self.out, device.is_cpu)
@@ -254,9 +254,9 @@ def table_markdown(rows: list[dict]) -> str:
 
 def write_reports(out: Path) -> dict[str, Path]:
     """table.md, table.csv, trajectories_<task>.png and bars.png from out/episodes.jsonl."""
-    from .figures import bars_figure, trajectories_figure
-    from .images import save_image
-    from .scenes import load
+    from beings_warp.evaluation.catalog import load
+    from beings_warp.evaluation.figures import bars_figure, trajectories_figure
+    from beings_warp.render.images import save_image
 
     out = Path(out)
     rows = read_episodes(out)

@@ -26,10 +26,10 @@ from typing import Protocol
 import numpy as np
 import warp as wp
 
-from .atomic import private_sibling, replace_from
-from .checks import check_int, check_number
-from .device import cpu_thread_count, resolve_device, run_chunks, view_chunks
-from .kernels import descriptors as dk
+from beings_warp.atomic import private_sibling, replace_from
+from beings_warp.checks import check_int, check_number
+from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, view_chunks
+from beings_warp.kernels import descriptors as dk
 
 
 class Extractor(Protocol):
@@ -197,7 +197,7 @@ class VladExtractor:
 @functools.lru_cache(maxsize=1)
 def _kernel_code_hash() -> bytes:
     """Digest of the rasteriser and descriptor kernels' source: renders and descriptors cached by older code are not reused."""
-    from .kernels import splat
+    from beings_warp.kernels import splat
 
     h = hashlib.sha256()
     for module in (splat, dk):
@@ -207,7 +207,7 @@ def _kernel_code_hash() -> bytes:
 
 def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "") -> Path:
     """Cache file for a scene's vocabulary: keyed by the splats, the view size, the config and the kernels' code."""
-    from .scene_builder import cache_dir
+    from beings_warp.scene.builder import cache_dir
 
     h = hashlib.sha256(_kernel_code_hash())
     h.update(np.ascontiguousarray(scene.means).tobytes())

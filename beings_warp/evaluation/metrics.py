@@ -12,7 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Mapping
 
-from .ground_truth import MOVE_COST_PER_METRE  # 50 per metre, shared with C* of the shortest path
+from beings_warp.evaluation.ground_truth import (
+    MOVE_COST_PER_METRE,  # 50 per metre, shared with C* of the shortest path
+)
 
 COLLISION_COST = 1000.0
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import GaussianScene, quat_to_rotmat, rotmats_to_quats
+from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat, rotmats_to_quats
 
 
 def _areas(scales: np.ndarray) -> np.ndarray:

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import private_sibling, replace_from
-from .manifest import Box, Manifest, Material, object_table
-from .scene import GaussianScene, rotmat_to_quat
-from .sh import C0
+from beings_warp.atomic import private_sibling, replace_from
+from beings_warp.scene.gaussians import GaussianScene, rotmat_to_quat
+from beings_warp.scene.manifest import Box, Manifest, Material, object_table
+from beings_warp.scene.sh import C0
 
 BUILDER_VERSION = 1
 PICTURE_SPACING = 0.02  # pictures are finer than walls so that they stay recognisable

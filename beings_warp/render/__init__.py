@@ -1,0 +1,1 @@
+"""Rendering: pinhole cameras and poses, the batched tile rasteriser (Renderer), image files."""
