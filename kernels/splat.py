@@ -7,7 +7,7 @@ arrays; the device is the caller's choice):
 1. `chunk_visibility`, dim (V, C), and `compact_drawn`: the (view, chunk) pairs that may draw anything, packed
    in order; `count_splats` over them: EWA splatting. For camera-space mean
    t = W mu + w and Jacobian J of the pinhole at t (t_x/t_z, t_y/t_z clamped to
-   1.3x the frustum as in the Inria code),
+   1.3 tan(fov/2) as in the Inria code, `frustum_limits`),
        Sigma' = J W Sigma W^T J^T + 0.3 I,   conic = Sigma'^-1,
        mu' = (f_x t_x / t_z + c_x, f_y t_y / t_z + c_y).
    A Gaussian is kept where t_z > near and its support (below) overlaps the
@@ -222,12 +222,16 @@ def splat_reaches_tile(p: Splat2D, tx: int, ty: int, cam: Optics) -> bool:
 
 @wp.func
 def frustum_limits(cam: Optics) -> wp.vec4:
-    """(x+, x-, y+, y-): the tangents 1.3x the frustum to which the mean's direction is clamped for J."""
+    """(x+, x-, y+, y-): the tangents to which the mean's direction t_x/t_z, t_y/t_z is clamped for J: the image edge's
+    tangent plus 0.3 tan(fov/2), tan(fov_x/2) = W / (2 f_x) (gsplat's form; for a centred principal point it is the
+    Inria code's 1.3 tan(fov/2))."""
+    tan_x = 0.5 * float(cam.width) / cam.fx
+    tan_y = 0.5 * float(cam.height) / cam.fy
     return wp.vec4(
-        (float(cam.width) - cam.cx) / cam.fx + 0.3 * float(cam.width) / cam.fx,
-        cam.cx / cam.fx + 0.3 * float(cam.width) / cam.fx,
-        (float(cam.height) - cam.cy) / cam.fy + 0.3 * float(cam.height) / cam.fy,
-        cam.cy / cam.fy + 0.3 * float(cam.height) / cam.fy,
+        (float(cam.width) - cam.cx) / cam.fx + 0.3 * tan_x,
+        cam.cx / cam.fx + 0.3 * tan_x,
+        (float(cam.height) - cam.cy) / cam.fy + 0.3 * tan_y,
+        cam.cy / cam.fy + 0.3 * tan_y,
     )
 
 

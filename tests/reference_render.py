@@ -1,8 +1,9 @@
 """A plain NumPy float64 3DGS compositor: per pixel, depth sorted, no tiles.
 
-It shares the renderer's definitions (EWA projection with the 1.3x frustum
-clamp and 0.3 dilation, support d^T conic d <= 9 and alpha >= 1/255,
-alpha = min(0.99, o exp(-sigma)), stop before T < 1e-4) but none of its code.
+It follows the published definitions (the Inria 3DGS rasteriser, Kerbl et al. 2023, and gsplat's documented
+projection), not the renderer's code: EWA projection with the Jacobian at the mean's direction clamped to
+1.3 tan(fov/2) (`published_frustum_limits`) and the 0.3 dilation, support d^T conic d <= 9 and alpha >= 1/255,
+alpha = min(0.99, o exp(-sigma)), stop before T < 1e-4.
 """
 
 import numpy as np
@@ -11,10 +12,21 @@ from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat
 from beings_warp.scene.sh import eval_sh_colour
 
 
+def published_frustum_limits(camera) -> tuple[float, float, float, float]:
+    """(x+, x-, y+, y-) tangent limits of the mean's direction for the EWA Jacobian. The Inria code's computeCov2D:
+    limx = 1.3 tan_fovx with tan_fovx = tan(FoVx / 2) = W / (2 f_x), symmetric (its cameras are centred). gsplat's
+    projection generalises it to any principal point: lim_x+ = (W - c_x) / f_x + 0.3 tan_fovx, lim_x- = c_x / f_x +
+    0.3 tan_fovx (likewise in y), which is 1.3 tan_fovx both ways when c_x = W / 2."""
+    fov_x, fov_y = 2.0 * np.arctan(camera.width / (2.0 * camera.fx)), 2.0 * np.arctan(camera.height / (2.0 * camera.fy))  # focal2fov
+    tan_fovx, tan_fovy = np.tan(0.5 * fov_x), np.tan(0.5 * fov_y)
+    return ((camera.width - camera.cx) / camera.fx + 0.3 * tan_fovx, camera.cx / camera.fx + 0.3 * tan_fovx,
+            (camera.height - camera.cy) / camera.fy + 0.3 * tan_fovy, camera.cy / camera.fy + 0.3 * tan_fovy)
+
+
 def reference_project(scene: GaussianScene, camera, vm: np.ndarray, near=0.2, far=1000.0) -> dict:
     """One view's projection in float64: keep (in front, opaque enough, det > 0), camera depth tz, pixel mean
     (u, v), 2-D covariance (a, b, c) with the 0.3 dilation, its conic, and the SH colour."""
-    fx, fy, cx, cy, wd, ht = camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     means = scene.means.astype(np.float64)
     scales = scene.scales.astype(np.float64)
     opac = scene.opacities.astype(np.float64)
@@ -26,8 +38,8 @@ def reference_project(scene: GaussianScene, camera, vm: np.ndarray, near=0.2, fa
     tz = t[:, 2]
     keep = (tz > near) & (tz <= far) & (opac >= 1 / 255)
     tz_safe = np.where(keep, tz, 1.0)
-    lim_x = ((wd - cx) / fx + 0.3 * wd / fx, cx / fx + 0.3 * wd / fx)
-    lim_y = ((ht - cy) / fy + 0.3 * ht / fy, cy / fy + 0.3 * ht / fy)
+    x_pos, x_neg, y_pos, y_neg = published_frustum_limits(camera)
+    lim_x, lim_y = (x_pos, x_neg), (y_pos, y_neg)
     jx = np.clip(t[:, 0] / tz_safe, -lim_x[1], lim_x[0]) * tz_safe
     jy = np.clip(t[:, 1] / tz_safe, -lim_y[1], lim_y[0]) * tz_safe
     jac = np.zeros((len(means), 2, 3))

@@ -89,6 +89,33 @@ def test_off_centre_principal_point_and_non_square_pixels(device):
     _check_against_reference(scene, camera, _views(False), device)
 
 
+def test_large_splats_just_outside_the_view_match_the_published_clamp(device):
+    """Large Gaussians near the camera whose means lie just outside the field of view (their direction's tangent
+    between 1.3 and 1.6 tan(fov/2), so the Jacobian's clamp decides their footprint) render as the reference built
+    from the published clamp, 1.3 tan(fov/2) (a clamp at 1.6 tan(fov/2) widens their footprints and fails this);
+    and the reference's limits are the Inria code's 1.3 tan(fov/2) for a centred camera (fresh seed)."""
+    from reference_render import published_frustum_limits
+
+    seed = int(np.random.SeedSequence().entropy % (2**31))
+    rng = np.random.default_rng(seed)
+    camera = Camera.from_fov(64, 48, 90.0)  # tan(fov_x / 2) = 1, tan(fov_y / 2) = 0.75
+    assert np.allclose(published_frustum_limits(camera), (1.3, 1.3, 0.975, 0.975))
+    n = 60
+    depth = rng.uniform(0.8, 1.6, n)  # along the body's +x, the camera's z
+    side = rng.choice([-1.0, 1.0], n)
+    tangent = rng.uniform(1.38, 1.55, n)  # outside the image (1.0) and past the published clamp (1.3)
+    horizontal = rng.random(n) < 0.5  # beside the view, else above or below it (tan 0.75: past 0.975 -> 1.04 .. 1.16)
+    y = np.where(horizontal, side * tangent * depth, rng.uniform(-0.5, 0.5, n) * depth)
+    z = np.where(horizontal, rng.uniform(-0.4, 0.4, n) * depth, side * tangent * 0.75 * depth)
+    means = np.column_stack([depth, y, z])
+    scales = rng.uniform(0.25, 0.6, (n, 3))
+    quats = rng.normal(size=(n, 4))
+    scene = GaussianScene.from_arrays(means, scales, quats / np.linalg.norm(quats, axis=1, keepdims=True), rng.uniform(0.3, 0.9, n), rng.uniform(0, 1, (n, 3)))
+    mats = as_view_matrices(np.zeros((1, 4)))
+    out, _, ref_alpha = _check_against_reference(scene, camera, mats, device)
+    assert (ref_alpha > 0.2).mean() > 0.2, f"seed {seed}: the splats should reach well into the view"
+
+
 def test_buffers_grow_across_calls(device):
     scene = random_scene(250, seed=5)
     camera = Camera.from_fov(48, 32, 90.0)
