@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beings_warp import scenes  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
 from beings_warp.navigation.similarity import dissimilarity  # noqa: E402
 

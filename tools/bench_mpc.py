@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import warp as wp  # noqa: E402
 
-from beings_warp import scenes  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.navigation.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402

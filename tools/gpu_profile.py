@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 
-from beings_warp import Camera, RenderConfig, Renderer, scenes  # noqa: E402
+from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.evaluation.bench import field_views, random_poses, room_with, time_call  # noqa: E402
 from beings_warp.navigation.mpc import MPCConfig  # noqa: E402

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from beings_warp import scenes  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
 from beings_warp.evaluation.bench import machine_name, time_call  # noqa: E402
 from beings_warp.navigation.mpc import MPCConfig  # noqa: E402

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from beings_warp import scenes  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.evaluation.figures import draw_map  # noqa: E402
 from beings_warp.render.images import save_image  # noqa: E402
 

@@ -10,7 +10,7 @@ import argparse
 
 import numpy as np
 
-from beings_warp import scenes  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.evaluation.sim import CameraGap  # noqa: E402
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402
 
