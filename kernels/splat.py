@@ -158,6 +158,7 @@ class Optics:
     near: float
     far: float
     tile: int  # tile side in pixels (16 by default, as 3DGS)
+    lim: wp.vec4  # (x+, x-, y+, y-): the tangents the EWA Jacobian's direction is clamped to (render.camera.frustum_limits)
 
 
 @wp.func
@@ -222,17 +223,9 @@ def splat_reaches_tile(p: Splat2D, tx: int, ty: int, cam: Optics) -> bool:
 
 @wp.func
 def frustum_limits(cam: Optics) -> wp.vec4:
-    """(x+, x-, y+, y-): the tangents to which the mean's direction t_x/t_z, t_y/t_z is clamped for J: the image edge's
-    tangent plus 0.3 tan(fov/2), tan(fov_x/2) = W / (2 f_x) (gsplat's form; for a centred principal point it is the
-    Inria code's 1.3 tan(fov/2))."""
-    tan_x = 0.5 * float(cam.width) / cam.fx
-    tan_y = 0.5 * float(cam.height) / cam.fy
-    return wp.vec4(
-        (float(cam.width) - cam.cx) / cam.fx + 0.3 * tan_x,
-        cam.cx / cam.fx + 0.3 * tan_x,
-        (float(cam.height) - cam.cy) / cam.fy + 0.3 * tan_y,
-        cam.cy / cam.fy + 0.3 * tan_y,
-    )
+    """(x+, x-, y+, y-): the tangents to which the mean's direction t_x/t_z, t_y/t_z is clamped for J, computed once on
+    the host (`beings_warp.render.camera.frustum_limits`), so that every kernel clamps at the same float32 values."""
+    return cam.lim
 
 
 @wp.func

@@ -64,6 +64,16 @@ class Camera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
+def frustum_limits(camera: Camera) -> tuple[float, float, float, float]:
+    """(x+, x-, y+, y-): the tangents to which the EWA Jacobian's mean direction t_x/t_z, t_y/t_z is clamped: the image
+    edge's tangent plus 0.3 tan(fov/2), tan(fov_x/2) = W / (2 f_x), i.e. (W - c_x)/f_x + 0.3 tan(fov_x/2) and
+    c_x/f_x + 0.3 tan(fov_x/2) (likewise in y). gsplat's form of the Inria code's 1.3 tan(fov/2), which it equals for a
+    centred principal point."""
+    tan_x, tan_y = 0.5 * camera.width / camera.fx, 0.5 * camera.height / camera.fy
+    return ((camera.width - camera.cx) / camera.fx + 0.3 * tan_x, camera.cx / camera.fx + 0.3 * tan_x,
+            (camera.height - camera.cy) / camera.fy + 0.3 * tan_y, camera.cy / camera.fy + 0.3 * tan_y)
+
+
 def as_poses(poses) -> np.ndarray:
     """Validate (x, y, z, yaw) poses, (4,) or (V, 4), into float64 (V, 4)."""
     p = np.asarray(poses, dtype=np.float64)
@@ -143,3 +153,37 @@ def as_view_matrices(poses_or_matrices) -> np.ndarray:
         bad = int(np.argmax(err))
         raise ValueError(f"camera-from-world matrix {bad} is not rigid (error {err[bad]:.3g} against an orthonormal [R t; 0 0 0 1])")
     return a
+
+
+def framing_distance(radius: float, camera: Camera) -> float:
+    """How far from a ball's centre a camera must stand for the ball of `radius` to fit its narrower field of
+    view: d = R / sin(min(fov_x, fov_y) / 2)."""
+    half = min(math.atan(0.5 * camera.width / camera.fx), math.atan(0.5 * camera.height / camera.fy))
+    return float(radius) / math.sin(half)
+
+
+def robust_box(points: np.ndarray, share: float = 0.98) -> tuple[np.ndarray, np.ndarray]:
+    """The box holding the central `share` of the points on every axis (quantiles (1 - share) / 2 and (1 + share)
+    / 2): a capture's far background splats and floaters do not stretch it."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    q = (1.0 - share) / 2.0
+    return np.quantile(p, q, axis=0), np.quantile(p, 1.0 - q, axis=0)
+
+
+def look_at_upright(eye, target) -> np.ndarray:
+    """`look_at` with z up, or y up where the view is vertical (a top-down view)."""
+    eye, target = np.asarray(eye, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    d = target - eye
+    vertical = np.linalg.norm(d[:2]) < 1e-6 * max(np.linalg.norm(d), 1e-12)
+    return look_at(eye, target, up=(0.0, 1.0, 0.0) if vertical else (0.0, 0.0, 1.0))
+
+
+def framing_view(lo, hi, camera: Camera, azimuth_deg: float = -135.0, elevation_deg: float = 30.0) -> np.ndarray:
+    """World-from-camera (4, 4) of a camera that sees the whole box [lo, hi]: looking at its centre c from
+    c + d (cos el cos az, cos el sin az, sin el), d = `framing_distance` of the box's half diagonal (at least
+    0.1 m); by default from the -x, -y side, 30 degrees above."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    centre, radius = (lo + hi) / 2.0, max(0.5 * float(np.linalg.norm(hi - lo)), 0.1)
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    return look_at_upright(centre + framing_distance(radius, camera) * direction, centre)

@@ -28,7 +28,7 @@ import warp as wp
 
 from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, view_chunks
 from beings_warp.kernels import composite, splat
-from beings_warp.render.camera import Camera, as_view_matrices
+from beings_warp.render.camera import Camera, as_view_matrices, frustum_limits
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.lod import level_stack
 
@@ -424,6 +424,7 @@ class Renderer:
         self._optics.width, self._optics.height = int(camera.width), int(camera.height)
         self._optics.near, self._optics.far = float(config.near), float(config.far)
         self._optics.tile = int(config.tile_size)
+        self._optics.lim = wp.vec4(*frustum_limits(camera))
         self.tiles_x = (camera.width + config.tile_size - 1) // config.tile_size
         self.tiles_y = (camera.height + config.tile_size - 1) // config.tile_size
         # On "cpu" the views are split over `cpu_threads` Python threads (see cpu_thread_count).
