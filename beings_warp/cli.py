@@ -65,14 +65,52 @@ def _check_prediction(voxel: float | None, lod: float | None) -> None:
         raise CliError(f"give --prediction-voxel or --prediction-lod, not both (got {voxel} and {lod})")
 
 
+def _view_matrix(scene, camera, pose, look_at) -> tuple[np.ndarray, str]:
+    """The camera-from-world matrix (4, 4) of `beings render` and `beings scene render`, and what it is: the pose
+    (x y z yaw), or with no pose a camera framing the box of the splats' central 98 % (`framing_view`); with
+    look_at, from that position toward the point."""
+    from beings_warp.render.camera import framing_view, invert_rigid, look_at_upright, robust_box, world_from_camera
+
+    def fmt(p) -> str:
+        return "(" + " ".join(f"{v:.2f}" for v in p) + ")"
+
+    if pose is None:
+        lo, hi = robust_box(scene.means)
+        wfc = framing_view(lo, hi, camera)
+        what = f"framing the scene's box {fmt(lo)}..{fmt(hi)} from {fmt(wfc[:3, 3])}"
+    else:
+        wfc = world_from_camera(np.asarray(pose, dtype=np.float64)[None])[0]
+        what = f"from pose {fmt(pose)}"
+    if look_at is not None:
+        target = np.asarray(look_at, dtype=np.float64)
+        if not np.all(np.isfinite(target)):
+            raise CliError(f"--look-at must be 3 finite numbers x y z, got {look_at}")
+        if np.linalg.norm(target - wfc[:3, 3]) < 1e-6:
+            raise CliError(f"--look-at {fmt(target)} is the camera's own position: give a point to look at")
+        wfc = look_at_upright(wfc[:3, 3], target)
+        what += f" looking at {fmt(target)}"
+    return invert_rigid(wfc), what
+
+
+def _step_line(step: int, robot, info) -> str:
+    """A run's progress line: D, the pose and the control (or the stage) of one step."""
+    p = robot.pose
+    u = "reached" if info.stage == "reached" else "u=(" + " ".join(f"{c:+.2f}" for c in info.control) + ")"
+    if info.stage in ("last_mile", "approach"):
+        u += "  " + info.stage.replace("_", " ") + ("" if info.stage == "last_mile" else " to the best view")
+    return f"step {step:2d}  D={info.dissimilarity:.3f}  pose=({p[0]:+.2f} {p[1]:+.2f} {p[2]:.2f} {p[3]:+.2f})  {u}  {info.seconds:.2f} s"
+
+
 @dataclass
 class RenderCommand:
     """Render the view from one pose of a 3DGS scene to an image file."""
 
     scene: Path | None = None
-    """3DGS PLY file (Inria / splatfacto / gsplat layout). Default: the built-in test field."""
-    pose: tuple[float, float, float, float] = (-2.0, -2.0, 1.2, 0.8)
-    """Camera pose x y z yaw (metres, radians; yaw 0 looks along +x, z up)."""
+    """3DGS PLY file (Inria / splatfacto / gsplat layout), or a scene manifest (.toml or a scene's name) in its world frame. Default: the test field."""
+    pose: tuple[float, float, float, float] | None = None
+    """Camera pose x y z yaw (metres, radians; yaw 0 looks along +x, z up). Default: a camera framing the whole scene."""
+    look_at: tuple[float, float, float] | None = None
+    """Look from the pose's position (or the framing camera's) at this point x y z, instead of along the yaw."""
     width: int = 320
     """Image width in pixels."""
     height: int = 240
@@ -103,7 +141,7 @@ class RenderCommand:
             raise CliError(f"--width and --height must be positive, got {self.width}x{self.height}")
         if not 0.0 < self.fov < 180.0:
             raise CliError(f"--fov must lie in (0, 180) degrees, got {self.fov}")
-        if not np.all(np.isfinite(self.pose)):
+        if self.pose is not None and not np.all(np.isfinite(self.pose)):
             raise CliError(f"--pose must be finite numbers, got {self.pose}")
         for flag, path in (("--out", self.out), ("--depth-out", self.depth_out)):
             if path is not None:
@@ -111,12 +149,26 @@ class RenderCommand:
                 _check_output(flag, path)
         device = resolve_device(self.device)
         t0 = time.perf_counter()
-        scene = load_scene(DEFAULT_SCENE).splats().scene if self.scene is None else GaussianScene.from_ply(self.scene)
+        from beings_warp.evaluation.catalog import list_scenes
+
+        manifest = self.scene is not None and (self.scene.suffix == ".toml" or (not self.scene.exists() and str(self.scene) in list_scenes()))
+        if self.scene is None or manifest:
+            field = load_scene(DEFAULT_SCENE if self.scene is None else self.scene)
+            scene = field.splats().scene
+            if manifest:
+                m = field.manifest
+                frame = "world_from_ply" if m.world_from_ply is not None else "no world_from_ply: the PLY's own"
+                what = f"its PLY {m.ply_path} in the manifest's world frame ({frame})" if m.ply_path is not None else "its built splats"
+                say(f"{self.scene}: a scene manifest: rendering {what}")
+        else:
+            scene = GaussianScene.from_ply(self.scene)
         say(f"scene: {scene}  ({time.perf_counter() - t0:.2f} s)")
-        renderer = Renderer(scene, Camera.from_fov(self.width, self.height, self.fov), device=device)
-        say(f"rendering {self.width}x{self.height} on {renderer.device} (first use compiles kernels)")
+        camera = Camera.from_fov(self.width, self.height, self.fov)
+        view, what = _view_matrix(scene, camera, self.pose, self.look_at)
+        renderer = Renderer(scene, camera, device=device)
+        say(f"rendering {self.width}x{self.height} on {renderer.device} {what} (first use compiles kernels)")
         t1 = time.perf_counter()
-        out = renderer.render(np.asarray(self.pose)[None])
+        out = renderer.render(view[None] if self.pose is None or self.look_at is not None else np.asarray(self.pose)[None])
         rgb, alpha, depth = out.numpy()
         say(f"rendered in {time.perf_counter() - t1:.2f} s: {out.num_records} splats in view, coverage {alpha.mean():.0%}")
         save_image(self.out, rgb[0])
@@ -155,7 +207,9 @@ class SceneInfo:
         print(f"  manifest   {m.path}")
         print(f"  room       {size[0]:g} x {size[1]:g} x {size[2]:g} m, {len(m.pictures)} pictures, {len(m.boxes)} furniture boxes, {len(m.obstacles)} obstacles")
         print(f"  search     {list(m.search_min)}..{list(m.search_max)}, belief cell {m.search_cell} m; robot radius {m.robot_radius} m")
-        print(f"  camera     {m.camera.width}x{m.camera.height}, {m.camera.fov:g} deg horizontal")
+        print(f"  camera     {m.camera.width}x{m.camera.height}, {m.camera.fov:g} deg horizontal, clipped to {m.camera.near:g}..{m.camera.far:g} m")
+        if m.ply_path is not None:
+            print(f"  ply        {m.ply_path}" + (f", cameras {m.ply_cameras}" if m.ply_cameras is not None else ""))
         say("building or loading the splats (cached after the first time)...")
         print(f"  {'task':8s} {'splats':>8s} {'obstacles':>10s} {'start (x y z yaw)':>24s} {'goal (x y z yaw)':>24s} {'path m':>7s} {'C*':>6s} {'overlap@start':>13s}")
         for name, task in field.tasks.items():
@@ -200,14 +254,16 @@ class SceneBuild:
 
 @dataclass
 class SceneRender:
-    """Render a task's goal image (default), its start view, or any pose, with the task's obstacles."""
+    """Render a task's goal image (default), its start view, any pose, or the whole scene, with the task's obstacles."""
 
     name: Positional[str] = "test-field"
     """Scene name or manifest path."""
-    task: str = "easy"
-    """The task whose obstacles and poses are used."""
-    view: str = "goal"
-    """goal, start, or 'x y z yaw'."""
+    task: str | None = None
+    """The task whose obstacles and poses are used (default: easy, else the scene's first; none where it has no tasks)."""
+    view: str | None = None
+    """goal, start, frame (a camera that sees the whole scene) or 'x y z yaw' (default: goal; frame without tasks)."""
+    look_at: tuple[float, float, float] | None = None
+    """Look from the view's position at this point x y z, instead of along its yaw."""
     out: Path = Path("goal.png")
     """Output image (.png, .jpg, ...)."""
     device: str = "auto"
@@ -221,33 +277,95 @@ class SceneRender:
         check_image_path(self.out)
         device = resolve_device(self.device)
         field = load(self.name)
-        task = field.task(self.task)
-        if self.view in ("goal", "start"):
-            pose = getattr(task, self.view)
+        name = self.task if self.task is not None else "easy" if "easy" in field.tasks else next(iter(field.tasks), None)
+        task = None if name is None else field.task(name)
+        view = self.view or ("goal" if task is not None else "frame")
+        if view in ("goal", "start"):
+            if task is None:
+                raise CliError(f"{field.name} has no tasks, so no {view} view: give --view frame or --view 'x y z yaw'")
+            pose = getattr(task, view)
+        elif view == "frame":
+            pose = None
         else:
             try:
-                pose = tuple(float(v) for v in self.view.split())
+                pose = tuple(float(v) for v in view.split())
             except ValueError:
                 pose = ()
             if len(pose) != 4:
-                raise CliError(f"--view must be goal, start or 'x y z yaw', got {self.view!r}")
+                raise CliError(f"--view must be goal, start, frame or 'x y z yaw', got {view!r}")
             if not all(np.isfinite(pose)):
-                raise CliError(f"--view must be finite numbers, got {self.view!r}")
+                raise CliError(f"--view must be finite numbers, got {view!r}")
         _check_output("--out", self.out)  # after the scene, task and view pass: a refused one leaves no folder
-        rgb = field.render(self.task, pose, device=str(device))
+        if pose is not None and self.look_at is None:
+            rgb = field.render(name, pose, device=str(device))
+            what = f"{view} view at {pose}"
+        else:
+            from beings_warp.render.renderer import Renderer
+
+            scene = field.splats(name).scene
+            matrix, what = _view_matrix(scene, field.camera, pose, self.look_at)
+            rgb = Renderer(scene, field.camera, device=str(device)).render(matrix[None]).rgb.numpy()[0]
         save_image(self.out, rgb)
-        say(f"wrote {self.out} ({field.name} {self.task}, {self.view} view at {pose})")
+        say(f"wrote {self.out} ({field.name} {name or 'no task'}, {what})")
+
+
+@dataclass
+class SceneImport:
+    """Write a scene manifest for a trained 3DGS capture: its up axis, floor, metric scale, room and search boxes
+    (found from its camera poses or its splats), and a top-down picture of them beside it (the manifest's name, .png)."""
+
+    ply: Positional[Path]
+    """The capture's 3DGS PLY (Inria / splatfacto / gsplat layout), in its trainer's frame and units."""
+    cameras: Path | None = None
+    """Its camera poses, in the PLY's frame: the Inria code's cameras.json, nerfstudio's transforms.json, or a COLMAP model
+    folder (sparse/0 with images.txt + cameras.txt, or .bin). They give the up axis, the floor below them and the search heights."""
+    scale: float | None = None
+    """Metres per PLY unit."""
+    camera_height: float | None = None
+    """The cameras' median height above the floor in metres (sets the scale; needs --cameras)."""
+    up: str | None = None
+    """The PLY axis that points up (+x, -x, +y, -y, +z, -z), where it cannot be found (a capture with no floor): a
+    prior that the floor plane refines."""
+    out: Path | None = None
+    """The manifest to write (.toml). Default: beside the PLY, with its name."""
+    name: str | None = None
+    """The scene's name in the manifest. Default: the manifest file's name."""
+    force: bool = False
+    """Overwrite an existing manifest (it may hold your edits)."""
+
+    def main(self, say) -> None:
+        from beings_warp.scene.capture import ImportConfig, import_capture
+
+        out = self.out if self.out is not None else self.ply.with_suffix(".toml")
+        if out.suffix != ".toml":
+            raise CliError(f"--out {out}: a manifest is a .toml file")
+        if out.exists() and not self.force:
+            raise CliError(f"--out {out}: exists (it may hold your edits); pass --force to overwrite it")
+        if not self.ply.is_file():
+            raise CliError(f"{self.ply}: no such file")
+        if self.cameras is not None and not self.cameras.exists():
+            raise CliError(f"--cameras {self.cameras}: no such file or folder")
+        if self.camera_height is not None and self.cameras is None:
+            raise CliError("--camera-height needs --cameras: the cameras' heights above the floor set the scale")
+        config = ImportConfig(scale=self.scale, camera_height=self.camera_height, up=self.up, name=self.name)
+        _check_output("--out", out)
+        result = import_capture(self.ply, out, self.cameras, config)
+        for line in result.warnings:
+            say(f"warning: {line}")
+        for line in result.summary():
+            print(line)
 
 
 @dataclass
 class SceneCommand:
-    """Scenes: list, info, build, render."""
+    """Scenes: list, info, build, render, import."""
 
     action: Union[
         Annotated[SceneList, _subcommand("list")],
         Annotated[SceneInfo, _subcommand("info")],
         Annotated[SceneBuild, _subcommand("build")],
         Annotated[SceneRender, _subcommand("render")],
+        Annotated[SceneImport, _subcommand("import")],
     ]
 
     def main(self, say) -> None:
@@ -256,12 +374,17 @@ class SceneCommand:
 
 @dataclass
 class RunCommand:
-    """Run one BEINGS navigation episode on a scene's task, with a progress line per step and a summary."""
+    """Run one BEINGS navigation episode on a scene's task (or to a goal photo from a start pose), with a progress line
+    per step and a summary."""
 
     scene: str = "test-field"
     """Scene name or manifest path."""
-    task: str = "easy"
-    """The scene's task: its start pose and goal image (`beings scene info` lists them)."""
+    task: str | None = None
+    """The scene's task: its start pose and goal image (`beings scene info` lists them); default easy."""
+    goal_image: Path | None = None
+    """A goal photo (the scene camera's aspect): drive to where it was taken with the map alone, no task or ground truth (needs --start)."""
+    start: tuple[float, float, float, float] | None = None
+    """The robot's start pose x y z yaw for --goal-image (metres, radians, the scene's world frame)."""
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     seed: int = 0
@@ -335,8 +458,12 @@ class RunCommand:
         import beings_warp.baselines.methods as methods
 
         methods.check([self.method])
+        if self.goal_image is not None or self.start is not None:
+            self._run_goal_image(say, device, extractor)
+            return
+        task = self.task or "easy"
         field = load(self.scene, spacing=self.spacing)
-        field.task(self.task)
+        field.task(task)
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         config = self.navigator_config(device)
         n, k = config.mpc.num_samples, config.mpc.horizon
@@ -344,11 +471,11 @@ class RunCommand:
         if self.viewer or self.save is not None:
             from beings_warp.viz import EpisodeLogger
 
-            logger = EpisodeLogger(field, self.task, save=self.save, spawn=self.viewer)
+            logger = EpisodeLogger(field, task, save=self.save, spawn=self.viewer)
         v, lod = config.prediction_voxel, config.prediction_lod
         merged = f", rollouts from splats merged per {v} m" if v else f", rollouts with the {lod} px level of detail" if lod else ""
         say(
-            f"{field.name} / {self.task} on {device}: {self.method}, N={n} rollouts x K={k} steps, "
+            f"{field.name} / {task} on {device}: {self.method}, N={n} rollouts x K={k} steps, "
             f"predicted views {config.view_width}x{config.view_height}{merged}, seed {self.seed}"
             + (f", D from {self.extractor}" if extractor is not None else "")
         )
@@ -357,25 +484,78 @@ class RunCommand:
         def on_step(step, robot, nav, info):
             if logger is not None:
                 logger.log_step(step, robot, nav, info)
-            p = robot.pose
-            u = "reached" if info.stage == "reached" else "u=(" + " ".join(f"{c:+.2f}" for c in info.control) + ")"
-            if info.stage in ("last_mile", "approach"):
-                u += "  " + info.stage.replace("_", " ") + ("" if info.stage == "last_mile" else " to the best view")
-            say(f"step {step:2d}  D={info.dissimilarity:.3f}  pose=({p[0]:+.2f} {p[1]:+.2f} {p[2]:.2f} {p[3]:+.2f})  {u}  {info.seconds:.2f} s")
+            say(_step_line(step, robot, info))
 
         def keep_record(rec) -> None:  # --json: the record so far after every step (its folder made by _check_output)
             write_text(self.json, _json.dumps(rec.to_dict(), indent=1))
 
         gap = CameraGap.realistic() if self.camera_gap else CameraGap()
         rec = run_episode(
-            field, self.task, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap, on_step=on_step, keep_views=logger is not None,
+            field, task, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap, on_step=on_step, keep_views=logger is not None,
             method=self.method, on_record=keep_record if self.json is not None else None, extractor=extractor,
         )
         per_step = np.mean(rec.step_seconds) if rec.step_seconds else 0.0
         print(
-            f"{field.name} {self.task} seed {self.seed}: {'SUCCESS' if rec.success else 'FAILURE'}  steps {rec.steps}  "
+            f"{field.name} {task} seed {self.seed}: {'SUCCESS' if rec.success else 'FAILURE'}  steps {rec.steps}  "
             f"collisions {rec.collisions}  cost {rec.path_cost:.0f} (C* {rec.shortest_cost:.0f})  SPC {rec.spc:.2f}  "
             f"NE {rec.navigation_error:.2f} m  {per_step:.2f} s/step on {device}"
+        )
+        if self.json is not None:
+            say(f"wrote {self.json}")
+        if self.save is not None:
+            say(f"wrote {self.save}")
+
+    def _run_goal_image(self, say, device, extractor) -> None:
+        """`--goal-image` with `--start`: sim.run_goal_image, the robot simulated over the scene's splats."""
+        import json as _json
+
+        from beings_warp.evaluation.catalog import load
+        from beings_warp.evaluation.sim import CameraGap, run_goal_image
+        from beings_warp.navigation.navigator import as_rgb_image, camera_image
+
+        if self.goal_image is None or self.start is None:
+            raise CliError("--goal-image and --start go together: the photo to drive to, and the robot's start pose x y z yaw")
+        if self.task is not None:
+            raise CliError(f"--goal-image takes the place of a task's goal and start: give --start, not --task {self.task}")
+        if self.method != "3DGS+BEINGS":
+            raise CliError(f"--goal-image runs 3DGS+BEINGS only (the baselines need a task's ground truth), got --method {self.method}")
+        if not np.all(np.isfinite(self.start)):
+            raise CliError(f"--start must be 4 finite numbers x y z yaw, got {self.start}")
+        as_rgb_image(self.goal_image, "--goal-image")  # unreadable or truncated: one error naming the file, before any work
+        field = load(self.scene, spacing=self.spacing)
+        goal = camera_image(self.goal_image, field.camera, "--goal-image")
+        _check_prediction(self.prediction_voxel, self.prediction_lod)
+        config = self.navigator_config(device)
+        logger = None
+        if self.viewer or self.save is not None:
+            from beings_warp.viz import EpisodeLogger
+
+            logger = EpisodeLogger(field, None, save=self.save, spawn=self.viewer, goal_image=goal)
+        start = " ".join(f"{v:g}" for v in self.start)
+        say(f"{field.name} / goal image {self.goal_image} from ({start}) on {device}: {self.method} with the map alone (no ground truth), "
+            f"N={config.mpc.num_samples} rollouts x K={config.mpc.horizon} steps, seed {self.seed}"
+            + (f", D from {self.extractor}" if extractor is not None else ""))
+        say("preparing: splats, occupancy, vocabulary (cached after the first run), prior ...")
+
+        def on_step(step, robot, nav, info):
+            if logger is not None:
+                logger.log_step(step, robot, nav, info)
+            say(_step_line(step, robot, info))
+
+        def keep_record(rec) -> None:
+            write_text(self.json, _json.dumps(rec.to_dict(), indent=1))
+
+        gap = CameraGap.realistic() if self.camera_gap else CameraGap()
+        rec = run_goal_image(
+            field, str(self.goal_image), self.start, config, device=str(device), seed=self.seed, max_steps=self.max_steps, camera_gap=gap,
+            on_step=on_step, keep_views=logger is not None, on_record=keep_record if self.json is not None else None, extractor=extractor,
+        )
+        per_step = np.mean(rec.step_seconds) if rec.step_seconds else 0.0
+        end = rec.poses[-1]
+        print(
+            f"{field.name} goal image {self.goal_image.name} seed {self.seed}: {'REACHED' if rec.reached else 'NOT REACHED'} (the navigator's "
+            f"arrival)  steps {rec.steps}  collisions {rec.collisions} (the map's occupancy)  distance {rec.distance:.2f} m  "
+            f"D {rec.dissimilarity[-1]:.3f}  at ({' '.join(f'{v:.2f}' for v in end)})  {per_step:.2f} s/step on {device}"
         )
         if self.json is not None:
             say(f"wrote {self.json}")

@@ -20,15 +20,16 @@ from beings_warp.render.camera import world_from_camera
 
 
 class EpisodeLogger:
-    """Streams one episode to a live viewer (spawn=True) and/or an .rrd file."""
+    """Streams one episode to a live viewer (spawn=True) and/or an .rrd file. task None with a `goal_image`: a run
+    to a photo without a task (`sim.run_goal_image`)."""
 
-    def __init__(self, field, task: str, save: Path | None = None, spawn: bool = False, max_splats: int = 60_000) -> None:
+    def __init__(self, field, task: str | None, save: Path | None = None, spawn: bool = False, max_splats: int = 60_000, goal_image=None) -> None:
         try:
             import rerun as rr
         except ImportError:
             raise ValueError("the Rerun viewer needs rerun-sdk: pip install 'beings-warp[viewer]'") from None
         self.rr = rr
-        rr.init("beings-warp", recording_id=f"{field.name}-{task}", spawn=spawn)
+        rr.init("beings-warp", recording_id=f"{field.name}-{task or 'goal-image'}", spawn=spawn)
         if save is not None:
             save = Path(save)
             save.parent.mkdir(parents=True, exist_ok=True)
@@ -42,7 +43,7 @@ class EpisodeLogger:
         idx = rng.choice(splats.num_gaussians, size=min(max_splats, splats.num_gaussians), replace=False)
         colours = np.clip(splats.sh[idx, 0] * 0.28209479177387814 + 0.5, 0, 1)
         rr.log("world/splats", rr.Points3D(splats.means[idx], colors=colours, radii=0.015), static=True)
-        goal = field.goal_image(task)
+        goal = field.goal_image(task) if goal_image is None else np.asarray(goal_image)
         rr.log("images/goal", rr.Image((goal * 255).astype(np.uint8)), static=True)
 
     def _send_blueprint(self) -> None:

@@ -80,3 +80,22 @@ def test_as_view_matrices_by_rank():
         as_view_matrices(np.diag([1.0, 2.0, 1.0, 1.0])[None])
     with pytest.raises(ValueError, match="shape"):
         as_view_matrices(np.zeros((2, 3, 3)))
+
+
+def test_the_framing_view_sees_the_whole_box():
+    """framing_view: every corner of the box projects inside the image, in front of the camera, for boxes and
+    cameras of several shapes; robust_box leaves out a far floater."""
+    from beings_warp.render.camera import framing_view, robust_box
+
+    rng = np.random.default_rng()
+    for cam in (Camera.from_fov(64, 48, 90.0), Camera.from_fov(40, 80, 60.0)):
+        for _ in range(5):
+            lo = rng.uniform(-20, 20, 3)
+            hi = lo + rng.uniform(0.05, 8.0, 3)
+            view = invert_rigid(framing_view(lo, hi, cam))
+            for corner in np.stack(np.meshgrid(*zip(lo, hi), indexing="ij"), -1).reshape(-1, 3):
+                u, v, z = _project(cam, view, corner)
+                assert z > 0.2 and 0 <= u <= cam.width and 0 <= v <= cam.height
+    points = np.concatenate([rng.uniform(0, 1, (500, 3)), [[500.0, 0.0, 0.0]]])
+    lo, hi = robust_box(points)
+    assert hi[0] < 1.0 and lo[0] >= 0.0

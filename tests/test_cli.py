@@ -253,7 +253,7 @@ def test_scene_commands_list_describe_and_render(tmp_path, capsys, one_device, m
     assert f"wrote {out}" in capsys.readouterr().err
     img = cv2.imread(str(out))
     assert img is not None and img.std() > 5
-    for view, words in (("1 2 3", "--view must be goal, start or 'x y z yaw', got '1 2 3'"), ("nan 0 1 0", "--view must be finite numbers")):
+    for view, words in (("1 2 3", "--view must be goal, start, frame or 'x y z yaw', got '1 2 3'"), ("nan 0 1 0", "--view must be finite numbers")):
         assert main(["scene", "render", "test-field", "--view", view, "--out", str(tmp_path / "bad.png"), "--device", one_device]) == 2
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
@@ -330,3 +330,60 @@ def test_eval_takes_a_learned_descriptor(tmp_path, capsys, one_device):
     err = capsys.readouterr().err
     assert f"--extractor: {bad}: not a torch.export (.pt2) or TorchScript module" in err and "Traceback" not in err
     assert not (tmp_path / "other").exists()
+
+
+def _in_view(err: str) -> int:
+    """The splats `beings render` found in view."""
+    import re
+
+    return int(re.search(r"(\d+) splats in view", err).group(1))
+
+
+def test_render_frames_the_scene_without_a_pose_and_looks_at_a_point(tmp_path, capsys, one_device):
+    """No --pose: a camera that sees the whole scene (here a cluster far from the origin, which the old default
+    pose missed); --look-at turns a pose that looks away toward the point; a manifest gives its world frame."""
+    cluster = random_scene(400, seed=2, lo=(20.0, 30.0, 0.0), hi=(21.0, 31.0, 1.0), scale_range=(0.03, 0.1))
+    ply = cluster.to_ply(tmp_path / "cluster.ply")
+    size = ["--width", "40", "--height", "30", "--device", one_device]
+    assert main(["render", "--scene", str(ply), "--out", str(tmp_path / "frame.png"), *size]) == 0
+    err = capsys.readouterr().err
+    assert "framing the scene's box (20.0" in err and _in_view(err) == 400
+    away = ["--pose", "18", "28", "0.5", "3.14"]  # 2.9 m from the cluster, facing away from it
+    assert main(["render", "--scene", str(ply), *away, "--out", str(tmp_path / "away.png"), *size]) == 0
+    assert _in_view(capsys.readouterr().err) == 0
+    assert main(["render", "--scene", str(ply), *away, "--look-at", "20.5", "30.5", "0.5", "--out", str(tmp_path / "look.png"), *size]) == 0
+    err = capsys.readouterr().err
+    assert "from pose (18.00 28.00 0.50 3.14) looking at (20.50 30.50 0.50)" in err and _in_view(err) == 400
+    manifest = tmp_path / "cluster.toml"  # the PLY moved by world_from_ply: (20.5, 30.5) lands on the world's origin
+    manifest.write_text(
+        'name = "cluster"\n[ply]\npath = "cluster.ply"\nworld_from_ply = [[1,0,0,-20.5],[0,1,0,-30.5],[0,0,1,0],[0,0,0,1]]\n'
+        "[room]\nmin = [-2.0, -2.0, 0.0]\nmax = [2.0, 2.0, 2.0]\n[search]\nmin = [-1.5, -1.5, 0.2]\nmax = [1.5, 1.5, 1.5]\n"
+    )
+    args = ["--pose", "-2.5", "0", "0.5", "0", "--out", str(tmp_path / "m.png"), *size]
+    assert main(["render", "--scene", str(manifest), *args]) == 0
+    err = capsys.readouterr().err
+    assert "cluster.toml: a scene manifest: rendering its PLY" in err and "in the manifest's world frame (world_from_ply)" in err
+    assert "not a readable PLY" not in err and _in_view(err) > 300
+    assert main(["render", "--scene", str(ply), *args]) == 0  # the PLY's own frame: nothing there
+    assert _in_view(capsys.readouterr().err) == 0
+    at = ["render", "--scene", str(ply), "--pose", "20.5", "30.5"]
+    assert main([*at, "3", "0", "--look-at", "20.5", "30.5", "3", "--out", str(tmp_path / "x.png"), *size]) == 2
+    assert "--look-at (20.50 30.50 3.00) is the camera's own position" in capsys.readouterr().err
+    assert main([*at, "4", "0", "--look-at", "20.5", "30.5", "0", "--out", str(tmp_path / "top.png"), *size]) == 0
+    assert _in_view(capsys.readouterr().err) > 300  # straight down
+
+
+def test_scene_render_frames_a_scene_without_tasks_and_looks_at_a_point(tmp_path, capsys, one_device):
+    random_scene(400, seed=3, lo=(-1.0, -1.0, 0.0), hi=(1.0, 1.0, 1.0), scale_range=(0.03, 0.1)).to_ply(tmp_path / "obj.ply")
+    manifest = tmp_path / "obj.toml"
+    manifest.write_text('name = "obj"\n[ply]\npath = "obj.ply"\n[room]\nmin = [-3.0, -3.0, 0.0]\nmax = [3.0, 3.0, 2.0]\n'
+                        "[search]\nmin = [-2.5, -2.5, 0.2]\nmax = [2.5, 2.5, 1.5]\n[camera]\nwidth = 40\nheight = 30\n")
+    out = tmp_path / "obj.png"
+    assert main(["scene", "render", str(manifest), "--out", str(out), "--device", one_device]) == 0  # no tasks: the framing view
+    assert "(obj no task, framing the scene's box" in capsys.readouterr().err
+    assert (cv2.imread(str(out)) > 0).any(axis=2).mean() > 0.2
+    assert main(["scene", "render", str(manifest), "--view", "-2.5 0 0.5 3.14", "--look-at", "0", "0", "0.5", "--out", str(out), "--device", one_device]) == 0
+    assert "looking at (0.00 0.00 0.50)" in capsys.readouterr().err
+    assert (cv2.imread(str(out)) > 0).any(axis=2).mean() > 0.2
+    assert main(["scene", "render", str(manifest), "--view", "goal", "--out", str(out), "--device", one_device]) == 2
+    assert "obj has no tasks, so no goal view" in capsys.readouterr().err

@@ -22,6 +22,7 @@ import importlib.metadata
 import json
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -507,7 +508,8 @@ def run(cfg: BenchConfig, say=print, out: Path | None = None) -> BenchResult:
     }  # fmt: skip
     if device.is_cuda:
         try:
-            info["nvidia_smi"] = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout.strip()
+            listing = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout.strip()
+            info["nvidia_smi"] = re.sub(r" \(UUID: [^)]*\)", "", listing)  # the cards' models, not their serial numbers
         except (OSError, subprocess.SubprocessError):
             pass
     say(f"# {info['machine']} ({device}), warp {wp.__version__}, gsplat {info['gsplat']}, torch {info['torch']}; median of {cfg.repeats}; "

@@ -14,7 +14,7 @@ $BEINGS_SCENES_PATH (colon-separated); a path to a .toml file works too.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -25,6 +25,7 @@ from beings_warp.render.camera import Camera
 from beings_warp.scene.builder import LabelledSplats, build_cached
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.manifest import Manifest, ManifestError, Task, load_manifest
+from beings_warp.scene.occupancy import Occupancy
 
 DEFAULT_SCENE = "test-field"
 
@@ -66,6 +67,9 @@ class FieldScene:
 
     manifest: Manifest
     spacing: float | None = None  # splat spacing override (coarser = fewer splats, for tests)
+    # the capture's cameras in the world frame, which carve free space into the occupancy (Occupancy.from_splats'
+    # camera_centres: positions (C, 3), poses (C, 4) or world-from-camera (C, 4, 4)); None: the manifest's [ply] cameras
+    capture_cameras: np.ndarray | None = None
     _splats: dict = field(default_factory=dict, repr=False)
     _truth: dict = field(default_factory=dict, repr=False)
 
@@ -102,6 +106,29 @@ class FieldScene:
             built, _, _ = build_cached(m, boxes, self.spacing, rebuild=rebuild)
         self._splats[key] = built
         return built
+
+    def occupancy(self, task: str | None = None, radius: float | None = None, voxel: float = 0.1, device: str | None = None) -> Occupancy:
+        """The planner's occupancy of the task's splats by the manifest's [occupancy] table: bounded by the room box
+        (bound "room", or "auto" for a trained PLY: its splats do not bound the room) or by the splats' box + margin
+        (bound "splats", or "auto" for a built room: its walls are splats), carved by `capture_cameras` or else the
+        cameras the manifest's [ply] cameras names (`capture.world_cameras`)."""
+        m = self.manifest
+        cfg = m.occupancy
+        room_min, room_max = getattr(m, "room_min", None), getattr(m, "room_max", None)
+        has_room = room_min is not None and room_max is not None
+        use_room = cfg.bound == "room" or (cfg.bound == "auto" and m.ply_path is not None and has_room)
+        if use_room and not has_room:
+            raise ManifestError(f"{m.path}: occupancy.bound: 'room' needs a [room] box (min, max)")
+        bound = "room" if use_room else "splats"
+        cameras = self.capture_cameras
+        if cameras is None and getattr(m, "ply_cameras", None) is not None:
+            from beings_warp.scene.capture import world_cameras
+
+            cameras = world_cameras(m)
+        return Occupancy.from_splats(
+            self.splats(task).scene, m.robot_radius if radius is None else radius, voxel, device=device,
+            config=replace(cfg, bound=bound), room=(room_min, room_max) if use_room else None, camera_centres=cameras,
+        )
 
     def ground_truth(self, task: str) -> GroundTruth:
         if task not in self._truth:

@@ -5,6 +5,11 @@ scene's ground truth (the motion stops at the last free point and the
 collision is counted), and observes by rendering the full-resolution camera
 view from the splats, optionally through a camera-gap model so that the
 planner's predictions and the observations differ as on a real robot.
+
+Without a task (`run_goal_image`: a goal photo and a start pose, no ground
+truth), the robot collides against the planner's occupancy instead
+(`OccupancyCollider`) and the run ends at the navigator's own arrival or the
+step limit.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from beings_warp.evaluation.ground_truth import GroundTruth
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig
 from beings_warp.render.renderer import Renderer
+from beings_warp.scene.occupancy import Occupancy
 
 
 @dataclass(frozen=True)
@@ -51,13 +57,34 @@ class CameraGap:
         return np.clip(img, 0.0, 1.0)
 
 
-class SimulatedRobot:
-    """A robot in a FieldScene task: pose, controls, real collisions and rendered observations."""
+class OccupancyCollider:
+    """Collisions from the planner's occupancy, for a robot without ground truth: the robot (a ball of the
+    occupancy's radius) collides where its centre lies in an occupied voxel (GroundTruth's two queries)."""
 
-    def __init__(self, field, task: str, device: str | None = None, camera_gap: CameraGap = CameraGap(), motion=None, seed: int = 0):
+    def __init__(self, occupancy: Occupancy) -> None:
+        self.occupancy = occupancy
+
+    def collides(self, points) -> np.ndarray:
+        return self.occupancy.occupied(points)
+
+    def segment_collides(self, a, b, step: float = 0.02) -> bool:
+        """Whether any point of the segment a -> b (sampled every `step` m) lies in an occupied voxel."""
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
+        return bool(self.collides(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).any())
+
+
+class SimulatedRobot:
+    """A robot in a FieldScene task: pose, controls, real collisions and rendered observations. Without a task
+    (task None), give its `start` pose and a `collider` (e.g. an OccupancyCollider): no ground truth is used."""
+
+    def __init__(self, field, task: str | None, device: str | None = None, camera_gap: CameraGap = CameraGap(), motion=None, seed: int = 0,
+                 start=None, collider=None):
         self.field = field
-        self.task = field.task(task)
-        self.truth: GroundTruth = field.ground_truth(task)
+        if task is None and (start is None or collider is None):
+            raise ValueError("SimulatedRobot without a task needs its start pose and a collider (e.g. OccupancyCollider(field.occupancy()))")
+        self.task = None if task is None else field.task(task)
+        self.truth: GroundTruth = field.ground_truth(task) if collider is None else collider
         self.motion = motion or BlimpModel()
         self.gap = camera_gap
         cam = field.camera
@@ -65,7 +92,7 @@ class SimulatedRobot:
             cam = cam.scaled(cam.width // camera_gap.downscale, cam.height // camera_gap.downscale)
         self.renderer = Renderer(field.splats(task).scene, cam, device=device)
         self.rng = np.random.default_rng(seed)
-        self.pose = np.array(self.task.start, dtype=np.float64)
+        self.pose = np.array(self.task.start if start is None else start, dtype=np.float64)
         self.collisions = 0
         self.distance = 0.0
         self.last_image: np.ndarray | None = None
@@ -164,10 +191,14 @@ def run_episode(
     import beings_warp.baselines.methods as methods
 
     config = replace(methods.navigator_config(method, config), seed=seed)
+    occupancy = field.occupancy(task, config.robot_radius, config.occupancy_voxel, device=device)  # the manifest's [occupancy]
+    for which in ("start", "goal"):
+        occupancy.check_free(getattr(field.task(task), which), f"{field.name} {task} {which}")
     robot = SimulatedRobot(field, task, device=device, camera_gap=camera_gap, seed=seed + 1)
     goal = field.goal_image(task, device=device)
     m = field.manifest
-    nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor)
+    nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor,
+                    occupancy=occupancy)
     nav.mpc.keep_views = keep_views
     nav = methods.build(method, nav, field, task, seed)
     truth = robot.truth
@@ -208,4 +239,106 @@ def _outcome(rec: EpisodeRecord, robot: SimulatedRobot, nav, truth: GroundTruth)
     rec.reached = nav.reached
     rec.success = bool(truth.goal_in_view(robot.pose)[0])
     rec.navigation_error = truth.navigation_error(robot.pose)
+    return rec
+
+
+@dataclass
+class GoalRunRecord:
+    """A run to a goal photo with the map alone (`run_goal_image`): per step the pose, control, D, stage, the
+    belief's entropy (nats) and peak (its most probable cell's centre); the belief's grid with its first and last
+    masses; collisions against the planner's occupancy; no ground truth, so no success or navigation error."""
+
+    scene: str
+    goal_image: str  # the photo's path, or "<array H x W>"
+    start: list
+    seed: int
+    method: str = "3DGS+BEINGS"
+    extractor: str | None = None
+    poses: list = field(default_factory=list)  # pose at each step (the last: where the run ended)
+    controls: list = field(default_factory=list)
+    dissimilarity: list = field(default_factory=list)
+    stages: list = field(default_factory=list)
+    step_seconds: list = field(default_factory=list)
+    belief_entropy: list = field(default_factory=list)
+    belief_peak: list = field(default_factory=list)
+    belief: dict = field(default_factory=dict)  # lo, hi, shape (cells), prior and final masses (flat, cell-major)
+    collisions: int = 0  # moves that met the planner's occupancy (the robot stopped at the last free point)
+    distance: float = 0.0
+    steps: int = 0
+    reached: bool = False  # the navigator declared arrival (D < epsilon, then the last mile)
+    occupancy: str = ""  # the occupancy's rule (thresholds, counts, bound)
+    config: dict = field(default_factory=dict)
+    complete: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_goal_image(
+    field,
+    goal_image,
+    start,
+    config: NavigatorConfig | None = None,
+    device: str | None = None,
+    seed: int = 0,
+    max_steps: int = 50,
+    camera_gap: CameraGap | None = None,
+    on_step=None,
+    keep_views: bool = False,
+    on_record=None,
+    extractor=None,
+    occupancy: Occupancy | None = None,
+) -> GoalRunRecord:
+    """Navigate a FieldScene's splats to where `goal_image` (a path or an array with the camera's aspect) was
+    taken, from `start` (x, y, z, yaw), with the map alone: no task and no ground truth. The robot is simulated
+    by rendering the splats at its pose (through `camera_gap`, by default `CameraGap.realistic()`; config by
+    default `NavigatorConfig()`) and collides against the planner's occupancy
+    (`field.occupancy()` unless given); the run ends at the navigator's own arrival or after `max_steps`.
+    on_step(step, robot, nav, info) after every step; on_record(record) after every step and at the end."""
+    from dataclasses import replace
+
+    config = replace(config or NavigatorConfig(), seed=seed)
+    camera_gap = CameraGap.realistic() if camera_gap is None else camera_gap
+    start = np.asarray(start, dtype=np.float64).ravel()
+    if start.shape != (4,) or not np.isfinite(start).all():
+        raise ValueError(f"start pose: expected 4 finite numbers x y z yaw, got {start.tolist()}")
+    if occupancy is None:
+        occupancy = field.occupancy(None, config.robot_radius, config.occupancy_voxel, device=device)
+    occupancy.check_free(start, "start pose")
+    robot = SimulatedRobot(field, None, device=device, camera_gap=camera_gap, seed=seed + 1, start=start, collider=OccupancyCollider(occupancy))
+    m = field.manifest
+    nav = Navigator(field.splats(None).scene, goal_image, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion,
+                    extractor=extractor, occupancy=occupancy)
+    nav.mpc.keep_views = keep_views
+    b = nav.belief
+    name = str(goal_image) if not hasattr(goal_image, "shape") else f"<array {goal_image.shape[0]} x {goal_image.shape[1]}>"
+    rec = GoalRunRecord(field.name, name, start.tolist(), seed, config=asdict(config), occupancy=occupancy.rule(),
+                        extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)),
+                        belief={"lo": b.lo.tolist(), "hi": b.hi.tolist(), "shape": list(b.shape), "prior": b.masses.ravel().tolist()})
+    for step in range(max_steps + 1):
+        t0 = time.perf_counter()
+        control = nav.step(robot.observe(), robot.pose)
+        info = nav.history[-1]
+        rec.poses.append(robot.pose.tolist())
+        rec.dissimilarity.append(info.dissimilarity)
+        rec.stages.append(info.stage)
+        rec.belief_entropy.append(nav.belief.entropy())
+        rec.belief_peak.append(nav.belief.argmax_position().tolist())
+        done = nav.reached or step == max_steps
+        if not done:
+            robot.apply(control)
+            rec.controls.append(control.tolist())
+            rec.steps = step + 1
+        rec.step_seconds.append(time.perf_counter() - t0)
+        rec.collisions, rec.distance, rec.reached = robot.collisions, robot.distance, nav.reached
+        if on_step:
+            on_step(step, robot, nav, info)
+        if done:
+            break
+        if on_record:
+            on_record(rec)
+    rec.belief["final"] = nav.belief.masses.ravel().tolist()
+    rec.complete = True
+    if on_record:
+        on_record(rec)
     return rec

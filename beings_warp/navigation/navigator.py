@@ -56,7 +56,7 @@ from beings_warp.navigation.similarity import (
 from beings_warp.render.camera import Camera, as_poses
 from beings_warp.render.renderer import RenderConfig, Renderer
 from beings_warp.scene.gaussians import GaussianScene
-from beings_warp.scene.occupancy import Occupancy
+from beings_warp.scene.occupancy import BlockedError, Occupancy
 
 
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
@@ -149,6 +149,14 @@ def as_rgb_image(image, what: str = "image") -> np.ndarray:
         path = Path(image)
         if not path.is_file():
             raise ValueError(f"{what} {path}: no such file")
+        from beings_warp.render.images import truncated_image
+
+        try:
+            problem = truncated_image(path.read_bytes())
+        except OSError as exc:
+            raise ValueError(f"{what} {path}: cannot read ({exc.strerror or exc})") from None
+        if problem:
+            raise ValueError(f"{what} {path}: {problem}; the file is cut short, copy or export it again")
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise ValueError(f"{what} {path}: unreadable (not an image OpenCV can decode)")
@@ -224,9 +232,13 @@ class Navigator:
         device: str | None = None,
         motion=None,
         extractor=None,
+        occupancy: Occupancy | None = None,
     ) -> None:
         """`extractor`: the descriptor for D in place of the VLAD fitted on the scene, an object with
-        describe(rgb: wp.array (V, H, W, 3)) -> wp.array (V, C) of unit rows on `device` (e.g. a TorchExtractor)."""
+        describe(rgb: wp.array (V, H, W, 3)) -> wp.array (V, C) of unit rows on `device` (e.g. a TorchExtractor).
+        `occupancy`: the planner's obstacles (e.g. a scene manifest's, `FieldScene.occupancy`); None: built from the
+        splats by `Occupancy.from_splats`' defaults. A search box without a free voxel, or a first pose in occupied
+        space, raises BlockedError (a ValueError naming the pose, the voxel and the thresholds)."""
         self.config = config
         self.search_lo, self.search_hi = search_box(search_lo, search_hi)
         self.pose_box = pose_frame_box(scene, self.search_lo, self.search_hi)  # where the robot's poses may lie
@@ -234,6 +246,10 @@ class Navigator:
         self.camera = camera
         self.view_camera = camera.scaled(config.view_width, config.view_height)
         self.motion = motion or BlimpModel()
+        if occupancy is None:
+            occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))
+        occupancy.check_free_space(self.search_lo, self.search_hi, "search box")  # before the vocabulary is fitted
+        self.occupancy = occupancy
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
         tile_size = config.tile_size or DeviceDefaults.for_device(self.device).tile_size
@@ -271,7 +287,6 @@ class Navigator:
             if str(on) != str(self.device):
                 raise ValueError(f"extractor runs on {on}, the navigator on {self.device}: give both the same device")
             self.extractor = extractor
-        self.occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))
         self.goal_image = camera_image(goal_image, camera, "goal image")
         self.goal_descriptor = self.describe_images(self.goal_image[None])
         self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims)
@@ -297,17 +312,24 @@ class Navigator:
         yaws = cfg.prior_yaws
         poses = cell_heading_poses(self.belief, self.search_lo, self.search_hi, yaws)
         centres = poses[::yaws, :3]
+        free = ~self.occupancy.occupied(centres)
+        if not free.any():  # p / p.sum() would be NaN
+            raise BlockedError(
+                f"search box: none of the belief's {len(centres)} cell centres (z = {centres[0, 2]:.2f}) is free: the similarity "
+                f"prior has no cell to put mass in (the first: {self.occupancy.explain(centres[0])}). {self.occupancy.rule()}",
+                point=centres[0],
+            )
         # The views do not depend on the goal: their descriptors are cached per scene, so a new goal costs one product.
         desc = describe_poses_cached(self.renderer, self.extractor, poses)
         dis = dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
         d_min = dis.reshape(len(centres), yaws).min(axis=1)
         p = np.exp(-(d_min - d_min.min()) / cfg.prior_temperature)
-        free = ~self.occupancy.occupied(centres)
         p[~free] = 0.0
-        if free.any():
-            per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
-            best = int(np.argmin(per_pose))
-            self.best_view = (poses[best].copy(), float(per_pose[best]))
+        if not p.sum() > 0:  # every free cell's exp underflowed (the map's best view lies in an occupied cell)
+            p = np.where(free, np.exp(-(d_min - d_min[free].min()) / cfg.prior_temperature), 0.0)
+        per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
+        best = int(np.argmin(per_pose))
+        self.best_view = (poses[best].copy(), float(per_pose[best]))
         return p / p.sum()
 
     def describe_images(self, images: np.ndarray) -> wp.array:
@@ -328,6 +350,8 @@ class Navigator:
         t0 = time.perf_counter()
         pose = as_poses(pose)[0]
         check_pose_in_frame(pose, self.pose_box)
+        if not self.history:
+            self.occupancy.check_free(pose, "start pose")  # every rollout from an occupied voxel would collide
         d = self.dissimilarity(image)
         if self.stage == "search" and d < self.config.epsilon:
             self.stage = "last_mile" if self.config.last_mile.enabled else "reached"

@@ -27,12 +27,18 @@ import warp as wp
 
 from beings_warp.navigation.belief import GridBelief
 from beings_warp.navigation.similarity import describe_poses_cached, dissimilarity
+from beings_warp.scene.occupancy import BlockedError
 
 
 def _free_poses(occupancy, lo, hi, n: int, rng: np.random.Generator, heights=(0.9, 1.6)) -> np.ndarray:
     """n poses in free space, drawn like a hand-held capture: uniform positions at head height, any heading."""
     out = []
+    rounds = 0
     while len(out) < n:
+        if not out and rounds == 100:  # 100 draws of 4n positions, none free: there is no free space to draw from
+            raise BlockedError(f"search box: no free position at heights {heights[0]:g}..{heights[1]:g} m in {400 * n} draws. "
+                               f"{occupancy.rule() if hasattr(occupancy, 'rule') else ''}")
+        rounds += 1
         m = 4 * (n - len(out))
         p = np.stack([rng.uniform(lo[0], hi[0], m), rng.uniform(lo[1], hi[1], m), rng.uniform(heights[0], heights[1], m)], 1)
         p = p[~occupancy.occupied(p)]
@@ -45,6 +51,9 @@ def _cell_scores_to_probabilities(belief: GridBelief, positions: np.ndarray, sco
     idx = belief.cell_index(positions[:, : belief.dims] if belief.dims == 2 else positions[:, :3])
     best = np.full(belief.masses.size, -np.inf)
     np.maximum.at(best, idx, scores)
+    if not np.isfinite(best).any():  # every cell impossible (occupied): p / p.sum() would be NaN
+        raise BlockedError(f"search box: none of the belief's {belief.masses.size} cells holds a free candidate pose; the prior has "
+                           "no cell to put mass in (the planner's occupancy marks them all)")
     p = np.where(np.isfinite(best), np.exp((best - best[np.isfinite(best)].max()) / temperature), 0.0)
     return (p / p.sum()).reshape(belief.shape)
 

@@ -27,6 +27,17 @@ def check_image_path(path: str | os.PathLike, depth: bool = False) -> Path:
     return path
 
 
+def truncated_image(data: bytes) -> str | None:
+    """Why an encoded PNG or JPEG is cut short, None where it is whole or of another format (OpenCV decodes a
+    truncated JPEG's first rows without an error): a JPEG needs its end-of-image marker (FF D9) after its last
+    start-of-scan (FF DA), a PNG its IEND chunk."""
+    if data[:2] == b"\xff\xd8" and data.rfind(b"\xff\xd9") < max(data.rfind(b"\xff\xda"), 2):
+        return "truncated JPEG (no end-of-image marker after its last scan)"
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-64:]:
+        return "truncated PNG (no IEND chunk)"
+    return None
+
+
 def _write_atomic(path: Path, img: np.ndarray) -> Path:
     import cv2
 

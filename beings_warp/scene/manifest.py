@@ -3,8 +3,11 @@
 A manifest describes a room geometrically, so that both the splats (built from
 its surfaces) and the ground truth (collisions, shortest paths, semantic maps,
 "goal in view") come from one description. A manifest may instead wrap a
-user's trained PLY (`[ply] path`, `world_from_ply`), with boxes for the
-obstacles that ground truth needs.
+user's trained PLY (`[ply] path`, `world_from_ply`, optionally `cameras`: its
+camera poses), with boxes for the obstacles that ground truth needs; such a
+manifest may leave out [room] and [search], which then come from its splats
+(`capture.default_boxes`). `beings scene import` writes one for a capture.
+[camera] near and far are metres in the world frame (0.2 and 1000).
 
 World frame: metres, z up, the room's floor at z = room.min[2]. Poses are
 (x, y, z, yaw). Every field is checked on load; an unknown key, a wrong type,
@@ -20,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from beings_warp.scene.occupancy import OccupancyConfig
 
 WALLS = ("px", "py", "nx", "ny")  # the walls at x = max, y = max, x = min, y = min
 
@@ -81,6 +86,8 @@ class CameraSpec:
     width: int = 320
     height: int = 240
     fov: float = 90.0
+    near: float = 0.2  # clipping planes, metres in the world frame (metric after world_from_ply, whatever the PLY's units)
+    far: float = 1000.0
 
 
 @dataclass(frozen=True)
@@ -108,7 +115,9 @@ class Manifest:
     splat_spacing: float = 0.04
     ply_path: Path | None = None
     world_from_ply: tuple | None = None
+    ply_cameras: Path | None = None  # [ply] cameras: the capture's camera poses (capture.read_cameras), in the PLY frame
     text: str = field(default="", repr=False)  # the file's text, for cache keys
+    occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)  # [occupancy]: the planner's obstacles and bound
 
     def obstacle(self, obstacle_id: str) -> Box:
         for b in self.obstacles:
@@ -243,6 +252,47 @@ def _pose(r: _Reader, key: str) -> tuple[float, float, float, float]:
     return r.vector(key, 4, required=True)
 
 
+def _occupancy(r: _Reader, built: bool) -> OccupancyConfig:
+    """The [occupancy] table over its defaults: `OccupancyConfig()` for a trained PLY, `OccupancyConfig.exact()` for
+    a built room (its splats are its surfaces: no floaters or oversized splats to filter). max_sigma may be inf."""
+    base = OccupancyConfig.exact() if built else OccupancyConfig()
+    max_sigma = r.get("max_sigma", base.max_sigma)
+    if isinstance(max_sigma, bool) or not isinstance(max_sigma, (int, float)) or not max_sigma > 0:
+        r.fail("max_sigma", f"expected a number > 0 (metres; inf: no limit), got {max_sigma!r}")
+    values = {
+        "min_opacity": r.number("min_opacity", base.min_opacity),
+        "sigmas": r.number("sigmas", base.sigmas),
+        "max_sigma": float(max_sigma),
+        "min_neighbours": r.integer("min_neighbours", base.min_neighbours),
+        "isolation_sigmas": r.number("isolation_sigmas", base.isolation_sigmas),
+        "isolation_distance": r.number("isolation_distance", base.isolation_distance),
+        "margin": r.number("margin", base.margin),
+        "bound": r.string("bound", base.bound, choices=("auto", "room", "splats")),
+        "carve_rays": r.integer("carve_rays", base.carve_rays, positive=True),
+    }
+    r.done()
+    try:
+        return OccupancyConfig(**values)
+    except ValueError as exc:
+        raise ManifestError(f"{r.src}: occupancy: {exc}") from None
+
+
+def _splat_boxes(src: str, folder: Path, ply_path: str | None, world_from_ply, robot_radius: float, room, search):
+    """The [room] and [search] boxes a [ply] manifest leaves out, from its splats in the world frame
+    (`capture.default_boxes`: the opaque splats' 1st..99th percentiles; the room less the robot radius at 0.8..1.6 m)."""
+    from beings_warp.scene.capture import default_boxes
+    from beings_warp.scene.gaussians import GaussianScene, SceneError
+
+    missing = " and ".join(t for t, given in (("[room]", room is not None), ("[search]", search is not None)) if not given)
+    if not ply_path:
+        raise ManifestError(f"{src}: ply.path: missing, and {missing} left out would come from its splats")
+    try:
+        scene = GaussianScene.from_ply(folder / ply_path)  # in its own frame: default_boxes moves only the means
+        return default_boxes(scene, np.eye(4) if world_from_ply is None else np.asarray(world_from_ply), robot_radius, room, search)
+    except SceneError as exc:
+        raise ManifestError(f"{src}: ply: {missing} left out come from the splats, which cannot be used: {exc}") from None
+
+
 def load_manifest(path: str | Path) -> Manifest:
     """Read and validate a scene manifest (TOML)."""
     path = Path(path)
@@ -258,10 +308,12 @@ def load_manifest(path: str | Path) -> Manifest:
     assets = path.parent / "assets"
     top = _Reader(src, data, "")
     name = top.string("name", required=True)
-    room = top.sub("room", required=True)
-    room_min = room.vector("min", 3, required=True)
-    room_max = room.vector("max", 3, required=True)
-    if any(a >= b for a, b in zip(room_min, room_max)):
+    has_ply = top.has("ply")  # a trained PLY's [room] and [search] may be left out: then they come from its splats
+    room_given = top.has("room") or not has_ply
+    room = top.sub("room", required=not has_ply)
+    room_min = room.vector("min", 3, required=room_given)
+    room_max = room.vector("max", 3, required=room_given)
+    if room_given and any(a >= b for a, b in zip(room_min, room_max)):
         room.fail("max", f"must exceed room.min {list(room_min)} on every axis, got {list(room_max)}")
     floor = _material(room.sub("floor"), assets)
     ceiling = _material(room.sub("ceiling"), assets)
@@ -288,21 +340,28 @@ def load_manifest(path: str | Path) -> Manifest:
     if dup:
         raise ManifestError(f"{src}: box/obstacle ids must be unique, repeated: {dup}")
 
-    search = top.sub("search", required=True)
-    search_min = search.vector("min", 3, required=True)
-    search_max = search.vector("max", 3, required=True)
+    search_given = top.has("search") or not has_ply
+    search = top.sub("search", required=not has_ply)
+    search_min = search.vector("min", 3, required=search_given)
+    search_max = search.vector("max", 3, required=search_given)
     search_cell = search.number("cell", 0.5, positive=True)
     search.done()
     robot = top.sub("robot")
     robot_radius = robot.number("radius", 0.25, positive=True)
     robot.done()
     cam = top.sub("camera")
-    camera = CameraSpec(cam.integer("width", 320, positive=True), cam.integer("height", 240, positive=True), cam.number("fov", 90.0, positive=True))
+    camera = CameraSpec(cam.integer("width", 320, positive=True), cam.integer("height", 240, positive=True), cam.number("fov", 90.0, positive=True),
+                        cam.number("near", 0.2, positive=True), cam.number("far", 1000.0, positive=True))
     if not camera.fov < 180:
         cam.fail("fov", f"must be below 180 degrees, got {camera.fov}")
+    if not camera.near < camera.far:
+        cam.fail("far", f"must exceed camera.near ({camera.near}), got {camera.far}")
     cam.done()
     ply = top.sub("ply")
     ply_path = ply.string("path")
+    ply_cameras = ply.string("cameras")
+    if ply_cameras and not (path.parent / ply_cameras).exists():
+        ply.fail("cameras", f"no such file or folder {str(path.parent / ply_cameras)!r}")
     world_from_ply = ply.get("world_from_ply")
     if world_from_ply is not None:
         arr = np.asarray(world_from_ply, dtype=object)
@@ -310,6 +369,12 @@ def load_manifest(path: str | Path) -> Manifest:
             ply.fail("world_from_ply", f"expected a 4x4 array of numbers, got {world_from_ply!r}")
         world_from_ply = tuple(tuple(float(x) for x in row) for row in world_from_ply)
     ply.done()
+    if not (room_given and search_given):
+        room_min, room_max, search_min, search_max = _splat_boxes(
+            src, path.parent, ply_path, world_from_ply, robot_radius,
+            (room_min, room_max) if room_given else None, (search_min, search_max) if search_given else None,
+        )
+    occupancy = _occupancy(top.sub("occupancy"), built=ply_path is None)
 
     tasks: dict[str, Task] = {}
     task_tables = top.sub("tasks")
@@ -347,7 +412,9 @@ def load_manifest(path: str | Path) -> Manifest:
         splat_spacing=top.number("splat_spacing", 0.04, positive=True),
         ply_path=(path.parent / ply_path) if ply_path else None,
         world_from_ply=world_from_ply,
+        ply_cameras=(path.parent / ply_cameras) if ply_cameras else None,
         text=text,
+        occupancy=occupancy,
     )
     top.done()
     _check_geometry(manifest)

@@ -1,0 +1,261 @@
+"""`beings scene import`: camera files, the up axis, floor and scale of a capture, the manifest it writes, bad input.
+
+The captures are synthetic (tests/fixtures_capture.py): metric scenes moved into trainers' frames by a known
+similarity, so every recovered quantity has a truth. Tolerances: the up axis within 1 degree, the floor within 2 cm
+(4 cm on an object with no ground, whose floor is its lowest splats), the scale within 1 % (2 % on the object).
+"""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+from fixtures_capture import ROOM, object_capture, room_capture, write_colmap_text, write_transforms_json
+
+from beings_warp.scene.capture import (
+    CaptureError,
+    ImportConfig,
+    angle_between,
+    apply,
+    import_capture,
+    read_cameras,
+    read_colmap_model,
+    world_cameras,
+)
+from beings_warp.scene.manifest import ManifestError, load_manifest
+
+UP_DEG, FLOOR_M = 1.0, 0.02
+ROOM_X, ROOM_Y = (ROOM[0][0], ROOM[1][0]), (ROOM[0][1], ROOM[1][1])
+
+
+def metres(result, cap, world_points: np.ndarray) -> np.ndarray:
+    """True world points (metres) through the PLY frame into the import's world frame, in metres (its units are
+    s_rec PLY units: metres = its coordinates / (s_rec S), S the PLY's units per metre)."""
+    return apply(result.world_from_ply, cap.to_ply(world_points)) / (result.scale * cap.units_per_metre)
+
+
+def floor_error(result, cap, half=(2.9, 3.9)) -> float:
+    """The largest |z| (metres) of the true floor's corners in the import's world frame."""
+    corners = np.array([[x, y, 0.0] for x in (-half[0], half[0]) for y in (-half[1], half[1])])
+    return float(np.abs(metres(result, cap, corners)[:, 2]).max())
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    return room_capture(tmp_path_factory.mktemp("room"), seed=11)
+
+
+@pytest.fixture(scope="module")
+def figure(tmp_path_factory):
+    return object_capture(tmp_path_factory.mktemp("figure"), seed=5)
+
+
+# ------------------------------------------------------------------ camera files
+def _check_poses(poses, cap, intrinsics=True):
+    assert tuple(n.rsplit("/", 1)[-1] for n in poses.names) == cap.names  # transforms.json keeps its file_path
+    scale = cap.units_per_metre
+    np.testing.assert_allclose(poses.ply_from_camera[:, :3, :3], cap.ply_cameras[:, :3, :3], atol=1e-9)
+    np.testing.assert_allclose(poses.centres, cap.ply_cameras[:, :3, 3], atol=1e-9 * scale * 100)
+    if intrinsics:
+        np.testing.assert_allclose(poses.fx, cap.fx)
+        np.testing.assert_allclose(poses.fy, cap.fy)
+        np.testing.assert_allclose(poses.cx, cap.width / 2)
+        np.testing.assert_allclose(poses.width, cap.width)
+        np.testing.assert_allclose(poses.height, cap.height)
+
+
+def test_each_camera_format_gives_the_poses_it_was_written_with(room, figure, tmp_path):
+    _check_poses(read_cameras(figure.cameras["inria"]), figure)
+    _check_poses(read_cameras(room.cameras["transforms"]), room)
+    _check_poses(read_cameras(write_transforms_json(tmp_path / "per_frame.json", room, per_frame=True)), room)
+    _check_poses(read_cameras(room.cameras["colmap_txt"]), room)
+    _check_poses(read_cameras(room.cameras["colmap_txt"] / "images.txt"), room)  # a file of the model works too
+    _check_poses(read_cameras(room.cameras["colmap_bin"]), room)
+    for model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "OPENCV"):
+        poses = read_colmap_model(write_colmap_text(tmp_path / model, room, model=model))
+        _check_poses(poses, room, intrinsics=False)
+        np.testing.assert_allclose(poses.fx, room.fx)
+        np.testing.assert_allclose(poses.cy, room.height / 2)
+    # the OpenCV axes: a camera's -y is the world's up (within the hand-held roll and pitch), +z its view
+    ups = read_cameras(room.cameras["transforms"]).ups
+    assert np.all(np.degrees(np.arccos(np.clip(ups @ room.up_ply, -1, 1))) < 11.0)
+
+
+def test_the_cameras_world_poses_follow_the_manifest(room, tmp_path):
+    result = import_capture(room.ply, tmp_path / "room.toml", room.cameras["colmap_txt"], ImportConfig(camera_height=1.5))
+    m = load_manifest(result.manifest)
+    assert m.ply_cameras is not None and m.ply_cameras.resolve() == room.cameras["colmap_txt"].resolve()
+    wc = world_cameras(m)
+    true_heights = room.world_cameras[:, 2, 3] * 1.5 / np.median(room.world_cameras[:, 2, 3])  # the scale makes the median 1.5 m
+    np.testing.assert_allclose(wc[:, 2, 3], true_heights, atol=FLOOR_M)
+    assert np.all(np.abs(wc[:, :3, :3].transpose(0, 2, 1) @ wc[:, :3, :3] - np.eye(3)) < 1e-9)  # rigid, metric
+
+
+# ------------------------------------------------------------------ up, floor, scale
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_up_and_floor_of_a_room_with_and_without_cameras(tmp_path, seed):
+    cap = room_capture(tmp_path, seed=seed)
+    for cameras in (None, cap.cameras["transforms"]):
+        result = import_capture(cap.ply, tmp_path / f"r{cameras is None}.toml", cameras)
+        assert angle_between(result.floor.up, cap.up_ply) < UP_DEG, result.floor.how
+        assert floor_error(result, cap) < FLOOR_M, result.floor.how
+        assert result.floor.plane
+        assert any("assuming the PLY is in metres" in w for w in result.warnings)  # no scale given
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_up_and_floor_of_an_object_with_and_without_cameras(tmp_path, seed):
+    cap = object_capture(tmp_path, seed=seed, ground=True)
+    for cameras in (None, cap.cameras["inria"]):
+        result = import_capture(cap.ply, tmp_path / f"o{cameras is None}.toml", cameras)
+        assert angle_between(result.floor.up, cap.up_ply) < UP_DEG, result.floor.how
+        assert floor_error(result, cap, half=(0.8, 0.8)) < FLOOR_M
+
+
+def test_an_object_with_no_ground_needs_cameras_or_up(tmp_path):
+    cap = object_capture(tmp_path, seed=3, ground=False)
+    for cameras, up in ((cap.cameras["inria"], None), (None, "+y")):
+        result = import_capture(cap.ply, tmp_path / f"n{up}.toml", cameras, ImportConfig(up=up))
+        assert angle_between(result.floor.up, cap.up_ply) < UP_DEG
+        assert floor_error(result, cap, half=(0.05, 0.05)) < 0.04  # its feet (the lowest 1 % of its splats: 3 cm at worst over 25 seeds)
+        assert not result.floor.plane
+    guess = import_capture(cap.ply, tmp_path / "guess.toml")  # splats alone: no floor plane, and it says so
+    assert any("no floor plane" in w for w in guess.warnings)
+
+
+def test_camera_height_sets_the_scale(room, figure, tmp_path):
+    for cap, cams, tol in ((room, room.cameras["transforms"], 0.01), (figure, figure.cameras["inria"], 0.02)):
+        true_median = float(np.median(cap.world_cameras[:, 2, 3]))
+        result = import_capture(cap.ply, tmp_path / "s.toml", cams, ImportConfig(camera_height=true_median))
+        assert result.scale * cap.units_per_metre == pytest.approx(1.0, rel=tol)
+        assert not any("assuming" in w for w in result.warnings)
+    result = import_capture(room.ply, tmp_path / "given.toml", None, ImportConfig(scale=1 / room.units_per_metre))
+    assert result.scale == pytest.approx(1 / room.units_per_metre)
+    with pytest.raises(CaptureError, match="--camera-height needs --cameras"):
+        import_capture(room.ply, tmp_path / "x.toml", None, ImportConfig(camera_height=1.5))
+    with pytest.raises(CaptureError, match="not both"):
+        ImportConfig(scale=2.0, camera_height=1.5)
+
+
+# ------------------------------------------------------------------ the manifest
+def test_the_written_manifest_loads_and_its_room_box_holds_the_room(room, tmp_path):
+    out = tmp_path / "scenes" / "room.toml"
+    result = import_capture(room.ply, out, room.cameras["transforms"], ImportConfig(camera_height=float(np.median(room.world_cameras[:, 2, 3]))))
+    m = load_manifest(out)
+    assert m.ply_path.resolve() == room.ply.resolve() and m.name == "room"
+    assert (m.camera.near, m.camera.far) == (0.2, 1000.0)
+    assert m.camera.width == 320 and m.camera.height == 180 and m.camera.fov == pytest.approx(math.degrees(2 * math.atan(960 / 1400)), abs=1e-3)
+    lo, hi = np.array(m.room_min), np.array(m.room_max)
+    corners = np.array([[x, y, z] for x in ROOM_X for y in ROOM_Y for z in (0.0, 2.6)])
+    world = metres(result, room, corners)
+    assert np.all(world >= lo - 0.1) and np.all(world <= hi + 0.1)  # the room box holds the room ...
+    size, true = np.sort(hi[:2] - lo[:2]), np.sort(world.max(axis=0)[:2] - world.min(axis=0)[:2])
+    assert np.all(size <= true + 0.3) and hi[2] - lo[2] == pytest.approx(2.6, abs=0.1)  # ... and little more (walls lined up with x, y)
+    slo, shi = np.array(m.search_min), np.array(m.search_max)
+    assert np.all(slo >= lo) and np.all(shi <= hi) and slo[2] < 1.5 < shi[2]
+    text = out.read_text()
+    assert "# [tasks.capture]" in text and "world_from_ply" in text
+    picture = cv2.imread(str(result.picture))
+    assert picture is not None and picture.shape[1] > 400 and result.picture == out.with_suffix(".png")
+
+
+def test_a_ply_manifest_may_leave_out_room_and_search(room, tmp_path):
+    m = np.eye(4) / room.units_per_metre
+    m[3, 3] = 1.0
+    rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in m)
+    (tmp_path / "bare.toml").write_text(f'name = "bare"\n[ply]\npath = "{room.ply.as_posix()}"\nworld_from_ply = [{rows}]\n')
+    bare = load_manifest(tmp_path / "bare.toml")
+    assert np.all(np.array(bare.search_min) >= bare.room_min) and np.all(np.array(bare.search_max) <= bare.room_max)
+    assert np.prod(np.array(bare.room_max) - bare.room_min) > 50.0  # the 6 x 8 x 2.6 m room, tilted in this frame
+    (tmp_path / "nosuch.toml").write_text('name = "x"\n[ply]\npath = "nope.ply"\n')
+    with pytest.raises(ManifestError, match=r"nosuch\.toml: ply: \[room\] and \[search\] left out come from the splats.*nope\.ply: no such file"):
+        load_manifest(tmp_path / "nosuch.toml")
+    (tmp_path / "clip.toml").write_text(f'name = "c"\n[ply]\npath = "{room.ply.as_posix()}"\n[camera]\nnear = 5.0\nfar = 1.0\n')
+    with pytest.raises(ManifestError, match=r"clip\.toml: camera\.far: must exceed camera\.near \(5\.0\), got 1\.0"):
+        load_manifest(tmp_path / "clip.toml")
+    (tmp_path / "nocams.toml").write_text(f'name = "c"\n[ply]\npath = "{room.ply.as_posix()}"\ncameras = "gone.json"\n')
+    with pytest.raises(ManifestError, match=r"ply\.cameras: no such file or folder"):
+        load_manifest(tmp_path / "nocams.toml")
+    with pytest.raises(ManifestError, match=r"missing field room"):  # a built room still needs its [room]
+        (tmp_path / "built.toml").write_text('name = "b"\n[search]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\n')
+        load_manifest(tmp_path / "built.toml")
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_camera_files_get_one_clear_error(room, figure, tmp_path):
+    with pytest.raises(CaptureError, match=r"nope\.json: no such file"):
+        read_cameras(tmp_path / "nope.json")
+    bad = tmp_path / "broken.json"
+    bad.write_text('[{"id": 0, "position": [1, 2')
+    with pytest.raises(CaptureError, match=r"broken\.json: not valid JSON \(.* at line 1 column \d+\)"):
+        read_cameras(bad)
+    cams = json.loads(figure.cameras["inria"].read_text())
+    cams[3]["rotation"][0] = [1.0, 0.5, 0.0]
+    (tmp_path / "skew.json").write_text(json.dumps(cams))
+    with pytest.raises(CaptureError, match=r"skew\.json: \[3\]\.rotation: not a rotation: not orthonormal \(max \|R\^T R - I\| = .*\), got \[\[1\.0, 0\.5, 0\.0\]"):
+        read_cameras(tmp_path / "skew.json")
+    del cams[3]["rotation"]
+    (tmp_path / "lacks.json").write_text(json.dumps(cams))
+    with pytest.raises(CaptureError, match=r"lacks\.json: \[3\]\.rotation: missing"):
+        read_cameras(tmp_path / "lacks.json")
+    frames = json.loads(room.cameras["transforms"].read_text())
+    frames["frames"][2]["transform_matrix"][0][0] *= 2.0
+    (tmp_path / "transforms.json").write_text(json.dumps(frames))
+    with pytest.raises(CaptureError, match=r"transforms\.json: frames\[2\]\.transform_matrix: not a rotation"):
+        read_cameras(tmp_path / "transforms.json")
+    model = write_colmap_text(tmp_path / "model", room)
+    lines = (model / "images.txt").read_text().splitlines()
+    lines[6] = " ".join(lines[6].split()[:8])  # the second image's pose line, its CAMERA_ID and NAME lost
+    (model / "images.txt").write_text("\n".join(lines) + "\n")
+    with pytest.raises(CaptureError, match=r"images\.txt: line 7: expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME \(10 fields\), got 8"):
+        read_cameras(model)
+    (model / "images.txt").write_text("1 2 0 0 0 0 0 0 1 a.png\n\n")
+    with pytest.raises(CaptureError, match=r"images\.txt: line 1: QW QX QY QZ is not a unit quaternion \(norm 2\)"):
+        read_cameras(model)
+    (model / "cameras.txt").write_text("1 PINHOLE 640 480 500 500 320\n")
+    with pytest.raises(CaptureError, match=r"cameras\.txt: line 1: PINHOLE takes 4 parameters, got 3"):
+        read_cameras(model)
+    (model / "cameras.txt").unlink()
+    with pytest.raises(CaptureError, match=r"cameras\.txt: no such file"):
+        read_cameras(model)
+    (tmp_path / "other.json").write_text('{"poses": []}')
+    with pytest.raises(CaptureError, match=r"other\.json: neither a cameras\.json .* nor a transforms\.json"):
+        read_cameras(tmp_path / "other.json")
+
+
+# ------------------------------------------------------------------ the command line
+def test_scene_import_end_to_end(room, tmp_path, capsys, one_device):
+    pytest.importorskip("tyro")
+    from beings_warp.cli import main
+
+    out = tmp_path / "mine" / "room.toml"
+    args = ["scene", "import", str(room.ply), "--cameras", str(room.cameras["colmap_bin"]), "--camera-height", "1.5", "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr()
+    assert "room       " in printed.out and f"wrote      {out}" in printed.out
+    assert "sigma over 1 m" in printed.err  # the fixture's oversized splats
+    assert out.is_file() and out.with_suffix(".png").is_file()
+    assert main(["scene", "info", str(out)]) == 0
+    assert "clipped to 0.2..1000 m" in capsys.readouterr().out
+    view = tmp_path / "view.png"
+    assert main(["scene", "render", str(out), "--view", "0 0 1.5 0", "--out", str(view), "--device", one_device]) == 0
+    assert cv2.imread(str(view)).shape == (180, 320, 3)
+    capsys.readouterr()
+    for bad, message in (
+        (args, "exists (it may hold your edits); pass --force"),
+        ([*args[:3], "--cameras", str(tmp_path / "none.json"), "--out", str(tmp_path / "a.toml")], "--cameras"),
+        ([*args[:2], str(tmp_path / "none.ply"), "--out", str(tmp_path / "b.toml")], "none.ply: no such file"),
+        ([*args, "--force", "--scale", "2"], "give --scale or --camera-height, not both"),
+        ([*args[:3], "--up", "sideways", "--out", str(tmp_path / "c.toml")], "--up must be one of"),
+        ([*args[:3], "--camera-height", "1.5", "--out", str(tmp_path / "d.toml")], "--camera-height needs --cameras"),
+    ):
+        assert main(bad) == 2, bad
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("beings: error: ") and message in err[0], err
+    broken = tmp_path / "broken.json"
+    broken.write_text("{")
+    assert main([*args[:3], "--cameras", str(broken), "--out", str(tmp_path / "e.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "broken.json: not valid JSON" in err[0]
+    assert not (tmp_path / "e.toml").exists()
