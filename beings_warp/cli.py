@@ -500,10 +500,13 @@ class RunCommand:
             f"collisions {rec.collisions}  cost {rec.path_cost:.0f} (C* {rec.shortest_cost:.0f})  SPC {rec.spc:.2f}  "
             f"NE {rec.navigation_error:.2f} m  {per_step:.2f} s/step on {device}"
         )
-        if self.json is not None:
-            say(f"wrote {self.json}")
-        if self.save is not None:
-            say(f"wrote {self.save}")
+        self._say_written(say)
+
+    def _say_written(self, say) -> None:
+        """Name the record and recording files the run wrote."""
+        for path in (self.json, self.save):
+            if path is not None:
+                say(f"wrote {path}")
 
     def _run_goal_image(self, say, device, extractor) -> None:
         """`--goal-image` with `--start`: sim.run_goal_image, the robot simulated over the scene's splats."""
@@ -557,10 +560,7 @@ class RunCommand:
             f"arrival)  steps {rec.steps}  collisions {rec.collisions} (the map's occupancy)  distance {rec.distance:.2f} m  "
             f"D {rec.dissimilarity[-1]:.3f}  at ({' '.join(f'{v:.2f}' for v in end)})  {per_step:.2f} s/step on {device}"
         )
-        if self.json is not None:
-            say(f"wrote {self.json}")
-        if self.save is not None:
-            say(f"wrote {self.save}")
+        self._say_written(say)
 
 
 @dataclass
