@@ -2,7 +2,7 @@
 views for ours and gsplat's batched call (a `beings bench` JSON).
 
     python tools/plot_scaling.py render_cpu.json render_cuda.json --out scaling.png   # tools/bench_render.py's JSON
-    python tools/plot_scaling.py --bench results/bench/h200b/bench_field.json --out docs/render_h200.png
+    python tools/plot_scaling.py --bench results/bench/h200/bench.json --out docs/render_h200.png
 
 One panel per sweep (log-log), one line per JSON file, labelled with the machine it names; with --bench one
 panel per scene, a line per renderer and resolution.
