@@ -134,7 +134,7 @@ class RenderCommand:
             save_depth_mm,
             save_image,
         )
-        from beings_warp.render.renderer import Renderer
+        from beings_warp.render.renderer import RenderConfig, Renderer
         from beings_warp.scene.gaussians import GaussianScene
 
         if self.width <= 0 or self.height <= 0:
@@ -152,20 +152,22 @@ class RenderCommand:
         from beings_warp.evaluation.catalog import list_scenes
 
         manifest = self.scene is not None and (self.scene.suffix == ".toml" or (not self.scene.exists() and str(self.scene) in list_scenes()))
+        render_config = RenderConfig()  # a bare PLY: the renderer's near and far
         if self.scene is None or manifest:
             field = load_scene(DEFAULT_SCENE if self.scene is None else self.scene)
             scene = field.splats().scene
+            render_config = field.render_config  # a scene: its manifest's [camera] near and far
             if manifest:
                 m = field.manifest
                 frame = "world_from_ply" if m.world_from_ply is not None else "no world_from_ply: the PLY's own"
                 what = f"its PLY {m.ply_path} in the manifest's world frame ({frame})" if m.ply_path is not None else "its built splats"
-                say(f"{self.scene}: a scene manifest: rendering {what}")
+                say(f"{self.scene}: a scene manifest: rendering {what}, clipped to {m.camera.near:g}..{m.camera.far:g} m")
         else:
             scene = GaussianScene.from_ply(self.scene)
         say(f"scene: {scene}  ({time.perf_counter() - t0:.2f} s)")
         camera = Camera.from_fov(self.width, self.height, self.fov)
         view, what = _view_matrix(scene, camera, self.pose, self.look_at)
-        renderer = Renderer(scene, camera, device=device)
+        renderer = Renderer(scene, camera, device=device, config=render_config)
         say(f"rendering {self.width}x{self.height} on {renderer.device} {what} (first use compiles kernels)")
         t1 = time.perf_counter()
         out = renderer.render(view[None] if self.pose is None or self.look_at is not None else np.asarray(self.pose)[None])
@@ -304,7 +306,7 @@ class SceneRender:
 
             scene = field.splats(name).scene
             matrix, what = _view_matrix(scene, field.camera, pose, self.look_at)
-            rgb = Renderer(scene, field.camera, device=str(device)).render(matrix[None]).rgb.numpy()[0]
+            rgb = Renderer(scene, field.camera, device=str(device), config=field.render_config).render(matrix[None]).rgb.numpy()[0]
         save_image(self.out, rgb)
         say(f"wrote {self.out} ({field.name} {name or 'no task'}, {what})")
 

@@ -24,6 +24,7 @@ BEINGS_VARIANTS = {
     "BEINGS (paper's J)": lambda c: NavigatorConfig.paper(
         mpc=c.mpc.as_paper(), vlad=c.vlad,
         view_width=c.view_width, view_height=c.view_height, prediction_voxel=c.prediction_voxel, prediction_lod=c.prediction_lod, cpu_threads=c.cpu_threads, seed=c.seed,
+        near=c.near, far=c.far,
     ),  # the method as written, run with the caller's resources
 }
 PRIORED = {

@@ -17,6 +17,7 @@ import os
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from beings_warp.scene.builder import LabelledSplats, build_cached
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.manifest import Manifest, ManifestError, Task, load_manifest
 from beings_warp.scene.occupancy import Occupancy
+
+if TYPE_CHECKING:
+    from beings_warp.render.renderer import RenderConfig
 
 DEFAULT_SCENE = "test-field"
 
@@ -81,6 +85,15 @@ class FieldScene:
     def camera(self) -> Camera:
         c = self.manifest.camera
         return Camera.from_fov(c.width, c.height, c.fov)
+
+    @property
+    def render_config(self) -> RenderConfig:
+        """The RenderConfig of the scene's camera: the manifest's [camera] near and far (metres in the world frame;
+        splats at camera depth z <= near or z > far are culled), the rest the defaults."""
+        from beings_warp.render.renderer import RenderConfig
+
+        c = self.manifest.camera
+        return RenderConfig(near=c.near, far=c.far)
 
     @property
     def tasks(self) -> dict[str, Task]:
@@ -140,11 +153,12 @@ class FieldScene:
         return self.render(task, self.task(task).goal, device=device)
 
     def render(self, task: str | None, poses, device: str | None = None) -> np.ndarray:
-        """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles."""
+        """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles, through the
+        scene's camera (`camera`, `render_config`: the manifest's size, field of view, near and far)."""
         from beings_warp.render.renderer import Renderer
 
         poses = np.asarray(poses, dtype=np.float64)
-        rgb = Renderer(self.splats(task).scene, self.camera, device=device).render(np.atleast_2d(poses)).rgb.numpy()
+        rgb = Renderer(self.splats(task).scene, self.camera, device=device, config=self.render_config).render(np.atleast_2d(poses)).rgb.numpy()
         return rgb[0] if poses.ndim == 1 else rgb
 
 

@@ -15,7 +15,7 @@ step limit.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -90,7 +90,7 @@ class SimulatedRobot:
         cam = field.camera
         if camera_gap.downscale > 1:
             cam = cam.scaled(cam.width // camera_gap.downscale, cam.height // camera_gap.downscale)
-        self.renderer = Renderer(field.splats(task).scene, cam, device=device)
+        self.renderer = Renderer(field.splats(task).scene, cam, device=device, config=field.render_config)  # the manifest's near, far
         self.rng = np.random.default_rng(seed)
         self.pose = np.array(self.task.start if start is None else start, dtype=np.float64)
         self.collisions = 0
@@ -122,6 +122,13 @@ class SimulatedRobot:
         self.distance += float(np.linalg.norm(target[:3] - a))
         self.pose = target
         return collided
+
+
+def with_scene_clip(config: NavigatorConfig, field) -> NavigatorConfig:
+    """`config` with the scene manifest's [camera] near and far (metres) where it leaves them None, so that the
+    navigator's views clip where the robot's observations and the goal images do."""
+    c = field.manifest.camera
+    return replace(config, near=c.near if config.near is None else config.near, far=c.far if config.far is None else config.far)
 
 
 @dataclass
@@ -184,13 +191,12 @@ def run_episode(
     each step's predicted views to the host (nav.mpc.last_views) for viewers; on_record(record) is called
     with the record so far after every step (its outcome filled in as the robot stands, `complete` False) and
     once more at the end (`complete` True), so a caller can keep it on disk while the episode runs. extractor
-    replaces the VLAD (Navigator's `extractor`); its `source`, where it has one, goes into the record.
+    replaces the VLAD (Navigator's `extractor`); its `source`, where it has one, goes into the record. The
+    navigator's near and far are the manifest's [camera] ones where config leaves them None (`with_scene_clip`).
     """
-    from dataclasses import replace
-
     import beings_warp.baselines.methods as methods
 
-    config = replace(methods.navigator_config(method, config), seed=seed)
+    config = with_scene_clip(replace(methods.navigator_config(method, config), seed=seed), field)
     occupancy = field.occupancy(task, config.robot_radius, config.occupancy_voxel, device=device)  # the manifest's [occupancy]
     for which in ("start", "goal"):
         occupancy.check_free(getattr(field.task(task), which), f"{field.name} {task} {which}")
@@ -293,11 +299,10 @@ def run_goal_image(
     taken, from `start` (x, y, z, yaw), with the map alone: no task and no ground truth. The robot is simulated
     by rendering the splats at its pose (through `camera_gap`, by default `CameraGap.realistic()`; config by
     default `NavigatorConfig()`) and collides against the planner's occupancy
-    (`field.occupancy()` unless given); the run ends at the navigator's own arrival or after `max_steps`.
+    (`field.occupancy()` unless given); the run ends at the navigator's own arrival or after `max_steps`. Every
+    view (the robot's, the navigator's) clips at the manifest's [camera] near and far unless config gives them.
     on_step(step, robot, nav, info) after every step; on_record(record) after every step and at the end."""
-    from dataclasses import replace
-
-    config = replace(config or NavigatorConfig(), seed=seed)
+    config = with_scene_clip(replace(config or NavigatorConfig(), seed=seed), field)
     camera_gap = CameraGap.realistic() if camera_gap is None else camera_gap
     start = np.asarray(start, dtype=np.float64).ravel()
     if start.shape != (4,) or not np.isfinite(start).all():

@@ -87,6 +87,11 @@ class NavigatorConfig:
     tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: the device's (DeviceDefaults)
     compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
     fast_math: bool | None = None  # RenderConfig.fast_math for its views (None: on GPUs; the vocabulary is fitted exactly)
+    # clipping planes of every view the navigator renders, metres in the scene's world frame: splats at camera depth
+    # z <= near or z > far are culled (RenderConfig.near, far). None: RenderConfig's (0.2, 1000); run_episode and
+    # run_goal_image give the scene manifest's [camera] near and far
+    near: float | None = None
+    far: float | None = None
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
     arrival_slack: float = 0.1
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
@@ -122,6 +127,17 @@ class NavigatorConfig:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
             raise ValueError(f"NavigatorConfig.fast_math must be True, False or None (None: on GPUs only), got {self.fast_math!r}")
+        for name in ("near", "far"):
+            if getattr(self, name) is not None:
+                check_number("NavigatorConfig", name, getattr(self, name), 0.0, open_low=True)
+        near, far = self.clip
+        if not near < far:
+            raise ValueError(f"NavigatorConfig: need near < far, got near={near}, far={far} (None: {RenderConfig.near}, {RenderConfig.far})")
+
+    @property
+    def clip(self) -> tuple[float, float]:
+        """(near, far) of the navigator's views, metres: the fields, RenderConfig's defaults where None."""
+        return (RenderConfig.near if self.near is None else float(self.near), RenderConfig.far if self.far is None else float(self.far))
 
 
 # The command line's rollout views (pixels of the screen-space LOD) on any device: on the test field a 32 x 5
@@ -253,7 +269,8 @@ class Navigator:
         # The scene as given renders the vocabulary, the prior and the last mile (a few thousand views once,
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
         tile_size = config.tile_size or DeviceDefaults.for_device(self.device).tile_size
-        render_config = RenderConfig(tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math)
+        near, far = config.clip
+        render_config = RenderConfig(near=near, far=far, tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         if config.prediction_voxel is not None:
@@ -276,7 +293,7 @@ class Navigator:
             # prior's views themselves fast either way); a one-off set-up cost, and the cache (shared by every device
             # and build) then holds an exact build's vocabulary
             fit_renderer = self.renderer
-            if self.renderer.fast_math and not vocabulary_cache_path(scene, self.view_camera, config.vlad).is_file():  # (else loaded)
+            if self.renderer.fast_math and not vocabulary_cache_path(scene, self.view_camera, config.vlad, clip=config.clip).is_file():  # (else loaded)
                 fit_renderer = Renderer(scene, self.view_camera, str(self.device), replace(render_config, fast_math=False), cpu_threads=config.cpu_threads)
             self.extractor = fit_or_load_vocabulary(fit_renderer, sample_poses, config.vlad)
             del fit_renderer

@@ -30,6 +30,7 @@ from beings_warp.atomic import private_sibling, replace_from
 from beings_warp.checks import check_int, check_number
 from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, view_chunks
 from beings_warp.kernels import descriptors as dk
+from beings_warp.render.renderer import RenderConfig
 
 
 class Extractor(Protocol):
@@ -205,20 +206,35 @@ def _kernel_code_hash() -> bytes:
     return h.digest()
 
 
-def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "") -> Path:
-    """Cache file for a scene's vocabulary: keyed by the splats, the view size, the config and the kernels' code."""
+# The renderer's default clipping planes (RenderConfig.near, far, metres): views clipped there keep the cache keys
+# they had before the planes were part of them.
+DEFAULT_CLIP = (RenderConfig.near, RenderConfig.far)
+
+
+def render_clip(renderer) -> tuple[float, float]:
+    """The (near, far) planes a renderer clips its views at (DEFAULT_CLIP for one without a RenderConfig)."""
+    config = getattr(renderer, "config", None)
+    return (float(config.near), float(config.far)) if config is not None else DEFAULT_CLIP
+
+
+def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "", clip: tuple[float, float] = DEFAULT_CLIP) -> Path:
+    """Cache file for a scene's vocabulary: keyed by the splats, the view size, the config, the kernels' code and
+    the views' clipping planes (near, far) where they are not DEFAULT_CLIP."""
     from beings_warp.scene.builder import cache_dir
 
     h = hashlib.sha256(_kernel_code_hash())
     h.update(np.ascontiguousarray(scene.means).tobytes())
     h.update(np.ascontiguousarray(scene.sh[:, 0]).tobytes())
     h.update(repr((camera.width, camera.height, round(camera.fx, 6), sorted(asdict(config).items()), extra)).encode())
+    clip = (float(clip[0]), float(clip[1]))
+    if clip != DEFAULT_CLIP:
+        h.update(repr(("clip", clip)).encode())
     return cache_dir().parent / "vocabularies" / f"vlad-{h.hexdigest()[:16]}.npy"
 
 
 def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConfig()) -> VladExtractor:
     """The scene's VLAD extractor, from the cache or fitted on renders at sample_poses() and cached."""
-    path = vocabulary_cache_path(renderer.scene, renderer.camera, config)
+    path = vocabulary_cache_path(renderer.scene, renderer.camera, config, clip=render_clip(renderer))
     if path.is_file():
         try:
             return VladExtractor(np.load(path), config, str(renderer.device), getattr(renderer, "cpu_threads", None))
@@ -233,8 +249,8 @@ def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConf
 
 
 def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 256) -> np.ndarray:
-    """Descriptors (V, dim) of renders at `poses`, from the cache when the same scene, view size,
-    vocabulary and poses were described before (a VladExtractor's only; others are not cached)."""
+    """Descriptors (V, dim) of renders at `poses`, from the cache when the same scene, view size, clipping
+    planes, vocabulary and poses were described before (a VladExtractor's only; others are not cached)."""
     poses = np.ascontiguousarray(poses, dtype=np.float64)
 
     def compute() -> np.ndarray:
@@ -246,7 +262,7 @@ def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 2
         return compute()
     h = hashlib.sha256(np.ascontiguousarray(vocab).tobytes())
     h.update(poses.tobytes())
-    path = vocabulary_cache_path(renderer.scene, renderer.camera, extractor.config, extra=h.hexdigest())
+    path = vocabulary_cache_path(renderer.scene, renderer.camera, extractor.config, extra=h.hexdigest(), clip=render_clip(renderer))
     path = path.parent.parent / "descriptors" / path.name
     if path.is_file():
         try:
