@@ -57,6 +57,7 @@ import numpy as np
 
 from beings_warp.atomic import private_sibling, replace_from, write_text
 from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat, split_similarity
+from beings_warp.scene.occupancy import OccupancyConfig
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips camera y and z: OpenGL (y up, z back) <-> OpenCV (y down, z forward)
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -926,6 +927,11 @@ def manifest_text(
         "# the clipping planes, metres in the world frame (metric after world_from_ply, whatever the PLY's units)",
         "near = 0.2",
         "far = 1000.0",
+        "",
+        "[occupancy]",
+        "# which splats the planner treats as obstacles (each marks the voxels within the robot radius + sigmas x its",
+        "# largest sigma); the defaults, for a capture: see docs/design.md, Occupancy",
+        *(f"{key} = {value}" for key, value in occupancy_defaults().items()),
     ]
     if task is not None:
         start, goal, start_name, goal_name = task
@@ -938,6 +944,13 @@ def manifest_text(
             f"# goal = {_vec(goal)}  # {goal_name}",
         ]
     return "\n".join(lines) + "\n"
+
+
+def occupancy_defaults() -> dict[str, str]:
+    """The capture defaults of the manifest's [occupancy] keys (OccupancyConfig's), as TOML values."""
+    c = OccupancyConfig()
+    return {"min_opacity": f"{c.min_opacity:g}", "sigmas": f"{c.sigmas:g}", "max_sigma": f"{c.max_sigma:g}",
+            "min_neighbours": str(c.min_neighbours), "margin": f"{c.margin:g}", "bound": f'"{c.bound}"'}
 
 
 def draw_top_down(
@@ -1165,8 +1178,10 @@ def import_capture(ply: str | os.PathLike, out: str | os.PathLike, cameras: str 
     limit = 1.0 if metric else 0.1 * float(np.linalg.norm(room_hi - room_lo))
     big = int(np.sum((sigma_w > limit) & (scene.opacities >= cfg.opaque)))
     if big:
-        warnings.append(f"{big} opaque splats have a sigma over {limit:.3g} {'m' if metric else 'units (a tenth of the room)'}; "
-                        "the planner's occupancy marks 2 sigma around each (check the picture)")
+        ignored = int(np.sum((sigma_w > OccupancyConfig().max_sigma) & (scene.opacities >= OccupancyConfig().min_opacity)))
+        warnings.append(f"{big} opaque splats have a sigma over {limit:.3g} {'m' if metric else 'units (a tenth of the room)'}; the planner "
+                        f"ignores the {ignored} opaque splats of sigma over [occupancy] max_sigma = {OccupancyConfig().max_sigma:g} m "
+                        "(raise it where surfaces are made of large splats; check the picture)")
     if poses is not None:
         seen = splats_in_view(poses, sample)
         if np.median(seen) < 0.02:
