@@ -259,3 +259,23 @@ def test_scene_import_end_to_end(room, tmp_path, capsys, one_device):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "broken.json: not valid JSON" in err[0]
     assert not (tmp_path / "e.toml").exists()
+
+
+def test_a_blender_style_transforms_json_takes_its_size_from_the_images(tmp_path):
+    """A transforms.json with camera_angle_x but no w / h (Blender-style): the size comes from the first frame's image
+    (its file_path without an extension), f_x = w / (2 tan(angle / 2)) (fresh size and angle)."""
+    import json
+
+    import cv2
+
+    from beings_warp.scene.capture import read_transforms_json
+
+    rng = np.random.default_rng()
+    w, h, angle = int(rng.integers(40, 120)), int(rng.integers(30, 90)), float(rng.uniform(0.4, 1.6))
+    (tmp_path / "train").mkdir()
+    cv2.imwrite(str(tmp_path / "train" / "r_0.png"), np.zeros((h, w, 3), np.uint8))
+    frames = [{"file_path": f"./train/r_{i}", "transform_matrix": np.eye(4).tolist()} for i in range(3)]
+    (tmp_path / "transforms.json").write_text(json.dumps({"camera_angle_x": angle, "frames": frames}))
+    poses = read_transforms_json(tmp_path / "transforms.json")
+    assert np.all(poses.width == w) and np.all(poses.height == h)
+    np.testing.assert_allclose(poses.fx, w / (2 * np.tan(angle / 2)), rtol=1e-12)

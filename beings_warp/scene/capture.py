@@ -220,6 +220,20 @@ def _vector(src: str, where: str, value, n: int) -> np.ndarray:
     return np.array([_number(src, f"{where}[{k}]", v) for k, v in enumerate(value)])
 
 
+def frame_image_size(folder: Path, file_path: str) -> tuple[float, float] | None:
+    """(w, h) of a transforms.json frame's image (file_path relative to the file's folder, with or without its
+    extension, as Blender-style files write it); None where no such image can be read."""
+    import cv2
+
+    base = folder / file_path
+    for candidate in (base, base.with_name(base.name + ".png"), base.with_name(base.name + ".jpg")):
+        if candidate.is_file():
+            image = cv2.imread(str(candidate), cv2.IMREAD_UNCHANGED)
+            if image is not None:
+                return float(image.shape[1]), float(image.shape[0])
+    return None
+
+
 def read_transforms_json(path: str | os.PathLike, data=None) -> CapturePoses:
     """nerfstudio's transforms.json: frames[].transform_matrix (camera-to-world, OpenGL axes), intrinsics fl_x, fl_y,
     cx, cy, w, h per frame or at the top level (fl_x from camera_angle_x as w / (2 tan(angle / 2)) where that is given)."""
@@ -233,6 +247,7 @@ def read_transforms_json(path: str | os.PathLike, data=None) -> CapturePoses:
         raise _fail(src, "frames", f"expected a non-empty list of frames, got {_short(frames)}")
     names, mats = [], []
     intr = {k: [] for k in ("w", "h", "fl_x", "fl_y", "cx", "cy")}
+    image_size = None  # (w, h) of the first frame's image, where the file gives no size
     for i, fr in enumerate(frames):
         where = f"frames[{i}]"
         if not isinstance(fr, dict):
@@ -257,6 +272,10 @@ def read_transforms_json(path: str | os.PathLike, data=None) -> CapturePoses:
             return math.nan
 
         w, h = get("w"), get("h")
+        if math.isnan(w) and math.isnan(h) and "file_path" in fr:  # a Blender-style file: the images give the size
+            if image_size is None:
+                image_size = frame_image_size(path.parent, str(fr["file_path"])) or (math.nan, math.nan)
+            w, h = image_size
         fl_x = get("fl_x")
         if math.isnan(fl_x) and not math.isnan(w):
             angle = get("camera_angle_x")
