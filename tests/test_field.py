@@ -215,7 +215,7 @@ def test_invalid_manifests_are_refused(tmp_path, edit, message):
 def test_unknown_scene_and_texture(tmp_path):
     with pytest.raises(ManifestError, match="unknown scene 'no-such-room'"):
         scenes.load("no-such-room")
-    with pytest.raises(ManifestError, match=r"room\.ply: a PLY is not a scene manifest; wrap it in a \.toml \(\[ply\] path = \"room\.ply\""):
+    with pytest.raises(ManifestError, match=r"room\.ply: a PLY is not a scene manifest; make one with `beings scene import .*room\.ply --out room\.toml`"):
         scenes.load(tmp_path / "room.ply")  # a user's splats passed where `beings run` wants a scene
     shutil.copytree(FIELD.parent / "assets", tmp_path / "assets")
     text = FIELD.read_text().replace('texture = "gravel", colour = [0.80', 'texture = "marble", colour = [0.80')

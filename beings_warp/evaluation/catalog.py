@@ -59,9 +59,8 @@ def manifest_path(name_or_path: str | os.PathLike) -> Path:
         if (d / f"{name_or_path}.toml").is_file():
             return d / f"{name_or_path}.toml"
     if p.suffix.lower() == ".ply":  # a splat file is not a scene: the episode needs its tasks and ground truth
-        raise ManifestError(f"{p}: a PLY is not a scene manifest; wrap it in a .toml ([ply] path = \"{p.name}\", "
-                            f"world_from_ply, tasks, obstacle boxes: README, \"Your own scene\") and pass that, or name a known "
-                            f"scene ({', '.join(list_scenes()) or 'none'})")
+        raise ManifestError(f"{p}: a PLY is not a scene manifest; make one with `beings scene import {p} --out {p.with_suffix('.toml').name}` "
+                            f"(README, \"Your own scene\") and pass that, or name a known scene ({', '.join(list_scenes()) or 'none'})")
     raise ManifestError(f"unknown scene {str(name_or_path)!r} (known: {', '.join(list_scenes()) or 'none'})")
 
 
