@@ -343,6 +343,8 @@ class SceneImport:
             raise CliError(f"--out {out}: a manifest is a .toml file")
         if out.exists() and not self.force:
             raise CliError(f"--out {out}: exists (it may hold your edits); pass --force to overwrite it")
+        if out.with_suffix(".png").exists() and not self.force:
+            raise CliError(f"--out {out}: its picture {out.with_suffix('.png')} exists; pass --force to overwrite it, or another --out")
         if not self.ply.is_file():
             raise CliError(f"{self.ply}: no such file")
         if self.cameras is not None and not self.cameras.exists():

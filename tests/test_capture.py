@@ -258,7 +258,10 @@ def test_scene_import_end_to_end(room, tmp_path, capsys, one_device):
     assert main([*args[:3], "--cameras", str(broken), "--out", str(tmp_path / "e.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "broken.json: not valid JSON" in err[0]
-    assert not (tmp_path / "e.toml").exists()
+    assert not (tmp_path / "e.toml").exists() and not [p.name for p in tmp_path.glob(".e.toml*")]  # no manifest, no draft left
+    out.unlink()  # the picture alone stays: a new import there would overwrite it
+    assert main(args) == 2 and "its picture" in capsys.readouterr().err and not out.exists()
+    assert main([*args, "--force"]) == 0 and out.is_file()
 
 
 def test_a_blender_style_transforms_json_takes_its_size_from_the_images(tmp_path):

@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beings_warp.atomic import private_sibling, replace_from, write_text
+from beings_warp.atomic import private_sibling, replace_from
 from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat, split_similarity
 from beings_warp.scene.occupancy import OccupancyConfig
 
@@ -1214,12 +1214,19 @@ def import_capture(ply: str | os.PathLike, out: str | os.PathLike, cameras: str 
     text = manifest_text(name, relative_path(ply, out.parent), ply.name, m, floor, scale, scale_how, (room_lo, room_hi), (s_lo, s_hi),
                          search_how, camera, cfg, task, scene.num_gaussians, scene.sh_degree,
                          None if cameras is None else relative_path(Path(cameras), out.parent))
-    write_text(out, text)
-    title = f"{ply.name}: {scene.num_gaussians} splats, {0 if poses is None else len(poses)} cameras; scale {scale:.4g} m/unit ({scale_how.split(':')[0]})"
-    picture = draw_top_down(out.with_suffix(".png"), points_w, (room_lo, room_hi), (s_lo, s_hi), cams_w,
-                            None if poses_w is None else poses_w[:, :3, 2], title, cfg.robot_radius)
-    loaded = load_manifest(out)
-    split_similarity(np.asarray(loaded.world_from_ply), f"{out}: world_from_ply")
+    # the manifest checked as it will load (its paths relative to out's folder) before it replaces anything at out,
+    # the picture drawn, then the manifest moved into place: a failed or interrupted import leaves no manifest
+    draft = private_sibling(out, ".toml")
+    try:
+        draft.write_text(text)
+        loaded = load_manifest(draft)
+        split_similarity(np.asarray(loaded.world_from_ply), f"{out}: world_from_ply")
+        title = f"{ply.name}: {scene.num_gaussians} splats, {0 if poses is None else len(poses)} cameras; scale {scale:.4g} m/unit ({scale_how.split(':')[0]})"
+        picture = draw_top_down(out.with_suffix(".png"), points_w, (room_lo, room_hi), (s_lo, s_hi), cams_w,
+                                None if poses_w is None else poses_w[:, :3, 2], title, cfg.robot_radius)
+        replace_from(draft, out)
+    finally:
+        draft.unlink(missing_ok=True)
     return CaptureImport(out, picture, m, floor, scale, scale_how, tuple(room_lo), tuple(room_hi), tuple(s_lo), tuple(s_hi), camera,
                          0 if poses is None else len(poses), scene.num_gaussians, len(points), tuple(warnings))
 
