@@ -419,6 +419,12 @@ class RunCommand:
     """A learned descriptor for D in place of the VLAD: a torch.export .pt2 file (dynamic batch, 3 x 48 x 64 views) or TorchScript."""
     exact_math: bool = False
     """Build the renderer's kernels exactly on a GPU too (NavigatorConfig.fast_math=False; the default there is fast math)."""
+    prediction_saturate: float | None = None
+    """Rollout views stop a pixel once its transmittance falls below this (RenderConfig.saturate_below; for scenes of many
+    faint, large splats: docs/performance.md). Default: off."""
+    prediction_merge_large: float | None = None
+    """Rollout views from the scene with its translucent splats merged per voxel of this many times their size
+    (RenderConfig.merge_large). Default: off."""
 
     def navigator_config(self, device: wp.Device) -> NavigatorConfig:
         """The NavigatorConfig this command runs on `device` (a Warp device): N and K as given, else the device's
@@ -431,6 +437,7 @@ class RunCommand:
         n = defaults.samples if self.samples is None else self.samples
         k = defaults.horizon if self.horizon is None else self.horizon
         return NavigatorConfig(mpc=MPCConfig(num_samples=n, horizon=k), fast_math=False if self.exact_math else None,
+                               prediction_saturate=self.prediction_saturate, prediction_merge_large=self.prediction_merge_large,
                                **prediction_for(self.prediction_voxel, self.prediction_lod))
 
     def main(self, say) -> None:

@@ -3,7 +3,8 @@
 Front-to-back alpha blending of each pixel over its tile's run (the list kernels/splat.py sorts),
     sigma = 1/2 d^T conic d,  alpha = min(0.99, o exp(-sigma)),
     C = sum_i c_i alpha_i T_i,  T_{i+1} = T_i (1 - alpha_i),
-skipping alpha < 1/255 and stopping before T would fall below 1e-4:
+skipping alpha < 1/255 and stopping before T would fall below 1e-4 (`PUBLISHED_STOP`, the Inria code's and gsplat's;
+`RenderConfig.saturate_below` = tau stops sooner, the Gaussian that takes T below tau absorbing the light left):
 `composite_pixels` (one thread per pixel, a tile's pixels consecutive),
 `composite_shared(pixels)` (the same, the run read in batches gathered into
 shared memory by the tile's block; GPUs), `composite_tiles(pixels)` (one thread per tile,
@@ -39,13 +40,42 @@ from .splat import (
 )
 
 
+PUBLISHED_STOP = 1.0e-4  # a pixel stops before its transmittance would fall below this (the Inria code's and gsplat's)
+# the transmittance a finished pixel keeps (negated) in the tile compositor where it absorbed the rest (T = 0)
+ABSORBED = wp.constant(1.0e-30)
+
+
+def stop_rule(saturate_below: float | None) -> tuple[float, bool]:
+    """(t_stop, absorb) of `blend_step` for RenderConfig.saturate_below: (PUBLISHED_STOP, False) for None, else
+    (saturate_below, True); a value outside (0, 0.5] is refused."""
+    if saturate_below is None:
+        return PUBLISHED_STOP, False
+    tau = float(saturate_below)
+    if not 0.0 < tau <= 0.5:
+        raise ValueError(f"saturate_below must lie in (0, 0.5] or be None, got {saturate_below!r}")
+    return tau, True
+
+
+def stop_suffix(saturate_below: float | None) -> str:
+    """The name suffix of a compositor build with a saturation threshold ("" for the published stop)."""
+    if saturate_below is None:
+        return ""
+    return "_sat" + f"{float(saturate_below):.6g}".replace(".", "p").replace("-", "m").replace("+", "")
+
+
 @wp.func
-def splat_alpha(mx: float, my: float, qa: float, qb: float, qc: float, o: float, px: float, py: float) -> float:
-    """alpha = min(0.99, o exp(-sigma)) at pixel centre (px, py), sigma = 1/2 d^T conic d, d = (px, py) - mean;
-    0 outside the support (sigma > 4.5, i.e. beyond 3 sigma, or alpha < 1/255)."""
+def splat_sigma(mx: float, my: float, qa: float, qb: float, qc: float, px: float, py: float) -> float:
+    """sigma = 1/2 d^T conic d at pixel centre (px, py), d = (px, py) - mean, conic [[qa, qb], [qb, qc]]."""
     dx = px - mx
     dy = py - my
-    sigma = 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
+    return 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
+
+
+@wp.func
+def splat_alpha(mx: float, my: float, qa: float, qb: float, qc: float, o: float, px: float, py: float) -> float:
+    """alpha = min(0.99, o exp(-sigma)) at pixel centre (px, py), sigma = `splat_sigma`; 0 outside the support
+    (sigma > 4.5, i.e. beyond 3 sigma, or alpha < 1/255)."""
+    sigma = splat_sigma(mx, my, qa, qb, qc, px, py)
     if sigma < 0.0 or sigma > 4.5:
         return 0.0
     alpha = wp.min(0.99, o * wp.exp(-sigma))
@@ -89,13 +119,18 @@ def in_image(pix: wp.vec3i, image: wp.array3d(dtype=float)) -> bool:
 
 
 @wp.func
-def blend_step(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float, trans: float):
+def blend_step(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float, trans: float, t_stop: float, absorb: bool):
     """One front-to-back step of a pixel with colour sum C, depth sum and transmittance T over a Gaussian of
-    alpha, colour c and depth z: T' = T (1 - alpha); where T' >= 1e-4, C += alpha T c, depth += alpha T z, T = T';
-    else the pixel is done and nothing is added. (C, depth, T, done) after it."""
+    alpha, colour c and depth z: T' = T (1 - alpha); where T' >= t_stop, C += alpha T c, depth += alpha T z, T = T';
+    else the pixel is done, and either nothing is added (absorb False: the published stop, t_stop = 1e-4) or the
+    Gaussian absorbs the light left, C += T c, depth += T z, T = 0 (absorb True, `stop_rule`: the light of the
+    Gaussians behind, less than t_stop / (1 - alpha) of the pixel's, is replaced by c). (C, depth, T, done) after it."""
     next_trans = trans * (1.0 - alpha)
-    done = next_trans < 0.0001
+    done = next_trans < t_stop
     weight = alpha * trans
+    if absorb:
+        taken = wp.where(done, trans, weight)
+        return col + taken * colour, dep + taken * z, wp.where(done, 0.0, next_trans), done
     return wp.where(done, col, col + weight * colour), wp.where(done, dep, dep + weight * z), wp.where(done, trans, next_trans), done
 
 
@@ -103,9 +138,10 @@ def blend_step(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float
 def blend_pixel(
     v: int, i: int, j: int, tile: int,
     values: wp.array(dtype=int), tile_start: wp.array(dtype=int), tile_end: wp.array(dtype=int), records: wp.array2d(dtype=float),
-    background: wp.vec3, rgb: wp.array4d(dtype=float), alpha_out: wp.array3d(dtype=float), depth_out: wp.array3d(dtype=float),
+    background: wp.vec3, t_stop: float, absorb: bool, rgb: wp.array4d(dtype=float), alpha_out: wp.array3d(dtype=float),
+    depth_out: wp.array3d(dtype=float),
 ):
-    """Front-to-back compositing of pixel (v, i, j) over the depth-sorted records of its tile."""
+    """Front-to-back compositing of pixel (v, i, j) over the depth-sorted records of its tile (`blend_step`'s stop rule)."""
     px = float(j) + 0.5
     py = float(i) + 0.5
     trans = float(1.0)
@@ -116,7 +152,7 @@ def blend_pixel(
         alpha = splat_alpha(records[0, p], records[1, p], records[2, p], records[3, p], records[4, p], records[5, p], px, py)
         if alpha == 0.0:
             continue
-        col, dep, trans, done = blend_step(alpha, wp.vec3(records[6, p], records[7, p], records[8, p]), records[9, p], col, dep, trans)
+        col, dep, trans, done = blend_step(alpha, wp.vec3(records[6, p], records[7, p], records[8, p]), records[9, p], col, dep, trans, t_stop, absorb)
         if done:
             break
     finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
@@ -132,16 +168,18 @@ def composite_pixels(
     tiles_per_view: int,
     tile_size: int,
     background: wp.vec3,
+    t_stop: float,
+    absorb: int,
     rgb: wp.array4d(dtype=float),
     alpha_out: wp.array3d(dtype=float),
     depth_out: wp.array3d(dtype=float),
 ):
     """One thread per pixel, dim (tiles, tile pixels): consecutive threads are pixels of one tile, so a GPU
-    warp walks one list in step."""
+    warp walks one list in step. (t_stop, absorb): the stop rule, `stop_rule` (absorb 0 or 1)."""
     tile, lane = wp.tid()
     pix = tile_pixel(tile, lane, tiles_x, tiles_per_view, tile_size)
     if in_image(pix, alpha_out):
-        blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, rgb, alpha_out, depth_out)
+        blend_pixel(pix[0], pix[1], pix[2], tile, values, tile_start, tile_end, records, background, t_stop, absorb != 0, rgb, alpha_out, depth_out)
 
 
 @wp.func
@@ -162,18 +200,16 @@ _SHARED_KERNELS: dict = {}
 def splat_alpha_select(mx: float, my: float, qa: float, qb: float, qc: float, o: float, px: float, py: float) -> float:
     """`splat_alpha` without branches (exp always evaluated, the cut-offs as one select): the same value, bit
     for bit; for the shared compositor, whose lanes would otherwise split on each cut-off."""
-    dx = px - mx
-    dy = py - my
-    sigma = 0.5 * (qa * dx * dx + qc * dy * dy) + qb * dx * dy
+    sigma = splat_sigma(mx, my, qa, qb, qc, px, py)
     alpha = wp.min(0.99, o * wp.exp(-sigma))
     return wp.where(sigma < 0.0 or sigma > 4.5 or alpha < 1.0 / 255.0, 0.0, alpha)
 
 
 @wp.func
-def masked_blend(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float, trans: float, done: int):
+def masked_blend(alpha: float, colour: wp.vec3, z: float, col: wp.vec3, dep: float, trans: float, done: int, t_stop: float, absorb: bool):
     """`blend_step` by selects (no branch), taken only where alpha > 0 and the pixel is not done (done: 0 or 1).
     (col, dep, trans, done) after it."""
-    next_col, next_dep, next_trans, stop = blend_step(alpha, colour, z, col, dep, trans)
+    next_col, next_dep, next_trans, stop = blend_step(alpha, colour, z, col, dep, trans, t_stop, absorb)
     live = done == 0 and alpha > 0.0
     return wp.where(live, next_col, col), wp.where(live, next_dep, dep), wp.where(live, next_trans, trans), wp.where(live and stop, 1, done)
 
@@ -256,7 +292,7 @@ def cover_ballots(cover: int, lane: int) -> int:
 SHARED_MAX_REGISTERS = {64: 80}
 
 
-def composite_shared(pixels: int, fast_math: bool = False):
+def composite_shared(pixels: int, fast_math: bool = False, saturate_below: float | None = None):
     """The per-pixel blending of `composite_pixels`, a tile's list read in batches gathered into shared memory by
     the tile's block of `pixels` lanes (a compile-time constant: tile_size^2, at most 32x32), lane k gathering entry k
     of a batch: the list's values are Gaussians, and the lane projects its Gaussian into the tile's view itself
@@ -276,11 +312,12 @@ def composite_shared(pixels: int, fast_math: bool = False):
     the branch does not diverge) and the warp skips a record that reaches none. A skipped record has alpha 0 at
     the pixel, so either way the image is that of `composite_pixels`, bit for bit.
 
-    A pixel whose T would fall below 1e-4 stays in the loop with its updates masked by selects (`masked_blend`)
+    A pixel whose T would fall below its stop (`blend_step`) stays in the loop with its updates masked by selects (`masked_blend`)
     rather than leaving it: a divergent exit there runs a warp's lanes almost one at a time. Alphas are computed
     without branches (`splat_alpha_select`). fast_math: build with Warp's fast_math (on CUDA `--use_fast_math`);
-    the CUDA register budget is `SHARED_MAX_REGISTERS`'."""
-    key = (pixels, bool(fast_math))
+    the CUDA register budget is `SHARED_MAX_REGISTERS`'. saturate_below: the stop rule (`stop_rule`), constants of the build."""
+    t_stop, absorb = stop_rule(saturate_below)
+    key = (pixels, bool(fast_math), saturate_below if saturate_below is None else t_stop)
     if key in _SHARED_KERNELS:
         return _SHARED_KERNELS[key]
     side = math.isqrt(pixels)
@@ -292,6 +329,8 @@ def composite_shared(pixels: int, fast_math: bool = False):
     own_votes = own and (pixels % 32 == 0 or pixels % 32 >= 16)
     max_registers = SHARED_MAX_REGISTERS.get(pixels)
     batch = pixels  # the block's threads, and the records a batch
+    T_STOP = wp.constant(t_stop)
+    ABSORB = wp.constant(absorb)
     TILE_SIDE = wp.constant(side)
     LAST_COLUMN = wp.constant(float(side - 1))
     # rows past its first that a warp's 32 consecutive pixel indices span (they start at 32 w)
@@ -395,21 +434,21 @@ def composite_shared(pixels: int, fast_math: bool = False):
                         alpha = 0.0
                     if skip2:
                         alpha2 = 0.0
-                    col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
-                    col, dep, trans, done = masked_blend(alpha2, wp.vec3(rec[k2, 8], rec[k2, 9], rec[k2, 10]), rec[k2, 11], col, dep, trans, done)
+                    col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done, T_STOP, ABSORB)
+                    col, dep, trans, done = masked_blend(alpha2, wp.vec3(rec[k2, 8], rec[k2, 9], rec[k2, 10]), rec[k2, 11], col, dep, trans, done, T_STOP, ABSORB)
             elif done == 0:
                 for k in range(n):  # the warp cull (a done lane skips too: a warp done mid-batch stops blending at once)
                     mx = rec[k, 0]
                     my = rec[k, 1]
                     if not (box_misses_rows(mx, my, rec[k, 2], rec[k, 3], x0, x0 + LAST_COLUMN, y0, y0 + LAST_WARP_ROW) or done != 0):
                         alpha = splat_alpha_select(mx, my, rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7], px, py)
-                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done)
+                        col, dep, trans, done = masked_blend(alpha, wp.vec3(rec[k, 8], rec[k, 9], rec[k, 10]), rec[k, 11], col, dep, trans, done, T_STOP, ABSORB)
             if block_done(done):  # (the block's barrier before the next batch's gather)
                 break
         if inside:
             finish_pixel(v, i, j, col, dep, trans, background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + ("_fast" if fast_math else "")
+    kernel.__name__ = kernel.__qualname__ = f"composite_shared_{pixels}" + ("_fast" if fast_math else "") + stop_suffix(saturate_below)
     # wp.tile(mine) holds one record a thread, so the module is built for blocks of `batch` threads
     options = {"block_dim": batch, "fast_math": bool(fast_math)}
     built = wp.kernel(kernel, module="unique", module_options=options, cuda_max_registers=max_registers)
@@ -421,7 +460,7 @@ def composite_shared(pixels: int, fast_math: bool = False):
 _TILE_KERNELS: dict = {}
 
 
-def composite_tiles(pixels: int, fast_math: bool = False):
+def composite_tiles(pixels: int, fast_math: bool = False, saturate_below: float | None = None):
     """The same blending as `composite_pixels`, one thread per tile (v, ty, tx), splat-major (for CPUs): the
     kernel for tiles of `pixels` pixels (tile_size^2, a compile-time constant), built once.
 
@@ -432,15 +471,19 @@ def composite_tiles(pixels: int, fast_math: bool = False):
     depth sums are the thread's own: five local vectors of `pixels` floats, written to the outputs at the end
     (less time than keeping them in the output arrays on a CPU core, the image bit for bit).
     Launch with `wp.launch(composite_tiles(tile_size ** 2), dim=(views, tiles_y, tiles_x), ...)`.
-    fast_math: built with Warp's fast_math (as `composite_shared`'s).
+    fast_math: built with Warp's fast_math (as `composite_shared`'s). saturate_below: the stop rule (`stop_rule`),
+    constants of the build; a pixel that absorbed the rest keeps -ABSORBED for its T = 0.
     """
-    key = (pixels, bool(fast_math))
+    t_stop, absorb = stop_rule(saturate_below)
+    key = (pixels, bool(fast_math), saturate_below if saturate_below is None else t_stop)
     if key in _TILE_KERNELS:
         return _TILE_KERNELS[key]
     side = math.isqrt(pixels)
     if side < 1 or side * side != pixels:
         raise ValueError(f"composite_tiles: pixels must be a tile's pixel count (a square), got {pixels}")
     TileFloats = wp.types.vector(length=pixels, dtype=float)
+    T_STOP = wp.constant(t_stop)
+    ABSORB = wp.constant(absorb)
     SIDE = wp.constant(side)  # the build's tile side: its vectors' layout (the tile_size argument is the launch's shared contract)
 
     def kernel(
@@ -493,9 +536,16 @@ def composite_tiles(pixels: int, fast_math: bool = False):
                     alpha = splat_alpha(mx, my, qa, qb, qc, o, float(j) + 0.5, float(i) + 0.5)
                     if alpha == 0.0:
                         continue
-                    sums, dep, next_trans, done = blend_step(alpha, c, z, wp.vec3(red[q], green[q], blue[q]), depth[q], t)
+                    sums, dep, next_trans, done = blend_step(alpha, c, z, wp.vec3(red[q], green[q], blue[q]), depth[q], t, T_STOP, ABSORB)
                     if done:
-                        trans[q] = -t
+                        if wp.static(absorb):  # the rest absorbed: its sums taken, T = 0
+                            red[q] = sums[0]
+                            green[q] = sums[1]
+                            blue[q] = sums[2]
+                            depth[q] = dep
+                            trans[q] = -ABSORBED
+                        else:
+                            trans[q] = -t
                         remaining -= 1
                         continue
                     red[q] = sums[0]
@@ -510,7 +560,7 @@ def composite_tiles(pixels: int, fast_math: bool = False):
                 q = (i - i0) * SIDE + j - j0
                 finish_pixel(v, i, j, wp.vec3(red[q], green[q], blue[q]), depth[q], wp.abs(trans[q]), background, rgb, alpha_out, depth_out)
 
-    kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}" + ("_fast" if fast_math else "")
+    kernel.__name__ = kernel.__qualname__ = f"composite_tiles_{pixels}" + ("_fast" if fast_math else "") + stop_suffix(saturate_below)
     built = wp.kernel(kernel, module="unique", module_options={"fast_math": True} if fast_math else None)
     _TILE_KERNELS[key] = built
     return built

@@ -83,6 +83,10 @@ class NavigatorConfig:
     prediction_voxel: float | None = None  # render the MPC's rollout views from the scene merged per voxel of this size (lod.py)
     # or with the screen-space level of detail: each cell from the coarsest merge projecting to <= this many pixels
     prediction_lod: float | None = None
+    # RenderConfig.saturate_below and merge_large for the rollout views alone (scenes of many faint, large splats:
+    # docs/performance.md, "Scenes of large splats"); None: off, the rollouts drawn by the published rule
+    prediction_saturate: float | None = None
+    prediction_merge_large: float | None = None
     cpu_threads: int | None = None  # threads the CPU renderer splits views over (None: the core count, at most 8)
     tile_size: int | None = None  # rasteriser tile side for the navigator's views; None: the device's (DeviceDefaults)
     compositor: str = "auto"  # RenderConfig.compositor for the navigator's views
@@ -273,14 +277,17 @@ class Navigator:
         render_config = RenderConfig(near=near, far=far, tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
+        rollout_config = replace(render_config, saturate_below=config.prediction_saturate, merge_large=config.prediction_merge_large)
         if config.prediction_voxel is not None:
             from beings_warp.scene.lod import merge_voxels
 
             merged = merge_voxels(scene, config.prediction_voxel)
-            self.rollout_renderer = Renderer(merged, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
+            self.rollout_renderer = Renderer(merged, self.view_camera, str(self.device), rollout_config, cpu_threads=config.cpu_threads)
         elif config.prediction_lod is not None:
-            lod_config = replace(render_config, lod_pixels=float(config.prediction_lod))
+            lod_config = replace(rollout_config, lod_pixels=float(config.prediction_lod))
             self.rollout_renderer = Renderer(scene, self.view_camera, str(self.device), lod_config, cpu_threads=config.cpu_threads)
+        elif rollout_config != render_config:
+            self.rollout_renderer = Renderer(scene, self.view_camera, str(self.device), rollout_config, cpu_threads=config.cpu_threads)
         rng_lo, rng_hi = self.search_lo, self.search_hi
 
         def sample_poses(n: int, seed: int) -> np.ndarray:

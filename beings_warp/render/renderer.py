@@ -30,7 +30,7 @@ from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, vie
 from beings_warp.kernels import composite, splat
 from beings_warp.render.camera import Camera, as_view_matrices, frustum_limits
 from beings_warp.scene.gaussians import GaussianScene
-from beings_warp.scene.lod import level_stack
+from beings_warp.scene.lod import level_stack, merge_large
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,13 @@ class RenderConfig:
     lod_pixels: float | None = None
     lod_voxel: float = 0.06  # v_1, the finest merge's voxel (m)
     lod_levels: int = 3  # merges at v_1, 2 v_1, ..., 2^(L-1) v_1
+    # Merge the large translucent splats (lod.merge_large) before anything else, None (the default) leaving them: the
+    # splats of opacity below 1/2 are merged per size class and voxel of side rho s (rounded down to a power of 2, s
+    # the splat's largest scale, rho this value), keeping their moments and optical depth. Fewer, more opaque layers
+    # where a capture's faint large splats overlap hundreds deep (under-trained captures); the merged shapes are
+    # rounder and smoother than the pairs they replace, at every distance: on `synthetic.big_splat_room` rho = 0.5
+    # halves the splats and composites 2.5x faster (0.028 mean |RGB|, docs/performance.md).
+    merge_large: float | None = None
     # Build the binning and blending kernels with fast math (approximate division, sqrt, log, exp; CUDA's
     # --use_fast_math, as gsplat builds its own): None, the default, on GPUs (faster there; the images differ from the
     # exact build's in the last bits), off on CPUs (exact, the same bits on any number of threads).
@@ -73,6 +80,14 @@ class RenderConfig:
     # bits sorts in segments (or passes) of views that fit 32-bit keys. More bits order near-equal depths more finely
     # but split a call sooner; 16 keeps a depth step of 1.4e-4 t_z at the default near and far.
     depth_key_bits: int = splat.DEPTH_KEY_BITS
+    # Early saturation (kernels/composite.py `blend_step`). None, the default: the published stop (a pixel stops before its
+    # transmittance T would fall below 1e-4 and drops what is left, as the Inria code and gsplat do). A number tau in
+    # (0, 0.5]: a pixel stops at the Gaussian that takes its T below tau, which absorbs the light left (C += T c,
+    # depth += T z, alpha 1), in place of the Gaussians behind it. Where many translucent splats overlap (scenes of
+    # large splats) each pixel then blends far fewer of them: ln(tau) / ln(1 - alpha) steps at a typical alpha in
+    # place of ln(1e-4) / ln(1 - alpha): at tau = 0.05 it composites `synthetic.big_splat_room` 2.6x faster (0.011 mean
+    # |RGB|, docs/performance.md). The image moves by at most T |c_k - C_rest| a pixel (T < tau / (1 - alpha_k)).
+    saturate_below: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -97,6 +112,10 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.depth_key_bits must be an integer in 8..28, got {self.depth_key_bits!r}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
             raise ValueError(f"RenderConfig.fast_math must be True, False or None (None: on GPUs only), got {self.fast_math!r}")
+        if self.merge_large is not None and not (isinstance(self.merge_large, (int, float)) and 0.0 < self.merge_large <= 64.0):
+            raise ValueError(f"RenderConfig.merge_large must be None or a voxel-to-splat ratio in (0, 64], got {self.merge_large!r}")
+        if self.saturate_below is not None and not (isinstance(self.saturate_below, (int, float)) and 0.0 < self.saturate_below <= 0.5):
+            raise ValueError(f"RenderConfig.saturate_below must be None or a transmittance in (0, 0.5], got {self.saturate_below!r}")
         if len(self.background) != 3:
             raise ValueError(f"RenderConfig.background must be RGB, got {self.background}")
 
@@ -377,12 +396,15 @@ class Renderer:
         d = self.device
         coarse_lod = config.lod_pixels is not None and config.lod_pixels >= 2.0
         self.chunk_size = config.chunk_size or (64 if d.is_cpu else 16 if coarse_lod else 4)
+        drawn = scene  # what is drawn: the scene, its large translucent splats merged where asked
+        if config.merge_large is not None and scene.num_gaussians > 0:
+            drawn = merge_large(scene, float(config.merge_large))
         if config.lod_pixels is not None and scene.num_gaussians > 0:  # every level's Gaussians, each cell drawn at one level per view
-            self.levels = level_stack(scene, config.lod_voxel, config.lod_levels)
+            self.levels = level_stack(drawn, config.lod_voxel, config.lod_levels)
             parts, cell = self.levels.levels, self.levels.cell
             bands = self.levels.distance_bands(config.lod_pixels, max(camera.fx, camera.fy))
         else:
-            self.levels, parts, cell, bands = None, (scene,), None, np.array([[-1.0, np.inf]])
+            self.levels, parts, cell, bands = None, (drawn,), None, np.array([[-1.0, np.inf]])
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
         level = np.repeat(np.arange(len(parts), dtype=np.int32), [p.num_gaussians for p in parts])
         # chunks of consecutive Gaussians are then compact in space (and of one level and cell)
@@ -453,8 +475,11 @@ class Renderer:
                 wp.load_module(self._kernel(kernel).module, device=d, block_dim=BINNING_BLOCK_DIM if kernel in (splat.count_splats, splat.write_splats) else None)
         # the tile-sized compositors' builds, made here too, not in those threads
         pixels = config.tile_size**2
-        self._shared_kernel = composite.composite_shared(pixels, fast_math=self.fast_math) if self.compositor == "shared" else None
-        self._tiles_kernel = composite.composite_tiles(pixels, fast_math=self.fast_math) if self.compositor == "tiles" else None
+        sat = config.saturate_below
+        self._shared_kernel = composite.composite_shared(pixels, fast_math=self.fast_math, saturate_below=sat) if self.compositor == "shared" else None
+        self._tiles_kernel = composite.composite_tiles(pixels, fast_math=self.fast_math, saturate_below=sat) if self.compositor == "tiles" else None
+        t_stop, absorb = composite.stop_rule(sat)
+        self._stop_rule = [float(t_stop), int(absorb)]  # the per-pixel compositor's arguments
         self._workspaces = [_Workspace(d) for _ in range(self.cpu_threads)]
         self.headroom = 1.25  # sync=False renders reserve this many times the last counted records and pairs
         self._pool = ThreadPoolExecutor(self.cpu_threads) if self.cpu_threads > 1 else None
@@ -802,7 +827,7 @@ class Renderer:
             with _CPU_TILE_KERNEL_LOCK if d.is_cpu else contextlib.nullcontext():
                 wp.launch(shared, dim=(num_tiles, threads), inputs=args, outputs=out, block_dim=threads, device=d)
         else:
-            wp.launch(self._kernel(composite.composite_pixels), dim=(num_tiles, pixels), inputs=args, outputs=out, device=d)
+            wp.launch(self._kernel(composite.composite_pixels), dim=(num_tiles, pixels), inputs=[*args, *self._stop_rule], outputs=out, device=d)
         clock.lap("composite")
         return num_records, num_pairs, pending
 

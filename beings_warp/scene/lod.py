@@ -13,6 +13,15 @@ area pi s_1 s_2 of the two largest axes):
 
 and Sigma = R diag(s^2) R^T gives the merged scale and rotation. A voxel
 holding one Gaussian keeps it unchanged.
+
+Large translucent splats (`merge_large`, RenderConfig.merge_large): an under-trained capture's views blend hundreds of
+faint, overlapping splats a pixel, and merging per fixed voxel does not touch them. Each splat of opacity below
+LARGE_MERGE_OPACITY and largest scale s is given a voxel of side relative to its size, v = 2^floor(log2(rho s))
+(rho = the option), and the splats of one size class and one voxel are merged as above but for the opacity, which
+keeps their summed optical depth tau = -ln(1 - o) over the covered area (overlapping layers multiply their
+transmittances, where disjoint sub-pixel splats add their coverage):
+
+    o = min(o_max, 1 - exp(-sum tau_i A_i / A))
 """
 
 from __future__ import annotations
@@ -29,16 +38,64 @@ def _areas(scales: np.ndarray) -> np.ndarray:
     return np.pi * s[:, 1] * s[:, 2]
 
 
+LARGE_MERGE_OPACITY = 0.5  # `merge_large` merges only splats below this opacity (the translucent ones)
+
+
+def coverage_opacity(opacity: np.ndarray, area: np.ndarray, inverse: np.ndarray, merged_area: np.ndarray, max_opacity: float) -> np.ndarray:
+    """Merged opacity keeping the covered area: o = clip(sum o_i A_i / A, 1e-4, o_max) (`merge_voxels`)."""
+    cover = np.bincount(inverse, opacity * area, minlength=len(merged_area))
+    return np.clip(cover / merged_area, 1e-4, max_opacity)
+
+
+def optical_depth_opacity(opacity: np.ndarray, area: np.ndarray, inverse: np.ndarray, merged_area: np.ndarray, max_opacity: float) -> np.ndarray:
+    """Merged opacity keeping the optical depth: o = clip(1 - exp(-sum tau_i A_i / A), 1e-4, o_max), tau_i = -ln(1 - o_i)
+    (`merge_large`)."""
+    depth = np.bincount(inverse, -np.log1p(-np.minimum(opacity, 1.0 - 1e-7)) * area, minlength=len(merged_area))
+    return np.clip(-np.expm1(-depth / merged_area), 1e-4, max_opacity)
+
+
 def merge_voxels(scene: GaussianScene, voxel: float, max_opacity: float = 0.99, min_scale: float = 1e-4) -> GaussianScene:
     """The scene with the Gaussians of each cube of side `voxel` (world-aligned grid) merged into one."""
     if not voxel > 0:
         raise ValueError(f"voxel must be > 0, got {voxel}")
     means = scene.means.astype(np.float64)
-    scales = scene.scales.astype(np.float64)
-    opac = scene.opacities.astype(np.float64)
     ijk = np.floor(means / voxel).astype(np.int64)
     lo, span = ijk.min(axis=0), np.ptp(ijk, axis=0) + 1
     keys = ((ijk[:, 0] - lo[0]) * span[1] + (ijk[:, 1] - lo[1])) * span[2] + (ijk[:, 2] - lo[2])  # lexicographic in (i, j, k)
+    return merge_groups(scene, keys, coverage_opacity, f"merged at {voxel} m", max_opacity, min_scale)
+
+
+def large_merge_keys(scene: GaussianScene, ratio: float) -> np.ndarray:
+    """`merge_large`'s groups: one integer a splat, equal for splats merged together. A splat of opacity below
+    LARGE_MERGE_OPACITY and largest scale s falls in size class k = floor(log2(ratio s)) and the voxel floor(mu / 2^k)
+    of that class's grid; every other splat is alone."""
+    scales = scene.scales.astype(np.float64).max(axis=1)
+    translucent = scene.opacities.astype(np.float64) < LARGE_MERGE_OPACITY
+    k = np.floor(np.log2(np.maximum(ratio * scales, 1e-30))).astype(np.int64)
+    ijk = np.floor(scene.means.astype(np.float64) / np.exp2(k)[:, None]).astype(np.int64)
+    rows = np.column_stack([k, ijk])
+    rows[~translucent] = np.column_stack([np.full((~translucent).sum(), np.iinfo(np.int64).min), np.flatnonzero(~translucent)[:, None].repeat(3, axis=1)])
+    _, keys = np.unique(rows, axis=0, return_inverse=True)
+    return keys.reshape(-1)
+
+
+def merge_large(scene: GaussianScene, ratio: float, max_opacity: float = 0.99, min_scale: float = 1e-4) -> GaussianScene:
+    """The scene with its large translucent splats merged (module docstring): the splats of opacity below
+    LARGE_MERGE_OPACITY whose size class k = floor(log2(ratio s)) and voxel of side 2^k agree, merged by moment
+    matching with the optical-depth opacity. ratio (> 0): the voxel's side in units of the splat's largest scale
+    (up to a factor 2); larger merges more."""
+    if not (isinstance(ratio, (int, float)) and ratio > 0):
+        raise ValueError(f"merge_large: ratio must be > 0, got {ratio!r}")
+    return merge_groups(scene, large_merge_keys(scene, float(ratio)), optical_depth_opacity, f"large splats merged at {ratio}", max_opacity, min_scale)
+
+
+def merge_groups(scene: GaussianScene, keys: np.ndarray, opacity_rule, what: str, max_opacity: float = 0.99, min_scale: float = 1e-4) -> GaussianScene:
+    """The scene with the Gaussians of equal `keys` merged into one by moment matching (module docstring), the
+    merged opacity by `opacity_rule(o, A, inverse, merged A, max_opacity)`; a lone Gaussian kept bit for bit. The
+    merged Gaussians come in the order of their keys."""
+    means = scene.means.astype(np.float64)
+    scales = scene.scales.astype(np.float64)
+    opac = scene.opacities.astype(np.float64)
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     m = len(counts)
@@ -60,8 +117,7 @@ def merge_voxels(scene: GaussianScene, voxel: float, max_opacity: float = 0.99, 
     lam, vec = np.linalg.eigh(cov_m)
     vec[np.linalg.det(vec) < 0, :, 0] *= -1.0  # a proper rotation
     s_m = np.sqrt(np.maximum(lam, min_scale**2))
-    cover = np.bincount(inverse, opac * area, minlength=m)
-    o_m = np.clip(cover / _areas(s_m), 1e-4, max_opacity)
+    o_m = opacity_rule(opac, area, inverse, _areas(s_m), max_opacity)
     q_m = rotmats_to_quats(vec)
 
     single = counts == 1  # keep lone Gaussians bit for bit
@@ -73,8 +129,8 @@ def merge_voxels(scene: GaussianScene, voxel: float, max_opacity: float = 0.99, 
         out = [merged.means, merged.log_scales, merged.quats, merged.opacity_logits, merged.sh]
         for arr, orig in zip(out, (scene.means, scene.log_scales, scene.quats, scene.opacity_logits, scene.sh)):
             arr[single] = orig[src]
-        return GaussianScene.from_raw(*out, source=f"{scene.source} (merged at {voxel} m)")
-    return GaussianScene.from_raw(mu, np.log(s_m), q_m, np.log(o_m / (1 - o_m)), sh, f"{scene.source} (merged at {voxel} m)")
+        return GaussianScene.from_raw(*out, source=f"{scene.source} ({what})")
+    return GaussianScene.from_raw(mu, np.log(s_m), q_m, np.log(o_m / (1 - o_m)), sh, f"{scene.source} ({what})")
 
 
 @dataclass(frozen=True)
