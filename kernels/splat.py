@@ -378,8 +378,9 @@ def chunk_outside_view(centre: wp.vec3, radius: float, s_max: float, vm: wp.mat4
     cy_ = vm[1, 0] * centre[0] + vm[1, 1] * centre[1] + vm[1, 2] * centre[2] + vm[1, 3]
     width = float(cam.width)
     height = float(cam.height)
-    lx = wp.max(cam.cx / cam.fx, (width - cam.cx) / cam.fx) + 0.3 * width / cam.fx
-    ly = wp.max(cam.cy / cam.fy, (height - cam.cy) / cam.fy) + 0.3 * height / cam.fy
+    lim = frustum_limits(cam)  # the members' Jacobian bound, as `project_one` takes it
+    lx = wp.max(lim[0], lim[1])
+    ly = wp.max(lim[2], lim[3])
     z_min = wp.max(cz - radius, cam.near)
     grow = s_max * s_max / (z_min * z_min)
     bx = (wp.sqrt(9.0 * (cam.fx * cam.fx * (1.0 + lx * lx) * grow + 0.3)) + 0.01) / cam.fx
