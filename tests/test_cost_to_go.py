@@ -12,9 +12,10 @@ from beings_warp.navigation.free_space import FreeSpaceGrid
 from beings_warp.navigation.grid_paths import GridGraph
 
 
-def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:
-    nx, ny = free.shape
-    fac = np.where(free, 1.0, blocked_factor)
+def dijkstra_on(shape: tuple[int, int], source: tuple[int, int], move_cost) -> np.ndarray:
+    """Plain Dijkstra over the 8-connected cells of a grid: move_cost(i, j, a, b) is the length of the move from cell
+    (i, j) by (a, b), or None where that move is not allowed. Distances (nx, ny)."""
+    nx, ny = shape
     dist = np.full((nx, ny), np.inf)
     dist[source] = 0.0
     heap = [(0.0, source)]
@@ -26,11 +27,18 @@ def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocke
             ti, tj = i + a, j + b
             if (a, b) == (0, 0) or not (0 <= ti < nx and 0 <= tj < ny):
                 continue
-            nd = d + np.hypot(a * cell[0], b * cell[1]) * 0.5 * (fac[i, j] + fac[ti, tj])
-            if nd < dist[ti, tj]:
-                dist[ti, tj] = nd
-                heapq.heappush(heap, (nd, (ti, tj)))
-    return dist.reshape(-1)
+            step = move_cost(i, j, a, b)
+            if step is not None and d + step < dist[ti, tj]:
+                dist[ti, tj] = d + step
+                heapq.heappush(heap, (d + step, (ti, tj)))
+    return dist
+
+
+def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:
+    """Every cell, a move's length hypot(a c_x, b c_y) times the mean of its two cells' factors (blocked_factor where
+    a cell is not free); flattened."""
+    fac = np.where(free, 1.0, blocked_factor)
+    return dijkstra_on(free.shape, source, lambda i, j, a, b: np.hypot(a * cell[0], b * cell[1]) * 0.5 * (fac[i, j] + fac[i + a, j + b])).reshape(-1)
 
 
 def test_free_grid_geodesics_are_octile_distances():
@@ -61,25 +69,12 @@ def test_geodesics_match_dijkstra_on_random_obstacles():
 
 def dijkstra_free_cells(free: np.ndarray, cell: float, source: tuple[int, int]) -> np.ndarray:
     """Moves of cell * hypot(a, b) between free cells only, a diagonal only where both cells it passes are free."""
-    nx, ny = free.shape
-    dist = np.full((nx, ny), np.inf)
-    dist[source] = 0.0
-    heap = [(0.0, source)]
-    while heap:
-        d, (i, j) = heapq.heappop(heap)
-        if d > dist[i, j]:
-            continue
-        for a, b in product((-1, 0, 1), repeat=2):
-            ti, tj = i + a, j + b
-            if (a, b) == (0, 0) or not (0 <= ti < nx and 0 <= tj < ny) or not free[ti, tj]:
-                continue
-            if a and b and not (free[ti, j] and free[i, tj]):
-                continue
-            nd = d + cell * np.hypot(a, b)
-            if nd < dist[ti, tj]:
-                dist[ti, tj] = nd
-                heapq.heappush(heap, (nd, (ti, tj)))
-    return dist
+    def move(i, j, a, b):
+        if not free[i + a, j + b] or (a and b and not (free[i + a, j] and free[i, j + b])):
+            return None
+        return cell * np.hypot(a, b)
+
+    return dijkstra_on(free.shape, source, move)
 
 
 def test_grid_graph_without_corner_cutting_matches_dijkstra_on_random_grids():
