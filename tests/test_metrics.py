@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 import beings_warp.evaluation.metrics as metrics
@@ -30,3 +31,35 @@ def test_summary_of_four_trials_by_hand():
     assert s.collisions == pytest.approx(0.75) and s.mean_steps == pytest.approx(78 / 4)
     none = metrics.summarise([eps[2]])
     assert none.sr == 0.0 and math.isnan(none.ns) and math.isnan(none.spc_success)
+
+
+def test_wilson_interval_and_sign_test_match_scipy_on_random_counts():
+    from scipy.stats import binomtest
+
+    rng = np.random.default_rng()
+    for _ in range(40):
+        n = int(rng.integers(1, 200))
+        k = int(rng.integers(0, n + 1))
+        ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+        lo, hi = metrics.wilson_interval(k, n)
+        assert lo == pytest.approx(100 * ci.low, abs=1e-6) and hi == pytest.approx(100 * ci.high, abs=1e-6)
+        w, losses = int(rng.integers(0, 60)), int(rng.integers(0, 60))
+        if w + losses:
+            assert metrics.sign_test(w, losses) == pytest.approx(binomtest(w, w + losses, 0.5).pvalue, rel=1e-9)
+    assert metrics.sign_test(0, 0) == 1.0
+    assert all(math.isnan(x) for x in metrics.wilson_interval(0, 0))
+    lo, hi = metrics.wilson_interval(10, 10)  # 10 of 10: 72-100 % (Clopper-Pearson would give 69-100 %)
+    assert round(lo) == 72 and hi == pytest.approx(100.0)
+
+
+def test_summary_steps_over_successes_and_paired_comparison():
+    eps = [{"success": s, "steps": n, "spc": c, "navigation_error": 0.0, "collisions": 0}
+           for s, n, c in ((True, 9, 0.8), (True, 7, 0.6), (False, 50, 0.0), (True, 12, 1.0))]
+    s = metrics.summarise(eps)
+    assert s.steps_success_mean == pytest.approx(28 / 3) and s.steps_success_median == 9.0
+    assert (s.sr_low, s.sr_high) == pytest.approx(metrics.wilson_interval(3, 4))
+    a = {("easy", 0): 0.9, ("easy", 1): 0.0, ("easy", 2): 0.5, ("hard", 0): 0.7, ("hard", 9): 1.0}
+    b = {("easy", 0): 0.4, ("easy", 1): 0.3, ("easy", 2): 0.5, ("hard", 0): 0.2}
+    c = metrics.paired_comparison(a, b)
+    assert (c.pairs, c.wins, c.losses, c.ties) == (4, 2, 1, 1)
+    assert c.p_value == pytest.approx(1.0)  # 2 : 1 is no evidence

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import beings_warp.baselines.methods as method_registry
-from beings_warp.evaluation.metrics import Summary, summarise
+from beings_warp.evaluation.metrics import PairedComparison, Summary, paired_comparison, summarise
 
 EPISODES_FILE = "episodes.jsonl"
 TASKS = ("easy", "medium", "hard")
@@ -232,23 +232,61 @@ def _fmt(x, digits: int = 2) -> str:
     return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
 
 
-def table_markdown(rows: list[dict]) -> str:
-    """The paper's layout: one row per method; SR / NS / SPC / NE per task (SPC over successes, then over all)."""
-    s = summaries(rows)
+REFERENCE_METHOD = "3DGS+BEINGS"  # the paired comparisons' row
+
+
+def _tasks_and_methods(s: dict) -> tuple[list[str], list[str]]:
     tasks = [t for t in TASKS if any(k[1] == t for k in s)] + sorted({k[1] for k in s} - set(TASKS))
-    order = [m for m in method_registry.METHODS if any(k[0] == m for k in s)]
-    head = "| method | " + " | ".join(f"{t} SR | {t} NS | {t} SPC (succ / all) | {t} NE m" for t in tasks) + " | trials |"
-    lines = [head, "|" + "---|" * (2 + 4 * len(tasks))]
+    methods = [m for m in method_registry.METHODS if any(k[0] == m for k in s)] + sorted({k[0] for k in s} - set(method_registry.METHODS))
+    return tasks, methods
+
+
+def instance_key(row: dict) -> tuple:
+    """What makes two methods' episodes the same trial: the scene, the task and the trial's seed."""
+    return row.get("scene", ""), row["task"], int(row["seed"])
+
+
+def paired_comparisons(rows: list[dict], reference: str = REFERENCE_METHOD) -> dict[tuple[str, str], PairedComparison]:
+    """(method, task) -> `reference` against that method on the instances both ran (per instance SPC, failures 0)."""
+    spc: dict[tuple[str, str], dict] = {}
+    for r in rows:
+        spc.setdefault((r["method"], r["task"]), {})[instance_key(r)] = float(r["spc"])
+    return {(m, t): paired_comparison(spc[(reference, t)], values)
+            for (m, t), values in spc.items() if m != reference and (reference, t) in spc}
+
+
+def table_markdown(rows: list[dict], reference: str = REFERENCE_METHOD) -> str:
+    """The paper's layout, one row per method, per task: SR (%) with its 95 % Wilson interval, the mean / median
+    steps over successes, SPC over all trials, NE (mean ± std, m) and collisions per episode; then `reference`
+    against every other row on the same instances: wins / losses / ties of SPC and the sign test's p."""
+    s = summaries(rows)
+    tasks, order = _tasks_and_methods(s)
+    head = "| method | " + " | ".join(f"{t} SR % [95 % CI] | {t} steps mean / median | {t} SPC | {t} NE m | {t} coll." for t in tasks) + " | trials |"
+    lines = [head, "|" + "---|" * (2 + 5 * len(tasks))]
     for m in order:
         cells, trials = [], set()
         for t in tasks:
             x = s.get((m, t))
             if x is None:
-                cells += ["-"] * 4
+                cells += ["-"] * 5
                 continue
             trials.add(x.trials)
-            cells += [f"{x.sr:.0f}", _fmt(x.ns, 0), f"{_fmt(x.spc_success)} / {_fmt(x.spc_all)}", f"{_fmt(x.ne_mean)} ± {_fmt(x.ne_std)}"]
+            cells += [f"{x.sr:.0f} [{x.sr_low:.0f}-{x.sr_high:.0f}]", f"{_fmt(x.steps_success_mean, 1)} / {_fmt(x.steps_success_median, 0)}",
+                      _fmt(x.spc_all), f"{_fmt(x.ne_mean)} ± {_fmt(x.ne_std)}", _fmt(x.collisions)]
         lines.append(f"| {m} | " + " | ".join(cells) + f" | {'/'.join(str(n) for n in sorted(trials))} |")
+    pairs = paired_comparisons(rows, reference)
+    if pairs:
+        lines += ["", f"{reference} against each row on the same instances (scene, task, seed): wins / losses / ties of SPC "
+                  "(a failure counts 0), and the two-sided sign test's p.", "",
+                  "| method | " + " | ".join(f"{t} W / L / T | {t} p" for t in tasks) + " |", "|" + "---|" * (1 + 2 * len(tasks))]
+        for m in order:
+            if m == reference:
+                continue
+            cells = []
+            for t in tasks:
+                c = pairs.get((m, t))
+                cells += ["-", "-"] if c is None else [f"{c.wins} / {c.losses} / {c.ties}", f"{c.p_value:.3g}"]
+            lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -269,9 +307,11 @@ def write_reports(out: Path) -> dict[str, Path]:
     csv_path = out / "table.csv"
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["method", "task", "trials", "SR", "NS", "SPC_success", "SPC_all", "NE_mean", "NE_std", "collisions", "mean_steps"])
+        w.writerow(["method", "task", "trials", "SR", "SR_low95", "SR_high95", "NS", "steps_success_mean", "steps_success_median",
+                    "SPC_success", "SPC_all", "NE_mean", "NE_std", "collisions", "mean_steps"])
         for (m, t), x in sorted(summaries(rows).items()):
-            w.writerow([m, t, x.trials, x.sr, x.ns, x.spc_success, x.spc_all, x.ne_mean, x.ne_std, x.collisions, x.mean_steps])
+            w.writerow([m, t, x.trials, x.sr, x.sr_low, x.sr_high, x.ns, x.steps_success_mean, x.steps_success_median,
+                        x.spc_success, x.spc_all, x.ne_mean, x.ne_std, x.collisions, x.mean_steps])
     written["table.csv"] = csv_path
     scene = json.loads((out / "sweep.json").read_text()).get("scene", "test-field") if (out / "sweep.json").is_file() else "test-field"
     field_scene = load(scene)

@@ -4,12 +4,18 @@ An episode gives: success S (the scene's goal-in-view test at the final pose,
 reached within the step budget), its steps, its path cost
 C = 50 x distance + 1000 x collisions, the shortest collision-free path cost
 C*, and the navigation error (final distance to the goal pose).
+
+A row of trials adds the statistics the paper does not give: SR's 95 % Wilson
+score interval, the mean and median steps over the successes, and paired
+comparisons of two methods on the same instances (wins, losses and ties of
+SPC, and the two-sided sign test of wins against losses).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import median
 from typing import Iterable, Mapping
 
 from beings_warp.evaluation.ground_truth import (
@@ -43,6 +49,31 @@ def fewest_steps(steps: Iterable[int], successes: Iterable[bool]) -> float:
     return float(min(ok)) if ok else float("nan")
 
 
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate, in percent: with p = k / n,
+
+        (p + z^2 / 2n -+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n),
+
+    z = 1.96 for 95 %; (NaN, NaN) for no trials."""
+    if trials <= 0:
+        return float("nan"), float("nan")
+    n, p = float(trials), successes / trials
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    scale = 1 + z * z / n
+    return 100.0 * max(0.0, (centre - half) / scale), 100.0 * min(1.0, (centre + half) / scale)
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact sign test: P(a split at least as uneven as wins : losses | no difference), i.e.
+    min(1, 2 sum_{i <= min(w, l)} C(w + l, i) / 2^(w + l)); 1 when there are no untied pairs."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(wins, losses) + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
 def mean_std(values: Iterable[float]) -> tuple[float, float]:
     """Mean and population standard deviation; (NaN, NaN) for no values."""
     v = [float(x) for x in values]
@@ -64,7 +95,11 @@ class Summary:
     ne_mean: float  # m
     ne_std: float
     collisions: float  # mean per trial
-    mean_steps: float
+    mean_steps: float  # over all trials
+    sr_low: float = float("nan")  # SR's 95 % Wilson interval, %
+    sr_high: float = float("nan")
+    steps_success_mean: float = float("nan")  # steps over the successful trials
+    steps_success_median: float = float("nan")
 
 
 def summarise(episodes: Iterable[Mapping]) -> Summary:
@@ -73,6 +108,8 @@ def summarise(episodes: Iterable[Mapping]) -> Summary:
     succ = [bool(e["success"]) for e in eps]
     spcs = [float(e["spc"]) for e in eps]
     ne_mean, ne_std = mean_std(e["navigation_error"] for e in eps)
+    sr_low, sr_high = wilson_interval(sum(succ), len(succ))
+    ok_steps = [int(e["steps"]) for e, s in zip(eps, succ) if s]
     return Summary(
         trials=len(eps),
         sr=success_rate(succ),
@@ -83,4 +120,29 @@ def summarise(episodes: Iterable[Mapping]) -> Summary:
         ne_std=ne_std,
         collisions=mean_std(e["collisions"] for e in eps)[0],
         mean_steps=mean_std(e["steps"] for e in eps)[0],
+        sr_low=sr_low,
+        sr_high=sr_high,
+        steps_success_mean=mean_std(ok_steps)[0],
+        steps_success_median=float(median(ok_steps)) if ok_steps else float("nan"),
     )
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Method A against method B on the instances both ran: per instance SPC_A - SPC_B beyond `tie` is a win
+    (A higher) or a loss; the sign test's p of wins against losses (ties left out)."""
+
+    pairs: int
+    wins: int
+    losses: int
+    ties: int
+    p_value: float
+
+
+def paired_comparison(a: Mapping, b: Mapping, tie: float = 1e-9) -> PairedComparison:
+    """a, b: instance key -> SPC (a failure 0) of two methods; compared on the keys both have."""
+    keys = sorted(set(a) & set(b))
+    diff = [float(a[k]) - float(b[k]) for k in keys]
+    wins = sum(d > tie for d in diff)
+    losses = sum(d < -tie for d in diff)
+    return PairedComparison(len(keys), wins, losses, len(keys) - wins - losses, sign_test(wins, losses))
