@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 import beings_warp.evaluation.catalog as scenes
+from beings_warp.baselines import methods
 from beings_warp.navigation.free_space import FreeSpaceGrid, WaypointFollower
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig
-from beings_warp.navigation.priors import SemanticPrior, SplatPrior, VPRPrior
+from beings_warp.navigation.priors import SplatPrior
 from beings_warp.navigation.similarity import VladConfig
 
 
@@ -24,8 +25,8 @@ def test_priors_and_the_waypoint_follower(one_device):
     goal = np.array(task.goal)
     priors = [
         SplatPrior(nav.renderer, nav.extractor, nav.occupancy, nav.search_lo, nav.search_hi, nav.goal_descriptor, nav.belief, yaws=4),
-        SemanticPrior(field.ground_truth("medium"), nav.occupancy, nav.search_lo, nav.search_hi, task.goal, nav.belief, yaws=4),
-        VPRPrior(nav.renderer, nav.extractor, nav.occupancy, nav.search_lo, nav.search_hi, nav.goal_descriptor, size=200),
+        methods.semantic_prior(field, "medium", nav.occupancy, nav.search_lo, nav.search_hi, nav.belief),
+        methods.vpr_prior(nav, field.splats("medium").scene, nav.renderer.config, seed=0),
     ]
     for prior in priors:
         est = prior.estimate()
@@ -33,9 +34,9 @@ def test_priors_and_the_waypoint_follower(one_device):
         p = prior.cell_probabilities(nav.belief)
         assert p.shape == nav.belief.shape and p.sum() == pytest.approx(1.0) and (p >= 0).all()
         assert not nav.occupancy.occupied(est.pose[None, :3])[0]
-    for prior in priors[:2]:  # the 3DGS and the semantic map put the goal within 1.5 m on Medium
-        assert np.linalg.norm(prior.estimate().pose[:2] - goal[:2]) < 1.5, prior.name
-    assert "picture_coffee" in priors[1].goal_labels
+    assert np.linalg.norm(priors[0].estimate().pose[:2] - goal[:2]) < 1.5  # the 3DGS puts the goal within 1.5 m on Medium
+    assert "picture_coffee" in priors[1].goal_labels  # the semantic map, from the goal image's labels: facing its wall
+    assert abs(priors[1].estimate().pose[3] - goal[3]) <= np.pi / 4 + 1e-9 and priors[1].estimate().pose[0] > 2.0
 
     # the follower reaches a waypoint behind the obstacle without entering occupied cells
     grid = FreeSpaceGrid(nav.occupancy, m.search_min, m.search_max)

@@ -96,14 +96,20 @@ class SimulatedRobot:
         self.collisions = 0
         self.distance = 0.0
         self.last_image: np.ndarray | None = None
+        self.last_depth: np.ndarray | None = None  # (H, W) camera depth (m) of the last observation, the camera's size; 0: no surface
 
     def observe(self) -> np.ndarray:
+        """The camera image at the robot's pose (through the camera gap); its render's depth goes to `last_depth`."""
         import cv2
 
-        rgb = self.renderer.render(self.pose[None]).rgb.numpy()[0]
+        out = self.renderer.render(self.pose[None])
+        rgb, depth = out.rgb.numpy()[0], out.depth.numpy()[0]
         if self.gap.downscale > 1:
-            rgb = cv2.resize(rgb, (self.field.camera.width, self.field.camera.height), interpolation=cv2.INTER_LINEAR)
+            size = (self.field.camera.width, self.field.camera.height)
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_LINEAR)
+            depth = cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)  # no depths blended across edges
         self.last_image = self.gap.apply(rgb, self.rng)
+        self.last_depth = depth
         return self.last_image
 
     def apply(self, control: np.ndarray) -> bool:
@@ -213,7 +219,10 @@ def run_episode(
     for step in range(max_steps + 1):
         t0 = time.perf_counter()
         image = robot.observe()
-        control = nav.step(image, robot.pose)
+        if getattr(nav, "wants_depth", False):  # a baseline exploring the grid it observes: its own depth too
+            control = nav.step(image, robot.pose, depth=robot.last_depth)
+        else:
+            control = nav.step(image, robot.pose)
         info = nav.history[-1]
         rec.poses.append(robot.pose.tolist())
         rec.dissimilarity.append(info.dissimilarity)

@@ -5,15 +5,17 @@ into a best guess `estimate()` -> (x, y, z, yaw) and a probability map over
 the belief's x-y cells `cell_probabilities(belief)` for the exploring
 strategies.
 
-- `VPRPrior`: a database of posed images rendered from the scene at poses
-  spread over free space like a hand-held capture (the paper used 534), each
-  described with the same VLAD; the goal's best match is the estimate.
-- `SemanticPrior`: MOPA-style, from the scene's ground-truth labels (standing in
-  for the paper's hand-annotated map): the goal image's visible labels (its
-  ground-truth semantic render) are looked for from every free belief cell and
-  heading (ground-truth semantic renders there): the score is the share of the
-  goal's label histogram seen. It does not walk the 0.2 m top-down label grid
-  (GroundTruth.semantic_map), which sees no heights or occlusion.
+- `VPRPrior`: a database of posed images taken along a capture walk through
+  free space (`capture_walk`: hand-held height, the walk's heading with some
+  jitter, ~0.3 m apart; the paper's 534), drawn per trial, rendered through a
+  camera of its own field of view and size and described like the goal image;
+  the goal's best match is the estimate.
+- `SemanticPrior`: MOPA-style, on the 0.2 m top-down semantic grid map
+  (GroundTruth.semantic_map, standing in for the paper's hand-annotated map),
+  from the labels a segmenter finds in the goal image and their pixel
+  fractions; it is never given the goal pose. A candidate pose scores the
+  histogram intersection of those labels with the ones its top-down view cone
+  meets on the map.
 - `SplatPrior`: the 3DGS itself: D of views rendered at every cell and
   heading (the navigator's similarity prior); the best one is the estimate.
 """
@@ -25,7 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from beings_warp.checks import check_int, check_number
 from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.motion import wrap_angle
 from beings_warp.navigation.similarity import describe_poses_cached, dissimilarity
 from beings_warp.scene.occupancy import BlockedError
 
@@ -90,18 +94,63 @@ class ScoredPoses:
         return _cell_scores_to_probabilities(belief, self.poses[ok], self.scores[ok], temperature)
 
 
+def capture_walk(occupancy, search_lo, search_hi, n: int, rng: np.random.Generator, spacing: float = 0.3, heights=(1.2, 1.6),
+                 turn_sigma: float = 0.35, yaw_jitter: float = 0.35, tries: int = 24) -> np.ndarray:
+    """n poses (x, y, z, yaw) along a random walk through free space, as a hand-held capture is taken.
+
+    p_0: a free position drawn uniformly in the search box (z uniform in `heights`), walking heading h_0 uniform.
+    Step k: h' = h_{k-1} + N(0, turn_sigma^2) (after a refused try: h' uniform), z' = clip(z_{k-1} + N(0, 0.05^2),
+    heights), p' = p_{k-1} + spacing (cos h', sin h', 0) with z'; the first try whose position lies in the search box
+    and whose segment from p_{k-1} is free (5 points on it) is p_k; if none of `tries` is, the walk steps back to
+    p_{k-2} (free: it came from there). The camera looks along the walk: yaw_k = h_k + N(0, yaw_jitter^2).
+    """
+    lo, hi = np.asarray(search_lo, float), np.asarray(search_hi, float)
+    z_lo, z_hi = float(heights[0]), float(heights[1])
+    p = _free_poses(occupancy, np.r_[lo[:2], z_lo], np.r_[hi[:2], z_hi], 1, rng, heights)[0, :3]
+    h = rng.uniform(-np.pi, np.pi)
+    pos, heads = [p], [h]
+    ts = np.linspace(0.0, 1.0, 5)[1:]
+    for _ in range(n - 1):
+        hs = np.r_[h + rng.normal(0.0, turn_sigma), rng.uniform(-np.pi, np.pi, tries - 1)]
+        zs = np.clip(p[2] + rng.normal(0.0, 0.05, tries), z_lo, z_hi)
+        cand = np.stack([p[0] + spacing * np.cos(hs), p[1] + spacing * np.sin(hs), zs], 1)
+        inside = (cand[:, :2] >= lo[:2]).all(1) & (cand[:, :2] <= hi[:2]).all(1)
+        seg = p[None, None] + ts[None, :, None] * (cand - p)[:, None]
+        ok = inside & ~occupancy.occupied(seg.reshape(-1, 3)).reshape(tries, len(ts)).any(1)
+        if ok.any():
+            k = int(np.argmax(ok))
+            p, h = cand[k], float(hs[k])
+        else:  # boxed in: back along the way it came
+            back = pos[-2] if len(pos) > 1 else p
+            h = float(np.arctan2(back[1] - p[1], back[0] - p[0])) if len(pos) > 1 else h + np.pi
+            p = back.copy()
+        pos.append(p)
+        heads.append(h)
+    yaws = wrap_angle(np.asarray(heads) + rng.normal(0.0, yaw_jitter, n))
+    return np.concatenate([np.asarray(pos), yaws[:, None]], 1)
+
+
 class VPRPrior(ScoredPoses):
-    """Visual place recognition over a database of rendered, posed images (VLAD, the same descriptor as BEINGS)."""
+    """Visual place recognition over a capture walk's posed images (the paper: 534 photos): the database's poses
+    come from `capture_walk` (seeded per trial), its images from `capture_renderer` (a camera of its own field of
+    view and size), described by `describe` like the goal image; score = -D(I_g, I_k), the estimate the best match."""
 
     name = "VPR"
 
-    def __init__(self, renderer, extractor, occupancy, search_lo, search_hi, goal_descriptor, size: int = 534, seed: int = 0):
-        rng = np.random.default_rng(seed)
-        self.poses = _free_poses(occupancy, search_lo, search_hi, size, rng)
-        desc = describe_poses_cached(renderer, extractor, self.poses)
-        dev = renderer.device
-        d = dissimilarity(goal_descriptor, wp.array(desc, dtype=float, device=dev)).numpy().astype(np.float64)
-        self.scores = -d
+    def __init__(self, capture_renderer, describe, occupancy, search_lo, search_hi, goal_descriptor, size: int = 534, seed: int = 0,
+                 spacing: float = 0.3, heights: tuple[float, float] = (1.2, 1.6), batch: int = 32):
+        check_int("VPRPrior", "size", size, 1)
+        check_int("VPRPrior", "batch", batch, 1)
+        check_number("VPRPrior", "spacing", spacing, 0.0, open_low=True)
+        if not heights[0] <= heights[1]:
+            raise ValueError(f"VPRPrior.heights must be (low, high) with low <= high, got {heights!r}")
+        self.poses = capture_walk(occupancy, search_lo, search_hi, size, np.random.default_rng(seed), spacing, heights)
+        desc = []
+        for k in range(0, size, batch):
+            rgb = capture_renderer.render(self.poses[k:k + batch]).rgb.numpy()
+            desc.append(describe(rgb).numpy())
+        dev = goal_descriptor.device
+        self.scores = -dissimilarity(goal_descriptor, wp.array(np.concatenate(desc), dtype=float, device=dev)).numpy().astype(np.float64)
 
 
 class SplatPrior(ScoredPoses):
@@ -118,34 +167,80 @@ class SplatPrior(ScoredPoses):
         self.scores = -d
 
 
-class SemanticPrior(ScoredPoses):
-    """MOPA-style semantic prior from ground-truth labels: where would the goal image's labels be in view?
+GENERIC_LABELS = ("floor", "ceiling")  # every view has them; the top-down map has no ceiling and floor is "nothing here"
 
-    Score of a pose = sum over labels l of min(h_goal(l), h_pose(l)), where h are the label
-    histograms (shares of pixels) of the ground-truth semantic renders at low resolution;
-    floor, ceiling and walls without pictures are ignored (every view has them).
+
+def goal_label_shares(goal_fractions: dict[str, float], names: tuple[str, ...]) -> np.ndarray:
+    """g'(l) = g(l) / sum of g over the labels not in GENERIC_LABELS (0 for those), from a segmenter's pixel
+    fractions g of the goal image, as an array over the map's label names."""
+    g = np.zeros(len(names))
+    for label, share in goal_fractions.items():
+        if label not in names:
+            raise ValueError(f"SemanticPrior goal_fractions: label {label!r} is not one of the semantic map's ({', '.join(names)})")
+        if not (isinstance(share, (int, float, np.floating, np.integer)) and 0.0 <= float(share) <= 1.0):
+            raise ValueError(f"SemanticPrior goal_fractions: {label!r} must be a fraction of pixels in [0, 1], got {share!r}")
+        g[names.index(label)] = float(share)
+    if g.sum() > 1.0 + 1e-6:
+        raise ValueError(f"SemanticPrior goal_fractions: the fractions sum to {g.sum():.4f} > 1 (shares of one image's pixels)")
+    g[[i for i, n in enumerate(names) if n in GENERIC_LABELS]] = 0.0
+    return g / g.sum() if g.sum() > 0 else g
+
+
+def view_cone_labels(semantic_map, poses: np.ndarray, fov: float, view_range: float, rays: int) -> np.ndarray:
+    """(P, rays) label each ray of a pose's top-down view cone meets first: rays at yaw + fov (k + 1/2 - rays/2) / rays,
+    marched over the map's cells in steps of cell / 2 up to view_range; the first cell not labelled floor, -1 where
+    none is (or the ray leaves the map)."""
+    labels = semantic_map.labels
+    floor = semantic_map.names.index("floor") if "floor" in semantic_map.names else -1
+    cell = semantic_map.cell
+    angles = poses[:, 3:4] + fov * ((np.arange(rays) + 0.5) / rays - 0.5)  # (P, R)
+    s = np.arange(0.5 * cell, view_range + 1e-9, 0.5 * cell)  # (S,)
+    x = poses[:, None, None, 0] + s * np.cos(angles)[..., None]
+    y = poses[:, None, None, 1] + s * np.sin(angles)[..., None]
+    i = np.floor((x - semantic_map.origin[0]) / cell).astype(np.int64)
+    j = np.floor((y - semantic_map.origin[1]) / cell).astype(np.int64)
+    on = (i >= 0) & (i < labels.shape[0]) & (j >= 0) & (j < labels.shape[1])
+    lab = np.where(on, labels[np.clip(i, 0, labels.shape[0] - 1), np.clip(j, 0, labels.shape[1] - 1)], -1)
+    met = on & (lab != floor)
+    first = np.argmax(met, axis=-1)
+    out = np.take_along_axis(lab, first[..., None], -1)[..., 0]
+    return np.where(met.any(-1), out, -1)
+
+
+def semantic_score(goal_shares: np.ndarray, cone: np.ndarray) -> np.ndarray:
+    """score(s) = sum over labels l of min(g'(l), h_s(l)), h_s(l) = share of the pose's cone rays whose first label is l."""
+    num = len(goal_shares)
+    h = np.stack([np.bincount(row[row >= 0], minlength=num)[:num] for row in cone]).astype(np.float64) / cone.shape[1]
+    return np.minimum(goal_shares[None], h).sum(1)
+
+
+class SemanticPrior(ScoredPoses):
+    """MOPA-style prior on the 0.2 m top-down semantic grid map, from what a segmenter sees in the goal image.
+
+    Its inputs are the goal image's label fractions g (label -> share of its pixels) and the map (labels per cell);
+    it is never given the goal pose. Candidates: every free belief cell centre at `yaws` headings. From each, the
+    top-down view cone (the camera's `fov`, `view_range` metres) is cast as `rays` rays over the map
+    (`view_cone_labels`), h_s(l) the share of rays meeting label l first, and
+
+        score(s) = sum_l min(g'(l), h_s(l)),   g'(l) = g(l) / sum_{l' not floor, ceiling} g(l')
+
+    (histogram intersection of the goal's visible labels with the cone's, floor and ceiling left out).
     """
 
     name = "Semantic"
 
-    def __init__(self, truth, occupancy, search_lo, search_hi, goal_pose, belief: GridBelief, yaws: int = 8, size: tuple[int, int] = (32, 24)):
-        names = truth.names
-        generic = {i for i, n in enumerate(names) if n in ("floor", "ceiling") or n.startswith("wall")}
-        self.num_labels = len(names)
-
-        def hist(pose) -> np.ndarray:
-            lab = truth.semantic_render(pose, *size).reshape(-1)
-            lab = lab[(lab >= 0) & ~np.isin(lab, list(generic))]
-            h = np.bincount(lab, minlength=self.num_labels).astype(np.float64)
-            return h / (size[0] * size[1])
-
-        goal_h = hist(np.asarray(goal_pose, float))
-        if goal_h.sum() == 0:
-            goal_h = np.ones(self.num_labels) / self.num_labels
-        self.goal_labels = [names[i] for i in np.flatnonzero(goal_h)]
+    def __init__(self, goal_fractions: dict[str, float], semantic_map, occupancy, search_lo, search_hi, belief: GridBelief, yaws: int = 8,
+                 fov: float = np.radians(90.0), view_range: float = 3.0, rays: int = 32):
+        check_int("SemanticPrior", "yaws", yaws, 1)
+        check_int("SemanticPrior", "rays", rays, 1)
+        check_number("SemanticPrior", "view_range", view_range, 0.0, open_low=True)
+        check_number("SemanticPrior", "fov", fov, 0.0, np.pi, open_low=True)
+        names = tuple(semantic_map.names)
+        self.goal_shares = goal_label_shares(goal_fractions, names)
+        self.goal_labels = [names[i] for i in np.flatnonzero(self.goal_shares)]
         self.poses = cell_heading_poses(belief, search_lo, search_hi, yaws)
-        pos = self.poses[:, :3]
-        free = ~np.repeat(occupancy.occupied(pos[::yaws]), yaws)
+        free = ~np.repeat(occupancy.occupied(self.poses[::yaws, :3]), yaws)
         self.scores = np.full(len(self.poses), -np.inf)
-        for i in np.flatnonzero(free):
-            self.scores[i] = np.minimum(goal_h, hist(self.poses[i])).sum()
+        if free.any():
+            cone = view_cone_labels(semantic_map, self.poses[free], fov, view_range, rays)
+            self.scores[free] = semantic_score(self.goal_shares, cone)
