@@ -361,8 +361,48 @@ class SceneImport:
 
 
 @dataclass
+class SceneGenerate:
+    """Generate rooms of the seeded room family (rooms of 6-14 m, one to three sub-rooms, obstacles, furniture,
+    pictures with repeats) with their easy, medium and hard tasks: <split>-<index>.toml manifests and a top-down
+    picture of each (walls, partitions, obstacles, furniture, pictures, each task's start, goal and shortest path)."""
+
+    split: str = "dev"
+    """dev (for tuning) or test (held out): the split whose seeds are used (dev 100000 + index, test 200000 + index)."""
+    count: int = 1
+    """How many rooms: indices start .. start + count - 1."""
+    start: int = 0
+    """The first room's index."""
+    out: Path | None = None
+    """The folder to write to. Default: the generated rooms' folder, where scene names such as dev-003 are found."""
+    force: bool = False
+    """Overwrite existing manifests and pictures."""
+
+    def main(self, say) -> None:
+        from beings_warp.scene.rooms import SPLIT_BASES, SPLIT_SIZE, default_folder, room_name, write_room
+
+        if self.split not in dict(SPLIT_BASES):
+            raise CliError(f"--split must be one of {', '.join(dict(SPLIT_BASES))}, got {self.split!r}")
+        if self.count < 1:
+            raise CliError(f"--count must be >= 1, got {self.count}")
+        if not 0 <= self.start or self.start + self.count > SPLIT_SIZE:
+            raise CliError(f"--start and --count must give indices in [0, {SPLIT_SIZE}), got {self.start}..{self.start + self.count - 1}")
+        out = self.out if self.out is not None else default_folder()
+        names = [room_name(self.split, i) for i in range(self.start, self.start + self.count)]
+        existing = [p for n in names for p in (out / f"{n}.toml", out / f"{n}.png") if p.exists()]
+        if existing and not self.force:
+            more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+            raise CliError(f"--out {out}: {existing[0]}{more} exist (a manifest may hold your edits); pass --force to overwrite them")
+        _check_output("--out", out, folder=True)
+        for index in range(self.start, self.start + self.count):
+            t0 = time.perf_counter()
+            room = write_room(self.split, index, out)
+            lengths = ", ".join(f"{k} {p.length:.1f} m" for k, p in room.paths.items())
+            print(f"{out / room.name}.toml (+ .png): {room.manifest.description}; paths {lengths} ({time.perf_counter() - t0:.1f} s)")
+
+
+@dataclass
 class SceneCommand:
-    """Scenes: list, info, build, render, import."""
+    """Scenes: list, info, build, render, import, generate."""
 
     action: Union[
         Annotated[SceneList, _subcommand("list")],
@@ -370,6 +410,7 @@ class SceneCommand:
         Annotated[SceneBuild, _subcommand("build")],
         Annotated[SceneRender, _subcommand("render")],
         Annotated[SceneImport, _subcommand("import")],
+        Annotated[SceneGenerate, _subcommand("generate")],
     ]
 
     def main(self, say) -> None:
@@ -584,9 +625,20 @@ class EvalCommand:
     """The scene's tasks to run."""
     methods: tuple[str, ...] = ()
     """Rows of the table (default: all): VPR+Directly, VPR+FB, Semantic+Directly, Semantic+FB, Semantic+Stubborn,
-    Semantic+Uniformly, 3DGS+Directly, 3DGS+BEINGS, "BEINGS w/o Bayes", "BEINGS w/o MC", Random, "BEINGS (paper's J)"."""
+    Semantic+Uniformly, 3DGS+Directly, 3DGS+BEINGS, "BEINGS w/o Bayes", "BEINGS w/o MC", Random, "BEINGS (paper's J)", then the
+    helped baselines "<row>+planner" (paths through the map and the rendered last mile, e.g. "3DGS+Directly+planner")."""
     trials: int = 50
     """Episodes per method and task (seeds 0 .. trials - 1)."""
+    split: str | None = None
+    """Run the room family's split (dev: for tuning; test: held out) instead of --scene: trial i is instance i, its own
+    room, start and goal per difficulty (beings scene generate draws them)."""
+    instances: int | None = None
+    """With --split: the split's first N instances per difficulty (in place of --trials)."""
+    actuation_noise: bool = True
+    """Every move lands a few cm and degrees off its target (3 cm, 2 degrees a move)."""
+    map_changes: float = 0.0
+    """Share of the trials whose world differs from the robot's map (an object moved, one added on the path, a region
+    missing from the map, floaters in it), spread evenly over the seeds; 0: the map is the world."""
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     workers: int = 0
@@ -638,14 +690,22 @@ class EvalCommand:
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
             if t not in ("easy", "medium", "hard"):
+                if self.split is not None:
+                    raise CliError(f"--tasks: a split's instances have the tasks easy, medium and hard, got {t!r}")
                 from beings_warp.evaluation.catalog import load
 
                 load(self.scene).task(t)  # a scene's own task names are fine; others fail with the list
+        if self.instances is not None and self.split is None:
+            raise CliError("--instances counts a split's instances: give --split dev or --split test (or --trials for a scene)")
+        if self.split is not None and self.split not in ("dev", "test"):
+            raise CliError(f"--split must be dev or test, got {self.split!r}")
+        trials = self.instances if self.instances is not None else self.trials
         cfg = SweepConfig(
-            scene=self.scene, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=self.trials,
+            scene=self.scene, split=self.split, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=trials,
             device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
+            actuation_noise=self.actuation_noise, map_changes=self.map_changes,
         )
         device = resolve_device(self.device)
         if self.extractor is not None:  # refused in one line before any folder or episode (the workers load it again)
@@ -661,7 +721,8 @@ class EvalCommand:
         sweep = Sweep(cfg, self.out)
         todo = len(sweep.jobs())
         done_before = len(read_episodes(self.out))
-        say(f"{len(cfg.methods)} methods x {len(cfg.tasks)} tasks x {cfg.trials} trials on {device}: {todo} episodes to run"
+        where = f"the {cfg.split} split's first {cfg.trials} instances" if cfg.split else f"{cfg.trials} trials"
+        say(f"{len(cfg.methods)} methods x {len(cfg.tasks)} tasks x {where} on {device}: {todo} episodes to run"
             f"{f', {done_before} already in {self.out}' if done_before else ''}; {workers} worker(s)")
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()) as bar:
             job = bar.add_task("episodes", total=todo)
@@ -669,7 +730,8 @@ class EvalCommand:
             def on_result(row, _total):
                 bar.advance(job)
                 bar.console.print(
-                    f"{row['method']:20s} {row['task']:6s} seed {row['seed']:2d}: {'SUCCESS' if row['success'] else 'failure'}  "
+                    f"{row['method']:20s} {row['task']:6s} {row['scene'] + ' ' if cfg.split else ''}seed {row['seed']:2d}: "
+                    f"{'SUCCESS' if row['success'] else 'failure'}  "
                     f"steps {row['steps']:2d}  SPC {row['spc']:.2f}  NE {row['navigation_error']:.2f} m  {row['wall_seconds']:.0f} s"
                 )
 

@@ -8,7 +8,9 @@
     goal = field.goal_image("hard")          # (H, W, 3) float RGB rendered from the goal pose
 
 Scenes are found in the package's scenes/ folder, then in the folders of
-$BEINGS_SCENES_PATH (colon-separated); a path to a .toml file works too.
+$BEINGS_SCENES_PATH (colon-separated), then in the generated rooms' folder
+(`rooms.default_folder()`: rooms such as dev-003 from `beings scene generate`);
+a path to a .toml file works too.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from beings_warp.scene.builder import LabelledSplats, build_cached
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.manifest import Manifest, ManifestError, Task, load_manifest
 from beings_warp.scene.occupancy import Occupancy
+from beings_warp.scene.rooms import ROOM_NAME, default_folder
 
 if TYPE_CHECKING:
     from beings_warp.render.renderer import RenderConfig
@@ -39,6 +42,7 @@ def scene_dirs() -> list[Path]:
     package = Path(__file__).resolve().parents[1]  # beings_warp/: scene_data/ where installed, ../scenes/ in a checkout
     dirs = [package / "scene_data", package.parent / "scenes"]
     dirs += [Path(p) for p in os.environ.get("BEINGS_SCENES_PATH", "").split(os.pathsep) if p]
+    dirs.append(default_folder())  # generated rooms (beings scene generate)
     return [d for d in dirs if d.is_dir()]
 
 
@@ -61,6 +65,11 @@ def manifest_path(name_or_path: str | os.PathLike) -> Path:
     if p.suffix.lower() == ".ply":  # a splat file is not a scene: the episode needs its tasks and ground truth
         raise ManifestError(f"{p}: a PLY is not a scene manifest; make one with `beings scene import {p} --out {p.with_suffix('.toml').name}` "
                             f"(README, \"Your own scene\") and pass that, or name a known scene ({', '.join(list_scenes()) or 'none'})")
+    room = ROOM_NAME.match(str(name_or_path))
+    if room:  # a room of the generated family that is not there yet
+        split, index = room.group(1), int(room.group(2))
+        raise ManifestError(f"unknown scene {str(name_or_path)!r}: a generated room not in {default_folder()} or $BEINGS_SCENES_PATH; make it with "
+                            f"`beings scene generate --split {split} --start {index} --count 1` (or rooms.ensure_rooms({split!r}, [{index}]))")
     raise ManifestError(f"unknown scene {str(name_or_path)!r} (known: {', '.join(list_scenes()) or 'none'})")
 
 
@@ -119,8 +128,10 @@ class FieldScene:
         self._splats[key] = built
         return built
 
-    def occupancy(self, task: str | None = None, radius: float | None = None, voxel: float = 0.1, device: str | None = None) -> Occupancy:
-        """The planner's occupancy of the task's splats by the manifest's [occupancy] table: bounded by the room box
+    def occupancy(self, task: str | None = None, radius: float | None = None, voxel: float = 0.1, device: str | None = None,
+                  scene: GaussianScene | None = None) -> Occupancy:
+        """The planner's occupancy of the task's splats (or of `scene`, e.g. a map that is not the world: map_changes.py)
+        by the manifest's [occupancy] table: bounded by the room box
         (bound "room", or "auto" for a trained PLY: its splats do not bound the room) or by the splats' box + margin
         (bound "splats", or "auto" for a built room: its walls are splats), carved by `capture_cameras` or else the
         cameras the manifest's [ply] cameras names (`capture.world_cameras`)."""
@@ -138,7 +149,7 @@ class FieldScene:
 
             cameras = world_cameras(m)
         return Occupancy.from_splats(
-            self.splats(task).scene, m.robot_radius if radius is None else radius, voxel, device=device,
+            self.splats(task).scene if scene is None else scene, m.robot_radius if radius is None else radius, voxel, device=device,
             config=replace(cfg, bound=bound), room=(room_min, room_max) if use_room else None, camera_centres=cameras,
         )
 

@@ -5,7 +5,10 @@
     write_reports(sweep.out)      # out/table.md, out/table.csv, out/trajectories_<task>.png, out/bars.png
 
 Trial i of every (method, task) runs with seed i, so a row is reproducible
-alone and two methods meet the same camera-gap noise. A finished episode is
+alone and two methods meet the same camera-gap noise. On a split of the room
+family (`split="dev"` or `"test"`, beings_warp/scene/rooms.py) trial i is
+instance i of the split: its room (generated and built on first use), and the
+task of that difficulty in it, with its own start and goal. A finished episode is
 written (and fsynced) as one line the moment it ends; a sweep started again
 with the same `out` skips every (method, task, seed) already there, and a
 line cut off by an interruption is ignored (that episode runs again).
@@ -29,9 +32,13 @@ EPISODES_FILE = "episodes.jsonl"
 TASKS = ("easy", "medium", "hard")
 
 
+SPLITS = ("dev", "test")
+
+
 @dataclass
 class SweepConfig:
-    scene: str = "test-field"
+    scene: str = "test-field"  # the scene of every trial, unless `split` names the room family's split
+    split: str | None = None  # "dev" (tuning) or "test" (held out): trial i runs in the split's room i
     tasks: list[str] = field(default_factory=lambda: list(TASKS))
     methods: list[str] = field(default_factory=lambda: list(method_registry.METHODS))
     trials: int = 50
@@ -43,6 +50,8 @@ class SweepConfig:
     prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
     prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px
     camera_gap: bool = True
+    actuation_noise: bool = True  # every move off its target by a few cm and degrees (sim.ActuationNoise.realistic)
+    map_changes: float = 0.0  # share of the trials whose world differs from the map (map_changes.py), spread evenly over the seeds
     extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
     exact_math: bool = False  # the renderer's kernels built exactly on a GPU too (NavigatorConfig.fast_math=False)
 
@@ -58,6 +67,24 @@ class SweepConfig:
                 raise ValueError(f"{name} must be positive (or None: the device's default), got {value}")
         if self.max_steps <= 0:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
+        if not 0.0 <= self.map_changes <= 1.0:
+            raise ValueError(f"map_changes is a share of the trials in [0, 1], got {self.map_changes}")
+        if self.split is not None and self.split not in SPLITS:
+            raise ValueError(f"split must be one of {', '.join(SPLITS)} (or None: the scene), got {self.split!r}")
+
+    def changes_map(self, seed: int) -> bool:
+        """Whether trial `seed`'s world differs from its map: seeds where floor((seed + 1) f) > floor(seed f), f the
+        share `map_changes` (f = 0.3: seeds 3, 6, 9, 13, ...; f = 1: every seed)."""
+        f = self.map_changes
+        return int((seed + 1) * f + 1e-9) > int(seed * f + 1e-9)
+
+    def scene_of(self, seed: int) -> str:
+        """The scene trial `seed` runs in: the split's room `seed` (its manifest written on first use), else `scene`."""
+        if self.split is None:
+            return self.scene
+        from beings_warp.scene.rooms import ensure_rooms
+
+        return str(ensure_rooms(self.split, [seed])[0])
 
 
 def read_episodes(out: Path) -> list[dict]:
@@ -99,7 +126,7 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
             **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 
-_RESUME_FIELDS = ("scene", "max_steps", "spacing", "camera_gap", "exact_math")  # sweep.json fields the episodes depend on
+_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math")  # sweep.json fields the episodes depend on
 
 
 def check_resumable(cfg: SweepConfig, out: Path, on_cpu: bool) -> None:
@@ -132,18 +159,30 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
     import warp as wp
 
     wp.config.quiet = True
-    from beings_warp.evaluation.catalog import load
 
     extractor = None
     if cfg.extractor is not None:  # loaded once a worker
         from beings_warp.navigation.similarity import TorchExtractor
 
         extractor = TorchExtractor.load(cfg.extractor, device)
-    _WORKER.update(cfg=cfg, device=device, field=load(cfg.scene, spacing=cfg.spacing), cpu_threads=cpu_threads, extractor=extractor)
+    _WORKER.update(cfg=cfg, device=device, fields={}, cpu_threads=cpu_threads, extractor=extractor)
+
+
+def _worker_field(cfg: SweepConfig, seed: int):
+    """The trial's FieldScene, loaded once a worker (the last few kept: a split's rooms come one after another)."""
+    from beings_warp.evaluation.catalog import load
+
+    name = cfg.scene_of(seed)
+    fields: dict = _WORKER["fields"]
+    if name not in fields:
+        if len(fields) >= 2:
+            fields.pop(next(iter(fields)))
+        fields[name] = load(name, spacing=cfg.spacing)
+    return fields[name]
 
 
 def _run_one(job: tuple[str, str, int]) -> dict:
-    from beings_warp.evaluation.sim import CameraGap, run_episode
+    from beings_warp.evaluation.sim import ActuationNoise, CameraGap, run_episode
     from beings_warp.navigation.mpc import MPCConfig
     from beings_warp.navigation.navigator import NavigatorConfig
 
@@ -157,15 +196,22 @@ def _run_one(job: tuple[str, str, int]) -> dict:
         prediction_voxel=run["prediction_voxel"], prediction_lod=run["prediction_lod"], fast_math=False if cfg.exact_math else None,
     )  # workers share the cores
     t0 = time.perf_counter()
+    field = _worker_field(cfg, seed)
+    changes = None
+    if cfg.changes_map(seed):
+        from beings_warp.evaluation.map_changes import draw_changes
+
+        changes = draw_changes(field, task, seed)
     rec = run_episode(
-        _WORKER["field"], task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps,
+        field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],
+        actuation=ActuationNoise.realistic() if cfg.actuation_noise else ActuationNoise(), map_changes=changes,
     )
     row = rec.to_dict()
     row.pop("config", None)
     row.update(
         method=method, task=task, seed=seed, device=device, wall_seconds=time.perf_counter() - t0, samples=n, horizon=k,
-        prediction_voxel=nav_cfg.prediction_voxel, prediction_lod=nav_cfg.prediction_lod,
+        prediction_voxel=nav_cfg.prediction_voxel, prediction_lod=nav_cfg.prediction_lod, split=cfg.split,
     )
     return row
 
@@ -183,6 +229,8 @@ class Sweep:
         order = {t: i for i, t in enumerate(("hard", "medium", "easy"))}
         todo = [(m, t, s) for t in self.config.tasks for m in self.config.methods for s in range(self.config.trials)]
         todo = [j for j in todo if j not in done]
+        if self.config.split is not None:  # a split's rooms one after another, so a worker builds each once
+            return sorted(todo, key=lambda j: (j[2], order.get(j[1], 3), self.config.methods.index(j[0])))
         return sorted(todo, key=lambda j: (order.get(j[1], 3), j[2], self.config.methods.index(j[0])))
 
     def run(self, workers: int = 1, on_result=None) -> int:
@@ -194,6 +242,10 @@ class Sweep:
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "sweep.json").write_text(json.dumps(asdict(self.config), indent=1))
         todo = self.jobs()
+        if self.config.split is not None and todo:  # the rooms' manifests written here, before any worker reads one
+            from beings_warp.scene.rooms import ensure_rooms
+
+            ensure_rooms(self.config.split, sorted({seed for _, _, seed in todo}))
         if not todo:
             return 0
         dev = "cpu" if device.is_cpu else str(device)
@@ -313,9 +365,10 @@ def write_reports(out: Path) -> dict[str, Path]:
             w.writerow([m, t, x.trials, x.sr, x.sr_low, x.sr_high, x.ns, x.steps_success_mean, x.steps_success_median,
                         x.spc_success, x.spc_all, x.ne_mean, x.ne_std, x.collisions, x.mean_steps])
     written["table.csv"] = csv_path
-    scene = json.loads((out / "sweep.json").read_text()).get("scene", "test-field") if (out / "sweep.json").is_file() else "test-field"
-    field_scene = load(scene)
-    for task in sorted({r["task"] for r in rows}):
+    meta = json.loads((out / "sweep.json").read_text()) if (out / "sweep.json").is_file() else {}
+    tasks = sorted({r["task"] for r in rows}) if meta.get("split") is None else []  # (a split's trials have a room each)
+    field_scene = load(meta.get("scene", "test-field")) if tasks else None
+    for task in tasks:
         path = out / f"trajectories_{task}.png"
         save_image(path, trajectories_figure(field_scene, task, [r for r in rows if r["task"] == task]))
         written[path.name] = path

@@ -57,6 +57,36 @@ class CameraGap:
         return np.clip(img, 0.0, 1.0)
 
 
+@dataclass(frozen=True)
+class ActuationNoise:
+    """What a commanded move really does: every move that is not a stop lands off its target by
+    (dx, dy, dz) ~ N(0, translation_std^2) each (metres, world frame) and dyaw ~ N(0, yaw_std^2) (radians);
+    the collision check then runs on the noisy move, as on a robot whose motors slip."""
+
+    translation_std: float = 0.0
+    yaw_std: float = 0.0
+    vertical_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("translation_std", "yaw_std", "vertical_std"):
+            check_number("ActuationNoise", name, getattr(self, name), 0.0)
+
+    @classmethod
+    def realistic(cls) -> "ActuationNoise":
+        """3 cm and 2 degrees a move (1 cm in height)."""
+        return cls(translation_std=0.03, yaw_std=float(np.radians(2.0)), vertical_std=0.01)
+
+    def apply(self, pose: np.ndarray, target: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """`target` (x, y, z, yaw) perturbed, unless it equals `pose` (a stop) or the noise is off."""
+        if not (self.translation_std or self.yaw_std or self.vertical_std) or np.allclose(target, pose):
+            return target
+        out = np.array(target, dtype=np.float64)
+        out[:2] += rng.normal(0.0, self.translation_std, 2) if self.translation_std else 0.0
+        out[2] += rng.normal(0.0, self.vertical_std) if self.vertical_std else 0.0
+        out[3] += rng.normal(0.0, self.yaw_std) if self.yaw_std else 0.0
+        return out
+
+
 class OccupancyCollider:
     """Collisions from the planner's occupancy, for a robot without ground truth: the robot (a ball of the
     occupancy's radius) collides where its centre lies in an occupied voxel (GroundTruth's two queries)."""
@@ -79,7 +109,7 @@ class SimulatedRobot:
     (task None), give its `start` pose and a `collider` (e.g. an OccupancyCollider): no ground truth is used."""
 
     def __init__(self, field, task: str | None, device: str | None = None, camera_gap: CameraGap = CameraGap(), motion=None, seed: int = 0,
-                 start=None, collider=None):
+                 start=None, collider=None, actuation: ActuationNoise = ActuationNoise()):
         self.field = field
         if task is None and (start is None or collider is None):
             raise ValueError("SimulatedRobot without a task needs its start pose and a collider (e.g. OccupancyCollider(field.occupancy()))")
@@ -92,6 +122,8 @@ class SimulatedRobot:
             cam = cam.scaled(cam.width // camera_gap.downscale, cam.height // camera_gap.downscale)
         self.renderer = Renderer(field.splats(task).scene, cam, device=device, config=field.render_config)  # the manifest's near, far
         self.rng = np.random.default_rng(seed)
+        self.actuation = actuation
+        self.actuation_rng = np.random.default_rng([seed, 1])  # its own stream: the camera gap's noise is the same with or without it
         self.pose = np.array(self.task.start if start is None else start, dtype=np.float64)
         self.collisions = 0
         self.distance = 0.0
@@ -114,7 +146,7 @@ class SimulatedRobot:
 
     def apply(self, control: np.ndarray) -> bool:
         """Move by one control; on a collision stop at the last free point. Returns whether it collided."""
-        target = self.motion.step(self.pose, self.motion.project(control))
+        target = self.actuation.apply(self.pose, self.motion.step(self.pose, self.motion.project(control)), self.actuation_rng)
         a, b = self.pose[:3], target[:3]
         collided = self.truth.segment_collides(a, b)
         if collided:
@@ -159,6 +191,8 @@ class EpisodeRecord:
     shortest_cost: float = 0.0
     navigation_error: float = 0.0
     config: dict = field(default_factory=dict)
+    actuation: dict = field(default_factory=dict)  # the ActuationNoise of the robot's moves
+    map_changes: str | None = None  # how the world differed from the map (MapChanges.describe), None: the map is the world
     complete: bool = False  # the episode ran to its end (False: a record written while it ran, or cut short)
 
     @property
@@ -190,6 +224,8 @@ def run_episode(
     method: str = "3DGS+BEINGS",
     on_record=None,
     extractor=None,
+    actuation: ActuationNoise = ActuationNoise(),
+    map_changes=None,
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
@@ -199,23 +235,32 @@ def run_episode(
     once more at the end (`complete` True), so a caller can keep it on disk while the episode runs. extractor
     replaces the VLAD (Navigator's `extractor`); its `source`, where it has one, goes into the record. The
     navigator's near and far are the manifest's [camera] ones where config leaves them None (`with_scene_clip`).
+    actuation perturbs every move the robot makes (`ActuationNoise`). map_changes (map_changes.MapChanges): the world
+    differs from the map: the robot observes, collides and is judged in the changed world (`map_changes.world_field`),
+    takes the goal image there, and the navigator renders and plans with the map (`map_changes.map_scene`).
     """
     import beings_warp.baselines.methods as methods
 
     config = with_scene_clip(replace(methods.navigator_config(method, config), seed=seed), field)
-    occupancy = field.occupancy(task, config.robot_radius, config.occupancy_voxel, device=device)  # the manifest's [occupancy]
+    world, map_splats = field, field.splats(task).scene
+    if map_changes is not None and not map_changes.empty:
+        from beings_warp.evaluation.map_changes import map_scene, world_field
+
+        world, map_splats = world_field(field, task, map_changes), map_scene(field, task, map_changes)
+    occupancy = field.occupancy(task, config.robot_radius, config.occupancy_voxel, device=device, scene=map_splats)  # the manifest's [occupancy]
     for which in ("start", "goal"):
         occupancy.check_free(getattr(field.task(task), which), f"{field.name} {task} {which}")
-    robot = SimulatedRobot(field, task, device=device, camera_gap=camera_gap, seed=seed + 1)
-    goal = field.goal_image(task, device=device)
+    robot = SimulatedRobot(world, task, device=device, camera_gap=camera_gap, seed=seed + 1, actuation=actuation)
+    goal = world.goal_image(task, device=device)
     m = field.manifest
-    nav = Navigator(field.splats(task).scene, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor,
+    nav = Navigator(map_splats, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor,
                     occupancy=occupancy)
     nav.mpc.keep_views = keep_views
     nav = methods.build(method, nav, field, task, seed)
     truth = robot.truth
     rec = EpisodeRecord(field.name, task, seed, shortest_cost=truth.shortest_path().cost, config=asdict(config), method=method,
-                        extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)))
+                        extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)),
+                        actuation=asdict(actuation), map_changes=None if map_changes is None else map_changes.describe())
     for step in range(max_steps + 1):
         t0 = time.perf_counter()
         image = robot.observe()
