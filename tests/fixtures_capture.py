@@ -262,9 +262,12 @@ def object_capture(folder: Path, seed: int = 0, ground: bool = True, units_per_m
 ROOM = (np.array([-3.0, -4.0, 0.0]), np.array([3.0, 4.0, 2.6]))
 
 
-def room_capture(folder: Path, seed: int = 0, units_per_metre: float | None = None, tilt_deg: float = 3.0, cameras: int = 30, sh_degree: int = 3) -> Capture:
-    """The room of ROOM (floor, walls, a third of a ceiling, a table, a shelf, a sofa; spacing 0.2 m) with 150
-    floaters and 5 oversized splats, in a y-down PLY frame ply = S (x, -z, y), yawed at random, tilted by up to
+def room_capture(
+    folder: Path, seed: int = 0, units_per_metre: float | None = None, tilt_deg: float = 3.0, cameras: int = 30, sh_degree: int = 3, surface_scale: float = 1.0
+) -> Capture:
+    """The room of ROOM (floor, walls, a third of a ceiling, a table, a shelf, a sofa; spacing 0.2 m, splats of sigma
+    0.12 m (the ceiling's 0.15 m) times `surface_scale`: a capture of large surface splats above 2) with 150
+    floaters and 5 oversized splats (sigma 3..6 m whatever `surface_scale`), in a y-down PLY frame ply = S (x, -z, y), yawed at random, tilted by up to
     tilt_deg and shifted (S = units_per_metre, by default 30..60); a walk of `cameras` hand-held cameras 1.45..1.55 m
     high, pitched within 10 degrees and rolled within 3 (960 x 540, fx 700), written as transforms.json, a COLMAP
     text model (sparse_txt/) and a COLMAP binary model (sparse_bin/)."""
@@ -283,6 +286,8 @@ def room_capture(folder: Path, seed: int = 0, units_per_metre: float | None = No
     parts += _box(rng, [-1.0, 0.5, 0.0], [0.2, 1.3, 0.75], 0.2, [0.5, 0.3, 0.1])  # table (as a block)
     parts += _box(rng, [x1 - 0.4, -2.5, 0.0], [x1 - 0.01, -0.5, 1.8], 0.2, [0.3, 0.3, 0.3])  # shelf at the +x wall
     parts += _box(rng, [-1.0, -3.9, 0.0], [1.0, -3.0, 0.8], 0.2, [0.2, 0.4, 0.6])  # sofa at the -y wall
+    for part in parts:  # after the draws: the same scene but for the surfaces' sizes
+        part["scales"] = part["scales"] * surface_scale
     n_float = 150
     floaters = {"means": rng.uniform([x0, y0, 0.3], [x1, y1, h - 0.2], (n_float, 3)), "scales": rng.uniform(0.02, 0.1, (n_float, 3)),
                 "quats": np.tile([1.0, 0, 0, 0], (n_float, 1)), "opacities": rng.uniform(0.02, 0.3, n_float),
@@ -312,4 +317,37 @@ def room_capture(folder: Path, seed: int = 0, units_per_metre: float | None = No
     cap.cameras["transforms"] = write_transforms_json(folder / "transforms.json", cap)
     cap.cameras["colmap_txt"] = write_colmap_text(folder / "sparse_txt" / "0", cap)
     cap.cameras["colmap_bin"] = write_colmap_bin(folder / "sparse_bin" / "0", cap)
+    return cap
+
+
+def big_splat_capture(folder: Path, seed: int = 0, units_per_metre: float = 20.0, cameras: int = 16, median_sigma: float = 0.44) -> Capture:
+    """`synthetic.big_splat_room(seed=seed)` (issue 39's shop aisle: 8 x 6 x 3 m, two rows of shelves 1.8 m high
+    along a 2 m aisle, 9,080 splats of which a tenth opaque, median sigma_max `median_sigma`) in a y-down PLY frame
+    ply = S (x, -z, y) yawed at random and shifted (S = units_per_metre), with a walk of `cameras` hand-held cameras
+    down the aisle (x in -2.5..2.5 m, |y| <= 0.4 m, 1.15..1.25 m high, facing along it within 20 degrees, pitched
+    and rolled within 3), written as transforms.json (640 x 480, fx 500)."""
+    from beings_warp.scene.synthetic import BIG_SPLAT_ROOM_SIZE, big_splat_room
+
+    rng = np.random.default_rng(seed)
+    lx, ly, lz = BIG_SPLAT_ROOM_SIZE
+    scene = big_splat_room(seed=seed, median_sigma=median_sigma)
+    r = Y_DOWN_FROM_WORLD @ rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi))
+    ply_from_world = _similarity(units_per_metre, r, rng.uniform(-50, 50, 3))
+    world_cams = []
+    for k in range(cameras):
+        eye = [rng.uniform(-2.5, 2.5), rng.uniform(-0.4, 0.4), rng.uniform(1.15, 1.25)]
+        yaw = (0.0 if k % 2 else np.pi) + math.radians(rng.uniform(-20, 20))
+        world_cams.append(hand_held(eye, yaw, math.radians(rng.uniform(-3, 3)), math.radians(rng.uniform(-3, 3))))
+    world_cams = np.array(world_cams)
+    cap = Capture(
+        ply=scene.transformed(ply_from_world).to_ply(folder / "aisle.ply"),
+        cameras={},
+        ply_from_world=ply_from_world,
+        world_cameras=world_cams,
+        ply_cameras=_to_ply_cameras(ply_from_world, world_cams),
+        names=tuple(f"aisle_{k:03d}.jpg" for k in range(cameras)),
+        width=640, height=480, fx=500.0, fy=500.0,
+        room_lo=np.array([-lx / 2, -ly / 2, 0.0]), room_hi=np.array([lx / 2, ly / 2, lz]),
+    )  # fmt: skip
+    cap.cameras["transforms"] = write_transforms_json(folder / "transforms.json", cap)
     return cap

@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from fixtures_capture import ROOM, object_capture, room_capture, write_colmap_text, write_transforms_json
+from fixtures_capture import ROOM, big_splat_capture, object_capture, room_capture, write_colmap_text, write_transforms_json
 
 from beings_warp.scene.capture import (
     CaptureError,
@@ -23,7 +23,9 @@ from beings_warp.scene.capture import (
     read_colmap_model,
     world_cameras,
 )
+from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.manifest import ManifestError, load_manifest
+from beings_warp.scene.occupancy import FreeSpaceRule
 
 UP_DEG, FLOOR_M = 1.0, 0.02
 ROOM_X, ROOM_Y = (ROOM[0][0], ROOM[1][0]), (ROOM[0][1], ROOM[1][1])
@@ -102,6 +104,7 @@ def test_up_and_floor_of_a_room_with_and_without_cameras(tmp_path, seed):
         assert floor_error(result, cap) < FLOOR_M, result.floor.how
         assert result.floor.plane
         assert any("assuming the PLY is in metres" in w for w in result.warnings)  # no scale given
+        assert result.sigmas == 2 and len(result.free_space.tried) == 1 and result.free_space.assumed_units  # measured, never lowered
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -130,6 +133,7 @@ def test_camera_height_sets_the_scale(room, figure, tmp_path):
         result = import_capture(cap.ply, tmp_path / "s.toml", cams, ImportConfig(camera_height=true_median))
         assert result.scale * cap.units_per_metre == pytest.approx(1.0, rel=tol)
         assert not any("assuming" in w for w in result.warnings)
+        assert result.sigmas == 2 and result.free_space.met and len(result.free_space.tried) == 1  # small splats: the default kept
     result = import_capture(room.ply, tmp_path / "given.toml", None, ImportConfig(scale=1 / room.units_per_metre))
     assert result.scale == pytest.approx(1 / room.units_per_metre)
     with pytest.raises(CaptureError, match="--camera-height needs --cameras"):
@@ -156,6 +160,12 @@ def test_the_written_manifest_loads_and_its_room_box_holds_the_room(room, tmp_pa
     assert np.all(slo >= lo) and np.all(shi <= hi) and slo[2] < 1.5 < shi[2]
     text = out.read_text()
     assert "# [tasks.capture]" in text and "world_from_ply" in text
+    assert m.occupancy.max_sigma == pytest.approx(3 * 0.12, rel=0.02)  # 3 x the surfaces' 0.12 m (the scale within 1 %)
+    free = result.free_space  # the room of 0.12 m splats leaves most of its search box free at the default sigmas
+    assert m.occupancy.sigmas == 2 == result.sigmas and free.met and free.tried == ((2.0, free.share),) and free.share > 0.6
+    assert f"# sigmas: 2 leaves {100 * free.share:.3g} % of the search box's voxels (0.1 m) at z = " in text and "sigmas = 2\n" in text
+    assert next(t for t in result.summary() if t.startswith("free space ")).endswith("free at [occupancy] sigmas 2")
+    assert "# max_sigma: max(0.25 m, 3 x 0.12" in text and "the median sigma_max of the 3781 splats of opacity >= 0.5" in text
     picture = cv2.imread(str(result.picture))
     assert picture is not None and picture.shape[1] > 400 and result.picture == out.with_suffix(".png")
 
@@ -180,6 +190,127 @@ def test_a_ply_manifest_may_leave_out_room_and_search(room, tmp_path):
     with pytest.raises(ManifestError, match=r"missing field room"):  # a built room still needs its [room]
         (tmp_path / "built.toml").write_text('name = "b"\n[search]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\n')
         load_manifest(tmp_path / "built.toml")
+
+
+def test_a_capture_of_large_surface_splats_keeps_its_walls(tmp_path, one_device):
+    """The room with its surface splats 3 times larger (sigma 0.36 m, the ceiling's 0.45 m; the 5 oversized splats
+    3..6 m), imported with --camera-height: [occupancy] max_sigma is max(0.25 m, 3 x the median sigma_max of the
+    opaque splats) in the manifest's metres (computed here from the PLY and the import's scale), its derivation in a
+    comment and in the summary; the planner's map keeps the walls (lines across the room at 1.5 m are occupied
+    within 0.3 m of each wall) and drops the 5 oversized splats, where max_sigma 0.25 m drops every surface."""
+    from beings_warp.evaluation import catalog
+
+    cap = room_capture(tmp_path / "capture", seed=11, surface_scale=3.0)
+    out = tmp_path / "big.toml"
+    result = import_capture(cap.ply, out, cap.cameras["transforms"], ImportConfig(camera_height=1.5))
+    ply = GaussianScene.from_ply(cap.ply)
+    opaque = np.sort(ply.scales.max(axis=1)[ply.opacities >= 0.5].astype(np.float64) * result.scale)
+    n = len(opaque)
+    median = (opaque[(n - 1) // 2] + opaque[n // 2]) / 2
+    assert 0.34 < median < 0.38  # the walls' 0.36 m
+    field = catalog.load(out)
+    assert field.manifest.occupancy.max_sigma == pytest.approx(max(0.25, 3 * median), rel=1e-3) == result.max_sigma
+    assert f"max_sigma = {result.max_sigma:g}\n" in out.read_text() and f"3 x {median:.4g} m" in out.read_text()
+    line = next(t for t in result.summary() if t.startswith("occupancy  "))
+    assert f"max_sigma {result.max_sigma:g} m" in line and "median sigma_max" in line and "ignores the 5 opaque splats" in line
+
+    frame = np.asarray(field.manifest.world_from_ply) @ cap.ply_from_world  # the true room's metres into the manifest's
+    along_x = np.column_stack([np.linspace(-2.9, 2.9, 59), np.full(59, 2.5), np.full(59, 1.5)])
+    along_y = np.column_stack([np.full(79, -2.0), np.linspace(-3.9, 3.9, 79), np.full(79, 1.5)])
+    by_walls = np.concatenate([along_x[np.abs(along_x[:, 0]) > 2.7], along_y[np.abs(along_y[:, 1]) > 3.7]])
+    points = by_walls @ frame[:3, :3].T + frame[:3, 3]
+    lo, hi = np.array(field.manifest.room_min), np.array(field.manifest.room_max)
+    assert np.all((points > lo) & (points < hi))  # inside the room box: occupied only where a splat marks them
+    occ = field.occupancy(device=one_device)
+    assert occ.counts["oversized"] == 5 and occ.counts["obstacles"] > 0.9 * n
+    assert occ.occupied(points).all(), occ.explain(points[~occ.occupied(points)][0])
+    text = out.read_text()
+    (tmp_path / "absolute.toml").write_text(text.replace(f"max_sigma = {result.max_sigma:g}\n", "max_sigma = 0.25\n"))
+    absolute = catalog.load(tmp_path / "absolute.toml").occupancy(device=one_device)
+    assert absolute.counts["obstacles"] == 0 and not absolute.occupied(points).any()
+
+
+def plain_free_share(occupancy, lo, hi, z: float, sigmas: float) -> float:
+    """The free share by its definition, in float64: of the voxel centres c = origin + (i + 1/2) voxel with x, y in
+    [lo, hi] in the layer holding z, those farther than r + sigmas sigma_max from every obstacle splat's mean."""
+    o, v = occupancy.origin, occupancy.voxel
+    axes = [o[a] + (np.arange(occupancy.host_grid().shape[a]) + 0.5) * v for a in (0, 1)]
+    xs, ys = (c[(c >= lo[a]) & (c <= hi[a])] for a, c in enumerate(axes))
+    zc = o[2] + (math.floor((z - o[2]) / v) + 0.5) * v
+    centres = np.stack(np.meshgrid(xs, ys, [zc], indexing="ij"), -1).reshape(-1, 3)
+    d = np.linalg.norm(centres[:, None, :] - occupancy.obstacle_means[None].astype(np.float64), axis=2)
+    reach = occupancy.radius + sigmas * occupancy.obstacle_sigma.astype(np.float64)
+    return float(np.mean(~np.any(d <= reach[None], axis=1)))
+
+
+def test_a_capture_whose_large_splats_fill_the_room_gets_a_smaller_sigmas(tmp_path, one_device):
+    """Issue 39's shop aisle (`big_splat_capture`, a fresh seed: opaque splats of median sigma 0.44 m): at the default
+    2 sigma their reach fills the search box, so the import lowers [occupancy] sigmas to the first of 1.5, 1, 0.75,
+    0.5 that leaves >= 20 % of the search box's voxels at camera height free, writes it with the share at each value
+    tried, and says so; the planner's map of the written manifest (FieldScene.occupancy, the whole grid) has those
+    shares (and the plain definition's), keeps the shelves and walls occupied and the aisle free."""
+    from dataclasses import replace
+
+    from beings_warp.evaluation import catalog
+
+    seed = int(np.random.default_rng().integers(1 << 20))
+    cap = big_splat_capture(tmp_path / "capture", seed=seed)
+    out = tmp_path / "aisle.toml"
+    result = import_capture(cap.ply, out, cap.cameras["transforms"], ImportConfig(camera_height=1.2, device=one_device))
+    free, rule = result.free_space, FreeSpaceRule()
+    assert free.met and free.sigmas < 2 and free.share >= rule.min_free, (seed, free)
+    steps = [k for k, _ in free.tried]
+    assert steps == list(rule.steps[: len(steps)]) and steps[-1] == free.sigmas, (seed, free)
+    assert all(v < rule.min_free for _, v in free.tried[:-1]) and free.tried[0] == (2.0, 0.0), (seed, free)  # none free at the default
+    assert free.z == pytest.approx(1.2, abs=0.02) and free.z_how == "the cameras' median height"
+    field = catalog.load(out)
+    m = field.manifest
+    assert m.occupancy.sigmas == free.sigmas and m.occupancy.max_sigma == result.max_sigma
+    text = out.read_text()
+    shares = ", ".join(f"{k:g}: {'0 %' if v == 0 else f'{100 * v:.3g} %'}" for k, v in free.tried)
+    assert f"# sigmas: lowered from 2 to {free.sigmas:g}" in text and f"at sigmas {shares} (wanted >= 20 %)" in text and f"sigmas = {free.sigmas:g}\n" in text
+    line = next(t for t in result.summary() if t.startswith("free space "))
+    assert f"free at [occupancy] sigmas {free.sigmas:g}: lowered from 2 (sigmas {shares}; wanted >= 20 %)" in line
+    assert not any("free voxel" in w or "free at [occupancy]" in w for w in result.warnings)
+
+    for k, share in free.tried:  # the whole grid, as a run builds it, at each value tried
+        occ = catalog.FieldScene(replace(m, occupancy=replace(m.occupancy, sigmas=k))).occupancy(device=one_device)
+        assert occ.free_share(m.search_min, m.search_max, free.z) == pytest.approx(share, abs=1e-3), (seed, k)
+        assert plain_free_share(occ, m.search_min, m.search_max, free.z, k) == pytest.approx(share, abs=2e-3), (seed, k)
+    occ = field.occupancy(device=one_device)
+    frame = np.asarray(m.world_from_ply) @ cap.ply_from_world  # the true shop's metres into the manifest's
+    (x0, y0, _), (x1, y1, _) = cap.room_lo, cap.room_hi
+    line_along = lambda a, b, n, fixed, axis: np.insert(np.column_stack([np.linspace(a, b, n), np.full(n, 1.2)]), axis, fixed, axis=1)
+    walls = [line_along(y0 + 0.1, y1 - 0.1, 59, x, 0) for x in (x0 + 0.1, x1 - 0.1)] + [line_along(x0 + 0.1, x1 - 0.1, 79, y, 1) for y in (y0 + 0.1, y1 - 0.1)]
+    shelves = [line_along(-2.9, 2.9, 59, y, 1) for y in (-1.5, 1.5)]  # the shelf rows' middles (synthetic.BIG_SPLAT_SHELVES)
+    aisle = line_along(-2.5, 2.5, 51, 0.0, 1)
+    held = lambda p: occ.occupied(p @ frame[:3, :3].T + frame[:3, 3])
+    wall_share = [held(w).mean() for w in walls]  # holes where no opaque splat lies within r + sigmas sigma_max: fewer than a fifth
+    assert np.mean(np.concatenate([held(w) for w in walls])) >= 0.8 and min(wall_share) >= 0.6, (seed, wall_share)
+    assert np.mean(np.concatenate([held(s) for s in shelves])) >= 0.9 and min(held(s).mean() for s in shelves) >= 0.75, (seed, free)
+    assert held(aisle).mean() <= 0.1, seed
+
+
+def test_an_import_whose_map_has_no_free_voxel_writes_it_and_warns_once(tmp_path, capsys):
+    """Splats of median sigma 2 m: no sigmas tried frees a voxel of the search box at camera height; `beings scene
+    import` still writes the manifest (sigmas kept at 2, the comment saying why) and prints one warning naming the
+    values, no traceback; a narrower rule (one step) gives the same through the API."""
+    pytest.importorskip("tyro")
+    from beings_warp.cli import main
+
+    cap = big_splat_capture(tmp_path / "capture", seed=1, median_sigma=2.0)
+    out = tmp_path / "fog.toml"
+    assert main(["scene", "import", str(cap.ply), "--cameras", str(cap.cameras["transforms"]), "--camera-height", "1.2", "--out", str(out)]) == 0
+    printed = capsys.readouterr()
+    assert "Traceback" not in printed.err + printed.out
+    lines = [t for t in printed.err.splitlines() if "free voxel" in t]
+    assert len(lines) == 1 and lines[0].startswith("warning: the planner's map has no free voxel among the search box's voxels (0.1 m) at z = 1.2"), printed.err
+    assert "[occupancy] sigmas 2: 0 %, 1.5: 0 %, 1: 0 %, 0.75: 0 %, 0.5: 0 %; max_sigma " in lines[0] and "BlockedError" in lines[0]
+    m = load_manifest(out)
+    assert m.occupancy.sigmas == 2 and "# sigmas: kept at 2: no value tried frees any of" in out.read_text()
+    assert "free space 0 % of the search box's voxels" in printed.out and "kept, no value tried frees any" in printed.out
+    result = import_capture(cap.ply, tmp_path / "one.toml", cap.cameras["transforms"], ImportConfig(camera_height=1.2, free_space=FreeSpaceRule(steps=(2.0,))))
+    assert result.sigmas == 2 and result.free_space.tried == ((2.0, 0.0),) and sum("no free voxel" in w for w in result.warnings) == 1
 
 
 # ------------------------------------------------------------------ bad input

@@ -12,8 +12,19 @@ import beings_warp.evaluation.catalog as scenes
 from beings_warp.navigation.belief import GridBelief
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.manifest import ManifestError
-from beings_warp.scene.occupancy import BlockedError, Occupancy, OccupancyConfig, camera_rays
-from beings_warp.scene.synthetic import random_scene
+from beings_warp.scene.occupancy import (
+    BlockedError,
+    FreeSpaceRule,
+    Occupancy,
+    OccupancyConfig,
+    OccupancyLayer,
+    RelativeSigma,
+    camera_rays,
+    lower_sigmas,
+    opaque_sigma_percentile,
+    relative_max_sigma,
+)
+from beings_warp.scene.synthetic import BIG_SPLAT_ROOM_SIZE, big_splat_room, random_scene
 
 R = 0.25  # robot radius
 VOXEL = 0.1
@@ -151,6 +162,190 @@ def test_a_shop_of_large_splats_leaves_free_cells_and_without_the_limit_is_one_e
     blocked = Occupancy.from_splats(scene, R, VOXEL, device=one_device, room=room, config=OccupancyConfig(max_sigma=math.inf))
     with pytest.raises(BlockedError, match=r"search box \(x -2\.50\.\.2\.50.*has no free voxel.*sigma_max.*\[occupancy\]"):
         Navigator(scene, np.zeros((48, 64, 3)), Camera.from_fov(64, 48), lo, hi, device=one_device, occupancy=blocked)
+
+
+def plain_percentile(values, q: float) -> float:
+    """The q-th percentile by its definition with linear interpolation between order statistics: v_(i) + f (v_(i+1) -
+    v_(i)) at rank q / 100 (n - 1) = i + f over the sorted values v_(0..n-1)."""
+    v = sorted(float(x) for x in values)
+    rank = q / 100.0 * (len(v) - 1)
+    i = math.floor(rank)
+    j = min(i + 1, len(v) - 1)
+    return v[i] + (rank - i) * (v[j] - v[i])
+
+
+def test_the_relative_max_sigma_rule_on_fresh_random_sigmas():
+    """relative_max_sigma = max(floor, factor x P_q{sigma_max_i : opacity_i >= min_opacity}), against a plain loop on
+    fresh log-normal sigmas and uniform opacities under fresh rules; the defaults are max(0.25, 3 x the median)."""
+    rng = np.random.default_rng()
+    for _ in range(25):
+        g = int(rng.integers(1, 300))
+        sigmas = np.exp(rng.normal(math.log(rng.uniform(0.01, 1.0)), rng.uniform(0.1, 1.5), g))
+        opacities = rng.uniform(0.0, 1.0, g)
+        rule = RelativeSigma(floor=rng.uniform(0.05, 0.5), factor=rng.uniform(1.0, 6.0), percentile=rng.uniform(0.0, 100.0), min_opacity=rng.uniform(0.1, 0.9))
+        opaque = [s for s, o in zip(sigmas, opacities) if o >= rule.min_opacity]
+        expected = rule.floor if not opaque else max(rule.floor, rule.factor * plain_percentile(opaque, rule.percentile))
+        assert relative_max_sigma(sigmas, opacities, rule) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+        assert opaque_sigma_percentile(sigmas, opacities, rule)[1] == len(opaque)
+    # the defaults: 3 x the median of the opaque ones (a translucent giant not counted), never below 0.25 m
+    assert RelativeSigma() == RelativeSigma(floor=0.25, factor=3.0, percentile=50.0, min_opacity=0.5)
+    assert relative_max_sigma([0.5, 0.1, 0.3, 9.0], [0.9, 0.6, 0.5, 0.2]) == pytest.approx(0.9)
+    assert relative_max_sigma([0.5, 0.1, 0.3, 0.7], [0.9, 0.6, 0.5, 0.5]) == pytest.approx(1.2)  # even count: (0.3 + 0.5) / 2
+    assert relative_max_sigma([0.02, 0.03, 0.04], [0.9, 0.9, 0.9]) == 0.25
+    assert relative_max_sigma([5.0], [0.1]) == 0.25  # nothing opaque: the floor
+    for sigmas, opacities, message in (([0.1, 0.2], [0.9], "two 1-D arrays of one length"), ([0.1, np.nan], [0.9, 0.9], "finite numbers >= 0"),
+                                       ([-0.1], [0.9], "finite numbers >= 0")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            relative_max_sigma(sigmas, opacities)
+    for bad, message in (({"factor": 0.0}, r"RelativeSigma\.factor must be a finite number > 0, got 0\.0"),
+                         ({"percentile": 101}, r"RelativeSigma\.percentile must be a finite number in \[0, 100\], got 101"),
+                         ({"floor": math.inf}, r"RelativeSigma\.floor must be a finite number > 0, got inf")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            RelativeSigma(**bad)
+
+
+def test_a_capture_of_large_splats_keeps_its_walls_under_the_relative_limit(one_device):
+    """`big_splat_room` (opaque median sigma 0.42..0.46 m, fresh seed): max_sigma 0.25 m drops nearly all its opaque
+    splats, and the lines across the room at 2.2 m (above the shelves) meet no occupied voxel by the walls; the
+    relative limit (3 x the median) keeps most of them (the rest: those larger than it, and floaters), and the lines
+    are occupied at every wall."""
+    seed = int(np.random.default_rng().integers(1 << 20))
+    scene = big_splat_room(seed=seed)
+    sigma, opacity = scene.scales.max(axis=1).astype(np.float64), scene.opacities
+    opaque = sigma[opacity >= 0.5]
+    limit = relative_max_sigma(sigma, opacity)
+    assert limit == pytest.approx(max(0.25, 3.0 * plain_percentile(opaque, 50.0)), rel=1e-12) and limit > 1.0, seed
+    lx, ly, lz = BIG_SPLAT_ROOM_SIZE
+    room = ([-lx / 2, -ly / 2, 0.0], [lx / 2, ly / 2, lz])
+    along_x = np.column_stack([np.linspace(-lx / 2 + 0.05, lx / 2 - 0.05, 80), np.zeros(80), np.full(80, 2.2)])
+    along_y = np.column_stack([np.full(60, -2.0), np.linspace(-ly / 2 + 0.05, ly / 2 - 0.05, 60), np.full(60, 2.2)])
+    by_walls = np.concatenate([along_x[np.abs(along_x[:, 0]) > lx / 2 - 0.3], along_y[np.abs(along_y[:, 1]) > ly / 2 - 0.3]])
+    kept = Occupancy.from_splats(scene, R, VOXEL, device=one_device, config=OccupancyConfig(max_sigma=limit), room=room)
+    assert kept.counts["oversized"] == np.sum(opaque > limit) and kept.counts["obstacles"] >= 0.85 * len(opaque), (seed, kept.counts)
+    assert kept.occupied(by_walls).all(), seed
+    absolute = Occupancy.from_splats(scene, R, VOXEL, device=one_device, config=OccupancyConfig(), room=room)
+    assert absolute.counts["obstacles"] <= 0.1 * len(opaque), (seed, absolute.counts)
+    assert not absolute.occupied(by_walls).any(), seed
+
+
+def layer_cells(origin, voxel, shape, lo, hi, z):
+    """By the definition: the x and y indices of the voxels whose centres origin + (i + 1/2) voxel lie in [lo, hi],
+    and the z index of the voxel holding z."""
+    cols = [np.array([i for i in range(shape[a]) if lo[a] <= origin[a] + (i + 0.5) * voxel <= hi[a]]) for a in (0, 1)]
+    return cols[0], cols[1], math.floor((z - origin[2]) / voxel)
+
+
+def test_a_layer_is_the_published_rule_at_any_sigmas(one_device):
+    """OccupancyLayer (the import's free-space check): the voxels at height z over a box's columns under a fresh
+    [occupancy] sigmas are those of the published rule (plain NumPy, `published_grid`) on fresh random scenes, and its
+    free share is their free fraction."""
+    rng = np.random.default_rng()
+    for _ in range(2):
+        seed = int(rng.integers(1 << 30))
+        scene = random_scene(300, seed=seed, lo=(-1.0, -1.5, 0.0), hi=(1.5, 1.5, 1.2), scale_range=(0.02, 0.4))
+        lo, hi = rng.uniform([-1.2, -1.6, 0.0], [0.0, 0.0, 0.5]), rng.uniform([0.3, 0.3, 0.6], [1.8, 1.8, 1.2])
+        z = float(rng.uniform(lo[2], hi[2]))
+        layer = OccupancyLayer.from_splats(scene, R, lo, hi, z, VOXEL, one_device, OccupancyConfig.exact(), reach_sigmas=3.0)
+        for sigmas in (3.0, float(rng.uniform(0.3, 3.0)), 0.5):
+            grid, edge, origin = published_grid(scene, sigmas=sigmas)
+            ii, jj, k = layer_cells(origin, VOXEL, grid.shape, lo, hi, z)
+            want, band = grid[np.ix_(ii, jj, [k])], edge[np.ix_(ii, jj, [k])]
+            ours = layer.grid(sigmas) > 0
+            assert ours.shape == want.shape and not ((ours != want) & ~band).any(), (seed, sigmas)
+            assert layer.free_share(sigmas) == pytest.approx(1.0 - ours.mean(), abs=1e-12)
+            assert abs(layer.free_share(sigmas) - (1.0 - want.mean())) <= band.mean() + 1e-12, (seed, sigmas)
+    with pytest.raises(ValueError, match=r"OccupancyLayer\.sigmas must be a finite number in \[0, 3\], got 4"):
+        layer.grid(4)
+
+
+def test_a_layer_is_the_planners_grid_with_its_filters_room_and_cameras(one_device):
+    """With the capture filters (floaters among all candidates, oversized splats), a room box and capture cameras
+    that grow the grid (so shift its voxels off the room's corner), the layer is the full grid's (Occupancy.from_splats:
+    the same voxels, `Occupancy.free_share`) at every sigmas up to reach_sigmas; past the room box, where the grid
+    is free along capture cameras' rays, the layer (which does not carve) counts it occupied; z outside the grid
+    leaves no free voxel; a box thinner than a voxel is the column at its middle."""
+    rng = np.random.default_rng()
+    seed = int(rng.integers(1 << 30))
+    scene = random_scene(400, seed=seed, lo=(-2.0, -2.0, 0.0), hi=(2.0, 2.0, 2.5), scale_range=(0.02, 0.5))
+    room = (np.array([-2.0, -2.0, 0.0]) + rng.uniform(-0.05, 0.05, 3), np.array([2.0, 2.0, 2.5]) + rng.uniform(-0.05, 0.05, 3))
+    cams = np.column_stack([rng.uniform(-2.4, 2.4, 6), rng.uniform(-2.4, 2.4, 6), rng.uniform(1.0, 1.6, 6)])
+    cams[0, :2] = [-2.3, -2.2]  # within the margin of the room's corner: the grid grows
+    lo, hi = room[0] + [0.25, 0.25, 0.8], room[1] - [0.25, 0.25, 0.9]
+    cfg = OccupancyConfig(max_sigma=0.4)
+    shares = []
+    for z in (float(rng.uniform(lo[2], hi[2])), 1.05):
+        layer = OccupancyLayer.from_splats(scene, R, lo, hi, z, VOXEL, one_device, cfg, room, cams, reach_sigmas=2.0)
+        for sigmas in (2.0, float(rng.uniform(0.5, 2.0)), 0.5):
+            full = Occupancy.from_splats(scene, R, VOXEL, device=one_device, config=OccupancyConfig(max_sigma=0.4, sigmas=sigmas), room=room,
+                                         camera_centres=cams)  # fmt: skip
+            assert np.any(full.origin < room[0] - 1e-6), "the cameras grow the grid"
+            assert full.counts["isolated"] > 0 and full.counts["oversized"] > 0, full.counts
+            ii, jj, k = layer_cells(full.origin, VOXEL, full.host_grid().shape, lo, hi, z)
+            want = full.host_grid()[np.ix_(ii, jj, [k])] > 0
+            ours = layer.grid(sigmas) > 0
+            assert ours.shape == want.shape and np.mean(ours != want) <= 1e-3, (seed, z, sigmas)  # the float32 voxel centres alone may differ
+            assert layer.free_share(sigmas) == pytest.approx(full.free_share(lo, hi, z), abs=1e-3) == pytest.approx(1.0 - want.mean(), abs=1e-3)
+            shares.append(full.free_share(lo, hi, z))
+    assert any(0.05 < v < 0.95 for v in shares) and shares[2] > shares[0], (seed, shares)  # some voxels free, more at smaller sigmas
+    # past the room box the grid is occupied but where capture cameras saw through; the layer does not carve
+    walls = scene_of(room_walls(4.0, 2.5, 0.1), 0.03)
+    square = (np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.5]))
+    yaws = rng.uniform(-np.pi, np.pi) + np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    ring = np.column_stack([2.6 * np.cos(yaws), 2.6 * np.sin(yaws), np.full(8, 1.3)])
+    wide_lo, wide_hi = square[0] - [0.5, 0.5, 0.0], square[1] + [0.5, 0.5, 0.0]
+    full = Occupancy.from_splats(walls, R, VOXEL, device=one_device, config=cfg, room=square, camera_centres=ring)
+    ours = OccupancyLayer.from_splats(walls, R, wide_lo, wide_hi, 1.3, VOXEL, one_device, cfg, square, ring).grid(cfg.sigmas) > 0
+    ii, jj, k = layer_cells(full.origin, VOXEL, full.host_grid().shape, wide_lo, wide_hi, 1.3)
+    want = full.host_grid()[np.ix_(ii, jj, [k])] > 0
+    centres = full.origin[:2] + (np.stack(np.meshgrid(ii, jj, indexing="ij"), -1) + 0.5) * VOXEL
+    in_room = np.all((centres > square[0][:2] + VOXEL) & (centres < square[1][:2] - VOXEL), axis=-1)
+    out_room = np.any((centres < square[0][:2] - VOXEL) | (centres > square[1][:2] + VOXEL), axis=-1)
+    assert ours.shape == want.shape and np.mean((ours != want)[in_room]) <= 1e-3 and (~ours[in_room]).any()
+    assert ours[out_room].all() and (~want[out_room]).mean() > 0.05, "the cameras carve some of it; the layer keeps it occupied"
+    full = Occupancy.from_splats(scene, R, VOXEL, device=one_device, config=cfg, room=room)
+    assert full.free_share(lo, hi, room[1][2] + 0.5) == 0.0 == full.free_share(lo, hi, room[0][2] - 0.05)  # outside the grid: occupied
+    assert OccupancyLayer.from_splats(scene, R, lo, hi, room[1][2] + 0.5, VOXEL, one_device, cfg, room).free_share(1.0) == 0.0
+    thin_lo, thin_hi = np.array([0.31, -1.0, 1.0]), np.array([0.33, 1.0, 1.5])  # thinner than a voxel in x
+    i = math.floor((0.32 - full.origin[0]) / VOXEL)
+    _, jj, k = layer_cells(full.origin, VOXEL, full.host_grid().shape, thin_lo, thin_hi, 1.2)
+    want = 1.0 - np.mean(full.host_grid()[i, jj, k] > 0)
+    assert full.free_share(thin_lo, thin_hi, 1.2) == pytest.approx(want, abs=1e-12)
+    thin = OccupancyLayer.from_splats(scene, R, thin_lo, thin_hi, 1.2, VOXEL, one_device, cfg, room)
+    assert thin.shape == (1, len(jj), 1) and thin.free_share(2.0) == pytest.approx(want, abs=1.01 / len(jj))  # a float32 voxel centre at most
+
+
+def test_lower_sigmas_takes_the_first_step_that_leaves_enough_free_space():
+    """lower_sigmas against a plain reading of its rule on fresh non-increasing shares: the first step whose share
+    reaches min_free; else the first of the largest share where it is > 0; else the first step. The steps after
+    the chosen one are not tried."""
+    rng = np.random.default_rng()
+    for _ in range(200):
+        n = int(rng.integers(1, 6))
+        steps = tuple(sorted(rng.choice([3.0, 2.0, 1.5, 1.0, 0.75, 0.5, 0.25], n, replace=False), reverse=True))
+        shares = np.sort(rng.choice([0.0, 0.0, 0.05, 0.1, 0.19, 0.2, 0.4, 0.9], n))  # one share per step, rising as sigmas falls
+        rule = FreeSpaceRule(min_free=float(rng.choice([0.0, 0.1, 0.2, 0.5])), steps=steps)
+        asked = []
+        share_of = dict(zip(steps, shares))
+        sigmas, tried, met = lower_sigmas(lambda k, asked=asked, share_of=share_of: asked.append(k) or share_of[k], rule)
+        enough = [k for k in steps if share_of[k] >= rule.min_free]
+        if enough:
+            want, want_met = enough[0], True
+        elif max(shares) > 0:
+            want, want_met = next(k for k in steps if share_of[k] == max(shares)), False
+        else:
+            want, want_met = steps[0], False
+        assert (sigmas, met) == (want, want_met), (steps, shares, rule)
+        stop = steps.index(enough[0]) + 1 if enough else n
+        assert asked == list(steps[:stop]) and tried == tuple((k, share_of[k]) for k in steps[:stop])
+    assert FreeSpaceRule() == FreeSpaceRule(min_free=0.2, steps=(2.0, 1.5, 1.0, 0.75, 0.5), voxel=0.1)
+    assert FreeSpaceRule().steps[0] == OccupancyConfig().sigmas  # the first value tried is the default
+    for bad, message in (({"min_free": 1.5}, r"FreeSpaceRule\.min_free must be a finite number in \[0, 1\], got 1\.5"),
+                         ({"steps": ()}, r"FreeSpaceRule\.steps must be one or more finite numbers >= 0"),
+                         ({"steps": (2.0, -1.0)}, r"FreeSpaceRule\.steps must be one or more finite numbers >= 0 .*got \(2\.0, -1\.0\)"),
+                         ({"steps": (1.0, 2.0)}, r"FreeSpaceRule\.steps must decrease .*got \(1\.0, 2\.0\)"),
+                         ({"voxel": 0}, r"FreeSpaceRule\.voxel must be a finite number > 0, got 0")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            FreeSpaceRule(**bad)
 
 
 def test_carving_frees_voxels_along_camera_rays(device):

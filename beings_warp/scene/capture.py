@@ -31,6 +31,19 @@ The up axis and the floor, in order of trust:
 The scale is `--scale`, or `--camera-height H` (the cameras' median height above the floor becomes H metres), or 1
 with a warning: a PLY frame's units are arbitrary (COLMAP's are set by its first pair of images).
 
+The planner's size limit on obstacle splats, [occupancy] max_sigma, is relative to the capture's own splats
+(`occupancy.relative_max_sigma`, `ImportConfig.max_sigma_rule`): max(0.25 m, 3 x the median sigma_max of the splats
+of opacity >= 0.5, in the world frame), so surfaces made of large splats stay obstacles and splats far larger than
+the typical one (background, sky, blur) do not; the manifest's comment and the summary say how it was found.
+Those kept mark r + sigmas x sigma_max around them ([occupancy] sigmas, 2), which for large splats can fill the
+room: the import builds the planner's map it is about to write (`measure_free_space`: the layer of
+`Occupancy.from_splats`' voxels at camera height over the search box, on the CPU) and, where less than
+`FreeSpaceRule.min_free` (20 %) of them is free, lowers sigmas through 2, 1.5, 1, 0.75, 0.5 until it is met
+(`occupancy.lower_sigmas`), writing the value chosen with the share at each value tried; where no value frees a
+voxel it warns (a run on the manifest would stop at once with BlockedError). Without --scale or --camera-height
+(the PLY's units taken for metres, so the robot's radius and the search heights are not physical) it measures
+and reports the share at 2 but does not lower it.
+
 Camera files (all give OpenCV camera axes in the PLY frame, `CapturePoses`):
 - the Inria code's cameras.json: a list of {id, img_name, width, height, position (the centre), rotation (3x3 rows of
   world-from-camera), fx, fy};
@@ -50,14 +63,22 @@ import json
 import math
 import os
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from beings_warp.atomic import private_sibling, replace_from
 from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat, split_similarity
-from beings_warp.scene.occupancy import OccupancyConfig
+from beings_warp.scene.occupancy import (
+    FreeSpaceRule,
+    OccupancyConfig,
+    OccupancyLayer,
+    RelativeSigma,
+    lower_sigmas,
+    opaque_sigma_percentile,
+    relative_max_sigma,
+)
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips camera y and z: OpenGL (y up, z back) <-> OpenCV (y down, z forward)
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
@@ -474,6 +495,9 @@ class ImportConfig:
     max_points: int = 200_000  # opaque splats used for the statistics (a fixed random subset beyond)
     search_points: int = 20_000  # of those, the ones the direction searches bin
     seed: int = 0
+    max_sigma_rule: RelativeSigma = field(default_factory=RelativeSigma)  # the manifest's [occupancy] max_sigma, relative to the capture's splats
+    free_space: FreeSpaceRule = field(default_factory=FreeSpaceRule)  # the free share the manifest's [occupancy] sigmas must leave
+    device: str = "cpu"  # the Warp device the free-space check marks its voxels on
 
     def __post_init__(self) -> None:
         for name in ("scale", "camera_height"):
@@ -862,6 +886,15 @@ class CaptureImport:
     splats: int
     opaque: int
     warnings: tuple[str, ...] = ()
+    max_sigma: float = OccupancyConfig.max_sigma  # the manifest's [occupancy] max_sigma (world units)
+    max_sigma_how: str = ""  # how it was derived (`max_sigma_text`)
+    oversized: int = 0  # opaque splats of sigma over it: no obstacles
+    free_space: FreeSpace | None = None  # the manifest's [occupancy] sigmas and the free shares it was chosen by
+
+    @property
+    def sigmas(self) -> float:
+        """The manifest's [occupancy] sigmas."""
+        return OccupancyConfig.sigmas if self.free_space is None else self.free_space.sigmas
 
     def summary(self) -> list[str]:
         f = lambda v: "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
@@ -873,6 +906,8 @@ class CaptureImport:
             f"room       {size[0]:.2f} x {size[1]:.2f} x {size[2]:.2f} m: {f(self.room_min)}..{f(self.room_max)}",
             f"search     {f(self.search_min)}..{f(self.search_max)}",
             f"camera     {self.camera.width}x{self.camera.height}, {self.camera.fov:g} deg ({self.camera.how})",
+            f"occupancy  max_sigma {self.max_sigma:g} m: {self.max_sigma_how}; the planner ignores the {self.oversized} opaque splats above it",
+            *([f"free space {self.free_space.summary()}"] if self.free_space is not None else []),
             f"wrote      {self.manifest} and {self.picture}",
         ]
 
@@ -902,8 +937,14 @@ def manifest_text(
     splats: int,
     sh_degree: int,
     cameras_rel: str | None = None,
+    max_sigma: float | None = None,
+    max_sigma_how: str = "",
+    sigmas: float | None = None,
+    sigmas_how: str = "",
 ) -> str:
-    """The manifest, commented: what each value is and how the import found it."""
+    """The manifest, commented: what each value is and how the import found it; [occupancy] max_sigma is `max_sigma`
+    (derived as `max_sigma_how` says) and sigmas `sigmas` (chosen as `sigmas_how` says) where given, else
+    OccupancyConfig's defaults."""
     matrix = ",\n".join("  [" + ", ".join(f"{x:.10g}" for x in row) + "]" for row in world_from_ply)
     up = ", ".join(f"{x:.6f}" for x in floor.up)
     lines = [
@@ -950,7 +991,9 @@ def manifest_text(
         "[occupancy]",
         "# which splats the planner treats as obstacles (each marks the voxels within the robot radius + sigmas x its",
         "# largest sigma); the defaults, for a capture: see docs/design.md, Occupancy",
-        *(f"{key} = {value}" for key, value in occupancy_defaults().items()),
+        *([f"# max_sigma: {max_sigma_how} (the absolute default {OccupancyConfig.max_sigma:g}; inf keeps all)"] if max_sigma_how else []),
+        *([f"# sigmas: {sigmas_how}"] if sigmas_how else []),
+        *(f"{key} = {value}" for key, value in occupancy_defaults(max_sigma, sigmas).items()),
     ]
     if task is not None:
         start, goal, start_name, goal_name = task
@@ -965,11 +1008,123 @@ def manifest_text(
     return "\n".join(lines) + "\n"
 
 
-def occupancy_defaults() -> dict[str, str]:
-    """The capture defaults of the manifest's [occupancy] keys (OccupancyConfig's), as TOML values."""
-    c = OccupancyConfig()
+def occupancy_defaults(max_sigma: float | None = None, sigmas: float | None = None) -> dict[str, str]:
+    """The capture defaults of the manifest's [occupancy] keys (OccupancyConfig's, max_sigma `max_sigma` and sigmas
+    `sigmas` where given), as TOML values."""
+    given = {k: v for k, v in (("max_sigma", max_sigma), ("sigmas", sigmas)) if v is not None}
+    c = OccupancyConfig(**given)
     return {"min_opacity": f"{c.min_opacity:g}", "sigmas": f"{c.sigmas:g}", "max_sigma": f"{c.max_sigma:g}",
             "min_neighbours": str(c.min_neighbours), "margin": f"{c.margin:g}", "bound": f'"{c.bound}"'}
+
+
+def max_sigma_text(rule: RelativeSigma, statistic: float, opaque: int, value: float) -> str:
+    """How `relative_max_sigma` found `value`: max(floor, factor x the statistic), the statistic named."""
+    what = rule.statistic()
+    if opaque == 0:
+        return f"the floor {rule.floor:g} m (no splat of opacity >= {rule.min_opacity:g} to measure)"
+    return (f"max({rule.floor:g} m, {rule.factor:g} x {statistic:.4g} m) = {value:g} m{'' if value > rule.floor else ' (the floor)'}, "
+            f"{statistic:.4g} m the {what} sigma_max of the {opaque} splats of opacity >= {rule.min_opacity:g}")
+
+
+def _percent(share: float) -> str:
+    """A share as a percentage: "0 %" only where nothing is free, else 3 significant digits ("16.4 %", "0.05 %")."""
+    return "0 %" if share <= 0 else f"{100 * share:.3g} %"
+
+
+@dataclass(frozen=True)
+class FreeSpace:
+    """What `measure_free_space` found: the [occupancy] sigmas to write, the free share of the search box's voxels at
+    height z at each value tried (in order), whether the rule's min_free was met."""
+
+    sigmas: float
+    tried: tuple[tuple[float, float], ...]  # (sigmas, free share)
+    met: bool
+    z: float
+    z_how: str  # "the cameras' median height" or "the search box's middle"
+    rule: FreeSpaceRule = field(default_factory=FreeSpaceRule)
+    max_sigma: float = OccupancyConfig.max_sigma
+    assumed_units: bool = False  # no --scale or --camera-height: the PLY's units taken for metres, sigmas not lowered
+
+    @property
+    def share(self) -> float:
+        """The free share at the chosen sigmas."""
+        return dict(self.tried)[self.sigmas]
+
+    def _where(self) -> str:
+        return f"the search box's voxels ({self.rule.voxel:g} m) at z = {self.z:.2f} m ({self.z_how})"
+
+    def _shares(self) -> str:
+        return ", ".join(f"{k:g}: {_percent(v)}" for k, v in self.tried)
+
+    def _wanted(self) -> str:
+        unscaled = "; not lowered: the PLY's units are taken for metres (pass --scale or --camera-height)" if self.assumed_units and not self.met else ""
+        return f"wanted >= {_percent(self.rule.min_free)}{'' if self.met else ', not met'}{unscaled}"
+
+    def text(self) -> str:
+        """Why the manifest's [occupancy] sigmas is what it is, for its comment."""
+        first = self.tried[0][0]
+        if self.met and self.sigmas == first:
+            return f"{self.sigmas:g} leaves {_percent(self.share)} of {self._where()} free ({self._wanted()})"
+        if self.share <= 0:
+            return f"kept at {first:g}: no value tried frees any of {self._where()} (sigmas {self._shares()}; {self._wanted()})"
+        if self.sigmas == first:
+            return f"kept at {first:g}, the most free of the values tried: the free share of {self._where()} at sigmas {self._shares()} ({self._wanted()})"
+        return (f"lowered from {first:g} to {self.sigmas:g} (large splats fill the room within {first:g} sigma_max): the free share of "
+                f"{self._where()} at sigmas {self._shares()} ({self._wanted()})")
+
+    def summary(self) -> str:
+        """The import summary's line."""
+        first = self.tried[0][0]
+        head = f"{_percent(self.share)} of {self._where()} free at [occupancy] sigmas {self.sigmas:g}"
+        if self.met and self.sigmas == first:
+            return head
+        if self.share <= 0:
+            return f"{head}: kept, no value tried frees any (sigmas {self._shares()}; {self._wanted()})"
+        return f"{head}: {'kept' if self.sigmas == first else f'lowered from {first:g}'} (sigmas {self._shares()}; {self._wanted()})"
+
+    def warning(self) -> str | None:
+        """None where min_free was met (or missed in assumed units with some voxel free); else one sentence naming the
+        values."""
+        if self.met or (self.assumed_units and self.share > 0):
+            return None
+        values = f"[occupancy] sigmas {self._shares()}; max_sigma {self.max_sigma:g} m; wanted >= {_percent(self.rule.min_free)}"
+        if self.share <= 0:
+            return (f"the planner's map has no free voxel among {self._where()} at any [occupancy] sigmas tried ({values}): `beings run` on "
+                    "this manifest is likely to stop at once with BlockedError; check the scale and the search box in the picture, or lower "
+                    "[occupancy] max_sigma so the largest splats are no obstacles")
+        return (f"the planner's map leaves only {_percent(self.share)} of {self._where()} free at [occupancy] sigmas {self.sigmas:g}, the "
+                f"most free of the values tried ({values}): the robot may find little room; check the search box in the picture")
+
+
+def occupancy_splats(scene: GaussianScene, world_from_ply: np.ndarray) -> GaussianScene:
+    """The splats the planner's occupancy reads, means and scales, in the world frame x' = s R x + t as
+    `GaussianScene.transformed` (so `from_ply(path, world_from_ply)`) moves them: means s R mu + t, log-scales + log s;
+    the rotations and SH bands, which the occupancy does not read, left as they are (DC only)."""
+    s, r, t = split_similarity(np.asarray(world_from_ply, dtype=np.float64), f"{scene.source}: world_from_ply")
+    means = scene.means.astype(np.float64) @ (s * r).T + t
+    return GaussianScene.from_raw(means, scene.log_scales + np.float32(np.log(s)), scene.quats, scene.opacity_logits, scene.sh[:, :1], scene.source)
+
+
+def measure_free_space(scene: GaussianScene, manifest, rule: FreeSpaceRule | None = None, device: str = "cpu") -> FreeSpace:
+    """The free share of the planner's map of a [ply] manifest (`FieldScene.occupancy`'s grid: its [occupancy] table,
+    bound by its room box, grown for its [ply] cameras) in the search box's layer of voxels at camera height z (the
+    cameras' median height, clipped into the search box; its middle without cameras), for the sigmas of
+    `rule.steps` (default `FreeSpaceRule()`) until one leaves rule.min_free free (`lower_sigmas`). `scene` is the
+    manifest's PLY, in the PLY frame."""
+    m, rule = manifest, rule or FreeSpaceRule()
+    world = occupancy_splats(scene, np.eye(4) if m.world_from_ply is None else m.world_from_ply)
+    cameras = world_cameras(m)
+    lo, hi = np.asarray(m.search_min, dtype=np.float64), np.asarray(m.search_max, dtype=np.float64)
+    if cameras is not None and len(cameras):
+        z, z_how = float(np.clip(np.median(cameras[:, 2, 3]), lo[2], hi[2])), "the cameras' median height"
+    else:
+        z, z_how = float((lo[2] + hi[2]) / 2), "the search box's middle"
+    use_room = m.occupancy.bound in ("room", "auto")  # FieldScene.occupancy's rule for a PLY with a room box
+    config = replace(m.occupancy, bound="room" if use_room else "splats")
+    layer = OccupancyLayer.from_splats(world, m.robot_radius, lo, hi, z, rule.voxel, device, config,
+                                       (m.room_min, m.room_max) if use_room else None, cameras, max(rule.steps))  # fmt: skip
+    sigmas, tried, met = lower_sigmas(layer.free_share, rule)
+    return FreeSpace(sigmas, tried, met, z, z_how, rule, m.occupancy.max_sigma)
 
 
 def draw_top_down(
@@ -1192,15 +1347,19 @@ def import_capture(ply: str | os.PathLike, out: str | os.PathLike, cameras: str 
         size = room_hi - room_lo
         warnings.insert(0, f"no --scale or --camera-height: assuming the PLY is in metres (scale 1); the room comes out "
                            f"{size[0]:.3g} x {size[1]:.3g} x {size[2]:.3g} m")
-    sigma_w = scene.scales.max(axis=1) * scale
+    sigma_w = scene.scales.max(axis=1).astype(np.float64) * scale
+    max_sigma = float(f"{relative_max_sigma(sigma_w, scene.opacities, cfg.max_sigma_rule):.4g}")  # as the manifest writes it
+    statistic, measured = opaque_sigma_percentile(sigma_w, scene.opacities, cfg.max_sigma_rule)
+    max_sigma_how = max_sigma_text(cfg.max_sigma_rule, statistic, measured, max_sigma)
+    ignored = int(np.sum((sigma_w > max_sigma) & (scene.opacities >= OccupancyConfig.min_opacity)))
     metric = cfg.scale is not None or cfg.camera_height is not None
     limit = 1.0 if metric else 0.1 * float(np.linalg.norm(room_hi - room_lo))
     big = int(np.sum((sigma_w > limit) & (scene.opacities >= cfg.opaque)))
     if big:
-        ignored = int(np.sum((sigma_w > OccupancyConfig().max_sigma) & (scene.opacities >= OccupancyConfig().min_opacity)))
         warnings.append(f"{big} opaque splats have a sigma over {limit:.3g} {'m' if metric else 'units (a tenth of the room)'}; the planner "
-                        f"ignores the {ignored} opaque splats of sigma over [occupancy] max_sigma = {OccupancyConfig().max_sigma:g} m "
-                        "(raise it where surfaces are made of large splats; check the picture)")
+                        f"ignores the {ignored} opaque splats of sigma over [occupancy] max_sigma = {max_sigma:g} m ({cfg.max_sigma_rule.text()}; "
+                        "lower it or [occupancy] sigmas where large splats fill the free space, raise it where surfaces are made of larger splats; "
+                        "check the picture)")
     if poses is not None:
         seen = splats_in_view(poses, sample)
         if np.median(seen) < 0.02:
@@ -1211,16 +1370,26 @@ def import_capture(ply: str | os.PathLike, out: str | os.PathLike, cameras: str 
     task = example_task(poses_w, poses.names, (room_lo, room_hi), (s_lo, s_hi), cfg.robot_radius) if poses is not None else None
     out.parent.mkdir(parents=True, exist_ok=True)
     name = cfg.name or out.stem
-    text = manifest_text(name, relative_path(ply, out.parent), ply.name, m, floor, scale, scale_how, (room_lo, room_hi), (s_lo, s_hi),
-                         search_how, camera, cfg, task, scene.num_gaussians, scene.sh_degree,
-                         None if cameras is None else relative_path(Path(cameras), out.parent))
+
+    def text(sigmas: float | None = None, sigmas_how: str = "") -> str:
+        return manifest_text(name, relative_path(ply, out.parent), ply.name, m, floor, scale, scale_how, (room_lo, room_hi), (s_lo, s_hi),
+                             search_how, camera, cfg, task, scene.num_gaussians, scene.sh_degree,
+                             None if cameras is None else relative_path(Path(cameras), out.parent), max_sigma, max_sigma_how, sigmas, sigmas_how)
+
     # the manifest checked as it will load (its paths relative to out's folder) before it replaces anything at out,
-    # the picture drawn, then the manifest moved into place: a failed or interrupted import leaves no manifest
+    # its occupancy's free space measured (and [occupancy] sigmas lowered where it has too little), the picture
+    # drawn, then the manifest moved into place: a failed or interrupted import leaves no manifest
     draft = private_sibling(out, ".toml")
     try:
-        draft.write_text(text)
+        draft.write_text(text())
         loaded = load_manifest(draft)
         split_similarity(np.asarray(loaded.world_from_ply), f"{out}: world_from_ply")
+        rule = cfg.free_space if metric else replace(cfg.free_space, steps=cfg.free_space.steps[:1])  # metres assumed: no lowering
+        free = replace(measure_free_space(scene, loaded, rule, cfg.device), assumed_units=not metric)
+        draft.write_text(text(free.sigmas, free.text()))
+        loaded = load_manifest(draft)
+        if free.warning():
+            warnings.append(free.warning())
         title = f"{ply.name}: {scene.num_gaussians} splats, {0 if poses is None else len(poses)} cameras; scale {scale:.4g} m/unit ({scale_how.split(':')[0]})"
         picture = draw_top_down(out.with_suffix(".png"), points_w, (room_lo, room_hi), (s_lo, s_hi), cams_w,
                                 None if poses_w is None else poses_w[:, :3, 2], title, cfg.robot_radius)
@@ -1228,7 +1397,7 @@ def import_capture(ply: str | os.PathLike, out: str | os.PathLike, cameras: str 
     finally:
         draft.unlink(missing_ok=True)
     return CaptureImport(out, picture, m, floor, scale, scale_how, tuple(room_lo), tuple(room_hi), tuple(s_lo), tuple(s_hi), camera,
-                         0 if poses is None else len(poses), scene.num_gaussians, len(points), tuple(warnings))
+                         0 if poses is None else len(poses), scene.num_gaussians, len(points), tuple(warnings), max_sigma, max_sigma_how, ignored, free)
 
 
 def default_boxes(scene: GaussianScene, world_from_ply: np.ndarray, robot_radius: float, room: tuple | None = None, search: tuple | None = None):

@@ -8,7 +8,9 @@ counts as occupied.
 Which splats are obstacles (`obstacle_splats`, thresholds in `OccupancyConfig`,
 a manifest's `[occupancy]` table): opacity >= `min_opacity` (0.5); sigma_max <=
 `max_sigma` (a trained capture's oversized splats, sky, background, blur, are
-no obstacles); and not isolated (`isolated_splats`: a floater has fewer than
+no obstacles; 0.25 m, and `beings scene import` writes `relative_max_sigma`,
+max(0.25 m, 3 x the median sigma_max of the opaque splats), so a capture whose
+surfaces are large splats keeps them); and not isolated (`isolated_splats`: a floater has fewer than
 `min_neighbours` other candidates within `isolation_sigmas` sigma_max +
 `isolation_distance` of its mean).
 
@@ -20,10 +22,19 @@ free where a camera saw through it: on the ray from a camera's centre toward an
 obstacle splat, before the first splat core it meets (kernels/occupancy.py
 `carve_rays`; a core is a voxel within k sigma_max of an obstacle's mean, or
 the one holding it). Carving never frees a voxel a splat marks.
+
+How much room the map leaves (`free_share`, `Occupancy.free_share`): the share
+of free voxels among those whose centres lie over a box's x-y extent, in the
+layer holding height z. `beings scene import` measures it on one layer of the
+grid it is about to write (`OccupancyLayer`: the same voxels, obstacles and
+kernel, the obstacles found once) and lowers [occupancy] sigmas through
+`FreeSpaceRule.steps` until `min_free` is met (`lower_sigmas`): large splats
+mark r + k sigma_max around them, which at k = 2 can fill a shop's aisle.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -87,6 +98,61 @@ class OccupancyConfig:
         return replace(cls(max_sigma=math.inf, min_neighbours=0, bound="splats"), **overrides)
 
 
+@dataclass(frozen=True)
+class RelativeSigma:
+    """`beings scene import`'s rule for a capture's [occupancy] max_sigma, relative to its own splats (issue 39):
+
+        max_sigma = max(floor, factor * P_percentile{sigma_max_i : opacity_i >= min_opacity}),
+
+    so a capture whose surfaces are large splats keeps them as obstacles, while splats `factor` times larger than its
+    typical opaque one (the median by default: robust to up to half the opaque splats being oversized) are dropped.
+    The defaults: factor 3 over the median keeps 97 % of the opaque splats of a log-normal capture of spread 0.6
+    (`synthetic.big_splat_room`) and drops the room fixture's oversized splats (25..50 times its median)."""
+
+    floor: float = OccupancyConfig.max_sigma  # metres; never below the absolute default
+    factor: float = 3.0
+    percentile: float = 50.0  # of the opaque splats' sigma_max
+    min_opacity: float = OccupancyConfig.min_opacity  # the splats the statistic is taken over
+
+    def __post_init__(self) -> None:
+        check_number("RelativeSigma", "floor", self.floor, 0.0, open_low=True)
+        check_number("RelativeSigma", "factor", self.factor, 0.0, open_low=True)
+        check_number("RelativeSigma", "percentile", self.percentile, 0.0, 100.0)
+        check_number("RelativeSigma", "min_opacity", self.min_opacity, 0.0, 1.0)
+
+    def statistic(self) -> str:
+        """The percentile's name: "median" or "90th percentile"."""
+        return "median" if self.percentile == 50 else f"{self.percentile:g}th percentile"
+
+    def text(self) -> str:
+        """The rule in words, for messages."""
+        return f"max({self.floor:g} m, {self.factor:g} x the {self.statistic()} sigma_max of the splats of opacity >= {self.min_opacity:g})"
+
+
+def _sigma_arrays(sigmas, opacities) -> tuple[np.ndarray, np.ndarray]:
+    s, o = np.asarray(sigmas, dtype=np.float64), np.asarray(opacities, dtype=np.float64)
+    if s.ndim != 1 or s.shape != o.shape:
+        raise ValueError(f"relative_max_sigma: sigmas and opacities must be two 1-D arrays of one length, got shapes {s.shape} and {o.shape}")
+    if not (np.all(np.isfinite(s)) and np.all(s >= 0) and np.all(np.isfinite(o))):
+        raise ValueError("relative_max_sigma: sigmas must be finite numbers >= 0 and opacities finite numbers")
+    return s, o
+
+
+def opaque_sigma_percentile(sigmas, opacities, config: RelativeSigma = RelativeSigma()) -> tuple[float, int]:
+    """P_percentile of sigma_max over the splats of opacity >= min_opacity (linear interpolation between order
+    statistics, NumPy's default), and how many such splats there are; (nan, 0) where there are none."""
+    s, o = _sigma_arrays(sigmas, opacities)
+    opaque = s[o >= config.min_opacity]
+    return (float(np.percentile(opaque, config.percentile)) if len(opaque) else math.nan), len(opaque)
+
+
+def relative_max_sigma(sigmas, opacities, config: RelativeSigma = RelativeSigma()) -> float:
+    """max(floor, factor * P_percentile of the opaque splats' sigma_max) (`RelativeSigma`); sigmas (G,) the splats'
+    largest scales in the world frame, opacities (G,); the floor where no splat is opaque."""
+    p, n = opaque_sigma_percentile(sigmas, opacities, config)
+    return float(config.floor) if n == 0 else max(float(config.floor), config.factor * p)
+
+
 def splat_reach(sigma_max: np.ndarray, radius: float, sigmas: float) -> np.ndarray:
     """How far an obstacle splat marks voxel centres: r + k sigma_max."""
     return radius + sigmas * np.asarray(sigma_max, dtype=np.float64)
@@ -97,18 +163,24 @@ def isolation_reach(sigma_max: np.ndarray, sigmas: float, distance: float) -> np
     return sigmas * np.asarray(sigma_max, dtype=np.float64) + distance
 
 
-def isolated_splats(means: np.ndarray, sigma_max: np.ndarray, min_neighbours: int, sigmas: float, distance: float) -> np.ndarray:
+def isolated_splats(
+    means: np.ndarray, sigma_max: np.ndarray, min_neighbours: int, sigmas: float, distance: float, tested: np.ndarray | None = None
+) -> np.ndarray:
     """Floaters: splats with fewer than `min_neighbours` other splats (of these) within `isolation_reach` of the
-    mean, (G,) bool; the n-th nearest other splat by a k-d tree."""
+    mean, (G,) bool; the n-th nearest other splat by a k-d tree. `tested` (G,) bool: only those are tested (all
+    still count as neighbours), the others come back False."""
     g = len(means)
-    if min_neighbours <= 0 or g == 0:
-        return np.zeros(g, dtype=bool)
+    out = np.zeros(g, dtype=bool)
+    which = np.arange(g) if tested is None else np.flatnonzero(tested)
+    if min_neighbours <= 0 or g == 0 or len(which) == 0:
+        return out
     from scipy.spatial import cKDTree
 
     pts = np.asarray(means, dtype=np.float64)
-    dist, _ = cKDTree(pts).query(pts, k=min(min_neighbours + 1, g))  # column 0: the splat itself
-    nth = dist[:, -1] if g > min_neighbours else np.full(g, np.inf)
-    return nth > isolation_reach(sigma_max, sigmas, distance)
+    dist, _ = cKDTree(pts).query(pts[which], k=min(min_neighbours + 1, g), workers=-1)  # column 0: the splat itself
+    nth = dist[:, -1] if g > min_neighbours else np.full(len(which), np.inf)
+    out[which] = nth > isolation_reach(np.asarray(sigma_max)[which], sigmas, distance)
+    return out
 
 
 def obstacle_splats(scene: GaussianScene, config: OccupancyConfig) -> tuple[np.ndarray, dict[str, int]]:
@@ -156,6 +228,195 @@ def _box_text(lo, hi) -> str:
     return ", ".join(f"{a} {lo_:.2f}..{hi_:.2f}" for a, lo_, hi_ in zip("xyz", lo, hi))
 
 
+@dataclass(frozen=True, eq=False)
+class GridFrame:
+    """Where `Occupancy.from_splats` lays its voxels: corner `origin` of voxel (0, 0, 0), `shape` voxels of side
+    `voxel`, and the unknown space's box [unknown_lo, unknown_hi] (free unless a splat marks it), `text` naming it."""
+
+    origin: np.ndarray
+    shape: tuple[int, int, int]
+    voxel: float
+    unknown_lo: np.ndarray
+    unknown_hi: np.ndarray
+    text: str
+
+
+def grid_frame(scene: GaussianScene, voxel: float, config: OccupancyConfig, room=None, camera_centres: np.ndarray | None = None) -> GridFrame:
+    """The grid of `Occupancy.from_splats`: the room box (bound "room", or "auto" where room = (lo, hi) is given) or
+    the splats' box + margin, grown to hold every capture camera (camera_centres (C, 3)) and its margin."""
+    cfg = config
+    bound = cfg.bound if cfg.bound != "auto" else ("room" if room is not None else "splats")
+    if bound == "room":
+        if room is None:
+            raise ValueError("Occupancy.from_splats: bound 'room' needs the room box (room=(lo, hi))")
+        lo, hi = check_box("occupancy", room[0], room[1], names=("room min", "room max"))
+        origin, unknown_lo, unknown_hi = lo.copy(), lo, hi
+        shape = tuple(int(n) for n in np.ceil((hi - origin) / voxel))
+        text = f"the room box ({_box_text(lo, hi)})"
+    else:
+        lo, hi = scene.bounds()
+        origin = np.asarray(lo, dtype=np.float64) - cfg.margin
+        shape = tuple(int(n) for n in np.ceil((np.asarray(hi) + cfg.margin - origin) / voxel))
+        unknown_lo, unknown_hi = origin.copy(), origin + np.array(shape) * voxel
+        text = f"the splats' box + {cfg.margin:g} m ({_box_text(unknown_lo, unknown_hi)})"
+    if camera_centres is not None:  # the grid grows to hold every camera and its margin
+        top = origin + np.array(shape) * voxel
+        low, high = np.minimum(origin, camera_centres.min(axis=0) - cfg.margin), np.maximum(top, camera_centres.max(axis=0) + cfg.margin)
+        if np.any(low < origin) or np.any(high > top):
+            origin, shape = low, tuple(int(n) for n in np.ceil((high - low) / voxel))
+    return GridFrame(origin, shape, float(voxel), unknown_lo, unknown_hi, text)
+
+
+def reach_scales(scales: np.ndarray, sigmas: float) -> np.ndarray:
+    """The scales `splat_occupancy` reads, whose reach is r + 2 max(scale): scales x sigmas / 2, so that it marks
+    r + sigmas sigma_max (x 1 for the default 2 sigma)."""
+    return scales * np.float32(sigmas / 2.0)
+
+
+def centre_range(origin: np.ndarray, voxel: float, shape, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Index ranges [a, b) (3,) of the voxels whose centres origin + (i + 1/2) voxel lie in the box [lo, hi] (clipped
+    to the grid of `shape`): a = ceil((lo - origin) / voxel - 1/2), b = floor((hi - origin) / voxel - 1/2) + 1."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    a = np.clip(np.ceil((lo - origin) / voxel - 0.5).astype(int), 0, shape)
+    b = np.clip(np.floor((hi - origin) / voxel - 0.5).astype(int) + 1, 0, shape)
+    return a, b
+
+
+def layer_range(origin: np.ndarray, voxel: float, shape, lo, hi, z: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The voxels of the layer at height z over the box's columns, as index ranges [a, b) (3,): in x and y those
+    whose centres lie in [lo, hi] (`centre_range`; where none does, the one holding the box's middle), in z the
+    voxel holding z, k = floor((z - origin_z) / voxel); None where that voxel lies outside the grid (occupied)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    a, b = centre_range(origin, voxel, shape, lo, hi)
+    mid = np.floor(((lo + hi) / 2 - origin) / voxel).astype(int)
+    for axis in (0, 1):
+        if b[axis] <= a[axis]:
+            if not 0 <= mid[axis] < shape[axis]:
+                return None
+            a[axis], b[axis] = mid[axis], mid[axis] + 1
+    k = int(np.floor((float(z) - origin[2]) / voxel))
+    if not 0 <= k < shape[2]:
+        return None
+    a[2], b[2] = k, k + 1
+    return a, b
+
+
+def free_share(occupied: np.ndarray) -> float:
+    """The share of free voxels of a block (any shape, nonzero = occupied): |{free}| / |block|; 0 for an empty
+    block (nothing free to stand in)."""
+    block = np.asarray(occupied)
+    return float(np.mean(block == 0)) if block.size else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyLayer:
+    """One layer of the grid `Occupancy.from_splats` builds (the same voxels, obstacles and kernel), over a box's
+    columns at height z: what `beings scene import` measures its free space on for several [occupancy] sigmas
+    without building the whole grid each time (the obstacles are found once; `free_share(sigmas)` marks only the
+    layer's voxels). Camera carving is left out: a voxel outside the unknown space's bound counts as occupied (the
+    whole grid frees those a capture camera saw through); inside it, the two agree."""
+
+    means: np.ndarray  # (O, 3) the obstacle splats
+    scales: np.ndarray  # (O, 3)
+    opacities: np.ndarray  # (O,)
+    config: OccupancyConfig
+    radius: float
+    origin: np.ndarray  # corner of the layer's first voxel
+    shape: tuple[int, int, int]  # (nx, ny, 1), or (0, 0, 0) where z lies outside the grid
+    voxel: float
+    z: float
+    device: str
+    reach_sigmas: float  # the largest sigmas `grid` marks under (the obstacles out of its reach are left out)
+    outside: np.ndarray  # (nx, ny, 1) bool: outside the unknown space's bound (occupied)
+
+    @classmethod
+    def from_splats(
+        cls, scene: GaussianScene, radius: float, lo, hi, z: float, voxel: float = 0.1, device: str | None = "cpu",
+        config: OccupancyConfig | None = None, room=None, camera_centres=None, reach_sigmas: float | None = None,
+    ) -> OccupancyLayer:  # fmt: skip
+        """The layer at height z over the box [lo, hi]'s columns (`layer_range`) of Occupancy.from_splats(scene,
+        radius, voxel, device, config, room, camera_centres) for any [occupancy] sigmas up to `reach_sigmas` (default
+        config.sigmas): the obstacles of `obstacle_splats`, of which only those within r + reach_sigmas sigma_max
+        (+ a voxel) of the layer can mark it and are kept (and tested for isolation, among all candidates)."""
+        cfg = config or OccupancyConfig()
+        k_max = cfg.sigmas if reach_sigmas is None else reach_sigmas
+        check_number("OccupancyLayer", "reach_sigmas", k_max, 0.0)
+        cams = None if camera_centres is None else camera_rays(camera_centres)[0]
+        frame = grid_frame(scene, voxel, cfg, room, cams)
+        cells = layer_range(frame.origin, voxel, frame.shape, lo, hi, z)
+        origin, shape = (frame.origin, (0, 0, 0)) if cells is None else (frame.origin + cells[0] * voxel, tuple(int(n) for n in cells[1] - cells[0]))
+        opacity, sigma = scene.opacities, scene.scales.max(axis=1)
+        sized = np.flatnonzero((opacity >= cfg.min_opacity) & (sigma <= cfg.max_sigma))  # obstacle_splats' candidates
+        means = scene.means[sized].astype(np.float64)
+        pad = (splat_reach(sigma[sized], radius, k_max) + voxel)[:, None]
+        near = np.all((means >= origin - pad) & (means <= origin + np.array(shape) * voxel + pad), axis=1) & bool(all(shape))
+        isolated = isolated_splats(means, sigma[sized], cfg.min_neighbours, cfg.isolation_sigmas, cfg.isolation_distance, tested=near)
+        keep = sized[near & ~isolated]
+        outside = np.zeros(shape, dtype=bool)
+        if cells is not None:  # the unknown box's voxels as `Occupancy._carve` counts them
+            ua = np.floor((frame.unknown_lo - frame.origin) / voxel + 1e-9).astype(int)
+            ub = np.ceil((frame.unknown_hi - frame.origin) / voxel - 1e-9).astype(int)
+            inside = [(cells[0][a] + np.arange(shape[a]) >= ua[a]) & (cells[0][a] + np.arange(shape[a]) < ub[a]) for a in range(3)]
+            outside = ~(inside[0][:, None, None] & inside[1][None, :, None] & inside[2][None, None, :])
+        d = str(resolve_device(device))
+        return cls(scene.means[keep], scene.scales[keep], scene.opacities[keep], cfg, float(radius), origin, shape, float(voxel), float(z), d,
+                   float(k_max), outside)  # fmt: skip
+
+    def grid(self, sigmas: float) -> np.ndarray:
+        """The layer's voxels (nx, ny, 1) uint8 under [occupancy] sigmas = `sigmas` (1: occupied), at most
+        reach_sigmas."""
+        check_number("OccupancyLayer", "sigmas", sigmas, 0.0, self.reach_sigmas)
+        if not all(self.shape):
+            return np.ones((0, 0, 0), dtype=np.uint8)
+        scaled = reach_scales(self.scales, sigmas)
+        d = resolve_device(self.device)
+        marked = Occupancy._mark(self.means, scaled, self.opacities, self.config.min_opacity, self.radius, self.origin, self.voxel, self.shape, d).numpy()
+        return marked | self.outside.astype(np.uint8)
+
+    def free_share(self, sigmas: float) -> float:
+        """`free_share` of the layer under [occupancy] sigmas = `sigmas` (0 where z lies outside the grid)."""
+        return free_share(self.grid(sigmas))
+
+
+@dataclass(frozen=True)
+class FreeSpaceRule:
+    """`beings scene import`'s check that the planner's map leaves the robot room (issue 39): large splats mark
+    r + sigmas sigma_max around them, and where they fill the search box a run stops at once (BlockedError). The
+    share of free voxels in the search box's layer at camera height (`OccupancyLayer.free_share`) must reach
+    `min_free`; where it does not at steps[0] (the default [occupancy] sigmas), sigmas is lowered through `steps`
+    until it does (`lower_sigmas`). On issue 39's shop aisle (tests/fixtures_capture.py `big_splat_capture`, seeds
+    0..11: opaque splats of median sigma 0.44 m, shelves over a third of the search box) the shares at 2, 1.5, 1,
+    0.75, 0.5 are 0, 0, 3..7, 9..18 and 30..39 %: 0.5 is written, the aisle free, the shelves and walls occupied;
+    captures of small splats (the room and object fixtures, 82 % and more) keep 2."""
+
+    min_free: float = 0.2
+    steps: tuple[float, ...] = (2.0, 1.5, 1.0, 0.75, 0.5)
+    voxel: float = 0.1  # the planner's voxel (NavigatorConfig.occupancy_voxel)
+
+    def __post_init__(self) -> None:
+        check_number("FreeSpaceRule", "min_free", self.min_free, 0.0, 1.0)
+        check_number("FreeSpaceRule", "voxel", self.voxel, 0.0, open_low=True)
+        steps = tuple(self.steps)
+        if not steps or not all(isinstance(k, (int, float)) and not isinstance(k, bool) and math.isfinite(k) and k >= 0 for k in steps):
+            raise ValueError(f"FreeSpaceRule.steps must be one or more finite numbers >= 0 (sigmas to try), got {self.steps!r}")
+        if any(b >= a for a, b in itertools.pairwise(steps)):
+            raise ValueError(f"FreeSpaceRule.steps must decrease (each sigmas tried is smaller than the last), got {self.steps!r}")
+
+
+def lower_sigmas(share, rule: FreeSpaceRule = FreeSpaceRule()) -> tuple[float, tuple[tuple[float, float], ...], bool]:
+    """The [occupancy] sigmas to write: the first of rule.steps whose free share share(sigmas) >= min_free; where
+    none is, the first of the largest share (the last step, a share not rising with sigmas) if it is > 0, else
+    steps[0] (no step frees a voxel: lowering sigmas does not help). Returns (sigmas, the (sigmas, share) pairs
+    tried, in order, whether min_free was met)."""
+    tried: list[tuple[float, float]] = []
+    for k in rule.steps:
+        tried.append((float(k), float(share(k))))
+        if tried[-1][1] >= rule.min_free:
+            return tried[-1][0], tuple(tried), True
+    best = max(tried, key=lambda t: t[1])
+    return (best[0] if best[1] > 0 else tried[0][0]), tuple(tried), False
+
+
 @dataclass
 class Occupancy:
     grid: wp.array  # (nx, ny, nz) uint8
@@ -188,31 +449,13 @@ class Occupancy:
         or the splats' box (the hook for a capture reader: a manifest's [ply] cameras, `FieldScene.capture_cameras`)."""
         cfg = config or OccupancyConfig()
         d = resolve_device(device)
-        bound = cfg.bound if cfg.bound != "auto" else ("room" if room is not None else "splats")
         keep, counts = obstacle_splats(scene, cfg)
         scales = scene.scales[keep]
         means, sigma = scene.means[keep], scales.max(axis=1)
-        if bound == "room":
-            if room is None:
-                raise ValueError("Occupancy.from_splats: bound 'room' needs the room box (room=(lo, hi))")
-            lo, hi = check_box("occupancy", room[0], room[1], names=("room min", "room max"))
-            origin, unknown_lo, unknown_hi = lo.copy(), lo, hi
-            shape = tuple(int(n) for n in np.ceil((hi - origin) / voxel))
-            text = f"the room box ({_box_text(lo, hi)})"
-        else:
-            lo, hi = scene.bounds()
-            origin = np.asarray(lo, dtype=np.float64) - cfg.margin
-            shape = tuple(int(n) for n in np.ceil((np.asarray(hi) + cfg.margin - origin) / voxel))
-            unknown_lo, unknown_hi = origin.copy(), origin + np.array(shape) * voxel
-            text = f"the splats' box + {cfg.margin:g} m ({_box_text(unknown_lo, unknown_hi)})"
         cams = None if camera_centres is None else camera_rays(camera_centres)
-        if cams is not None:  # the grid grows to hold every camera and its margin
-            top = origin + np.array(shape) * voxel
-            low, high = np.minimum(origin, cams[0].min(axis=0) - cfg.margin), np.maximum(top, cams[0].max(axis=0) + cfg.margin)
-            if np.any(low < origin) or np.any(high > top):
-                origin, shape = low, tuple(int(n) for n in np.ceil((high - low) / voxel))
-        # sigmas scale the scales the kernel reads (its reach is r + 2 sigma_max): x 1 for the default 2 sigma
-        scaled = scales * np.float32(cfg.sigmas / 2.0)
+        frame = grid_frame(scene, voxel, cfg, room, None if cams is None else cams[0])
+        origin, shape, unknown_lo, unknown_hi, text = frame.origin, frame.shape, frame.unknown_lo, frame.unknown_hi, frame.text
+        scaled = reach_scales(scales, cfg.sigmas)
         grid = cls._mark(means, scaled, scene.opacities[keep], cfg.min_opacity, radius, origin, voxel, shape, d)
         if cams is not None:
             grid = cls._carve(grid, means, scaled, scene.opacities[keep], cfg, cams, origin, voxel, unknown_lo, unknown_hi, d)
@@ -293,6 +536,16 @@ class Occupancy:
         out[inside] = occ[tuple(ijk[inside].T)] > 0
         return out
 
+    def free_share(self, lo, hi, z: float) -> float:
+        """`free_share` of the grid's layer at height z over the box [lo, hi]'s columns (`layer_range`): the share of
+        those voxels a robot centred there would find free; 0 where z lies outside the grid."""
+        occ = self.host_grid()
+        cells = layer_range(self.origin, self.voxel, occ.shape, lo, hi, z)
+        if cells is None:
+            return 0.0
+        a, b = cells
+        return free_share(occ[a[0] : b[0], a[1] : b[1], a[2] : b[2]])
+
     # ------------------------------------------------------------ messages
     def rule(self) -> str:
         """The thresholds the grid was built with, in one sentence (for errors)."""
@@ -354,8 +607,7 @@ class Occupancy:
         """Raise BlockedError where no voxel centre inside the box [lo, hi] is free."""
         occ = self.host_grid()
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
-        a = np.clip(np.ceil((lo - self.origin) / self.voxel - 0.5).astype(int), 0, occ.shape)
-        b = np.clip(np.floor((hi - self.origin) / self.voxel - 0.5).astype(int) + 1, 0, occ.shape)
+        a, b = centre_range(self.origin, self.voxel, occ.shape, lo, hi)
         block = occ[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
         if block.size == 0:  # a box between voxel centres: its centre's voxel
             block = self.occupied([(lo + hi) / 2])
