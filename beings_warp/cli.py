@@ -625,7 +625,7 @@ class EvalCommand:
     """The scene's tasks to run."""
     methods: tuple[str, ...] = ()
     """Rows of the table (default: all): VPR+Directly, VPR+FB, Semantic+Directly, Semantic+FB, Semantic+Stubborn,
-    Semantic+Uniformly, 3DGS+Directly, 3DGS+BEINGS, "BEINGS w/o Bayes", "BEINGS w/o MC", Random, "BEINGS (paper's J)", then the
+    Semantic+Uniformly, 3DGS+Directly, 3DGS+BEINGS, "BEINGS w/o Bayes", "BEINGS w/o MC", Random, "BEINGS (paper's J)", "BEINGS fixed prior", then the
     helped baselines "<row>+planner" (paths through the map and the rendered last mile, e.g. "3DGS+Directly+planner")."""
     trials: int = 50
     """Episodes per method and task (seeds 0 .. trials - 1)."""

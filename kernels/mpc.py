@@ -18,7 +18,8 @@ states a model without a Warp F rolled out on the host.
     T_t = w_D D(I_t, I_g) + w_P (1 - P(s_t)) + w_G V(s_t)
     J_n = min_t (sum_{tau <= t} L_tau + T_t)    (J_BEST_PREFIX; J_PAPER: sum_t L_t + T_K, the paper's form)
 with its parameters in one `RolloutCost` struct (the variant a named field).
-P(s) is the belief mass of the cell holding s, normalised by the largest
+P(s) is the belief mass of the cell holding s and, for a belief with heading
+bins, of the bin holding s's yaw (`belief_state`), normalised by the largest
 mass (so L keeps the units of C; the ranking is the paper's). The w_P term
 (ours, not the paper's) makes ending a rollout in an already searched cell
 cost more. V is the belief's cost-to-go (expected free-space distance to the
@@ -84,12 +85,27 @@ def is_occupied(p: wp.vec3, occupied: wp.array3d(dtype=wp.uint8), origin: wp.vec
 
 @wp.func
 def belief_cell(p: wp.vec3, lo: wp.vec3, cell: wp.vec3, nx: int, ny: int, nz: int) -> int:
+    """Flat index of the belief cell holding p (clamped to the grid; nz 1 for an x-y belief)."""
     i = wp.clamp(int(wp.floor((p[0] - lo[0]) / cell[0])), 0, nx - 1)
     j = wp.clamp(int(wp.floor((p[1] - lo[1]) / cell[1])), 0, ny - 1)
     k = int(0)
     if nz > 1:
         k = wp.clamp(int(wp.floor((p[2] - lo[2]) / cell[2])), 0, nz - 1)
     return (i * ny + j) * nz + k
+
+
+@wp.func
+def heading_bin(yaw: float, yaws: int) -> int:
+    """belief.heading_bin: bin b centred on -pi + b 2 pi / yaws, b = floor((yaw + pi) / w + 1/2) mod yaws."""
+    w = 2.0 * wp.pi / float(yaws)
+    b = int(wp.floor((yaw + wp.pi) / w + 0.5))
+    return ((b % yaws) + yaws) % yaws
+
+
+@wp.func
+def belief_state(s: wp.vec4, lo: wp.vec3, cell: wp.vec3, nx: int, ny: int, nz: int, yaws: int) -> int:
+    """Flat (cell, heading bin) index of state s = (x, y, z, yaw): cell * yaws + bin (GridBelief.state_index)."""
+    return belief_cell(wp.vec3(s[0], s[1], s[2]), lo, cell, nx, ny, nz) * yaws + heading_bin(s[3], yaws)
 
 
 @wp.func
@@ -185,6 +201,7 @@ class RolloutCost:
     belief_nx: int  # its cells per axis (nz 1 for an x-y belief)
     belief_ny: int
     belief_nz: int
+    belief_yaws: int  # its heading bins (1: none)
     search_lo: wp.vec3  # states outside [search_lo, search_hi] count as collisions
     search_hi: wp.vec3
     occupancy_origin: wp.vec3  # corner of the occupancy grid's voxel (0, 0, 0)
@@ -215,7 +232,8 @@ def rollout_costs(
 ):
     """J of rollout n (the module's formula, with `cost`'s parameters) and its collision count; step = (robot x,
     y, z, largest belief mass), in device memory so that a captured CUDA graph of the MPC step reads each step's
-    values; dissim[n K + t] = D of the view at s_{t+1}; belief the masses in flat cell order."""
+    values; dissim[n K + t] = D of the view at s_{t+1}; belief the masses in flat (cell, heading bin) order
+    (GridBelief.heading_masses)."""
     n = wp.tid()
     horizon = states.shape[1]
     total = float(0.0)
@@ -242,7 +260,7 @@ def rollout_costs(
             hit = 1
         c = c + cost.collision_cost * float(hit)
         hits += hit
-        cell = belief_cell(p, cost.belief_lo, cost.belief_cell, cost.belief_nx, cost.belief_ny, cost.belief_nz)
+        cell = belief_state(s, cost.belief_lo, cost.belief_cell, cost.belief_nx, cost.belief_ny, cost.belief_nz, cost.belief_yaws)
         mass = belief[cell] / belief_max
         d = dissim[n * horizon + t]
         quality = wp.max(q_from_dissimilarity(d), cost.q_min)

@@ -273,7 +273,7 @@ def test_the_vpr_database_is_a_capture_walk_through_free_space(room):
 def test_the_paper_rows_and_the_helped_rows():
     rows = methods.METHODS
     assert rows[:7] == ("VPR+Directly", "VPR+FB", "Semantic+Directly", "Semantic+FB", "Semantic+Stubborn", "Semantic+Uniformly", "3DGS+Directly")
-    assert rows[7] == "3DGS+BEINGS" and rows[12:] == tuple(r + "+planner" for r in rows[:7])
+    assert rows[7] == "3DGS+BEINGS" and rows[-7:] == tuple(r + "+planner" for r in rows[:7])
     assert methods.PRIORED["Semantic+FB"] == ("Semantic", "FB", False) and methods.PRIORED["Semantic+FB+planner"] == ("Semantic", "FB", True)
 
 

@@ -161,3 +161,73 @@ def test_rollout_matches_repeated_steps():
             s = m.step(s, u[n, k])
             np.testing.assert_allclose(states[n, k], s)
     np.testing.assert_allclose(wrap_angle(np.array([math.pi, -math.pi, 7.0])), [-math.pi, -math.pi, 7.0 - 2 * math.pi])
+
+
+def _nearest_bin(yaw: float, yaws: int) -> int:
+    """The bin whose centre -pi + b 2 pi / yaws lies nearest to yaw on the circle."""
+    centres = -np.pi + 2 * np.pi * np.arange(yaws) / yaws
+    return int(np.argmin(np.abs(np.angle(np.exp(1j * (yaw - centres))))))
+
+
+def test_heading_bins_of_random_yaws():
+    from beings_warp.navigation.belief import heading_bin
+
+    rng = np.random.default_rng()
+    for yaws in (1, 4, 8, int(rng.integers(2, 13))):
+        yaw = rng.uniform(-3 * np.pi, 3 * np.pi, 500)  # any number of turns
+        np.testing.assert_array_equal(heading_bin(yaw, yaws), [_nearest_bin(y, yaws) for y in yaw])
+    assert heading_bin(np.pi - 1e-9, 8) == 0 and heading_bin(-np.pi, 8) == 0 and heading_bin(np.pi / 4, 8) == 5
+
+
+def test_heading_update_is_the_search_update_of_the_cell_and_bin_observed():
+    """An observation at (x, y, yaw) revises the (cell, heading bin) it saw by the published rule, on the flat
+    cell * yaws + bin index; the marginal over heading is what `masses` gives; P(s) reads the state's bin."""
+    rng = np.random.default_rng()
+    yaws = 8
+    b = GridBelief.uniform([0.0, 0.0], [3.0, 2.0], 0.5, yaws=yaws)
+    assert b.shape == (6, 4) and b.heading_masses.shape == (6, 4, 8) and b.heading_masses.sum() == pytest.approx(1.0)
+    joint = rng.dirichlet(np.ones(6 * 4 * yaws)).reshape(6, 4, yaws)
+    b.masses = joint
+    for _ in range(20):
+        pos, yaw, q = rng.uniform([0, 0], [3, 2]), float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(0, 1))
+        before = b.heading_masses.copy()
+        b.update(pos, q, yaw=yaw)
+        i, j = int(pos[0] // 0.5), int(pos[1] // 0.5)
+        h = _nearest_bin(yaw, yaws)
+        p = before[i, j, h]
+        want = before / (1 - p * q)
+        want[i, j, h] = p * (1 - q) / (1 - p * q)
+        np.testing.assert_allclose(b.heading_masses, want, rtol=1e-12)
+        np.testing.assert_allclose(b.masses, b.heading_masses.sum(axis=-1), rtol=1e-15)
+        assert b.masses.sum() == pytest.approx(1.0, abs=1e-12)
+        assert b.mass_at(pos, yaw) == b.heading_masses[i, j, h] and b.mass_at(pos) == pytest.approx(b.heading_masses[i, j].sum())
+    # a mass per cell spreads evenly over its headings; another shape is refused
+    cells = rng.dirichlet(np.ones(24)).reshape(6, 4)
+    b.masses = cells
+    np.testing.assert_allclose(b.heading_masses, np.repeat(cells[..., None] / yaws, yaws, axis=-1), rtol=1e-15)
+    np.testing.assert_allclose(b.masses, cells, rtol=1e-12)
+    with pytest.raises(ValueError, match=r"GridBelief.masses: expected shape \(6, 4\) or \(6, 4, 8\), got \(4, 6\)"):
+        b.masses = cells.T
+    with pytest.raises(ValueError, match="GridBelief.yaws must be an integer >= 1"):
+        GridBelief.uniform([0.0, 0.0], [3.0, 2.0], 0.5, yaws=0)
+
+
+def test_one_heading_bin_is_the_belief_over_cells_bit_for_bit():
+    """yaws = 1: masses of the grid's shape, every update the published revision of the robot's cell whatever the
+    yaw, bit for bit against the revision written out over cells alone."""
+    rng = np.random.default_rng()
+    b = GridBelief.uniform([-4.7, -4.7, 0.3], [4.7, 4.7, 1.7], 0.5, yaws=1)
+    start = rng.dirichlet(np.ones(19 * 19)).reshape(19, 19)
+    b.masses = start
+    want = start.copy()
+    for _ in range(100):
+        pos, q = rng.uniform(-4.7, 4.7, 2), float(rng.uniform(0, 1))
+        b.update(pos, q, yaw=float(rng.uniform(-np.pi, np.pi)))
+        i, j = np.clip(np.floor((pos + 4.7) / (9.4 / 19)).astype(int), 0, 18)
+        p = want[i, j]
+        norm = 1.0 - p * q
+        want = want / norm
+        want[i, j] = p * (1.0 - q) / norm
+        assert b.masses.shape == (19, 19)
+        np.testing.assert_array_equal(b.masses, want)
+    np.testing.assert_array_equal(b.heading_masses[..., 0], want)

@@ -1,5 +1,5 @@
-"""Grid shortest paths against Dijkstra (the cost-to-go's geodesics, the free-space grid's distances and paths),
-V = G pi, and the bilinear lookup."""
+"""Grid shortest paths against Dijkstra (the cost-to-go's geodesics through free cells, the free-space grid's distances
+and paths), V against a cell-by-cell reference (walls as walls, a partition left by its doorway), and the bilinear lookup."""
 
 import heapq
 from itertools import product
@@ -7,7 +7,7 @@ from itertools import product
 import numpy as np
 
 from beings_warp.navigation.belief import GridBelief
-from beings_warp.navigation.cost_to_go import CostToGo, grid_geodesics
+from beings_warp.navigation.cost_to_go import CostToGo, free_geodesics
 from beings_warp.navigation.free_space import FreeSpaceGrid
 from beings_warp.navigation.grid_paths import GridGraph
 
@@ -34,16 +34,53 @@ def dijkstra_on(shape: tuple[int, int], source: tuple[int, int], move_cost) -> n
     return dist
 
 
-def dijkstra(free: np.ndarray, cell: np.ndarray, source: tuple[int, int], blocked_factor: float) -> np.ndarray:
-    """Every cell, a move's length hypot(a c_x, b c_y) times the mean of its two cells' factors (blocked_factor where
-    a cell is not free); flattened."""
-    fac = np.where(free, 1.0, blocked_factor)
-    return dijkstra_on(free.shape, source, lambda i, j, a, b: np.hypot(a * cell[0], b * cell[1]) * 0.5 * (fac[i, j] + fac[i + a, j + b])).reshape(-1)
+def dijkstra_free_cells(free: np.ndarray, cell, source: tuple[int, int]) -> np.ndarray:
+    """Moves of hypot(a c_x, b c_y) between free cells only, a diagonal only where both cells it passes are free."""
+    cx, cy = np.broadcast_to(np.asarray(cell, float), (2,))
+
+    def move(i, j, a, b):
+        if not free[i + a, j + b] or (a and b and not (free[i + a, j] and free[i, j + b])):
+            return None
+        return float(np.hypot(a * cx, b * cy))
+
+    return dijkstra_on(free.shape, source, move)
+
+
+def reference_cost_to_go(free: np.ndarray, cell: np.ndarray, masses: np.ndarray) -> np.ndarray:
+    """V as cost_to_go.py defines it, cell by cell: on a free cell c whose free component holds mass, sum over the cells
+    j it reaches of pi_j g(c, j) / their mass; the other cells in breadth-first layers from those, each the largest
+    V(n) + |n - c| over its neighbours n of earlier layers; 0 everywhere where no component holds mass."""
+    nx, ny = free.shape
+    v = np.full((nx, ny), np.nan)
+    for c in map(tuple, np.argwhere(free)):
+        g = dijkstra_free_cells(free, cell, c)
+        reach = np.isfinite(g) & free
+        mass = masses[reach].sum()
+        if mass > 0:
+            v[c] = (masses[reach] * g[reach]).sum() / mass
+    if np.isnan(v).all():
+        return np.zeros((nx, ny))
+    layer = {c: 0 for c in map(tuple, np.argwhere(~np.isnan(v)))}
+    frontier = list(layer)
+    while frontier:  # breadth-first: each cell's layer is its number of moves from a cell with a value
+        nxt = []
+        for i, j in frontier:
+            for a, b in product((-1, 0, 1), repeat=2):
+                t = (i + a, j + b)
+                if (a, b) != (0, 0) and 0 <= t[0] < nx and 0 <= t[1] < ny and t not in layer:
+                    layer[t] = layer[(i, j)] + 1
+                    nxt.append(t)
+        frontier = nxt
+    for depth in range(1, max(layer.values()) + 1):
+        for c in [c for c, d in layer.items() if d == depth]:
+            earlier = [(c[0] + a, c[1] + b) for a, b in product((-1, 0, 1), repeat=2)]
+            v[c] = max(v[n] + np.hypot((n[0] - c[0]) * cell[0], (n[1] - c[1]) * cell[1]) for n in earlier if n in layer and layer[n] < depth)
+    return v
 
 
 def test_free_grid_geodesics_are_octile_distances():
     cell = np.array([0.5, 0.4])
-    g = grid_geodesics(np.ones((4, 3), bool), cell)
+    g = free_geodesics(np.ones((4, 3), bool), cell)
     ij = np.array(list(np.ndindex(4, 3)))
     d = np.abs(ij[:, None, :] - ij[None, :, :]) * cell
     # 8-connected: diagonal moves of (cx, cy) while both axes have steps left, then straight ones
@@ -54,27 +91,85 @@ def test_free_grid_geodesics_are_octile_distances():
     assert np.all(g <= d.sum(axis=2) + 1e-12) and np.all(g >= np.linalg.norm(d, axis=2) - 1e-12)
 
 
-def test_geodesics_match_dijkstra_on_random_obstacles():
+def test_geodesics_match_dijkstra_through_free_cells_on_random_walls():
+    """g never enters a blocked cell: Dijkstra's over free cells (no corner cutting), inf across walls and at blocked
+    cells, symmetric."""
     rng = np.random.default_rng()
     for _ in range(3):
         nx, ny = rng.integers(4, 9, 2)
         free = rng.random((nx, ny)) > 0.3
         cell = rng.uniform(0.3, 0.8, 2)
-        factor = float(rng.uniform(2.0, 12.0))
-        g = grid_geodesics(free, cell, factor)
+        g = free_geodesics(free, cell)
         for s in rng.choice(nx * ny, 4, replace=False):
-            np.testing.assert_allclose(g[s], dijkstra(free, cell, np.unravel_index(s, (nx, ny)), factor), rtol=1e-12)
-        np.testing.assert_allclose(g, g.T, rtol=1e-12)
+            if not free.reshape(-1)[s]:
+                assert np.isinf(g[s]).all()
+                continue
+            want = dijkstra_free_cells(free, cell, np.unravel_index(s, (nx, ny))).reshape(-1)
+            want[~free.reshape(-1)] = np.inf
+            assert np.array_equal(np.isinf(g[s]), np.isinf(want))
+            np.testing.assert_allclose(g[s][np.isfinite(want)], want[np.isfinite(want)], rtol=1e-12)
+        np.testing.assert_array_equal(np.isinf(g), np.isinf(g.T))
+        np.testing.assert_allclose(g[np.isfinite(g)], g.T[np.isfinite(g)], rtol=1e-12)
 
 
-def dijkstra_free_cells(free: np.ndarray, cell: float, source: tuple[int, int]) -> np.ndarray:
-    """Moves of cell * hypot(a, b) between free cells only, a diagonal only where both cells it passes are free."""
-    def move(i, j, a, b):
-        if not free[i + a, j + b] or (a and b and not (free[i + a, j] and free[i, j + b])):
-            return None
-        return cell * np.hypot(a, b)
+def test_cost_to_go_matches_a_plain_reference_on_random_walls():
+    """V on random grids with walls (several components, mass in blocked cells and in components without the robot)
+    against the cell-by-cell reference: finite everywhere, each component's mass renormalised, every blocked cell
+    above all its free neighbours; all the mass in blocked cells gives V = 0."""
+    rng = np.random.default_rng()
+    for trial in range(4):
+        nx, ny = rng.integers(4, 10, 2)
+        free = rng.random((nx, ny)) > 0.35
+        free[0, 0] = True
+        cell = rng.uniform(0.3, 0.8, 2)
+        masses = rng.dirichlet(np.ones(nx * ny) * 0.5).reshape(nx, ny)
+        if trial == 3:
+            masses = np.where(free, 0.0, masses + 1e-3)  # all mass in blocked cells: nothing to go to
+            masses /= masses.sum()
+        ctg = CostToGo.from_free(free, [0.0, 0.0], cell)
+        belief = GridBelief(np.zeros(2), cell * [nx, ny], (nx, ny), masses)
+        v = ctg.values(belief)
+        want = reference_cost_to_go(free, cell, masses)
+        assert np.isfinite(v).all()
+        np.testing.assert_allclose(v, want, rtol=1e-9, atol=1e-12)
+        if trial == 3:
+            assert np.all(v == 0.0)
+            continue
+        for b in map(tuple, np.argwhere(~free)):
+            around = [(b[0] + a, b[1] + c) for a, c in product((-1, 0, 1), repeat=2) if (a, c) != (0, 0)]
+            assert all(v[b] > v[n] for n in around if 0 <= n[0] < nx and 0 <= n[1] < ny and free[n])
 
-    return dijkstra_on(free.shape, source, move)
+
+def test_a_partition_is_left_by_its_doorway():
+    """A full partition (column 7, rows 0..9 blocked) with a doorway at one end (rows 10, 11), the mass behind it:
+    V is the free-space distance round through the doorway, falls at every step of the descent from the far side to
+    the goal (which passes the doorway), and rises into the partition from both sides. A blocked factor of 10 (the
+    old rule: a wall crossed at 10x its length) would have gone through."""
+    cell = np.array([0.5, 0.5])
+    free = np.ones((14, 12), bool)
+    free[7, :10] = False
+    goal = (10, 1)
+    masses = np.zeros(free.shape)
+    masses[goal] = 1.0
+    ctg = CostToGo.from_free(free, [0.0, 0.0], cell)
+    v = ctg.values(GridBelief(np.zeros(2), cell * free.shape, free.shape, masses))
+    np.testing.assert_allclose(v[free], dijkstra_free_cells(free, cell, goal)[free], rtol=1e-12)
+    start = (4, 1)
+    through = GridGraph.build(np.where(free, 1.0, 10.0), np.array([[np.hypot(a, b) * 0.5 for b in (-1, 0, 1)] for a in (-1, 0, 1)]))
+    assert through.distances(int(np.ravel_multi_index(start, free.shape)))[np.ravel_multi_index(goal, free.shape)] < v[start] - 2.0
+    path, c = [start], start
+    while c != goal:  # the greedy descent of V over the 8 neighbours
+        around = [(c[0] + a, c[1] + b) for a, b in product((-1, 0, 1), repeat=2) if (a, b) != (0, 0)]
+        c = min((n for n in around if 0 <= n[0] < 14 and 0 <= n[1] < 12), key=lambda n: v[n])
+        assert v[c] < v[path[-1]] and free[c]
+        path.append(c)
+        assert len(path) < 40
+    assert any(i == 7 and j >= 10 for i, j in path)  # through the doorway
+    for j in range(10):
+        assert v[7, j] > max(v[6, j], v[8, j])
+    xs = np.linspace(3.25, 4.25, 5)  # bilinear across the partition (x = 3.75) between its neighbours' centres: rising into it
+    row = ctg.at(v, np.stack([xs, np.full_like(xs, 0.75)], -1))
+    assert np.all(np.diff(row[:3]) > 0) and np.all(np.diff(row[2:]) < 0)
 
 
 def test_grid_graph_without_corner_cutting_matches_dijkstra_on_random_grids():
@@ -111,13 +206,16 @@ def test_cost_to_go_goes_round_a_wall_and_follows_the_belief():
     masses[goal] = 1.0
     belief.masses = masses
     v = ctg.values(belief)
-    np.testing.assert_allclose(v.reshape(-1), ctg.geodesics[:, np.ravel_multi_index(goal, belief.shape)])
+    free = ctg.free.reshape(-1)
+    np.testing.assert_allclose(v.reshape(-1)[free], ctg.geodesics[free, np.ravel_multi_index(goal, belief.shape)])
     west = v[1, 1]  # x = -1.25, y = -1.25: straight line 2.5 m, round the wall much more
     assert west > 2.5 + 2.0
-    # a spread belief averages the distances
+    # a spread belief averages the distances over the free cells' mass (renormalised), the wall above its sides
     masses = np.random.default_rng().dirichlet(np.ones(belief.masses.size)).reshape(belief.shape)
     belief.masses = masses
-    np.testing.assert_allclose(ctg.values(belief).reshape(-1), ctg.geodesics @ masses.reshape(-1), rtol=1e-12)
+    m = np.where(free, masses.reshape(-1), 0.0)
+    np.testing.assert_allclose(ctg.values(belief).reshape(-1)[free], (ctg.geodesics[free][:, free] @ m[free]) / m.sum(), rtol=1e-12)
+    np.testing.assert_allclose(ctg.values(belief), reference_cost_to_go(ctg.free, ctg.cell, masses), rtol=1e-12)
     # bilinear: exact at centres, between the neighbours elsewhere, clamped outside
     vals = ctg.values(belief)
     centres = belief.cell_centres()

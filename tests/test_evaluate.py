@@ -77,4 +77,5 @@ def test_bad_sweep_options_are_refused():
         SweepConfig(methods=["BEINGS++"])
     with pytest.raises(ValueError, match="trials"):
         SweepConfig(trials=0)
-    assert len(methods.METHODS) == 19 and methods.METHODS[7] == "3DGS+BEINGS" and methods.METHODS[-1] == "3DGS+Directly+planner"
+    assert len(methods.METHODS) == 20 and methods.METHODS[7] == "3DGS+BEINGS" and "BEINGS fixed prior" in methods.METHODS
+    assert methods.METHODS[-1] == "3DGS+Directly+planner"

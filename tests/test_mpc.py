@@ -230,17 +230,51 @@ def test_mpc_predicted_collisions_cost_more(room, one_device):
 
 
 def test_ablation_modes_run(room, one_device):
-    for cfg in (MPCConfig(monte_carlo=False), MPCConfig(random=True)):
+    for cfg in (MPCConfig(monte_carlo=False), MPCConfig(random=True), MPCConfig(use_belief=False, num_samples=8, horizon=2)):
         mpc, renderer, extractor, lo, hi = _planner(room, one_device, cfg)
         goal_desc = extractor.describe(renderer.render(np.array([[0.0, 0.0, 1.2, 0.0]])).rgb)
         plan = mpc.plan(np.array([0.5, 0.5, 1.2, 0.0]), GridBelief.uniform(lo, hi, 0.5), goal_desc)
         assert plan.control.shape == (4,) and np.count_nonzero(plan.control) <= 1
 
 
+def test_the_papers_ablations_use_the_belief_as_they_say(room, one_device):
+    """"w/o Bayes" (use_belief=False): J does not read the belief at all (two beliefs, the same J), the sampling and
+    resampling still run; "w/o MC" (monte_carlo=False): the belief in J (another belief, another J) over one-step
+    primitives, nothing sampled or resampled; the full method reads it and resamples."""
+    rng = np.random.default_rng()
+    goal_pose = np.array([[-1.0, 0.5, 1.2, 0.3]])
+    state = np.array([0.5, 0.5, 1.2, 0.0])
+    for cfg, reads_belief, resamples in ((MPCConfig(num_samples=8, horizon=2, use_belief=False, belief_floor=1e-6, belief_weight=50.0), False, True),
+                                         (MPCConfig(monte_carlo=False, belief_floor=1e-6), True, False),
+                                         (MPCConfig(num_samples=8, horizon=2), True, True)):  # fmt: skip
+        costs = []
+        for trial in range(2):
+            mpc, renderer, extractor, lo, hi = _planner(room, one_device, cfg, seed=3)
+            goal_desc = extractor.describe(renderer.render(goal_pose).rgb)
+            belief = GridBelief.uniform(lo, hi, 0.5, yaws=4)
+            if trial:
+                belief.masses = rng.dirichlet(np.ones(belief.heading_masses.size) * 0.3).reshape(belief.heading_masses.shape)
+            plan = mpc.plan(state, belief, goal_desc)
+            costs.append(plan.costs)
+            assert (mpc.sequences is not None) == resamples
+            if not cfg.monte_carlo:
+                np.testing.assert_array_equal(plan.controls[:, 0], mpc.primitives())
+        if reads_belief:
+            assert not np.allclose(costs[0], costs[1])
+        else:
+            np.testing.assert_array_equal(costs[0], costs[1])
+
+
+def _nearest_heading(yaw: float, yaws: int) -> int:
+    """The heading bin whose centre -pi + b 2 pi / yaws is nearest to yaw, by angle on the circle."""
+    centres = -np.pi + 2 * np.pi * np.arange(yaws) / yaws
+    return int(np.argmin(np.abs(np.angle(np.exp(1j * (yaw - centres))))))
+
+
 def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, search_hi, occ, origin, voxel, to_go, cfg):
-    """J per rollout in float64, as kernels/mpc.py states it."""
+    """J per rollout in float64, as kernels/mpc.py states it; masses (nx, ny, yaws) per cell and heading bin."""
     n, k = states.shape[:2]
-    nx, ny = masses.shape
+    nx, ny, yaws = masses.shape
     out = np.zeros(n)
     hits = np.zeros(n, int)
 
@@ -273,21 +307,28 @@ def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, 
             hit = hit or np.any(p < search_lo) or np.any(p > search_hi)
             c += cfg.collision_cost * hit
             hits[r] += hit
-            mass = masses[cell_of(p)] / masses.max()
+            mass = masses[(*cell_of(p), _nearest_heading(float(states[r, t, 3]), yaws))] / masses.max()
+            if not cfg.use_belief:
+                mass = 1.0
             q = max(1.0 - dis[r, t], cfg.q_min)
             total += c / (max(mass, cfg.belief_floor) * q)
-            terms.append(total + cfg.terminal_weight * dis[r, t] + cfg.belief_weight * (1 - mass) + cfg.goal_weight * bilinear(p))
+            to_go_term = cfg.goal_weight * bilinear(p) if cfg.use_belief else 0.0
+            terms.append(total + cfg.terminal_weight * dis[r, t] + cfg.belief_weight * (1 - mass) + to_go_term)
             prev = p
         out[r] = min(terms) if cfg.best_prefix else terms[-1]
     return out, hits
 
 
-@pytest.mark.parametrize("best_prefix", [True, False])
-def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
+@pytest.mark.parametrize("best_prefix, yaws, use_belief", [(True, 1, True), (False, 1, True), (True, 6, True), (True, 8, False)])
+def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix, yaws, use_belief):
+    """J and the collision counts against the module's formula in float64, on fresh random states, D, masses per
+    (cell, heading bin) (P read at the state's cell and the heading bin nearest its yaw), V and occupancy; without
+    the belief (the "w/o Bayes" ablation) no P and no V."""
     rng = np.random.default_rng()
     n, k, nx, ny = 37, 5, 9, 7
     cfg = MPCConfig(
-        belief_weight=float(rng.uniform(0, 300)), goal_weight=float(rng.uniform(10, 200)), belief_floor=0.05, best_prefix=best_prefix
+        belief_weight=float(rng.uniform(0, 300)), goal_weight=float(rng.uniform(10, 200)), belief_floor=0.05, best_prefix=best_prefix,
+        use_belief=use_belief,
     )
     lo, cell = np.array([-2.0, -1.5]), np.array([0.5, 0.5])
     search_lo, search_hi = np.array([-2.0, -1.5, 0.3]), np.array([2.5, 2.0, 1.7])
@@ -298,8 +339,9 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
     controls[0] = 0.0  # stays at the (free) start: no collision
     controls[1] = [0.5, 0.0, 0.0, 0.0]  # leaves the search box at the last step: a collision
     states = np.cumsum(np.concatenate([controls[..., :3], np.zeros((n, k, 1))], -1), axis=1) + np.append(start, 0.0)
+    states[..., 3] = rng.uniform(-np.pi, np.pi, (n, k)).astype(np.float32)  # (J reads the yaw for P's heading bin alone)
     dis = rng.uniform(0.0, 1.0, (n, k))
-    masses = rng.dirichlet(np.ones(nx * ny)).reshape(nx, ny)
+    masses = rng.dirichlet(np.ones(nx * ny * yaws)).reshape(nx, ny, yaws)
     to_go = rng.uniform(0.0, 8.0, (nx, ny))
     origin, voxel = np.array([-2.5, -2.0, 0.0]), 0.25
     occ = (rng.random((22, 18, 8)) < 0.15).astype(np.uint8)
@@ -309,7 +351,7 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix):
 
     costs = wp.empty(n, dtype=float, device=device)
     hits = wp.empty(n, dtype=int, device=device)
-    belief = GridBelief(lo, lo + cell * np.array([nx, ny]), (nx, ny), masses)
+    belief = GridBelief(lo, lo + cell * np.array([nx, ny]), (nx, ny), masses if yaws > 1 else masses[..., 0], yaws=yaws)
     occupancy = Occupancy(wp.array(occ, dtype=wp.uint8, device=device), origin, voxel, 0.25)
     params = rollout_cost_parameters(cfg, belief, occupancy, search_lo, search_hi)
     assert params.variant == (mk.J_BEST_PREFIX if best_prefix else mk.J_PAPER)

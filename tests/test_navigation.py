@@ -320,3 +320,115 @@ def test_a_learned_extractor_replaces_the_vlad(one_device):
 
     with pytest.raises(ValueError, match="extractor runs on cuda:7, the navigator on"):
         Navigator(*args, device=one_device, extractor=Elsewhere())
+
+
+def test_similarity_prior_over_cells_and_headings():
+    """similarity_prior_masses against the rule written out: P(c, b) ~ exp(-(D(c, b) - min D) / T) on free cells,
+    D(c, b) the least D of the rendered headings in bin b, or of the rendered heading nearest b's centre where none
+    is in it; with one bin, the prior over cells (min over headings) bit for bit."""
+    from beings_warp.navigation.navigator import similarity_prior_masses
+
+    rng = np.random.default_rng()
+    m, temperature = 30, 0.05
+    free = rng.random(m) > 0.2
+    for rendered, yaws in ((8, 1), (8, 8), (16, 8), (4, 8)):
+        dis = rng.uniform(0.2, 0.9, (m, rendered))
+        got = similarity_prior_masses(dis, free, temperature, yaws)
+        assert got.shape == (m, yaws) and got.sum() == pytest.approx(1.0) and np.all(got[~free] == 0.0)
+        heads = -np.pi + 2 * np.pi * np.arange(rendered) / rendered
+        centres = -np.pi + 2 * np.pi * np.arange(yaws) / yaws
+        gap = np.abs(np.angle(np.exp(1j * (heads[:, None] - centres[None, :]))))  # (rendered, yaws)
+        ahead = np.angle(np.exp(1j * (centres[None, :] - heads[:, None]))) > 0  # the centre lies counterclockwise of the heading
+        owner = []  # each rendered heading's bin: the nearest centre; midway between two, the one counterclockwise of it
+        for h in range(rendered):
+            near = np.flatnonzero(gap[h] <= gap[h].min() + 1e-9)
+            owner.append(int(near[0]) if len(near) == 1 else int(near[ahead[h, near]][0]))
+        d = np.empty((m, yaws))
+        for b in range(yaws):
+            mine = [h for h in range(rendered) if owner[h] == b]
+            d[:, b] = dis[:, mine].min(axis=1) if mine else dis[:, int(np.argmin(gap[:, b]))]
+        want = np.where(free[:, None], np.exp(-(d - d.min()) / temperature), 0.0)
+        np.testing.assert_allclose(got, want / want.sum(), rtol=1e-12)
+        if yaws == 1:
+            p = np.exp(-(dis.min(axis=1) - dis.min()) / temperature)  # the prior over cells as it was
+            p[~free] = 0.0
+            np.testing.assert_array_equal(got[:, 0], p / p.sum())
+
+
+def test_a_blocked_move_is_one_that_covered_less_than_half_its_length():
+    from beings_warp.navigation.motion import BlimpModel
+    from beings_warp.navigation.navigator import MIN_BLOCKED_MOVE, blocked_move
+
+    rng = np.random.default_rng()
+    model = BlimpModel()
+    for _ in range(20):
+        start = np.array([*rng.uniform(-3, 3, 3), rng.uniform(-np.pi, np.pi)])
+        u = np.zeros(4)
+        axis = int(rng.integers(3))
+        u[axis] = rng.choice([-1, 1]) * rng.uniform(0.1, 0.5)
+        end = model.step(start, u)[:3]
+        share = float(rng.uniform(0.0, 1.0))
+        sideways = np.cross(end - start[:3], rng.normal(size=3)) * 0.3  # a slip across the move does not count
+        reached = start[:3] + share * (end - start[:3]) + sideways
+        got = blocked_move(start, u, reached, model, 0.5)
+        if share < 0.5:
+            np.testing.assert_allclose(got, end, atol=1e-12)
+        else:
+            assert got is None
+        assert blocked_move(start, u, start[:3], model, 0.0) is None  # the rule off
+    turn = np.array([0.0, 0.0, 0.0, 0.5])
+    assert blocked_move(start, turn, start[:3], model) is None  # a turn in place commands no translation
+    short = np.array([0.5 * MIN_BLOCKED_MOVE, 0.0, 0.0, 0.0])
+    assert blocked_move(start, short, start[:3], model) is None
+
+
+class _RefusesPlusX(SimulatedRobot):
+    """A robot that refuses every move that would increase its x (it stays where it is), and makes the others."""
+
+    refused: list
+
+    def apply(self, control):
+        target = self.motion.step(self.pose, self.motion.project(control))
+        if target[0] > self.pose[0] + 1e-6:
+            self.refused.append(True)
+            self.collisions += 1
+            return True
+        self.refused.append(False)
+        self.pose = target
+        return False
+
+
+def test_a_blocked_move_is_not_repeated(one_device):
+    """The belief's mass lies toward +x of the start and the robot refuses every move toward +x: after a refused move the
+    navigator marks its way blocked (the planner's own occupancy copy and V; the scene's occupancy untouched) and
+    never commands the same move from the same pose again."""
+    from beings_warp.navigation.navigator import Navigator
+
+    field = scenes.load("test-field", spacing=0.3)
+    m = field.manifest
+    # J = C + w_G V alone (w_D = 0), searching to the end (epsilon 0.01), the belief's mass 4 m toward +x
+    config = NavigatorConfig(mpc=MPCConfig(num_samples=8, horizon=3, terminal_weight=0.0), vlad=VladConfig(fit_views=8, words=4), view_width=32,
+                             view_height=24, similarity_prior=False, verify_arrival=False, epsilon=0.01, bayes_update=False)
+    occupancy = field.occupancy("medium", config.robot_radius, config.occupancy_voxel, device=one_device)
+    shared = occupancy.host_grid().copy()
+    nav = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max, config,
+                    device=one_device, occupancy=occupancy)
+    goal = np.zeros(nav.belief.shape)
+    goal[nav.belief.cell_index(np.array([2.4, -2.0])) // goal.shape[1], nav.belief.cell_index(np.array([2.4, -2.0])) % goal.shape[1]] = 1.0
+    nav.belief.masses = goal
+    robot = _RefusesPlusX(field, "medium", device=one_device)
+    robot.refused = []
+    controls = []
+    for _ in range(12):
+        u = nav.step(robot.observe(), robot.pose)
+        controls.append(u)
+        robot.apply(u)
+    assert any(robot.refused), "no move toward +x was tried: the test saw no blocked move"
+    for k in range(len(controls) - 1):
+        if robot.refused[k]:
+            assert not np.allclose(controls[k + 1], controls[k]), (k, controls[k])
+    assert len(nav.blocked_moves) == sum(robot.refused[:-1]) and nav.mpc.blocked_cells
+    assert nav.mpc.occupancy is not occupancy and nav.occupancy is occupancy and nav.last_mile.occupancy is occupancy
+    np.testing.assert_array_equal(occupancy.host_grid(), shared)
+    np.testing.assert_array_equal(occupancy.grid.numpy(), shared)
+    assert nav.mpc.occupancy.host_grid().sum() > shared.sum()

@@ -34,14 +34,17 @@ from beings_warp.render.camera import Camera
 
 BEINGS_VARIANTS = {
     "3DGS+BEINGS": lambda c: c,
-    "BEINGS w/o Bayes": lambda c: replace(c, bayes_update=False),  # the belief stays the prior
-    "BEINGS w/o MC": lambda c: replace(c, mpc=replace(c.mpc, monte_carlo=False)),  # one-step primitives only
+    # the paper's ablations: no belief in J at all (the MC-MPC resamples by image similarity alone) ...
+    "BEINGS w/o Bayes": lambda c: replace(c, bayes_update=False, mpc=replace(c.mpc, use_belief=False)),
+    # ... and the belief without sampling or resampling (one-step primitives scored with P and V)
+    "BEINGS w/o MC": lambda c: replace(c, mpc=replace(c.mpc, monte_carlo=False)),
     "Random": lambda c: replace(c, mpc=replace(c.mpc, random=True)),  # both off
     "BEINGS (paper's J)": lambda c: NavigatorConfig.paper(
         mpc=c.mpc.as_paper(), vlad=c.vlad,
         view_width=c.view_width, view_height=c.view_height, prediction_voxel=c.prediction_voxel, prediction_lod=c.prediction_lod, cpu_threads=c.cpu_threads, seed=c.seed,
         near=c.near, far=c.far,
     ),  # the method as written, run with the caller's resources
+    "BEINGS fixed prior": lambda c: replace(c, bayes_update=False),  # the belief in J, never revised (not the paper's ablation)
 }
 PAPER_ROWS = {
     "VPR+Directly": ("VPR", "Directly"),
@@ -58,7 +61,7 @@ PRIORED = {name: (p, s, False) for name, (p, s) in PAPER_ROWS.items()} | {
     name + PLANNER_SUFFIX: (p, s, True) for name, (p, s) in PAPER_ROWS.items()
 }
 # the paper's order (its Table I), then the BEINGS rows, then the helped baselines
-METHODS = tuple(PAPER_ROWS) + ("3DGS+BEINGS", "BEINGS w/o Bayes", "BEINGS w/o MC", "Random", "BEINGS (paper's J)") + tuple(
+METHODS = tuple(PAPER_ROWS) + ("3DGS+BEINGS", "BEINGS w/o Bayes", "BEINGS w/o MC", "Random", "BEINGS (paper's J)", "BEINGS fixed prior") + tuple(
     name + PLANNER_SUFFIX for name in PAPER_ROWS
 )
 VPR_CAMERA = Camera.from_fov(256, 192, 70.0)  # the capture's camera: another field of view and size than the robot's

@@ -13,9 +13,8 @@ cutting, a diagonal move also needs both cells it passes by, (i + a, j) and
 paths from s to v (0 at s, inf where none is).
 
 The grid's users: the free-space grid of the waypoint follower
-(free_space.FreeSpaceGrid: free cells only, no corner cutting) and the
-belief's cost-to-go (cost_to_go.grid_geodesics: every cell, blocked ones at a
-factor, corners cut).
+(free_space.FreeSpaceGrid) and the belief's cost-to-go
+(cost_to_go.free_geodesics), both over free cells only, no corner cutting.
 """
 
 from __future__ import annotations

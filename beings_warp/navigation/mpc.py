@@ -32,9 +32,12 @@ works the host draws the random numbers of this step's resampling and the
 next step's perturbation, then waits once. `MonteCarloMPC.cuda_graph` (on by
 default there) replays the device work as one captured CUDA graph.
 
-Ablations: `monte_carlo=False` scores a fixed set of one-step motion primitives
-(belief and similarity only, no sampling or resampling); `random=True` applies
-random admissible controls.
+Ablations (the paper's, Sec. V, "Ablation Study"): `use_belief=False` ("w/o
+Bayes") leaves the belief out of J (no P, no V), so the MC-MPC samples and
+resamples by image similarity and C alone; `monte_carlo=False` ("w/o MC")
+scores a fixed set of one-step motion primitives with the belief in J (P and
+V), no sampling or resampling; `random=True` (both off) applies random
+admissible controls.
 """
 
 from __future__ import annotations
@@ -90,7 +93,9 @@ class MPCConfig:
     collision_checks: int = 4  # occupancy lookups per predicted step
     best_prefix: bool = True  # ours: J = min over t of (L up to t + terminal terms at s_t); False: terminal terms at s_K only
     straight_lines: bool = True  # ours: also score the 2 x (movable axes) sequences that hold one control at its bound
-    monte_carlo: bool = True  # False: one-step primitives only (the paper's "MC off" ablation)
+    monte_carlo: bool = True  # False: one-step primitives only, no sampling or resampling (the paper's "w/o MC" ablation)
+    # False: no belief in J at all (no P, no V: L = C / Q, T = w_D D), the sampling and resampling kept (the paper's "w/o Bayes")
+    use_belief: bool = True
     random: bool = False  # True: random controls (the paper's "both off" ablation)
 
     def as_paper(self) -> MPCConfig:
@@ -149,11 +154,15 @@ def rollout_cost_parameters(config: MPCConfig, belief: GridBelief, occupancy: Oc
     cost.belief_lo = wp.vec3(*np.append(belief.lo, 0.0)[:3])
     cost.belief_cell = wp.vec3(*np.append(belief.cell_size, 1.0)[:3])
     cost.belief_nx, cost.belief_ny, cost.belief_nz = tuple(belief.shape) + (1,) * (3 - belief.dims)
+    cost.belief_yaws = belief.yaws
     cost.search_lo, cost.search_hi = wp.vec3(*search_lo), wp.vec3(*search_hi)
     cost.occupancy_origin, cost.voxel = wp.vec3(*occupancy.origin), float(occupancy.voxel)
     cost.move_cost, cost.collision_cost = config.move_cost, config.collision_cost
-    cost.terminal_weight, cost.belief_weight, cost.belief_floor = config.terminal_weight, config.belief_weight, config.belief_floor
-    cost.goal_weight, cost.q_min, cost.collision_checks = config.goal_weight, config.q_min, config.collision_checks
+    cost.terminal_weight, cost.q_min, cost.collision_checks = config.terminal_weight, config.q_min, config.collision_checks
+    if config.use_belief:
+        cost.belief_weight, cost.belief_floor, cost.goal_weight = config.belief_weight, config.belief_floor, config.goal_weight
+    else:  # "w/o Bayes": P / max P floored at 1 leaves L, and T has no w_P or w_G term
+        cost.belief_weight, cost.belief_floor, cost.goal_weight = 0.0, 1.0, 0.0
     cost.variant = mk.J_BEST_PREFIX if config.best_prefix else mk.J_PAPER
     return cost
 
@@ -200,7 +209,9 @@ class MonteCarloMPC:
         self._inputs: dict | None = None
         self._graph: _CapturedStep | None = None
         self.last_views: np.ndarray | None = None
-        self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0
+        self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0 (and the belief used)
+        self.blocked_cells: list[tuple[np.ndarray, np.ndarray]] = []  # (far end, robot) of each blocked move (`mark_blocked`)
+        self._own_occupancy = False  # whether self.occupancy is this planner's copy (made by `mark_blocked`)
         self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
         n = config.num_samples if config.monte_carlo else len(self.primitives())
         self._costs = wp.empty(n, dtype=float, device=self.device)
@@ -226,6 +237,30 @@ class MonteCarloMPC:
     def reset(self) -> None:
         self.sequences = None
         self._draws = None
+
+    def mark_blocked(self, points, robot) -> None:
+        """Obstacles found by a move that did not happen (the navigator's blocked-move rule): the voxels holding
+        `points` (P, 3) become occupied for this planner's collision check, in its own copy of the occupancy (made
+        on the first mark: the one it was given is shared, e.g. with the last mile and the baselines), and the x-y
+        cell of the last point (the move's far end) becomes blocked in V; the robot's own voxel and x-y cell
+        (`robot`, (>= 3,)) are left as they are. The captured CUDA graph, which read the old grid, is dropped."""
+        points = np.atleast_2d(np.asarray(points, dtype=np.float64))[:, :3]
+        robot = np.asarray(robot, dtype=np.float64)[:3]
+        occ = self.occupancy
+        if not self._own_occupancy:
+            occ = replace(occ)  # (a new object: its host mirror is not shared either)
+            self._own_occupancy = True
+        grid = occ.host_grid().copy()
+        ijk = np.floor((points - occ.origin) / occ.voxel).astype(int)
+        keep = np.all((ijk >= 0) & (ijk < np.array(grid.shape)), axis=1) & np.any(ijk != np.floor((robot - occ.origin) / occ.voxel).astype(int), axis=1)
+        grid[tuple(ijk[keep].T)] = 1
+        occ.grid = wp.array(grid, dtype=wp.uint8, device=occ.grid.device)
+        occ._host = grid
+        self.occupancy = occ
+        self._graph = None
+        self.blocked_cells.append((points[-1, :2].copy(), robot[:2].copy()))
+        if self.cost_to_go is not None:
+            self.cost_to_go.block(points[-1, :2], keep=robot[:2])
 
     def _draw_ahead(self) -> dict:
         """The random numbers of this step's resampling (the systematic offset, the appended controls) and of
@@ -256,29 +291,32 @@ class MonteCarloMPC:
     def _upload(self, state, states, controls, belief: GridBelief) -> dict:
         """This step's inputs in device buffers that persist while N, K and the belief grid stay the same
         (a captured CUDA graph reads them there): the robot's state, the states (None: the device rolls the
-        controls out), controls, masses, V, and step = (robot x, y, z, largest mass)."""
+        controls out), controls, the masses per (cell, heading bin), V (from the masses per cell), and step =
+        (robot x, y, z, largest mass)."""
         cfg = self.config
         n, k = controls.shape[:2]
-        if cfg.goal_weight != 0.0:
+        if cfg.goal_weight != 0.0 and cfg.use_belief:
             if self.cost_to_go is None or self.cost_to_go.shape != tuple(belief.shape[:2]):
                 self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]))
+                for end, robot in self.blocked_cells:
+                    self.cost_to_go.block(end, keep=robot)
             self.last_cost_to_go = self.cost_to_go.values(belief)
             to_go = self.last_cost_to_go.astype(np.float32)
         else:
             to_go = np.zeros((1, 1), np.float32)
-        key = (n, k, tuple(belief.shape), to_go.shape)
+        key = (n, k, tuple(belief.shape), belief.yaws, to_go.shape)
         b = self._inputs
         if b is None or b["key"] != key:
-            b = self._inputs = self._input_buffers(key, belief.masses.size, to_go.shape)
+            b = self._inputs = self._input_buffers(key, belief.heading_masses.size, to_go.shape)
             self._graph = None
         host = b["host"]  # numpy views of one staging buffer (pinned on a GPU): one copy to the device a step
         host["start"][:] = state
         if states is not None:
             host["states"][:] = states.reshape(-1)
         host["controls"][:] = controls.reshape(-1)
-        host["masses"][:] = belief.masses.reshape(-1)
+        host["masses"][:] = belief.heading_masses.reshape(-1)
         host["to_go"][:] = to_go.reshape(-1)
-        host["step"][:] = (*state[:3], belief.masses.max())
+        host["step"][:] = (*state[:3], belief.heading_masses.max())
         wp.copy(b["device"], b["staging"])
         return b
 

@@ -9,7 +9,9 @@ For a real robot:
 
 Each step: D(I_g, I) of the observation (q = 1 - D, kernels/mpc.py
 `q_from_dissimilarity_np`); while D >= epsilon the belief is revised at the
-robot's cell with q and the Monte Carlo MPC plans (the search stage). Once D < epsilon the last mile begins (last_mile.py): a
+robot's cell and heading bin with q and the Monte Carlo MPC plans (the search
+stage). A commanded move that did not happen (`blocked_move`) marks its way
+blocked for the planner, so no blocked move is repeated. Once D < epsilon the last mile begins (last_mile.py): a
 greedy descent of rendered D to its local minimum; then the goal is reached
 and the control is zero.
 
@@ -74,10 +76,13 @@ class NavigatorConfig:
     epsilon: float = 0.3  # the goal is reached when D(I_g, I) < epsilon
     belief_cell: float = 0.5  # metres
     belief_dims: int = 2  # 2: over x, y; 3: x, y, z
-    bayes_update: bool = True  # False: the paper's "Bayesian update off" ablation (belief stays uniform)
+    # heading bins of the belief (ours: an observation searches the robot's cell looking its way, and J's P reads the
+    # state's cell and heading; V the masses summed over heading); 1: the belief over cells alone, the paper's
+    belief_yaws: int = 8
+    bayes_update: bool = True  # False: the belief is never revised (it stays its prior): the "BEINGS fixed prior" row
     similarity_prior: bool = True  # ours: start the belief from D of rendered views at every cell (False: uniform, the paper's)
     prior_yaws: int = 8  # headings rendered per cell for the similarity prior
-    prior_temperature: float = 0.05  # P(cell) ~ exp(-(min_yaw D - min D) / temperature)
+    prior_temperature: float = 0.05  # P(cell, heading bin) ~ exp(-(D of the bin - min D) / temperature) (`similarity_prior_masses`)
     robot_radius: float = 0.25
     occupancy_voxel: float = 0.1
     prediction_voxel: float | None = None  # render the MPC's rollout views from the scene merged per voxel of this size (lod.py)
@@ -99,12 +104,17 @@ class NavigatorConfig:
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
     arrival_slack: float = 0.1
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
+    # ours: a commanded translation that covered less than this share of its length along its direction did not
+    # happen; its far end becomes an obstacle for the planner (`blocked_move`, MonteCarloMPC.mark_blocked); 0: never
+    blocked_fraction: float = 0.5
     seed: int = 0
 
     @classmethod
     def paper(cls, **overrides) -> "NavigatorConfig":
-        """The paper's method as written: uniform prior, J without the cost-to-go, stop at D < epsilon."""
-        base = {"mpc": MPCConfig.paper(), "similarity_prior": False, "last_mile": LastMileConfig(enabled=False), "verify_arrival": False}
+        """The paper's method as written: uniform prior over cells (no heading bins), J without the cost-to-go, no
+        blocked-move rule, stop at D < epsilon."""
+        base = {"mpc": MPCConfig.paper(), "similarity_prior": False, "last_mile": LastMileConfig(enabled=False), "verify_arrival": False,
+                "belief_yaws": 1, "blocked_fraction": 0.0}
         return cls(**(base | overrides))
 
     def __post_init__(self) -> None:
@@ -118,6 +128,7 @@ class NavigatorConfig:
             raise ValueError("NavigatorConfig: give prediction_voxel or prediction_lod, not both")
         check_int("NavigatorConfig", "seed", self.seed, 0)
         check_int("NavigatorConfig", "prior_yaws", self.prior_yaws, 1)
+        check_int("NavigatorConfig", "belief_yaws", self.belief_yaws, 1)
         check_int("NavigatorConfig", "arrival_retries", self.arrival_retries, 0)
         if self.belief_dims not in (2, 3):
             raise ValueError(f"NavigatorConfig.belief_dims must be 2 (x, y) or 3 (x, y, z), got {self.belief_dims!r}")
@@ -127,6 +138,7 @@ class NavigatorConfig:
             check_number("NavigatorConfig", name, getattr(self, name), 0.0, open_low=True)
         check_number("NavigatorConfig", "robot_radius", self.robot_radius, 0.0)
         check_number("NavigatorConfig", "arrival_slack", self.arrival_slack, 0.0)
+        check_number("NavigatorConfig", "blocked_fraction", self.blocked_fraction, 0.0, 1.0)
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
@@ -159,6 +171,57 @@ def prediction_for(voxel: float | None = None, lod: float | None = None) -> dict
     if voxel is None and lod is None:
         return {"prediction_voxel": None, "prediction_lod": PREDICTION_LOD}
     return {"prediction_voxel": float(voxel) if voxel else None, "prediction_lod": float(lod) if lod else None}
+
+
+# The shortest commanded translation (m) the blocked-move rule judges: below it, odometry noise could pass for a block
+MIN_BLOCKED_MOVE = 0.05
+
+
+def blocked_move(start, control, reached, motion, fraction: float = 0.5) -> np.ndarray | None:
+    """The far end (x, y, z) of a commanded move that did not happen, else None: from pose `start` the control
+    commands e = F(start, u) (the motion model's F), a translation of length L = |e - start| (x, y, z); the robot
+    then stood at `reached`. The move was blocked where L >= MIN_BLOCKED_MOVE and the displacement along its
+    direction, (reached - start) . (e - start) / L, is below fraction * L."""
+    start = np.asarray(start, dtype=np.float64)
+    end = np.asarray(motion.step(start, np.asarray(control, dtype=np.float64)), dtype=np.float64)[:3]
+    move = end - start[:3]
+    length = float(np.linalg.norm(move))
+    if fraction <= 0.0 or length < MIN_BLOCKED_MOVE:
+        return None
+    along = float(np.dot(np.asarray(reached, dtype=np.float64)[:3] - start[:3], move)) / length
+    return end if along < fraction * length else None
+
+
+def similarity_prior_masses(dis: np.ndarray, free: np.ndarray, temperature: float, yaws: int = 1) -> np.ndarray:
+    """The similarity prior over (cell, heading bin), (M, yaws), from D of the views rendered at every cell centre
+    and H headings -pi + h 2 pi / H, dis (M, H), and which cells are free (M,):
+
+        D(c, b) = min D(c, h) over the rendered headings h in bin b (`belief.heading_bin`; one midway between
+                  two bin centres in the counterclockwise one), or, where none falls in b, D at the rendered
+                  heading nearest b's centre,
+        P(c, b) ~ exp(-(D(c, b) - min D) / temperature) on free cells, 0 on the others, normalised.
+
+    With yaws = 1, D(c) = min over headings of D(c, h) (the prior over cells). Where every free cell's exp
+    underflows (the map's best view lies in an occupied cell), the shift is the least D over free cells instead."""
+    m, h = dis.shape
+    rendered = -np.pi + 2.0 * np.pi * np.arange(h) / h
+    # heading_bin of the rendered headings in integers, floor(i yaws / h + 1/2) mod yaws: one midway between two bin
+    # centres goes to the counterclockwise one, whatever the rounding of its angle
+    bins = ((2 * np.arange(h) * yaws + h) // (2 * h)) % yaws
+    centres = -np.pi + 2.0 * np.pi * np.arange(yaws) / yaws
+    d = np.empty((m, yaws), dtype=dis.dtype)
+    for b in range(yaws):
+        inside = bins == b
+        if inside.any():
+            d[:, b] = dis[:, inside].min(axis=1)
+        else:
+            d[:, b] = dis[:, int(np.argmin(np.abs(np.angle(np.exp(1j * (rendered - centres[b]))))))]
+    free_bins = np.repeat(np.asarray(free, bool)[:, None], yaws, axis=1)
+    p = np.exp(-(d - d.min()) / temperature)
+    p[~free_bins] = 0.0
+    if not p.sum() > 0:
+        p = np.where(free_bins, np.exp(-(d - d[free_bins].min()) / temperature), 0.0)
+    return p / p.sum()
 
 
 def as_rgb_image(image, what: str = "image") -> np.ndarray:
@@ -313,10 +376,10 @@ class Navigator:
             self.extractor = extractor
         self.goal_image = camera_image(goal_image, camera, "goal image")
         self.goal_descriptor = self.describe_images(self.goal_image[None])
-        self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims)
+        self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims, config.belief_yaws)
         self.best_view: tuple[np.ndarray, float] | None = None  # (pose, D) of the map's best view, once rendered
         if config.similarity_prior:
-            self.belief.masses = self.similarity_prior().reshape(self.belief.shape)
+            self.belief.masses = self.similarity_prior().reshape(self.belief.heading_masses.shape)
         self.mpc = MonteCarloMPC(
             self.rollout_renderer, self.extractor, self.occupancy, self.search_lo, self.search_hi, config.mpc, self.motion, config.seed
         )
@@ -328,10 +391,12 @@ class Navigator:
         self.history: list[StepInfo] = []
         self.rejected_arrivals = 0
         self._follower = None  # built on the first approach
+        self._last_move: tuple[np.ndarray, np.ndarray] | None = None  # (pose, control) of the last step
+        self.blocked_moves: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (pose, control, far end) of each blocked move
 
     def similarity_prior(self) -> np.ndarray:
-        """Belief masses from the scene prior: render every cell centre at `prior_yaws` headings (mid height),
-        P ~ exp(-(min over headings of D - global min) / temperature), zero where the robot cannot be."""
+        """Belief masses (M, belief_yaws) from the scene prior: render every cell centre at `prior_yaws` headings
+        (mid height), then `similarity_prior_masses` (zero where the robot cannot be); also the map's best view."""
         cfg = self.config
         yaws = cfg.prior_yaws
         poses = cell_heading_poses(self.belief, self.search_lo, self.search_hi, yaws)
@@ -346,15 +411,11 @@ class Navigator:
         # The views do not depend on the goal: their descriptors are cached per scene, so a new goal costs one product.
         desc = describe_poses_cached(self.renderer, self.extractor, poses)
         dis = dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
-        d_min = dis.reshape(len(centres), yaws).min(axis=1)
-        p = np.exp(-(d_min - d_min.min()) / cfg.prior_temperature)
-        p[~free] = 0.0
-        if not p.sum() > 0:  # every free cell's exp underflowed (the map's best view lies in an occupied cell)
-            p = np.where(free, np.exp(-(d_min - d_min[free].min()) / cfg.prior_temperature), 0.0)
+        p = similarity_prior_masses(dis.reshape(len(centres), yaws), free, cfg.prior_temperature, cfg.belief_yaws)
         per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
         best = int(np.argmin(per_pose))
         self.best_view = (poses[best].copy(), float(per_pose[best]))
-        return p / p.sum()
+        return p
 
     def describe_images(self, images: np.ndarray) -> wp.array:
         """VLAD descriptors of camera images (V, H, W, 3) after resizing to the prediction size."""
@@ -370,12 +431,36 @@ class Navigator:
         return float(dissimilarity(self.goal_descriptor, self.describe_images(img[None])).numpy()[0])
 
     def step(self, image, pose) -> np.ndarray:
-        """One control step from the robot's image and pose -> control (vx, vy, vz, omega); zero once reached."""
+        """One control step from the robot's image and pose -> control (vx, vy, vz, omega); zero once reached.
+        Where the last step's commanded move did not happen (`blocked_move`), its way is marked blocked for the
+        planner first (MonteCarloMPC.mark_blocked)."""
         t0 = time.perf_counter()
         pose = as_poses(pose)[0]
         check_pose_in_frame(pose, self.pose_box)
         if not self.history:
             self.occupancy.check_free(pose, "start pose")  # every rollout from an occupied voxel would collide
+        self._note_blocked_move(pose)
+        u = self._step(image, pose, t0)
+        self._last_move = (pose.copy(), np.array(u, dtype=np.float64))
+        return u
+
+    def _note_blocked_move(self, pose: np.ndarray) -> None:
+        """Mark the last commanded move's way blocked for the MPC where it did not happen: the voxels on the segment
+        from where the robot stands to the move's far end, and the far end's cell in V."""
+        if self._last_move is None:
+            return
+        start, control = self._last_move
+        end = blocked_move(start, control, pose, self.motion, self.config.blocked_fraction)
+        if end is None:
+            return
+        self.blocked_moves.append((start, control, end))
+        gap = float(np.linalg.norm(end - pose[:3]))
+        steps = max(2, int(np.ceil(gap / (0.5 * self.occupancy.voxel))) + 1)
+        points = pose[:3] + np.linspace(0.0, 1.0, steps)[1:, None] * (end - pose[:3])
+        around = end + self.occupancy.voxel * np.array([[a, b, c] for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
+        self.mpc.mark_blocked(np.concatenate([points[:-1], around[np.any(around != end, axis=1)], end[None]]), pose)
+
+    def _step(self, image, pose: np.ndarray, t0: float) -> np.ndarray:
         d = self.dissimilarity(image)
         if self.stage == "search" and d < self.config.epsilon:
             self.stage = "last_mile" if self.config.last_mile.enabled else "reached"
@@ -405,7 +490,7 @@ class Navigator:
             self.history.append(StepInfo(d, True, None, time.perf_counter() - t0, "reached", np.zeros(4)))
             return np.zeros(4)
         if self.config.bayes_update:
-            self.belief.update(pose[: self.belief.dims] if self.belief.dims == 3 else pose[:2], q_from_dissimilarity_np(d))
+            self.belief.update(pose[: self.belief.dims] if self.belief.dims == 3 else pose[:2], q_from_dissimilarity_np(d), yaw=float(pose[3]))
         plan = self.mpc.plan(pose, self.belief, self.goal_descriptor)
         self.history.append(StepInfo(d, False, plan, time.perf_counter() - t0, "search", plan.control))
         return plan.control
