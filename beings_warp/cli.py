@@ -8,6 +8,8 @@ from __future__ import annotations
 import os
 import sys
 import time
+import traceback
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Union
@@ -35,6 +37,33 @@ except ImportError:  # pragma: no cover - where tyro is absent (the GPU machine)
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
+
+
+def error_line(exc: BaseException) -> str:
+    """The one line `beings` prints for an error: the message of a user error (CliError, ValueError and its
+    ManifestError / SceneError, OSError) as it is; any other (KeyError, RuntimeError, MemoryError, Warp's errors, ...)
+    with its type and a pointer to --debug. Line breaks inside the message become spaces."""
+    text = " ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+    if isinstance(exc, CliError | ValueError | OSError) and text:
+        return text
+    if isinstance(exc, MemoryError):
+        return f"out of memory (MemoryError{': ' + text if text else ''}); try a smaller --samples, image or scene, or a coarser --spacing; --debug for the traceback"
+    return f"{type(exc).__name__}{': ' + text if text else ''} (an internal error: --debug for the traceback)"
+
+
+def _remove_unstarted(out: Path, made: list[Path]) -> None:
+    """Remove what a failed `beings eval` start wrote into the folder it made (sweep.json, an empty episodes.jsonl),
+    then the folders it made (`made`, deepest first) where nothing else is in them; a folder with episode lines stays."""
+    episodes = out / "episodes.jsonl"
+    if episodes.is_file() and episodes.stat().st_size > 0:
+        return
+    for name in ("sweep.json", "episodes.jsonl"):
+        (out / name).unlink(missing_ok=True)
+    for folder in made:
+        try:
+            folder.rmdir()
+        except OSError:  # something else is in it: not ours to remove
+            return
 
 
 def _check_output(flag: str, path: Path | None, folder: bool = False) -> None:
@@ -457,7 +486,7 @@ class RunCommand:
     prediction_lod: float | None = None
     """Rollout views at the screen-space LOD: each 0.24 m cell from the coarsest merge spanning <= this many px; 0: off. Default (neither): 2 px."""
     extractor: Path | None = None
-    """A learned descriptor for D in place of the VLAD: a torch.export .pt2 file (dynamic batch, 3 x 48 x 64 views) or TorchScript."""
+    """A learned descriptor for D in place of the VLAD: a torch.export .pt2 file (dynamic batch, 3 x 48 x 64 views) or TorchScript. Loading either runs code stored in the file (pickled objects, TorchScript): use only files from a trusted source."""
     exact_math: bool = False
     """Build the renderer's kernels exactly on a GPU too (NavigatorConfig.fast_math=False; the default there is fast math)."""
     prediction_saturate: float | None = None
@@ -642,7 +671,14 @@ class EvalCommand:
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     workers: int = 0
-    """Parallel episode processes (0: one per CPU core on cpu, one on a GPU)."""
+    """Parallel episode processes (0: one per CPU core on cpu, one on a GPU; with --backend ray: one per CPU or GPU of the cluster)."""
+    backend: str = "pool"
+    """Where the episodes run: pool (worker processes of this machine) or ray (one Ray actor per worker, each holding its
+    scene, renderer and caches; a local Ray started with this machine's CPUs, or the cluster at --address; needs
+    pip install 'beings-warp[ray]'). A worker lost mid-episode (e.g. to the out-of-memory killer) is retried once, then
+    its episode recorded as failed; a rerun with the same --out runs it again."""
+    address: str | None = None
+    """With --backend ray: HOST:PORT of a running Ray cluster's head (its nodes need beings-warp installed), instead of a local Ray."""
     out: Path = Path("eval")
     """Folder for episodes.jsonl (one line per finished episode; a rerun resumes), table.md/.csv and plots."""
     samples: int | None = None
@@ -663,38 +699,19 @@ class EvalCommand:
     """Build the renderer's kernels exactly on a GPU too, as `beings run --exact-math`."""
 
     def main(self, say) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
         import beings_warp.baselines.methods as registry
         from beings_warp.device import resolve_device
-        from beings_warp.evaluation.evaluate import (
-            Sweep,
-            SweepConfig,
-            check_resumable,
-            read_episodes,
-            table_markdown,
-            write_reports,
-        )
+        from beings_warp.evaluation.evaluate import EpisodeLineWarning, SweepConfig, check_sweep, sweep_lock
 
         if self.spacing is not None and not 0.005 <= self.spacing <= 1.0:
             raise CliError(f"--spacing must lie in [0.005, 1] m, got {self.spacing}")
         if self.workers < 0:
             raise CliError(f"--workers must be >= 0, got {self.workers}")
+        self._check_backend()
         _check_prediction(self.prediction_voxel, self.prediction_lod)
         for t in self.tasks:
-            if t not in ("easy", "medium", "hard"):
-                if self.split is not None:
-                    raise CliError(f"--tasks: a split's instances have the tasks easy, medium and hard, got {t!r}")
-                from beings_warp.evaluation.catalog import load
-
-                load(self.scene).task(t)  # a scene's own task names are fine; others fail with the list
+            if t not in ("easy", "medium", "hard") and self.split is not None:
+                raise CliError(f"--tasks: a split's instances have the tasks easy, medium and hard, got {t!r}")
         if self.instances is not None and self.split is None:
             raise CliError("--instances counts a split's instances: give --split dev or --split test (or --trials for a scene)")
         if self.split is not None and self.split not in ("dev", "test"):
@@ -707,6 +724,7 @@ class EvalCommand:
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
             actuation_noise=self.actuation_noise, map_changes=self.map_changes,
         )
+        check_sweep(cfg)  # the scene's manifest and tasks here, before any folder or worker (a worker that cannot start is restarted)
         device = resolve_device(self.device)
         if self.extractor is not None:  # refused in one line before any folder or episode (the workers load it again)
             from beings_warp.navigation.similarity import TorchExtractor
@@ -715,27 +733,80 @@ class EvalCommand:
                 TorchExtractor.load(self.extractor, str(device))
             except ValueError as exc:
                 raise CliError(f"--extractor: {exc}") from None
+        made = [p for p in (self.out, *self.out.parents) if not p.exists()]  # deepest first
         _check_output("--out", self.out, folder=True)  # after the options' checks: a refused option leaves no empty folder
-        workers = self.workers or ((os.cpu_count() or 1) if device.is_cpu else 1)
+        workers = self.workers or (0 if self.backend == "ray" else (os.cpu_count() or 1) if device.is_cpu else 1)  # (ray: the cluster's)
+        try:
+            with sweep_lock(self.out, say), warnings.catch_warnings():  # one eval a folder
+                warnings.simplefilter("ignore", EpisodeLineWarning)  # (each malformed line is said once, in _run_sweep)
+                self._run_sweep(say, cfg, device, workers)
+        except BaseException:
+            if made:
+                _remove_unstarted(self.out, made)  # a start that failed leaves no folder behind
+            raise
+
+    def _check_backend(self) -> None:
+        """--backend and --address: one line each where they cannot work, before any folder."""
+        from beings_warp.evaluation.backends import BACKENDS, check_address
+
+        if self.backend not in BACKENDS:
+            raise CliError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.address is not None and self.backend != "ray":
+            raise CliError(f"--address {self.address} names a Ray cluster: give --backend ray with it")
+        if self.backend == "ray":
+            try:
+                import ray  # noqa: F401
+            except ImportError:
+                raise CliError("--backend ray needs Ray: pip install 'beings-warp[ray]'") from None
+            if self.address is not None:
+                try:
+                    check_address(self.address)
+                except ValueError as exc:
+                    raise CliError(str(exc)) from None
+
+    def _run_sweep(self, say, cfg, device, workers: int) -> None:
+        """The sweep of `cfg` into --out (locked by main): resume check, progress, the episodes, the reports."""
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        from beings_warp.evaluation.evaluate import Sweep, check_resumable, finished, read_episodes, table_markdown, write_reports
+
+        rows = read_episodes(self.out, on_bad=lambda msg: say(f"warning: {msg}"))  # each malformed line said once, then skipped
         check_resumable(cfg, self.out, device.is_cpu)  # before the first line of output
         sweep = Sweep(cfg, self.out)
         todo = len(sweep.jobs())
-        done_before = len(read_episodes(self.out))
+        done_before = len(finished(rows))
         where = f"the {cfg.split} split's first {cfg.trials} instances" if cfg.split else f"{cfg.trials} trials"
         say(f"{len(cfg.methods)} methods x {len(cfg.tasks)} tasks x {where} on {device}: {todo} episodes to run"
-            f"{f', {done_before} already in {self.out}' if done_before else ''}; {workers} worker(s)")
+            f"{f', {done_before} already in {self.out}' if done_before else ''}; "
+            + (f"{workers} worker(s){' on Ray' if self.backend == 'ray' else ''}" if workers else f"a Ray worker per {'CPU' if device.is_cpu else 'GPU'} of the cluster"))
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()) as bar:
             job = bar.add_task("episodes", total=todo)
 
+            lost = []
+
             def on_result(row, _total):
                 bar.advance(job)
+                if row.get("failed"):
+                    lost.append(row)
+                    bar.console.print(f"{row['method']:20s} {row['task']:6s} {row['scene'] + ' ' if cfg.split else ''}seed {row['seed']:2d}: "
+                                      f"FAILED after {row['attempts']} attempt(s): {row['error']}")
+                    return
                 bar.console.print(
                     f"{row['method']:20s} {row['task']:6s} {row['scene'] + ' ' if cfg.split else ''}seed {row['seed']:2d}: "
                     f"{'SUCCESS' if row['success'] else 'failure'}  "
                     f"steps {row['steps']:2d}  SPC {row['spc']:.2f}  NE {row['navigation_error']:.2f} m  {row['wall_seconds']:.0f} s"
                 )
 
-            sweep.run(workers=workers, on_result=on_result)
+            sweep.run(workers=workers, on_result=on_result, backend=self.backend, address=self.address)
+        if lost:
+            say(f"{len(lost)} episode(s) failed (no row in the tables); a rerun with the same --out runs them again")
         written = write_reports(self.out)
         print(table_markdown(read_episodes(self.out)))
         say("wrote " + ", ".join(str(p) for p in written.values()))
@@ -827,24 +898,33 @@ def parse(argv: list[str] | None = None):
         args=argv,
         config=(tyro.conf.OmitSubcommandPrefixes,),
         prog="beings",
-        description="BEINGS image-goal navigation with 3D Gaussian Splatting in NVIDIA Warp.",
+        description="BEINGS image-goal navigation with 3D Gaussian Splatting in NVIDIA Warp. "
+        "Global flag: --debug (anywhere on the line) prints an error's traceback before its one line.",
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    from beings_warp.scene.gaussians import SceneError
-    from beings_warp.scene.manifest import ManifestError
+DEBUG_FLAG = "--debug"  # a global flag, anywhere on the command line: an error prints its traceback too
 
-    command = parse(argv)
-    say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+
+def main(argv: list[str] | None = None) -> int:
+    """Run a command line; every error becomes one line on stderr and exit status 2 (`error_line`; with --debug the
+    traceback first), Ctrl-C one line and 130."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = DEBUG_FLAG in args
+    command = parse([a for a in args if a != DEBUG_FLAG])
+    say = lambda msg: print(msg, file=sys.stderr, flush=True)
     try:
         command.main(say)
-    except (CliError, SceneError, ManifestError, ValueError, OSError) as exc:
-        print(f"beings: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
         print("beings: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - every error a command meets: one line (the traceback with --debug)
+        if debug:
+            traceback.print_exc()
+        print(f"beings: error: {error_line(exc)}", file=sys.stderr)
+        return 2
     return 0
 
 

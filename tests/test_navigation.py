@@ -154,7 +154,7 @@ def test_the_vocabulary_is_fitted_on_exact_renders(one_device, monkeypatch, tmp_
         nav = Navigator(field.splats("easy").scene, field.goal_image("easy", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
         assert nav.renderer.fast_math is fast and nav.rollout_renderer.fast_math is fast
         vocabularies.append(nav.extractor.vocabulary)
-        for path in (tmp_path / "cache").rglob("vlad-*.npy") if fast else ():
+        for path in (tmp_path / "cache").rglob("vlad-*.npz") if fast else ():
             path.unlink()  # the exact navigator fits again
     assert fitted_with == [False, False]
     np.testing.assert_array_equal(vocabularies[0], vocabularies[1])

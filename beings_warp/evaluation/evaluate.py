@@ -17,18 +17,29 @@ line cut off by an interruption is ignored (that episode runs again).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
+import socket
 import time
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 import beings_warp.baselines.methods as method_registry
+from beings_warp.atomic import write_text
 from beings_warp.evaluation.metrics import PairedComparison, Summary, paired_comparison, summarise
 
 EPISODES_FILE = "episodes.jsonl"
+SWEEP_FILE = "sweep.json"  # the last run's SweepConfig (informative: a resume compares the rows' own settings)
+LOCK_FILE = "eval.lock"  # held (flock) by the one eval writing to a folder; holds its pid and host
+SETTINGS_KEY = "settings"  # a row's record of every setting that changes its episode (sweep_settings)
+ROW_KEYS = ("method", "task", "seed")  # every row, a failed one too
+OUTCOME_KEYS = ("success", "steps", "spc", "navigation_error", "collisions")  # a finished episode's, read by the tables
 TASKS = ("easy", "medium", "hard")
 
 
@@ -87,21 +98,85 @@ class SweepConfig:
         return str(ensure_rooms(self.split, [seed])[0])
 
 
-def read_episodes(out: Path) -> list[dict]:
-    """Every complete line of out/episodes.jsonl (a cut-off last line is skipped)."""
+class EpisodeLineWarning(UserWarning):
+    """A line of episodes.jsonl that is not an episode row (skipped); the message names the file and line."""
+
+
+def _row_problem(row: object) -> str | None:
+    """Why a parsed line is not an episode row, or None: a JSON object with a str method and task and an int seed >= 0,
+    and unless it is a failed episode (`"failed": true`, a lost worker's) the outcome the tables read (OUTCOME_KEYS)."""
+    if not isinstance(row, dict):
+        return f"not an episode row (a JSON object), got {json.dumps(row)[:40]}"
+    failed = row.get("failed") is True
+    missing = [k for k in ROW_KEYS + ((), OUTCOME_KEYS)[not failed] if k not in row]
+    if missing:
+        return f"an episode row without {', '.join(missing)}"
+    if not isinstance(row["method"], str) or not isinstance(row["task"], str):
+        return f"method and task must be strings, got {row['method']!r} and {row['task']!r}"
+    if isinstance(row["seed"], bool) or not isinstance(row["seed"], int) or row["seed"] < 0:
+        return f"seed must be an integer >= 0, got {row['seed']!r}"
+    if not failed:
+        bad = [k for k in OUTCOME_KEYS if isinstance(row[k], str) or not isinstance(row[k], int | float)]
+        if bad:
+            return f"{', '.join(bad)} must be numbers, got " + ", ".join(repr(row[k]) for k in bad)
+    return None
+
+
+def episode_lines(out: Path, on_bad: Callable[[str], None] | None = None) -> list[tuple[int, dict]]:
+    """(line number from 1, row) of every episode row of out/episodes.jsonl. A line that is no row (not JSON, cut
+    off by an interruption, not an object, missing keys: `_row_problem`) and a second finished row of one episode
+    (method, task, seed, scene) are skipped, each with one message naming the file and line, to `on_bad` (default:
+    an EpisodeLineWarning)."""
     path = Path(out) / EPISODES_FILE
     if not path.is_file():
         return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    report = on_bad if on_bad is not None else (lambda msg: warnings.warn(msg, EpisodeLineWarning, stacklevel=3))
+    lines = text.split("\n")
+    rows, seen = [], {}
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
             continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            last = number == len(lines)  # no newline after it: the write was interrupted
+            cut = last or (line.lstrip().startswith("{") and not line.rstrip().endswith("}"))  # (an object that stops short, a later run's lines after it)
+            why = (("cut off (an interrupted write): its episode runs again" if last else "cut off (an interrupted write)") if cut
+                   else f"not JSON ({exc.msg} at column {exc.colno})")
+            report(f"{path} line {number}: {why}; skipped")
+            continue
+        problem = _row_problem(row)
+        if problem is not None:
+            report(f"{path} line {number}: {problem}; skipped")
+            continue
+        if row.get("failed") is not True:
+            key = (row["method"], row["task"], row["seed"], row.get("scene"))
+            if key in seen:
+                report(f"{path} line {number}: a second row of {row['method']} {row['task']} seed {row['seed']} (the first on line {seen[key]}); skipped")
+                continue
+            seen[key] = number
+        rows.append((number, row))
     return rows
 
 
+def read_episodes(out: Path, on_bad: Callable[[str], None] | None = None) -> list[dict]:
+    """Every episode row of out/episodes.jsonl, failed ones (`"failed": true`) included; malformed lines skipped with a
+    message each (`episode_lines`)."""
+    return [row for _, row in episode_lines(out, on_bad)]
+
+
+def finished(rows: list[dict]) -> list[dict]:
+    """The rows of episodes that ran to their end: not those marked `"failed": true` (a worker lost twice)."""
+    return [r for r in rows if r.get("failed") is not True]
+
+
 def _append(out: Path, row: dict) -> None:
+    """Append `row` to out/episodes.jsonl as one fsynced line. A finished row that does not carry its settings gets
+    them (row[SETTINGS_KEY]: `row_settings` of its own N, K, rollout views and descriptor, and the running sweep's
+    sweep.json, written before its first episode), so a resume can compare every row."""
+    if row.get("failed") is not True and not isinstance(row.get(SETTINGS_KEY), dict):
+        row = {**row, SETTINGS_KEY: row_settings(row, read_sweep_meta(out))}
     path = Path(out) / EPISODES_FILE
     with open(path, "a+b") as f:
         f.seek(0, os.SEEK_END)
@@ -126,29 +201,125 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
             **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 
-_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math")  # sweep.json fields the episodes depend on
+_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math")  # SweepConfig fields the episodes depend on
+_ROW_FIELDS = ("samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "split")  # settings rows carried before SETTINGS_KEY
+
+
+def sweep_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
+    """Every setting that changes an episode of this sweep on this kind of device: `episode_settings` (N, K, the rollout
+    views', the descriptor) and the sweep's scene, split, max_steps, spacing, camera_gap, actuation_noise, map_changes
+    (the share) and exact_math. Each row records it as row[SETTINGS_KEY]; a resume compares it (`check_resumable`)."""
+    return {**episode_settings(cfg, on_cpu), **{key: getattr(cfg, key) for key in _RESUME_FIELDS}}
+
+
+def read_sweep_meta(out: Path) -> dict:
+    """out/sweep.json as a dict; {} where it is missing or damaged (truncated, not an object): it only describes."""
+    try:
+        meta = json.loads((Path(out) / SWEEP_FILE).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def write_sweep_meta(cfg: SweepConfig, out: Path) -> Path:
+    """out/sweep.json, the sweep's SweepConfig, written atomically (a reader or a run cut short sees a whole file)."""
+    return write_text(Path(out) / SWEEP_FILE, json.dumps(asdict(cfg), indent=1))
+
+
+def row_settings(row: dict, meta: dict) -> dict:
+    """The settings a row's episode ran with: its own record (row[SETTINGS_KEY]); for a row written before rows carried
+    one, the settings it has at its top level (`_ROW_FIELDS`) and, for the rest, what sweep.json (`meta`) says."""
+    recorded = row.get(SETTINGS_KEY)
+    if isinstance(recorded, dict):
+        return recorded
+    return {**{k: meta[k] for k in _RESUME_FIELDS if k in meta}, **{k: row[k] for k in _ROW_FIELDS if k in row}}
 
 
 def check_resumable(cfg: SweepConfig, out: Path, on_cpu: bool) -> None:
-    """Refuse to add episodes to `out` that would run with other settings than the ones already there
-    (the table would mix them): one ValueError naming the folder, the setting and both values."""
+    """Refuse to add episodes to `out` that would run with other settings than the finished rows already there (the
+    table would mix them): each row's `row_settings` against `sweep_settings`, one ValueError naming the file, the
+    line, the setting and both values. A row that does not say a setting (an old row, sweep.json lost) is refused
+    too; failed rows (run again) and a folder without rows (a start that failed) refuse nothing."""
     out = Path(out)
-    meta = out / "sweep.json"
-    if meta.is_file():
-        try:
-            before = json.loads(meta.read_text())
-        except json.JSONDecodeError:
-            before = {}
-        for key in _RESUME_FIELDS:
-            if key in before and before[key] != getattr(cfg, key):
-                raise ValueError(f"{meta}: its episodes ran with {key}={before[key]!r}, this run asks {key}={getattr(cfg, key)!r}; "
-                                 "use another --out or the same options")
-    now = episode_settings(cfg, on_cpu)
-    for row in read_episodes(out):
+    now = sweep_settings(cfg, on_cpu)
+    meta = read_sweep_meta(out)
+    for number, row in episode_lines(out, on_bad=lambda msg: None):  # (the malformed lines are reported where rows are counted)
+        if row.get("failed") is True:
+            continue
+        before = row_settings(row, meta)
+        what = f"{out / EPISODES_FILE} line {number}: {row['method']} {row['task']} seed {row['seed']}"
         for key, value in now.items():
-            if row.get(key) != value:
-                raise ValueError(f"{out / EPISODES_FILE}: {row['method']} {row['task']} seed {row['seed']} ran with {key}={row.get(key)!r}, "
-                                 f"this run would use {key}={value!r}; use another --out or the same options")
+            if key not in before:
+                raise ValueError(f"{what} does not record {key} (a row from before rows kept their settings, and {out / SWEEP_FILE} "
+                                 f"does not say it either); use another --out")
+            if before[key] != value:
+                raise ValueError(f"{what} ran with {key}={before[key]!r}, this run would use {key}={value!r}; use another --out or the same options")
+
+
+def check_sweep(cfg: SweepConfig) -> None:
+    """What the workers will need, checked in the main process before any folder or worker exists (a worker that cannot
+    start would only be restarted): the scene's manifest and every task of it (ManifestError naming file and field),
+    a split's instance count, the descriptor's file."""
+    if cfg.split is None:
+        from beings_warp.evaluation.catalog import load
+
+        scene = load(cfg.scene, spacing=cfg.spacing)
+        for task in cfg.tasks:
+            scene.task(task)
+    else:
+        from beings_warp.scene.rooms import SPLIT_SIZE
+
+        if cfg.trials > SPLIT_SIZE:
+            raise ValueError(f"trials: the {cfg.split} split has {SPLIT_SIZE} instances, got {cfg.trials}")
+        unknown = [t for t in cfg.tasks if t not in TASKS]
+        if unknown:
+            raise ValueError(f"tasks: a split's instances have the tasks {', '.join(TASKS)}, got {', '.join(map(repr, unknown))}")
+        from beings_warp.scene.manifest import load_manifest
+        from beings_warp.scene.rooms import default_folder, room_name
+
+        for seed in range(cfg.trials):  # the rooms already written (a hand edit, a damaged file); the others are generated
+            path = default_folder() / f"{room_name(cfg.split, seed)}.toml"
+            if path.is_file():
+                load_manifest(path)
+    if cfg.extractor is not None and not Path(cfg.extractor).is_file():
+        raise ValueError(f"extractor: {cfg.extractor}: no such file")
+
+
+@contextmanager
+def sweep_lock(out: Path, say: Callable[[str], None] | None = None) -> Iterator[Path]:
+    """Hold out/eval.lock while writing to `out`: one eval a folder (a second would run the same episodes again). The
+    lock is an flock (let go by the system when its holder dies, however), the file says the holder's pid and host; held
+    by another: ValueError naming that pid; a file left by a holder that died is taken over, saying so to `say`."""
+    import fcntl
+
+    path = Path(out) / LOCK_FILE
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 256, 0).decode(errors="replace").split()
+            os.close(fd)
+            who = f"pid {holder[0]}" + (f" on {holder[1]}" if len(holder) > 1 else "") if holder else "another process"
+            raise ValueError(f"{path}: another eval ({who}) is writing to {out}; wait for it to end, or use another --out") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino  # not a file its last holder removed after we opened it
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        before = os.pread(fd, 256, 0).decode(errors="replace").split()
+        if before and say is not None:
+            say(f"{path}: taking over the stale lock of pid {before[0]}" + (f" on {before[1]}" if len(before) > 1 else "") + " (it no longer holds it)")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+        os.fsync(fd)
+        yield path
+    finally:
+        path.unlink(missing_ok=True)  # (removed while held: a waiting opener sees another inode and starts again)
+        os.close(fd)
 
 
 # ------------------------------------------------------------------ workers
@@ -213,6 +384,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
         method=method, task=task, seed=seed, device=device, wall_seconds=time.perf_counter() - t0, samples=n, horizon=k,
         prediction_voxel=nav_cfg.prediction_voxel, prediction_lod=nav_cfg.prediction_lod, split=cfg.split,
     )
+    row[SETTINGS_KEY] = sweep_settings(cfg, device == "cpu")  # every setting that changes the episode (a resume compares it)
     return row
 
 
@@ -224,8 +396,9 @@ class Sweep:
         self.out = Path(out)
 
     def jobs(self) -> list[tuple[str, str, int]]:
-        """Every (method, task, seed) not yet in out/episodes.jsonl, hard tasks first (they take longest)."""
-        done = {(r["method"], r["task"], int(r["seed"])) for r in read_episodes(self.out)}
+        """Every (method, task, seed) not yet finished in out/episodes.jsonl (a failed row's episode runs again), hard
+        tasks first (they take longest)."""
+        done = {(r["method"], r["task"], int(r["seed"])) for r in finished(read_episodes(self.out))}
         order = {t: i for i, t in enumerate(("hard", "medium", "easy"))}
         todo = [(m, t, s) for t in self.config.tasks for m in self.config.methods for s in range(self.config.trials)]
         todo = [j for j in todo if j not in done]
@@ -233,14 +406,22 @@ class Sweep:
             return sorted(todo, key=lambda j: (j[2], order.get(j[1], 3), self.config.methods.index(j[0])))
         return sorted(todo, key=lambda j: (order.get(j[1], 3), j[2], self.config.methods.index(j[0])))
 
-    def run(self, workers: int = 1, on_result=None) -> int:
-        """Run the missing episodes (one process per worker); returns how many ran."""
+    def run(self, workers: int = 1, on_result=None, backend: str = "pool", address: str | None = None) -> int:
+        """Run the missing episodes on `backend` (backends.py): "pool", `workers` processes of this machine (1: here, in this
+        process; 0: one per core on a CPU device, one on a GPU), or "ray", `workers` Ray actors (0: one per CPU or GPU of
+        the cluster) on a local Ray or the cluster at `address`. Each job's row is appended to out/episodes.jsonl as it
+        ends and passed to on_result(row, total); a job whose worker was lost twice, or whose episode raised, gets a row
+        marked `"failed": true` with the reason. Returns how many jobs ran."""
         from beings_warp.device import resolve_device
+        from beings_warp.evaluation.backends import KillHook, WorkerSetup, make_backend
 
         device = resolve_device(self.config.device)
+        dev = "cpu" if device.is_cpu else str(device)
+        runner = make_backend(backend, workers, dev, address)  # a bad backend or address refused before any folder
+        setup = WorkerSetup(self.config, dev, kill_hook=KillHook.from_env())
         check_resumable(self.config, self.out, device.is_cpu)
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "sweep.json").write_text(json.dumps(asdict(self.config), indent=1))
+        write_sweep_meta(self.config, self.out)
         todo = self.jobs()
         if self.config.split is not None and todo:  # the rooms' manifests written here, before any worker reads one
             from beings_warp.scene.rooms import ensure_rooms
@@ -248,32 +429,21 @@ class Sweep:
             ensure_rooms(self.config.split, sorted({seed for _, _, seed in todo}))
         if not todo:
             return 0
-        dev = "cpu" if device.is_cpu else str(device)
-        workers = max(1, min(workers, len(todo)))
-        threads = max(1, (os.cpu_count() or 1) // workers) if device.is_cpu else None
-        if workers == 1:
-            _worker_init(self.config, dev, threads)
-            for job in todo:
-                row = _run_one(job)
-                _append(self.out, row)
-                if on_result:
-                    on_result(row, len(todo))
-            return len(todo)
-        import multiprocessing as mp
 
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_worker_init, initargs=(self.config, dev, threads)) as pool:
-            for row in pool.imap_unordered(_run_one, todo):
-                _append(self.out, row)
-                if on_result:
-                    on_result(row, len(todo))
+        def on_row(row: dict) -> None:
+            _append(self.out, row)
+            if on_result:
+                on_result(row, len(todo))
+
+        runner.run_jobs(todo, setup, on_row)
         return len(todo)
 
 
 # ------------------------------------------------------------------ reports
 def summaries(rows: list[dict]) -> dict[tuple[str, str], Summary]:
+    """(method, task) -> Summary of its finished episodes (rows marked failed are no episodes: `finished`)."""
     groups: dict[tuple[str, str], list[dict]] = {}
-    for r in rows:
+    for r in finished(rows):
         groups.setdefault((r["method"], r["task"]), []).append(r)
     return {k: summarise(v) for k, v in groups.items()}
 
@@ -301,7 +471,7 @@ def instance_key(row: dict) -> tuple:
 def paired_comparisons(rows: list[dict], reference: str = REFERENCE_METHOD) -> dict[tuple[str, str], PairedComparison]:
     """(method, task) -> `reference` against that method on the instances both ran (per instance SPC, failures 0)."""
     spc: dict[tuple[str, str], dict] = {}
-    for r in rows:
+    for r in finished(rows):
         spc.setdefault((r["method"], r["task"]), {})[instance_key(r)] = float(r["spc"])
     return {(m, t): paired_comparison(spc[(reference, t)], values)
             for (m, t), values in spc.items() if m != reference and (reference, t) in spc}
@@ -328,8 +498,8 @@ def table_markdown(rows: list[dict], reference: str = REFERENCE_METHOD) -> str:
         lines.append(f"| {m} | " + " | ".join(cells) + f" | {'/'.join(str(n) for n in sorted(trials))} |")
     pairs = paired_comparisons(rows, reference)
     if pairs:
-        lines += ["", f"{reference} against each row on the same instances (scene, task, seed): wins / losses / ties of SPC "
-                  "(a failure counts 0), and the two-sided sign test's p.", "",
+        lines += ["", (f"{reference} against each row on the same instances (scene, task, seed): wins / losses / ties of SPC "
+                       "(a failure counts 0), and the two-sided sign test's p."), "",
                   "| method | " + " | ".join(f"{t} W / L / T | {t} p" for t in tasks) + " |", "|" + "---|" * (1 + 2 * len(tasks))]
         for m in order:
             if m == reference:
@@ -339,33 +509,38 @@ def table_markdown(rows: list[dict], reference: str = REFERENCE_METHOD) -> str:
                 c = pairs.get((m, t))
                 cells += ["-", "-"] if c is None else [f"{c.wins} / {c.losses} / {c.ties}", f"{c.p_value:.3g}"]
             lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    done = {(r["method"], r["task"], r["seed"], r.get("scene")) for r in finished(rows)}
+    lost = [r for r in rows if r.get("failed") is True and (r["method"], r["task"], r["seed"], r.get("scene")) not in done]
+    if lost:
+        lines += ["", f"{len(lost)} episode(s) failed to run (a worker lost twice, or the episode raised) and are not counted: "
+                  + "; ".join(f"{r['method']} {r['task']} seed {r['seed']}: {r.get('error', 'no reason given')}" for r in lost[:10])
+                  + (f"; and {len(lost) - 10} more" if len(lost) > 10 else "")]
     return "\n".join(lines) + "\n"
 
 
 def write_reports(out: Path) -> dict[str, Path]:
-    """table.md, table.csv, trajectories_<task>.png and bars.png from out/episodes.jsonl."""
+    """table.md, table.csv, trajectories_<task>.png and bars.png from the finished rows of out/episodes.jsonl, each
+    written atomically (a reader, or a run cut short, sees the old file or the new one)."""
     from beings_warp.evaluation.catalog import load
     from beings_warp.evaluation.figures import bars_figure, trajectories_figure
     from beings_warp.render.images import save_image
 
     out = Path(out)
-    rows = read_episodes(out)
+    every = read_episodes(out)
+    rows = finished(every)
     if not rows:
         raise ValueError(f"{out / EPISODES_FILE}: no finished episodes to report")
     written = {}
-    md = out / "table.md"
-    md.write_text(table_markdown(rows))
-    written["table.md"] = md
-    csv_path = out / "table.csv"
-    with open(csv_path, "w", newline="") as f:
+    written["table.md"] = write_text(out / "table.md", table_markdown(every))
+    with io.StringIO(newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", "task", "trials", "SR", "SR_low95", "SR_high95", "NS", "steps_success_mean", "steps_success_median",
                     "SPC_success", "SPC_all", "NE_mean", "NE_std", "collisions", "mean_steps"])
         for (m, t), x in sorted(summaries(rows).items()):
             w.writerow([m, t, x.trials, x.sr, x.sr_low, x.sr_high, x.ns, x.steps_success_mean, x.steps_success_median,
                         x.spc_success, x.spc_all, x.ne_mean, x.ne_std, x.collisions, x.mean_steps])
-    written["table.csv"] = csv_path
-    meta = json.loads((out / "sweep.json").read_text()) if (out / "sweep.json").is_file() else {}
+        written["table.csv"] = write_text(out / "table.csv", f.getvalue())
+    meta = {**row_settings(rows[0], {}), **read_sweep_meta(out)}  # (sweep.json lost: the rows say the scene and split)
     tasks = sorted({r["task"] for r in rows}) if meta.get("split") is None else []  # (a split's trials have a room each)
     field_scene = load(meta.get("scene", "test-field")) if tasks else None
     for task in tasks:

@@ -59,9 +59,9 @@ from beings_warp.kernels import mpc as mk
 from beings_warp.navigation.belief import GridBelief
 from beings_warp.navigation.cost_to_go import CostToGo
 from beings_warp.navigation.motion import BlimpModel
-from beings_warp.navigation.similarity import dissimilarity
-from beings_warp.render.camera import as_poses
-from beings_warp.render.renderer import RenderResult
+from beings_warp.navigation.similarity import VladConfig, dissimilarity
+from beings_warp.render.camera import Camera, as_poses
+from beings_warp.render.renderer import VIEW_BYTES_PER_PIXEL, RenderResult, check_fits
 from beings_warp.scene.occupancy import Occupancy
 
 
@@ -182,6 +182,29 @@ class PlanResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def view_descriptor_bytes(camera: Camera, vlad: VladConfig | None) -> int:
+    """Bytes one view's descriptor takes while it is computed: VLAD (`VladExtractor.describe`) keeps per pixel the
+    gradient magnitude, orientation bin and fraction (3 x 4 bytes) and per window of the P = rows x columns
+    grid its patch descriptor (local_dim floats), word, cell energies (cells^2 floats) and colours (cells^2 vec3),
+    then the VLAD row (K local_dim floats); another extractor (vlad None) a float32 copy of the image (H W 3)."""
+    pixels = int(camera.width) * int(camera.height)
+    if vlad is None:
+        return 12 * pixels
+    windows = max(0, (camera.height - vlad.patch) // vlad.stride + 1) * max(0, (camera.width - vlad.patch) // vlad.stride + 1)
+    cells = vlad.cells * vlad.cells
+    return 12 * pixels + windows * 4 * (vlad.local_dim + 1 + 4 * cells) + 4 * vlad.words * (vlad.local_dim + 1)
+
+
+def check_rollout_fits(num_samples: int, horizon: int, camera: Camera, device, vlad: VladConfig | None) -> None:
+    """Refuse, before allocating, a step whose N x K predicted views (rendered, VIEW_BYTES_PER_PIXEL a pixel, and
+    described, `view_descriptor_bytes`) cannot fit in the device's memory (renderer.check_fits): one ValueError
+    naming N, K and the limit."""
+    views = int(num_samples) * int(horizon)
+    per_view = int(camera.width) * int(camera.height) * VIEW_BYTES_PER_PIXEL + view_descriptor_bytes(camera, vlad)
+    check_fits(f"a rollout batch of N={num_samples} x K={horizon} = {views:,} views of {camera.width}x{camera.height}", views * per_view, device,
+               "lower --samples (MPCConfig.num_samples) or --horizon")
+
+
 class MonteCarloMPC:
     """The planner. `plan(state, belief, goal_descriptor)` -> PlanResult; holds the control distribution."""
 
@@ -214,6 +237,7 @@ class MonteCarloMPC:
         self._own_occupancy = False  # whether self.occupancy is this planner's copy (made by `mark_blocked`)
         self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
         n = config.num_samples if config.monte_carlo else len(self.primitives())
+        check_rollout_fits(n, config.horizon, renderer.camera, self.device, getattr(extractor, "config", None) if hasattr(extractor, "vocabulary") else None)
         self._costs = wp.empty(n, dtype=float, device=self.device)
         self._collisions = wp.empty(n, dtype=int, device=self.device)
 

@@ -46,7 +46,7 @@ from beings_warp.kernels.mpc import q_from_dissimilarity_np
 from beings_warp.navigation.belief import GridBelief
 from beings_warp.navigation.last_mile import LastMile, LastMileConfig
 from beings_warp.navigation.motion import BlimpModel
-from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult
+from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult, check_rollout_fits
 from beings_warp.navigation.priors import cell_heading_poses
 from beings_warp.navigation.similarity import (
     VladConfig,
@@ -239,7 +239,7 @@ def as_rgb_image(image, what: str = "image") -> np.ndarray:
         except OSError as exc:
             raise ValueError(f"{what} {path}: cannot read ({exc.strerror or exc})") from None
         if problem:
-            raise ValueError(f"{what} {path}: {problem}; the file is cut short, copy or export it again")
+            raise ValueError(f"{what} {path}: {problem}; copy or export the file again")
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise ValueError(f"{what} {path}: unreadable (not an image OpenCV can decode)")
@@ -328,6 +328,8 @@ class Navigator:
         self.device = resolve_device(device)
         self.camera = camera
         self.view_camera = camera.scaled(config.view_width, config.view_height)
+        if config.mpc.monte_carlo:  # refused before the occupancy, the renderers and the vocabulary are built
+            check_rollout_fits(config.mpc.num_samples, config.mpc.horizon, self.view_camera, self.device, config.vlad if extractor is None else None)
         self.motion = motion or BlimpModel()
         if occupancy is None:
             occupancy = Occupancy.from_splats(scene, config.robot_radius, config.occupancy_voxel, device=str(self.device))

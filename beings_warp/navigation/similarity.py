@@ -19,7 +19,7 @@ import functools
 import hashlib
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -195,19 +195,38 @@ class VladExtractor:
         return cls(vocab, config, str(renderer.device), threads)
 
 
+# Source files whose code changes a render or a descriptor: every Warp kernel module, the renderer, the camera
+# conventions, the levels of detail and this module (VladExtractor); their digest is part of every cache key.
+CODE_FILES = ("render/renderer.py", "render/camera.py", "scene/lod.py", "scene/gaussians.py", "navigation/similarity.py")
+
+
 @functools.lru_cache(maxsize=1)
 def _kernel_code_hash() -> bytes:
-    """Digest of the rasteriser and descriptor kernels' source: renders and descriptors cached by older code are not reused."""
-    from beings_warp.kernels import splat
+    """Digest of the code a render or a descriptor runs: every file of beings_warp/kernels (the rasteriser,
+    composite.py, the descriptors, ...) and CODE_FILES; renders and descriptors cached by older code are not reused."""
+    import beings_warp
+    from beings_warp import kernels
 
+    package = Path(beings_warp.__file__).parent
     h = hashlib.sha256()
-    for module in (splat, dk):
-        h.update(Path(module.__file__).read_bytes())
+    for name, path in [(f"kernels/{p.name}", p) for p in sorted(Path(kernels.__file__).parent.glob("*.py"))] + [(n, package / n) for n in CODE_FILES]:
+        h.update(name.encode())
+        h.update(path.read_bytes())
     return h.digest()
 
 
-# The renderer's default clipping planes (RenderConfig.near, far, metres): views clipped there keep the cache keys
-# they had before the planes were part of them.
+def scene_digest(scene) -> bytes:
+    """Digest of every array of a scene that changes its renders: means, log scales, quaternions, opacity logits
+    and all SH coefficients (with their shapes and the SH degree)."""
+    h = hashlib.sha256()
+    for name in ("means", "log_scales", "quats", "opacity_logits", "sh"):
+        a = np.ascontiguousarray(getattr(scene, name))
+        h.update(repr((name, a.shape, a.dtype.str)).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+# The renderer's default clipping planes (RenderConfig.near, far, metres).
 DEFAULT_CLIP = (RenderConfig.near, RenderConfig.far)
 
 
@@ -217,40 +236,96 @@ def render_clip(renderer) -> tuple[float, float]:
     return (float(config.near), float(config.far)) if config is not None else DEFAULT_CLIP
 
 
-def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "", clip: tuple[float, float] = DEFAULT_CLIP) -> Path:
-    """Cache file for a scene's vocabulary: keyed by the splats, the view size, the config, the kernels' code and
-    the views' clipping planes (near, far) where they are not DEFAULT_CLIP."""
+def device_kind(device) -> str:
+    """The kind of device a render ran on, as a cache key holds it: "cpu", or "cuda sm_<arch>" (the GPU's arch)."""
+    dev = resolve_device(str(device)) if device is not None else None
+    if dev is None or dev.is_cpu:
+        return "cpu"
+    return f"cuda sm_{getattr(dev, 'arch', '?')}"
+
+
+def render_identity(renderer) -> str:
+    """What of a renderer changes its images' bits, for cache keys: the device kind, whether it builds with fast
+    math, and its whole RenderConfig (clipping planes, tile size, compositor, LOD, merges, early saturation)."""
+    from beings_warp.render.renderer import resolve_fast_math
+
+    config = getattr(renderer, "config", None)
+    dev = getattr(renderer, "device", None)
+    kind = device_kind(dev)
+    fast = bool(getattr(renderer, "fast_math", resolve_fast_math(config.fast_math, resolve_device(str(dev))) if config is not None and dev is not None else False))
+    return repr((kind, fast, sorted(asdict(config).items()) if config is not None else None))
+
+
+def _digest_path(kind: str, scene, camera, config: VladConfig, extra: str, clip: tuple[float, float]) -> tuple[Path, str]:
+    """(cache file, its full key): the key a SHA-256 of the code (`_kernel_code_hash`), every scene array
+    (`scene_digest`), the camera's intrinsics, the VLAD config, `extra` and the clipping planes."""
     from beings_warp.scene.builder import cache_dir
 
     h = hashlib.sha256(_kernel_code_hash())
-    h.update(np.ascontiguousarray(scene.means).tobytes())
-    h.update(np.ascontiguousarray(scene.sh[:, 0]).tobytes())
-    h.update(repr((camera.width, camera.height, round(camera.fx, 6), sorted(asdict(config).items()), extra)).encode())
-    clip = (float(clip[0]), float(clip[1]))
-    if clip != DEFAULT_CLIP:
-        h.update(repr(("clip", clip)).encode())
-    return cache_dir().parent / "vocabularies" / f"vlad-{h.hexdigest()[:16]}.npy"
+    h.update(scene_digest(scene))
+    optics = (camera.width, camera.height, float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy))
+    h.update(repr((optics, sorted(asdict(config).items()), extra, ("clip", (float(clip[0]), float(clip[1]))))).encode())
+    key = h.hexdigest()
+    return cache_dir().parent / kind / f"{'vlad' if kind == 'vocabularies' else 'desc'}-{key[:16]}.npz", key
+
+
+def vocabulary_cache_path(scene, camera, config: VladConfig, extra: str = "", clip: tuple[float, float] = DEFAULT_CLIP) -> Path:
+    """Cache file for a scene's vocabulary: keyed by every scene array, the camera's intrinsics, the config, the
+    code (`_kernel_code_hash`) and the views' clipping planes; the file holds its full key and the device kind it
+    was fitted on (`fit_or_load_vocabulary` checks both)."""
+    return _digest_path("vocabularies", scene, camera, config, extra, clip)[0]
+
+
+def _save_entry(path: Path, array: np.ndarray, key: str, device: str) -> None:
+    """Write a cache entry: the array, the key it answers, the device kind and a SHA-256 of the array's bytes."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = private_sibling(path, ".part.npz")
+    a = np.ascontiguousarray(array)
+    with open(tmp, "wb") as f:
+        np.savez(f, array=a, key=np.array(key), device=np.array(device), sha256=np.array(hashlib.sha256(a.tobytes()).hexdigest()))
+    replace_from(tmp, path)
+
+
+def _load_entry(path: Path, key: str, device: str, shape: tuple[int, ...]) -> np.ndarray | None:
+    """A cache entry's array where the file holds exactly what its key claims (the same full key, device kind and
+    shape, and its bytes' SHA-256 as stored), None otherwise (a missing, damaged, stale or planted file)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            a = z["array"]
+            stored = (str(z["key"]), str(z["device"]), str(z["sha256"]))
+    except (ValueError, OSError, KeyError, EOFError):
+        return None
+    if stored != (key, device, hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()) or a.shape != tuple(shape):
+        return None
+    return a
 
 
 def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConfig()) -> VladExtractor:
-    """The scene's VLAD extractor, from the cache or fitted on renders at sample_poses() and cached."""
-    path = vocabulary_cache_path(renderer.scene, renderer.camera, config, clip=render_clip(renderer))
-    if path.is_file():
-        try:
-            return VladExtractor(np.load(path), config, str(renderer.device), getattr(renderer, "cpu_threads", None))
-        except (ValueError, OSError):
-            pass  # damaged entry: fit again
-    extractor = VladExtractor.fit(renderer, sample_poses(config.fit_views, config.seed), config)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = private_sibling(path, ".part.npy")
-    np.save(tmp, extractor.vocabulary)
-    replace_from(tmp, path)
+    """The scene's VLAD extractor, from the cache (an entry whose stored key, device kind and hash match) or fitted
+    on renders at sample_poses() and cached. The key leaves fast math out because a vocabulary is always fitted on
+    exact renders: a fast-math renderer's exact twin (RenderConfig.fast_math=False) renders the fit."""
+    path, key = _digest_path("vocabularies", renderer.scene, renderer.camera, config, "", render_clip(renderer))
+    kind = device_kind(renderer.device)
+    vocab = _load_entry(path, key, kind, (config.words, config.local_dim))
+    if vocab is not None:
+        return VladExtractor(vocab, config, str(renderer.device), getattr(renderer, "cpu_threads", None))
+    fit_renderer = renderer
+    if getattr(renderer, "fast_math", False) and getattr(renderer, "config", None) is not None:
+        from beings_warp.render.renderer import Renderer
+
+        fit_renderer = Renderer(renderer.scene, renderer.camera, str(renderer.device), replace(renderer.config, fast_math=False),
+                                cpu_threads=getattr(renderer, "cpu_threads", None))
+    extractor = VladExtractor.fit(fit_renderer, sample_poses(config.fit_views, config.seed), config)
+    _save_entry(path, extractor.vocabulary, key, kind)
     return extractor
 
 
 def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 256) -> np.ndarray:
-    """Descriptors (V, dim) of renders at `poses`, from the cache when the same scene, view size, clipping
-    planes, vocabulary and poses were described before (a VladExtractor's only; others are not cached)."""
+    """Descriptors (V, dim) of renders at `poses`, from the cache when the same scene, view size, renderer
+    (`render_identity`: device kind, fast math, RenderConfig), code, vocabulary and poses were described before
+    and the entry holds what its key claims (a VladExtractor's only; others are not cached)."""
     poses = np.ascontiguousarray(poses, dtype=np.float64)
 
     def compute() -> np.ndarray:
@@ -262,20 +337,14 @@ def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 2
         return compute()
     h = hashlib.sha256(np.ascontiguousarray(vocab).tobytes())
     h.update(poses.tobytes())
-    path = vocabulary_cache_path(renderer.scene, renderer.camera, extractor.config, extra=h.hexdigest(), clip=render_clip(renderer))
-    path = path.parent.parent / "descriptors" / path.name
-    if path.is_file():
-        try:
-            cached = np.load(path)
-            if cached.shape == (len(poses), extractor.dim):
-                return cached
-        except (ValueError, OSError):
-            pass  # damaged entry: describe again
+    h.update(render_identity(renderer).encode())
+    path, key = _digest_path("descriptors", renderer.scene, renderer.camera, extractor.config, h.hexdigest(), render_clip(renderer))
+    kind = device_kind(renderer.device)
+    cached = _load_entry(path, key, kind, (len(poses), extractor.dim))
+    if cached is not None:
+        return cached
     desc = compute()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = private_sibling(path, ".part.npy")
-    np.save(tmp, desc)
-    replace_from(tmp, path)
+    _save_entry(path, desc, key, kind)
     return desc
 
 
@@ -303,7 +372,11 @@ class TorchExtractor:
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | None = None) -> "TorchExtractor":
         """A module from disk (no network, no hub): a .pt2 file of torch.export.save, or a TorchScript file of
-        torch.jit.save (which torch 2.13 deprecates; still read)."""
+        torch.jit.save (which torch 2.13 deprecates; still read).
+
+        Security: loading either format runs code stored in the file (torch.export.load unpickles objects,
+        torch.jit.load runs TorchScript), so a crafted file can do anything this process may: load only files
+        from a trusted source."""
         import zipfile
 
         import torch

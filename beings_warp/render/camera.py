@@ -18,6 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The most pixels a camera may have: one view's rgb (H W 3 floats) within Warp's 2^31 - 1 elements a device array.
+MAX_CAMERA_PIXELS = (2**31 - 1) // 3
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -35,6 +38,9 @@ class Camera:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v <= 0:
                 raise ValueError(f"Camera.{name} must be a positive integer, got {v!r}")
+        if int(self.width) * int(self.height) > MAX_CAMERA_PIXELS:
+            raise ValueError(f"Camera: {self.width}x{self.height} is {int(self.width) * int(self.height):,} pixels, more than the "
+                             f"{MAX_CAMERA_PIXELS:,} one view's rgb may hold (Warp's 2^31 - 1 elements an array)")
         for name in ("fx", "fy", "cx", "cy"):
             v = getattr(self, name)
             if not math.isfinite(float(v)):

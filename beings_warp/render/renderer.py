@@ -273,6 +273,74 @@ BINNING_BLOCK_DIM = 256
 CUDA_TILES_MAX_SIDE = 16
 
 
+# Limits before allocating: a batch whose estimated bytes pass this share of the memory free on its device (GPU:
+# Warp's free_memory; CPU: the host's available memory) is refused before anything is allocated (the rest is left
+# for the buffers the estimate leaves out: pairs, sort, kernels, the interpreter).
+MEMORY_SHARE = 0.8
+# Bytes a rendered view keeps per pixel: rgb (3 floats), alpha and depth (1 float each).
+VIEW_BYTES_PER_PIXEL = 5 * 4
+# Warp's most elements a device array (the output images of one call must stay within it).
+MAX_ARRAY_ELEMENTS = 2**31 - 1
+# Requests below this many bytes skip the free-memory query (a render inside a CUDA graph capture makes none).
+CHECK_FITS_FROM = 1 << 28
+
+
+def free_memory(device) -> int | None:
+    """Bytes free on `device` (a Warp device or its name): a GPU's free memory (Warp), on a CPU the host's
+    available memory (psutil, else /proc/meminfo, else os.sysconf's free pages); None where it cannot be read."""
+    dev = device if isinstance(device, wp.Device) else resolve_device(device)
+    try:
+        if dev.is_cuda:
+            return int(dev.free_memory)
+    except (AttributeError, RuntimeError):
+        return None
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except (ImportError, OSError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_fits(what: str, nbytes: int, device, hint: str = "") -> None:
+    """Refuse, before allocating, a request of `nbytes` on `device` past MEMORY_SHARE x `free_memory(device)`:
+    one ValueError naming `what` (the value that asks for it), the estimate and the limit. Nothing is checked
+    below CHECK_FITS_FROM bytes, or where the free memory cannot be read."""
+    if nbytes < CHECK_FITS_FROM:
+        return
+    free = free_memory(device)
+    if free is None:
+        return
+    limit = int(MEMORY_SHARE * free)
+    if nbytes > limit:
+        dev = device if isinstance(device, wp.Device) else resolve_device(device)
+        raise ValueError(f"{what} needs about {nbytes / 2**30:.3g} GiB, more than the {limit / 2**30:.3g} GiB allowed on {dev} "
+                         f"({MEMORY_SHARE:.0%} of its {free / 2**30:.3g} GiB free){'; ' + hint if hint else ''}")
+
+
+def splat_device_bytes(sh_coefficients: int) -> int:
+    """Device bytes a Renderer holds per splat: mean, scale, covariance halves (3 floats each), quaternion (4),
+    opacity, largest scale, cut-off radius (1 each) and the SH coefficients (3 floats each)."""
+    return 4 * (3 * 4 + 4 + 3 + 3 * int(sh_coefficients))
+
+
+def check_render_size(num_views: int, camera: Camera, device, memory: bool = True) -> None:
+    """Refuse a render of `num_views` views through `camera` whose outputs (VIEW_BYTES_PER_PIXEL a pixel) cannot
+    fit: past Warp's 2^31 - 1 elements for the rgb array (V H W 3), or (with `memory`) past `check_fits`' share of
+    the free memory."""
+    pixels = int(num_views) * int(camera.width) * int(camera.height)
+    if 3 * pixels > MAX_ARRAY_ELEMENTS:
+        raise ValueError(f"a render of {num_views} views of {camera.width}x{camera.height} needs an rgb array of {3 * pixels:,} floats, more than Warp's "
+                         f"{MAX_ARRAY_ELEMENTS:,} elements a device array; render fewer views a call, or smaller ones")
+    if memory:
+        check_fits(f"a render of {num_views} views of {camera.width}x{camera.height}", pixels * VIEW_BYTES_PER_PIXEL, device,
+                   "render fewer views a call, or smaller ones")
+
+
 def resolve_fast_math(fast_math: bool | None, device) -> bool:
     """Whether a renderer with RenderConfig.fast_math = `fast_math` on `device` builds with fast math (None: on GPUs)."""
     return bool(fast_math) if fast_math is not None else bool(device.is_cuda)
@@ -412,6 +480,7 @@ class Renderer:
         order, starts, cells = chunk_layout(all_means, level, cell, self.chunk_size)
         means = np.ascontiguousarray(all_means[order])
         scales_np = cat("scales")[order]
+        check_fits(f"a renderer of {len(means):,} splats", len(means) * splat_device_bytes(scene.sh.shape[1]), d, "draw fewer splats (a coarser spacing, a merge)")
         self._means = wp.array(means, dtype=wp.vec3, device=d)
         quats = wp.array(cat("quats")[order], dtype=wp.vec4, device=d)
         scales = wp.array(scales_np, dtype=wp.vec3, device=d)
@@ -521,6 +590,7 @@ class Renderer:
         num_views = viewmats.shape[0]
         cam, d = self.camera, self.device
         h, w = cam.height, cam.width
+        check_render_size(num_views, cam, d, memory=not (d.is_cuda and d.is_capturing))  # no memory query inside a graph capture
         rgb = wp.empty((num_views, h, w, 3), dtype=float, device=d)
         alpha = wp.empty((num_views, h, w), dtype=float, device=d)
         depth = wp.empty((num_views, h, w), dtype=float, device=d)

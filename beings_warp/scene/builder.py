@@ -42,15 +42,16 @@ class LabelledSplats:
 
 
 def _load_image(manifest: Manifest, name: str) -> np.ndarray:
+    """An asset as float RGB in [0, 1]; a missing, cut short or damaged file is refused naming it (images.read_image)."""
     import cv2
+
+    from beings_warp.render.images import read_image
 
     assets = manifest.path.parent / "assets"
     for ext in (".jpg", ".png"):
         p = assets / f"{name}{ext}"
         if p.is_file():
-            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            if img is None:
-                raise ValueError(f"{p}: unreadable image")
+            img = read_image(p, f"{manifest.path}: asset", cv2.IMREAD_COLOR)
             return img[..., ::-1].astype(np.float64) / 255.0
     raise ValueError(f"{manifest.path}: no asset {name!r} in {assets}")
 
@@ -152,10 +153,54 @@ def _wall_rect(manifest: Manifest, wall: str):
     }[wall]
 
 
-def build_splats(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spacing: float | None = None) -> LabelledSplats:
-    """Splats of the room and `boxes` (default: the permanent boxes). spacing overrides the manifest's."""
+def _grid_count(u, v, spacing: float) -> int:
+    """Splats `_rectangle` lays on the rectangle spanned by u, v at `spacing`: max(1, round(|u| / h)) max(1, round(|v| / h))."""
+    lu, lv = float(np.linalg.norm(u)), float(np.linalg.norm(v))
+    return max(1, round(lu / spacing)) * max(1, round(lv / spacing))
+
+
+def splat_count(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spacing: float | None = None) -> int:
+    """How many splats `build_splats` lays (exactly, from the surfaces' sizes and spacings, before any is built):
+    floor, ceiling, walls and box faces at their material's spacing or h, pictures at min(h, PICTURE_SPACING)."""
     h = spacing if spacing is not None else manifest.splat_spacing
     boxes = manifest.boxes if boxes is None else boxes
+    (x0, y0, z0), (x1, y1, _) = manifest.room_min, manifest.room_max
+    total = _grid_count((x1 - x0, 0, 0), (0, y1 - y0, 0), manifest.floor.spacing or h)
+    total += _grid_count((0, y1 - y0, 0), (x1 - x0, 0, 0), manifest.ceiling.spacing or h)
+    for wall, mat in manifest.walls.items():
+        total += _grid_count(*_wall_rect(manifest, wall)[1:], mat.spacing or h)
+    for pic in manifest.pictures:
+        total += _grid_count((pic.size[0], 0, 0), (0, pic.size[1], 0), min(h, PICTURE_SPACING))
+    for box in boxes:
+        total += sum(_grid_count(u, v, box.material.spacing or h) for _, u, v in _box_faces(box, z0))
+    return total
+
+
+# Peak host bytes a splat takes while `build_splats` runs (float64 means, scales, quaternions, colours, the
+# jitter and texture samples, then the concatenation and the float32 scene: measured about 0.6 kB on the test
+# field, tests/test_limits.py), a bound `check_build_fits` holds the build to.
+BUILD_BYTES_PER_SPLAT = 1024
+
+
+def check_build_fits(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spacing: float | None = None) -> int:
+    """The splat count (`splat_count`), refused (one ValueError naming the manifest, the room size, the spacing and
+    the limit) where BUILD_BYTES_PER_SPLAT a splat would not fit in the host's memory (renderer.check_fits)."""
+    from beings_warp.render.renderer import check_fits
+
+    h = spacing if spacing is not None else manifest.splat_spacing
+    count = splat_count(manifest, boxes, spacing)
+    size = " x ".join(f"{b - a:g}" for a, b in zip(manifest.room_min, manifest.room_max))
+    check_fits(f"{manifest.path}: building {count:,} splats (room {size} m at splat_spacing {h:g} m)", count * BUILD_BYTES_PER_SPLAT, "cpu",
+               "raise splat_spacing or shrink the room")
+    return count
+
+
+def build_splats(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spacing: float | None = None) -> LabelledSplats:
+    """Splats of the room and `boxes` (default: the permanent boxes). spacing overrides the manifest's. A build that
+    cannot fit in memory is refused first (`check_build_fits`)."""
+    h = spacing if spacing is not None else manifest.splat_spacing
+    boxes = manifest.boxes if boxes is None else boxes
+    check_build_fits(manifest, boxes, spacing)
     rng = np.random.default_rng(manifest.seed)
     cache: dict[str, np.ndarray] = {}
     table = object_table(manifest, boxes)
@@ -213,10 +258,21 @@ def cache_dir() -> Path:
     return Path(root) / "scenes"
 
 
+def _builder_code_hash() -> bytes:
+    """Digest of the code a build runs: this module, the scene arrays and PLY writer (gaussians.py), SH (sh.py)."""
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for name in ("builder.py", "gaussians.py", "sh.py"):
+        h.update(name.encode())
+        h.update((here / name).read_bytes())
+    return h.digest()
+
+
 def cache_key(manifest: Manifest, boxes: tuple[Box, ...], spacing: float | None) -> str:
-    """Hash of everything the splats depend on: manifest text, assets used, boxes, spacing, builder version."""
-    hsh = hashlib.sha256()
-    hsh.update(f"v{BUILDER_VERSION}|{spacing}|{[b.id for b in boxes]}|".encode())
+    """Hash of everything the splats depend on: manifest text, assets used, every box as given (id, class, centre,
+    size, material), spacing, the builder version and its code."""
+    hsh = hashlib.sha256(_builder_code_hash())
+    hsh.update(f"v{BUILDER_VERSION}|{spacing}|{[repr(b) for b in boxes]}|".encode())
     hsh.update(manifest.text.encode())
     assets = manifest.path.parent / "assets"
     used = {p.image for p in manifest.pictures}
@@ -224,29 +280,39 @@ def cache_key(manifest: Manifest, boxes: tuple[Box, ...], spacing: float | None)
     for name in sorted(used):
         for ext in (".jpg", ".png"):
             if (assets / f"{name}{ext}").is_file():
+                hsh.update(f"{name}{ext}".encode())
                 hsh.update((assets / f"{name}{ext}").read_bytes())
     return hsh.hexdigest()[:16]
 
 
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def build_cached(manifest: Manifest, boxes: tuple[Box, ...] | None = None, spacing: float | None = None, rebuild: bool = False):
-    """build_splats through the on-disk cache (a standard 3DGS PLY plus a labels .npz); (splats, path, was_cached)."""
+    """build_splats through the on-disk cache (a standard 3DGS PLY plus a labels .npz that holds the key and the
+    PLY's SHA-256); (splats, path, was_cached). An entry whose stored key or PLY hash does not match (stale,
+    damaged or planted) is rebuilt."""
     boxes = manifest.boxes if boxes is None else boxes
     key = cache_key(manifest, boxes, spacing)
     ply = cache_dir() / f"{manifest.name}-{key}.ply"
     lab = ply.with_suffix(".labels.npz")
     if not rebuild and ply.is_file() and lab.is_file():
         try:
-            with np.load(lab) as z:
+            with np.load(lab, allow_pickle=False) as z:
                 labels, names, classes = z["labels"], tuple(z["names"].tolist()), tuple(z["classes"].tolist())
-            scene = GaussianScene.from_ply(ply)
-            if len(labels) == scene.num_gaussians:
-                return LabelledSplats(scene, labels, names, classes), ply, True
-        except (ValueError, OSError, KeyError):
-            pass  # a damaged cache entry is rebuilt below
+                stored = (str(z["key"]), str(z["ply_sha256"]))
+            if stored == (key, _file_sha256(ply)):
+                scene = GaussianScene.from_ply(ply)
+                if len(labels) == scene.num_gaussians:
+                    return LabelledSplats(scene, labels, names, classes), ply, True
+        except (ValueError, OSError, KeyError, EOFError):
+            pass  # a damaged, stale or planted cache entry is rebuilt below
     built = build_splats(manifest, boxes, spacing)
     ply.parent.mkdir(parents=True, exist_ok=True)
-    tmp = private_sibling(lab, ".part.npz")
-    np.savez(tmp, labels=built.labels, names=np.array(built.names), classes=np.array(built.classes))
-    replace_from(tmp, lab)
     built.scene.to_ply(ply)
+    tmp = private_sibling(lab, ".part.npz")
+    with open(tmp, "wb") as f:
+        np.savez(f, labels=built.labels, names=np.array(built.names), classes=np.array(built.classes), key=np.array(key), ply_sha256=np.array(_file_sha256(ply)))
+    replace_from(tmp, lab)
     return built, ply, False

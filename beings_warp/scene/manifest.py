@@ -24,9 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from beings_warp.render.camera import MAX_CAMERA_PIXELS
 from beings_warp.scene.occupancy import OccupancyConfig
 
 WALLS = ("px", "py", "nx", "ny")  # the walls at x = max, y = max, x = min, y = min
+MAX_ROOM_SIDE = 1000.0  # metres: the longest room side a manifest may give (the occupancy and belief grids span it)
+MIN_SPLAT_SPACING = 0.001  # metres: the finest splat_spacing (a scene's or a material's) a manifest may ask for
 
 
 class ManifestError(ValueError):
@@ -216,12 +219,20 @@ class _Reader:
             raise ManifestError(f"{self.src}: unknown key(s) {unknown} {where}")
 
 
+def _spacing(r: _Reader, key: str, default: float | None) -> float | None:
+    """A splat spacing (m), at least MIN_SPLAT_SPACING."""
+    v = r.number(key, default, positive=True)
+    if v is not None and v < MIN_SPLAT_SPACING:
+        r.fail(key, f"must be at least {MIN_SPLAT_SPACING} m (a millimetre; the build's memory check bounds coarser ones), got {v!r}")
+    return v
+
+
 def _material(r: _Reader, assets: Path) -> Material:
     m = Material(
         colour=r.vector("colour", 3, (0.7, 0.7, 0.7), lo=0.0, hi=1.0),
         texture=r.string("texture"),
         tile=r.number("tile", 1.0, positive=True),
-        spacing=r.number("spacing", None, positive=True),
+        spacing=_spacing(r, "spacing", None),
     )
     if m.texture is not None and not (assets / f"{m.texture}.jpg").is_file() and not (assets / f"{m.texture}.png").is_file():
         r.fail("texture", f"no asset {m.texture!r} in {assets}")
@@ -315,6 +326,9 @@ def load_manifest(path: str | Path) -> Manifest:
     room_max = room.vector("max", 3, required=room_given)
     if room_given and any(a >= b for a, b in zip(room_min, room_max)):
         room.fail("max", f"must exceed room.min {list(room_min)} on every axis, got {list(room_max)}")
+    if room_given and max(b - a for a, b in zip(room_min, room_max)) > MAX_ROOM_SIDE:
+        room.fail("max", f"a room side of {max(b - a for a, b in zip(room_min, room_max)):g} m (room.min {list(room_min)}, room.max {list(room_max)}) "
+                         f"is longer than the {MAX_ROOM_SIDE:g} m a manifest may give")
     floor = _material(room.sub("floor"), assets)
     ceiling = _material(room.sub("ceiling"), assets)
     walls = {w: _material(room.sub(f"wall_{w}"), assets) for w in WALLS}
@@ -354,6 +368,8 @@ def load_manifest(path: str | Path) -> Manifest:
                         cam.number("near", 0.2, positive=True), cam.number("far", 1000.0, positive=True))
     if not camera.fov < 180:
         cam.fail("fov", f"must be below 180 degrees, got {camera.fov}")
+    if camera.width * camera.height > MAX_CAMERA_PIXELS:
+        cam.fail("width", f"{camera.width}x{camera.height} is {camera.width * camera.height:,} pixels, more than the {MAX_CAMERA_PIXELS:,} a camera may have")
     if not camera.near < camera.far:
         cam.fail("far", f"must exceed camera.near ({camera.near}), got {camera.far}")
     cam.done()
@@ -409,7 +425,7 @@ def load_manifest(path: str | Path) -> Manifest:
         tasks=tasks,
         description=top.string("description", ""),
         seed=top.integer("seed", 0),
-        splat_spacing=top.number("splat_spacing", 0.04, positive=True),
+        splat_spacing=_spacing(top, "splat_spacing", 0.04),
         ply_path=(path.parent / ply_path) if ply_path else None,
         world_from_ply=world_from_ply,
         ply_cameras=(path.parent / ply_cameras) if ply_cameras else None,
