@@ -644,6 +644,17 @@ class RunCommand:
         self._say_written(say)
 
 
+def _overrides(pairs: tuple[str, ...]) -> dict:
+    """--set NAME=VALUE ... as a dict; a pair without '=' or an empty name: one CliError."""
+    out = {}
+    for pair in pairs:
+        name, eq, value = pair.partition("=")
+        if not eq or not name.strip() or not value.strip():
+            raise CliError(f"--set: expected NAME=VALUE (e.g. mpc.goal_weight=600), got {pair!r}")
+        out[name.strip()] = value.strip()
+    return out
+
+
 @dataclass
 class EvalCommand:
     """Run the paper's benchmark: methods x tasks x trials, resumable; writes the table (Markdown, CSV) and plots."""
@@ -668,6 +679,9 @@ class EvalCommand:
     map_changes: float = 0.0
     """Share of the trials whose world differs from the robot's map (an object moved, one added on the path, a region
     missing from the map, floaters in it), spread evenly over the seeds; 0: the map is the world."""
+    set: tuple[str, ...] = ()
+    """NavigatorConfig fields for every episode, NAME=VALUE with dotted names (mpc.goal_weight=600 epsilon=0.25): how
+    a parameter is tuned on the dev split; each row records them."""
     device: str = "auto"
     """Warp device: auto (CUDA when present), cpu, cuda, cuda:N."""
     workers: int = 0
@@ -722,7 +736,7 @@ class EvalCommand:
             device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
-            actuation_noise=self.actuation_noise, map_changes=self.map_changes,
+            actuation_noise=self.actuation_noise, map_changes=self.map_changes, overrides=_overrides(self.set),
         )
         check_sweep(cfg)  # the scene's manifest and tasks here, before any folder or worker (a worker that cannot start is restarted)
         device = resolve_device(self.device)

@@ -100,3 +100,35 @@ def test_an_episode_in_a_changed_world_records_its_changes(field, one_device):
     rec = run_episode(field, "easy", cfg, device=one_device, seed=5, max_steps=2, map_changes=changes, actuation=ActuationNoise.realistic())
     assert rec.map_changes == changes.describe() and rec.actuation["translation_std"] == 0.03
     assert rec.complete and len(rec.poses) >= 2
+
+
+def test_overrides_set_nested_navigator_fields_and_refuse_bad_names():
+    from beings_warp.evaluation.evaluate import with_overrides
+
+    rng = np.random.default_rng()
+    w, eps = float(rng.uniform(100, 900)), float(rng.uniform(0.1, 0.4))
+    cfg = with_overrides(NavigatorConfig(), {"mpc.goal_weight": str(w), "epsilon": eps, "belief_yaws": "4", "mpc.straight_lines": "false"})
+    assert cfg.mpc.goal_weight == w and cfg.epsilon == eps and cfg.belief_yaws == 4 and cfg.mpc.straight_lines is False
+    assert cfg.mpc.num_samples == NavigatorConfig().mpc.num_samples  # the rest as it was
+    for bad, match in (({"mpc.nosuch": 1}, "no field 'nosuch'"), ({"mpc": 1}, "whole config"), ({"belief_yaws": "2.5"}, "not a int"),
+                       ({"epsilon.x": 1}, "not a config"), ({"mpc.straight_lines": "maybe"}, "not a bool")):
+        with pytest.raises(ValueError, match=match):
+            with_overrides(NavigatorConfig(), bad)
+    with pytest.raises(ValueError, match="epsilon"):  # the config's own checks run on the result
+        with_overrides(NavigatorConfig(), {"epsilon": 1.5})
+    with pytest.raises(ValueError, match="no field"):
+        SweepConfig(methods=["3DGS+BEINGS"], overrides={"mpc.goal_wieght": 600})
+
+
+def test_a_resume_with_other_overrides_is_refused(tmp_path):
+    import json
+
+    from beings_warp.evaluation.evaluate import EPISODES_FILE, SETTINGS_KEY, check_resumable, sweep_settings
+
+    cfg = SweepConfig(methods=["3DGS+BEINGS"], tasks=["easy"], trials=1, overrides={"mpc.goal_weight": "600"})
+    row = {"method": "3DGS+BEINGS", "task": "easy", "seed": 0, "scene": "test-field", "success": True, "steps": 3, "spc": 1.0,
+           "navigation_error": 0.1, "collisions": 0, SETTINGS_KEY: sweep_settings(cfg, True)}
+    (tmp_path / EPISODES_FILE).write_text(json.dumps(row) + "\n")
+    check_resumable(cfg, tmp_path, True)  # the same overrides: fine
+    with pytest.raises(ValueError, match="overrides="):
+        check_resumable(SweepConfig(methods=["3DGS+BEINGS"], tasks=["easy"], trials=1), tmp_path, True)

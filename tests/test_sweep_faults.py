@@ -43,7 +43,7 @@ from beings_warp.scene.manifest import ManifestError
 
 # every setting that changes an episode (the issue's list: episode_settings' N, K, rollout views, descriptor, and these)
 SETTING_NAMES = {"samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "max_steps", "spacing", "camera_gap",
-                 "actuation_noise", "map_changes", "split", "exact_math", "scene"}
+                 "actuation_noise", "map_changes", "split", "exact_math", "scene", "overrides"}
 
 
 @pytest.fixture(autouse=True)
@@ -247,7 +247,7 @@ def test_rows_record_every_setting_and_a_resume_compares_them_with_or_without_sw
     changes = {"spacing": 0.3 + float(rng.uniform(0.01, 0.2)), "max_steps": int(rng.integers(7, 99)), "camera_gap": False,
                "actuation_noise": False, "map_changes": float(rng.uniform(0.1, 1.0)), "split": "dev", "exact_math": True,
                "scene": "demo-room", "samples": int(rng.integers(9, 64)), "horizon": int(rng.integers(3, 9)), "prediction_lod": 1.0,
-               "prediction_voxel": 0.1, "extractor": "descriptor.pt2"}  # fmt: skip
+               "prediction_voxel": 0.1, "extractor": "descriptor.pt2", "overrides": {"mpc.goal_weight": "600"}}  # fmt: skip
     assert set(changes) == SETTING_NAMES
     for meta in ("intact", "deleted", "truncated"):
         if meta == "intact":

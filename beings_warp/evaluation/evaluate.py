@@ -65,6 +65,9 @@ class SweepConfig:
     map_changes: float = 0.0  # share of the trials whose world differs from the map (map_changes.py), spread evenly over the seeds
     extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
     exact_math: bool = False  # the renderer's kernels built exactly on a GPU too (NavigatorConfig.fast_math=False)
+    # NavigatorConfig fields set for every episode, by dotted name ({"mpc.goal_weight": 600.0, "epsilon": 0.25}): how
+    # the dev split tunes a parameter (`with_overrides`)
+    overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         method_registry.check(self.methods)
@@ -78,6 +81,9 @@ class SweepConfig:
                 raise ValueError(f"{name} must be positive (or None: the device's default), got {value}")
         if self.max_steps <= 0:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
+        from beings_warp.navigation.navigator import NavigatorConfig
+
+        with_overrides(NavigatorConfig(), self.overrides)  # a bad name or value refused before anything runs
         if not 0.0 <= self.map_changes <= 1.0:
             raise ValueError(f"map_changes is a share of the trials in [0, 1], got {self.map_changes}")
         if self.split is not None and self.split not in SPLITS:
@@ -160,6 +166,56 @@ def episode_lines(out: Path, on_bad: Callable[[str], None] | None = None) -> lis
     return rows
 
 
+def with_overrides(config, overrides: dict):
+    """`config` (a frozen dataclass such as NavigatorConfig) with the fields named by dotted paths set
+    (`{"mpc.goal_weight": 600.0}` replaces config.mpc.goal_weight); each value converted to the field's present type
+    (bool, int, float, str); an unknown name, a field that is itself a config, or a value of the wrong kind: one
+    ValueError naming it. The configs' own checks then run on the result."""
+    from dataclasses import fields, is_dataclass, replace
+
+    if not isinstance(overrides, dict):
+        raise ValueError(f"overrides: expected a mapping of dotted field names to values, got {overrides!r}")
+
+    def set_path(obj, path: list[str], value, name: str):
+        known = {f.name for f in fields(obj)}
+        if path[0] not in known:
+            raise ValueError(f"overrides: {name!r}: {type(obj).__name__} has no field {path[0]!r} (fields: {', '.join(sorted(known))})")
+        current = getattr(obj, path[0])
+        if len(path) > 1:
+            if not is_dataclass(current):
+                raise ValueError(f"overrides: {name!r}: {type(obj).__name__}.{path[0]} is not a config with fields")
+            return replace(obj, **{path[0]: set_path(current, path[1:], value, name)})
+        if is_dataclass(current):
+            raise ValueError(f"overrides: {name!r} is a whole config; name one of its fields ({name}.<field>)")
+        return replace(obj, **{path[0]: _converted(value, current, name)})
+
+    for name, value in overrides.items():
+        config = set_path(config, str(name).split("."), value, str(name))
+    return config
+
+
+def _converted(value, current, name: str):
+    """`value` (a number, bool or its text) as the type of the field's present value `current`."""
+    kind = type(current)
+    text = str(value).strip().lower()
+    try:
+        if kind is bool:
+            if text not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text in ("true", "1")
+        if kind is int:
+            if float(value) != int(float(value)):
+                raise ValueError
+            return int(float(value))
+        if kind is float or current is None:
+            return float(value)
+        if kind is str:
+            return str(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"overrides: {name!r}: {value!r} is not a {kind.__name__}") from None
+    raise ValueError(f"overrides: {name!r}: a {kind.__name__} field cannot be set by name")
+
+
 def read_episodes(out: Path, on_bad: Callable[[str], None] | None = None) -> list[dict]:
     """Every episode row of out/episodes.jsonl, failed ones (`"failed": true`) included; malformed lines skipped with a
     message each (`episode_lines`)."""
@@ -201,7 +257,9 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
             **prediction_for(cfg.prediction_voxel, cfg.prediction_lod), "extractor": cfg.extractor}
 
 
-_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math")  # SweepConfig fields the episodes depend on
+# SweepConfig fields the episodes depend on
+_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math",
+                  "overrides")
 _ROW_FIELDS = ("samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "split")  # settings rows carried before SETTINGS_KEY
 
 
@@ -366,6 +424,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
         mpc=MPCConfig(num_samples=n, horizon=k), cpu_threads=_WORKER["cpu_threads"],
         prediction_voxel=run["prediction_voxel"], prediction_lod=run["prediction_lod"], fast_math=False if cfg.exact_math else None,
     )  # workers share the cores
+    nav_cfg = with_overrides(nav_cfg, cfg.overrides)
     t0 = time.perf_counter()
     field = _worker_field(cfg, seed)
     changes = None
