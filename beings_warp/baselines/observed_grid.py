@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from beings_warp.checks import check_box, check_int, check_number
+from beings_warp.navigation.free_space import GridCells
 from beings_warp.navigation.grid_paths import GridGraph
 from beings_warp.render.camera import Camera, world_from_camera
 
@@ -109,7 +110,7 @@ def cell_states(hits: np.ndarray, passes: np.ndarray, clear_ratio: float) -> np.
     return state
 
 
-class ObservedGrid:
+class ObservedGrid(GridCells):
     """The x-y occupancy the robot has observed (module docstring), with shortest paths over it. Its path interface
     (`free`, `centres`, `index`, `distances`, `path`, `line_free`) is FreeSpaceGrid's, so WaypointFollower drives on it;
     `free` there means "a path may use it" (free or unknown, clear of the inflated obstacles)."""
@@ -176,31 +177,12 @@ class ObservedGrid:
         """(nx, ny) mask of the frontier cells: free, inside the search box, next to an unknown cell."""
         return frontier_mask(self.state, self.inside)
 
-    def index(self, p) -> tuple[int, int]:
-        ij = np.floor((np.asarray(p[:2], float) - self.lo) / self.cell).astype(int)
-        return tuple(np.clip(ij, 0, np.array(self.shape) - 1))
-
-    def nearest_free(self, ij: tuple[int, int]) -> tuple[int, int]:
-        """ij, or the nearest cell a path may use (ij itself where there is none)."""
-        if self.free[ij]:
-            return ij
-        cand = np.argwhere(self.free)
-        if not len(cand):
-            return ij
-        return tuple(cand[np.argmin(np.sum((cand - np.array(ij)) ** 2, 1))])
-
     def distances(self, source) -> np.ndarray:
         """Path cost (m, unknown cells at their price) from `source` (x, y) to every cell; inf where unreachable."""
         start = self.nearest_free(self.index(source))
         if start not in self._distances:
             self._distances[start] = self.graph.distances(int(np.ravel_multi_index(start, self.shape))).reshape(self.shape)
         return self._distances[start]
-
-    def line_free(self, a, b) -> bool:
-        """Every cell the straight segment a -> b passes (sampled at a quarter cell) may be used by a path."""
-        a, b = np.asarray(a[:2], float), np.asarray(b[:2], float)
-        n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.25 * self.cell))) + 1)
-        return all(self.free[self.index(a + (b - a) * t)] for t in np.linspace(0.0, 1.0, n)[1:])
 
     def path(self, start, goal) -> np.ndarray:
         """Cell centres (P, 2) along a least-cost path from start to goal, the goal point itself last (just the goal

@@ -431,6 +431,17 @@ class RayBackend:
             actors[slot] = actor_cls.remote(setup)
             pending[actors[slot].start.remote()] = (slot, None, time.monotonic())
 
+        def replace_actor(slot: int, what, reason: str) -> None:
+            """The actor of `slot` lost: its job tried again or recorded failed (`book`), a fresh actor in its place."""
+            ray.kill(actors[slot])
+            actors[slot] = None
+            if what is None:
+                book.died_starting(reason)
+            else:
+                book.lost(*what, reason)
+            if book.queue:
+                start(slot)
+
         def give_job(slot: int) -> None:
             if book.queue:
                 job, attempt = book.queue.popleft()
@@ -456,28 +467,12 @@ class RayBackend:
                 try:
                     msg = ray.get(ready[0], timeout=60)
                 except RayActorError as exc:
-                    ray.kill(actors[slot])
-                    actors[slot] = None
-                    reason = f"its Ray worker was lost ({_ray_loss(exc)})"
-                    if what is None:
-                        book.died_starting(reason)
-                    else:
-                        book.lost(*what, reason)
-                    if book.queue:
-                        start(slot)  # a fresh actor in place of the lost one
+                    replace_actor(slot, what, f"its Ray worker was lost ({_ray_loss(exc)})")
                     continue
                 except GetTimeoutError:  # (a finished ref whose value cannot be fetched)
                     raise WorkerStartError("a Ray result was ready but could not be fetched within 60 s") from None
                 except RayError as exc:  # any other Ray failure of the call: the job tried again or recorded failed, the actor replaced
-                    ray.kill(actors[slot])
-                    actors[slot] = None
-                    reason = f"its Ray call failed ({_reason(exc)[:200]})"
-                    if what is None:
-                        book.died_starting(reason)
-                    else:
-                        book.lost(*what, reason)
-                    if book.queue:
-                        start(slot)
+                    replace_actor(slot, what, f"its Ray call failed ({_reason(exc)[:200]})")
                     continue
                 if what is None:
                     if msg is not None:

@@ -11,6 +11,16 @@ import numpy as np
 TASK_COLOURS = {"easy": (40, 160, 40), "medium": (220, 110, 20), "hard": (200, 40, 160)}  # BGR
 
 
+def picture_segment(picture, lo, hi) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The x-y ends (metres) of a picture on its wall of the room [lo, hi] (x-y corners): seen from above, a segment."""
+    a, b = picture.centre[0] - picture.size[0] / 2, picture.centre[0] + picture.size[0] / 2
+    if picture.wall in ("px", "nx"):
+        x = hi[0] if picture.wall == "px" else lo[0]
+        return (x, a), (x, b)
+    y = hi[1] if picture.wall == "py" else lo[1]
+    return (a, y), (b, y)
+
+
 def draw_map(field, px_per_m: int = 60, margin: int = 40, tasks=None, legend: bool = True) -> np.ndarray:
     """Top-down map, north up, RGB uint8: walls, pictures, furniture, and for each of `tasks` (default all)
     its obstacles, start, goal and shortest path."""
@@ -23,13 +33,7 @@ def draw_map(field, px_per_m: int = 60, margin: int = 40, tasks=None, legend: bo
 
     cv2.rectangle(img, to_px(lo[0], hi[1]), to_px(hi[0], lo[1]), (60, 60, 60), 3)
     for p in m.pictures:  # pictures as thick segments on their walls
-        a, b = p.centre[0] - p.size[0] / 2, p.centre[0] + p.size[0] / 2
-        if p.wall in ("px", "nx"):
-            x = hi[0] if p.wall == "px" else lo[0]
-            p0, p1 = to_px(x, a), to_px(x, b)
-        else:
-            y = hi[1] if p.wall == "py" else lo[1]
-            p0, p1 = to_px(a, y), to_px(b, y)
+        p0, p1 = (to_px(*end) for end in picture_segment(p, lo, hi))
         cv2.line(img, p0, p1, (0, 140, 255), 7)
         mid = ((p0[0] + p1[0]) // 2, (p0[1] + p1[1]) // 2)
         off = {"px": (-95, 5), "nx": (10, 5), "py": (-30, 22), "ny": (-30, -10)}[p.wall]

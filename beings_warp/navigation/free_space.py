@@ -10,7 +10,37 @@ from beings_warp.navigation.grid_paths import GridGraph
 from beings_warp.navigation.motion import wrap_angle
 
 
-class FreeSpaceGrid:
+class GridCells:
+    """Queries shared by x-y grids of cells that a path may use or not: `lo` (x, y) its corner, `cell` its side (m),
+    `shape` (nx, ny) and `free` (nx, ny) bool set by the subclass."""
+
+    lo: np.ndarray
+    cell: float
+    shape: tuple[int, int]
+    free: np.ndarray
+
+    def index(self, p) -> tuple[int, int]:
+        """The (i, j) cell holding the x-y point p, clamped to the grid."""
+        ij = np.floor((np.asarray(p[:2], float) - self.lo) / self.cell).astype(int)
+        return tuple(np.clip(ij, 0, np.array(self.shape) - 1))
+
+    def nearest_free(self, ij: tuple[int, int]) -> tuple[int, int]:
+        """ij, or the nearest cell a path may use (ij itself where there is none)."""
+        if self.free[ij]:
+            return ij
+        cand = np.argwhere(self.free)
+        if not len(cand):
+            return ij
+        return tuple(cand[np.argmin(np.sum((cand - np.array(ij)) ** 2, 1))])
+
+    def line_free(self, a, b) -> bool:
+        """Every cell the straight segment a -> b passes (sampled at a quarter cell) may be used by a path."""
+        a, b = np.asarray(a[:2], float), np.asarray(b[:2], float)
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.25 * self.cell))) + 1)
+        return all(self.free[self.index(a + (b - a) * t)] for t in np.linspace(0.0, 1.0, n)[1:])
+
+
+class FreeSpaceGrid(GridCells):
     """8-connected shortest paths over the x-y grid of free columns at the robot's height band: free cells only,
     a move by (a, b) cells `cell` * sqrt(a^2 + b^2) metres long, no corner cutting (grid_paths.GridGraph)."""
 
@@ -37,16 +67,6 @@ class FreeSpaceGrid:
         self.graph = GridGraph.build(np.where(self.free, 1.0, np.inf), step_lengths, corner_cutting=False)
         self._distances: dict[tuple[int, int], np.ndarray] = {}  # the last few sources' distances
 
-    def index(self, p) -> tuple[int, int]:
-        ij = np.floor((np.asarray(p[:2], float) - self.lo) / self.cell).astype(int)
-        return tuple(np.clip(ij, 0, np.array(self.shape) - 1))
-
-    def nearest_free(self, ij: tuple[int, int]) -> tuple[int, int]:
-        if self.free[ij]:
-            return ij
-        cand = np.argwhere(self.free)
-        return tuple(cand[np.argmin(np.sum((cand - np.array(ij)) ** 2, 1))])
-
     def distances(self, source) -> np.ndarray:
         """Path length (m) from `source` (x, y) to every cell; inf where unreachable (the last few kept)."""
         start = self.nearest_free(self.index(source))
@@ -58,12 +78,6 @@ class FreeSpaceGrid:
             cache.pop(next(iter(cache)))
         cache[start] = dist
         return dist
-
-    def line_free(self, a, b) -> bool:
-        """Every grid cell the straight segment a -> b passes (sampled at a quarter cell) is free."""
-        a, b = np.asarray(a[:2], float), np.asarray(b[:2], float)
-        n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.25 * self.cell))) + 1)
-        return all(self.free[self.index(a + (b - a) * t)] for t in np.linspace(0.0, 1.0, n)[1:])
 
     def path(self, start, goal) -> np.ndarray:
         """Cell centres (P, 2) from start to goal (inclusive of the goal point itself)."""

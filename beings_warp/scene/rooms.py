@@ -749,7 +749,7 @@ def draw_room(m: Manifest, paths: dict[str, ShortestPath], px_per_m: int = 50, m
     pictures (orange, named), and each task's start (circle), goal (star), headings and shortest path."""
     import cv2
 
-    from beings_warp.evaluation.figures import TASK_COLOURS
+    from beings_warp.evaluation.figures import TASK_COLOURS, picture_segment
 
     lo, hi = np.array(m.room_min[:2]), np.array(m.room_max[:2])
     size = ((hi - lo) * px_per_m).astype(int) + 2 * margin
@@ -766,13 +766,7 @@ def draw_room(m: Manifest, paths: dict[str, ShortestPath], px_per_m: int = 50, m
         if b.cls != PARTITION:
             cv2.putText(img, b.id, px(blo[0], blo[1] - 0.2), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (40, 40, 40), 1, cv2.LINE_AA)
     for p in m.pictures:
-        a, b = p.centre[0] - p.size[0] / 2, p.centre[0] + p.size[0] / 2
-        if p.wall in ("px", "nx"):
-            x = hi[0] if p.wall == "px" else lo[0]
-            p0, p1 = px(x, a), px(x, b)
-        else:
-            y = hi[1] if p.wall == "py" else lo[1]
-            p0, p1 = px(a, y), px(b, y)
+        p0, p1 = (px(*end) for end in picture_segment(p, lo, hi))
         cv2.line(img, p0, p1, (0, 140, 255), 7)
         mid = ((p0[0] + p1[0]) // 2, (p0[1] + p1[1]) // 2)
         off = {"px": (-80, 5), "nx": (10, 5), "py": (-30, 22), "ny": (-30, -12)}[p.wall]
