@@ -23,7 +23,7 @@ bins, of the bin holding s's yaw (`belief_state`), normalised by the largest
 mass (so L keeps the units of C; the ranking is the paper's). The w_P term
 (ours, not the paper's) makes ending a rollout in an already searched cell
 cost more. V is the belief's cost-to-go (expected free-space distance to the
-goal, beings_warp/cost_to_go.py), bilinear between x-y cell centres.
+goal, beings_warp/navigation/cost_to_go.py), bilinear between the centres of its path cells.
 J_BEST_PREFIX (ours) scores a sequence by its best stopping point: the robot
 replans every step, so a rollout that passes the goal's view at t < K is as
 good as its first t steps, not penalised for turning away afterwards.
@@ -202,6 +202,7 @@ class RolloutCost:
     belief_ny: int
     belief_nz: int
     belief_yaws: int  # its heading bins (1: none)
+    to_go_cell: wp.vec3  # V's path cells (the belief's cells cut s x s; the same lower corner)
     search_lo: wp.vec3  # states outside [search_lo, search_hi] count as collisions
     search_hi: wp.vec3
     occupancy_origin: wp.vec3  # corner of the occupancy grid's voxel (0, 0, 0)
@@ -267,7 +268,7 @@ def rollout_costs(
         total += c / (wp.max(mass, cost.belief_floor) * quality)
         to_go = float(0.0)
         if cost.goal_weight != 0.0:
-            to_go = cost.goal_weight * bilinear_cell_values(p, cost_to_go, cost.belief_lo, cost.belief_cell)
+            to_go = cost.goal_weight * bilinear_cell_values(p, cost_to_go, cost.belief_lo, cost.to_go_cell)
         here = total + cost.terminal_weight * d + cost.belief_weight * (1.0 - mass) + to_go
         if t == 0 or (cost.variant == J_BEST_PREFIX and here < best) or (cost.variant == J_PAPER and t == horizon - 1):
             best = here

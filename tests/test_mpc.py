@@ -272,7 +272,8 @@ def _nearest_heading(yaw: float, yaws: int) -> int:
 
 
 def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, search_hi, occ, origin, voxel, to_go, cfg):
-    """J per rollout in float64, as kernels/mpc.py states it; masses (nx, ny, yaws) per cell and heading bin."""
+    """J per rollout in float64, as kernels/mpc.py states it; masses (nx, ny, yaws) per cell and heading bin, V (to_go)
+    on the path grid: each belief cell cut s x s (s = to_go.shape[0] / nx), the same lower corner."""
     n, k = states.shape[:2]
     nx, ny, yaws = masses.shape
     out = np.zeros(n)
@@ -290,8 +291,9 @@ def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, 
         return i, j
 
     def bilinear(p):
-        f = np.clip((p[:2] - lo) / cell - 0.5, 0, [nx - 1, ny - 1])
-        i0 = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
+        mx, my = to_go.shape
+        f = np.clip((p[:2] - lo) / (cell * nx / mx) - 0.5, 0, [mx - 1, my - 1])
+        i0 = np.clip(np.floor(f).astype(int), 0, [mx - 2, my - 2])
         t = f - i0
         v = to_go
         a = v[i0[0], i0[1]] * (1 - t[1]) + v[i0[0], i0[1] + 1] * t[1]
@@ -326,9 +328,10 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix, ya
     the belief (the "w/o Bayes" ablation) no P and no V."""
     rng = np.random.default_rng()
     n, k, nx, ny = 37, 5, 9, 7
+    subdivision = int(rng.integers(1, 4))  # V's path cells: 0.5 m belief cells cut s x s
     cfg = MPCConfig(
         belief_weight=float(rng.uniform(0, 300)), goal_weight=float(rng.uniform(10, 200)), belief_floor=0.05, best_prefix=best_prefix,
-        use_belief=use_belief,
+        use_belief=use_belief, to_go_cell=0.5 / subdivision + 0.01,
     )
     lo, cell = np.array([-2.0, -1.5]), np.array([0.5, 0.5])
     search_lo, search_hi = np.array([-2.0, -1.5, 0.3]), np.array([2.5, 2.0, 1.7])
@@ -342,7 +345,7 @@ def test_rollout_cost_kernel_matches_a_float64_reference(device, best_prefix, ya
     states[..., 3] = rng.uniform(-np.pi, np.pi, (n, k)).astype(np.float32)  # (J reads the yaw for P's heading bin alone)
     dis = rng.uniform(0.0, 1.0, (n, k))
     masses = rng.dirichlet(np.ones(nx * ny * yaws)).reshape(nx, ny, yaws)
-    to_go = rng.uniform(0.0, 8.0, (nx, ny))
+    to_go = rng.uniform(0.0, 8.0, (nx * subdivision, ny * subdivision))
     origin, voxel = np.array([-2.5, -2.0, 0.0]), 0.25
     occ = (rng.random((22, 18, 8)) < 0.15).astype(np.uint8)
     centres = origin + voxel * (np.stack(np.meshgrid(*(np.arange(m) for m in occ.shape), indexing="ij"), -1) + 0.5)

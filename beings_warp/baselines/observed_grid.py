@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from beings_warp.checks import check_box, check_int, check_number
-from beings_warp.navigation.free_space import GridCells
+from beings_warp.navigation.free_space import GridCells, inflate
 from beings_warp.navigation.grid_paths import GridGraph
 from beings_warp.render.camera import Camera, world_from_camera
 
@@ -77,17 +77,6 @@ def back_project(depth: np.ndarray, camera: Camera, pose, stride: int = 1) -> tu
     d = rays @ wfc[:3, :3].T
     norm = np.linalg.norm(d, axis=1)
     return wfc[:3, 3].copy(), d / norm[:, None], depth[i.ravel(), j.ravel()] * norm
-
-
-def inflate(mask: np.ndarray, cells: int) -> np.ndarray:
-    """mask grown by the disk of `cells` cells: every cell within Euclidean index distance `cells` of a true cell."""
-    out = mask.copy()
-    nx, ny = mask.shape
-    for a in range(-cells, cells + 1):
-        for b in range(-cells, cells + 1):
-            if (a or b) and a * a + b * b <= cells * cells:
-                out[max(a, 0):nx + min(a, 0), max(b, 0):ny + min(b, 0)] |= mask[max(-a, 0):nx + min(-a, 0), max(-b, 0):ny + min(-b, 0)]
-    return out
 
 
 def frontier_mask(state: np.ndarray, inside: np.ndarray | None = None) -> np.ndarray:

@@ -1,6 +1,11 @@
 """Paths through free space: an 8-connected grid of the free columns at the robot's height band and its shortest
 paths (grid_paths.GridGraph), and a follower that drives along them with one control axis per step, as the blimp
-needs: turn toward the next path point (at most the yaw bound), else move forward (at most the forward bound)."""
+needs: turn toward the next path point (at most the yaw bound), else move forward (at most the forward bound).
+
+The grid's cells are the occupancy's voxels (0.1 m by default), so a doorway the occupancy leaves open (its free
+width is the door's less the robot's reach on both sides, 0.4 m for a 1 m door) stays open. A free cell within
+`clearance` of a blocked one costs `clearance_factor` times its length: paths keep clear of walls where there is
+room and still take a narrow way where there is no other."""
 
 from __future__ import annotations
 
@@ -40,11 +45,25 @@ class GridCells:
         return all(self.free[self.index(a + (b - a) * t)] for t in np.linspace(0.0, 1.0, n)[1:])
 
 
+def inflate(mask: np.ndarray, cells: int) -> np.ndarray:
+    """mask grown by the disk of `cells` cells: every cell within Euclidean index distance `cells` of a true cell."""
+    out = mask.copy()
+    nx, ny = mask.shape
+    for a in range(-cells, cells + 1):
+        for b in range(-cells, cells + 1):
+            if (a or b) and a * a + b * b <= cells * cells:
+                out[max(a, 0):nx + min(a, 0), max(b, 0):ny + min(b, 0)] |= mask[max(-a, 0):nx + min(-a, 0), max(-b, 0):ny + min(-b, 0)]
+    return out
+
+
 class FreeSpaceGrid(GridCells):
     """8-connected shortest paths over the x-y grid of free columns at the robot's height band: free cells only,
-    a move by (a, b) cells `cell` * sqrt(a^2 + b^2) metres long, no corner cutting (grid_paths.GridGraph)."""
+    no corner cutting (grid_paths.GridGraph); a move by (a, b) cells is `cell` * sqrt(a^2 + b^2) metres long times
+    the mean factor of its two cells, `clearance_factor` for a cell within `clearance` metres of a blocked one
+    (the disk of round(clearance / cell) cells), 1 for the others."""
 
-    def __init__(self, occupancy, lo, hi, cell: float = 0.2, z_range: tuple[float, float] = (0.8, 1.4), inflate: int = 1) -> None:
+    def __init__(self, occupancy, lo, hi, cell: float = 0.1, z_range: tuple[float, float] = (0.8, 1.4), clearance: float = 0.2,
+                 clearance_factor: float = 3.0) -> None:
         self.lo = np.asarray(lo[:2], float)
         self.cell = cell
         self.shape = tuple(int(n) for n in np.maximum(1, np.round((np.asarray(hi[:2]) - self.lo) / cell)))
@@ -54,21 +73,17 @@ class FreeSpaceGrid(GridCells):
         gx, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
         occ = occupancy.occupied(np.stack([gx, gy, gz], -1).reshape(-1, 3)).reshape(*self.shape, len(zs))
         blocked = occ.any(axis=2)
-        for _ in range(inflate):  # keep one cell of clearance beyond the occupancy's robot radius
-            grown = blocked.copy()
-            grown[1:] |= blocked[:-1]
-            grown[:-1] |= blocked[1:]
-            grown[:, 1:] |= blocked[:, :-1]
-            grown[:, :-1] |= blocked[:, 1:]
-            blocked = grown
         self.free = ~blocked
+        self.factors = np.where(inflate(blocked, int(round(clearance / cell))), clearance_factor, 1.0)
+        self.factors[blocked] = np.inf
         self.centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
         step_lengths = np.array([[cell * np.hypot(a, b) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
-        self.graph = GridGraph.build(np.where(self.free, 1.0, np.inf), step_lengths, corner_cutting=False)
+        self.graph = GridGraph.build(self.factors, step_lengths, corner_cutting=False)
         self._distances: dict[tuple[int, int], np.ndarray] = {}  # the last few sources' distances
 
     def distances(self, source) -> np.ndarray:
-        """Path length (m) from `source` (x, y) to every cell; inf where unreachable (the last few kept)."""
+        """Path length (m, each move weighted by its cells' factors) from `source` (x, y) to every cell; inf where unreachable
+        (the last few kept)."""
         start = self.nearest_free(self.index(source))
         cache = self._distances
         if start in cache:

@@ -14,7 +14,7 @@ paths from s to v (0 at s, inf where none is).
 
 The grid's users: the free-space grid of the waypoint follower
 (free_space.FreeSpaceGrid) and the belief's cost-to-go
-(cost_to_go.free_geodesics), both over free cells only, no corner cutting.
+(cost_to_go.free_graph), both over free cells only, no corner cutting.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ from beings_warp.checks import (
 )
 from beings_warp.kernels import mpc as mk
 from beings_warp.navigation.belief import GridBelief
-from beings_warp.navigation.cost_to_go import CostToGo
+from beings_warp.navigation.cost_to_go import CostToGo, to_go_subdivision
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.similarity import VladConfig, dissimilarity
 from beings_warp.render.camera import Camera, as_poses
@@ -86,6 +86,7 @@ class MPCConfig:
     terminal_weight: float = 500.0  # w_D on D(I_K, I_g): 0.1 less D is worth 1 m of travel
     belief_weight: float = 0.0  # w_P on 1 - P(s_K) / max P: > 0 leaves searched cells (ours; 0 = the paper's J)
     goal_weight: float = 300.0  # w_G on V(s_K), the belief's expected free-space distance to the goal (ours; 0 = the paper's J)
+    to_go_cell: float = 0.1  # metres: V's path cells, at most this (the belief's cells cut s x s, cost_to_go.to_go_subdivision)
     move_cost: float = 50.0  # C per metre moved
     collision_cost: float = 1000.0  # C per collision or step outside the search bounds
     q_min: float = 0.05  # floor on Q = 1 - D in the denominator
@@ -113,6 +114,7 @@ class MPCConfig:
         for name in ("num_samples", "horizon", "collision_checks"):
             check_int("MPCConfig", name, getattr(self, name), 1)
         check_number("MPCConfig", "temperature", self.temperature, 0.0, open_low=True)
+        check_number("MPCConfig", "to_go_cell", self.to_go_cell, 0.0, open_low=True)
         for name in ("terminal_weight", "belief_weight", "goal_weight", "move_cost", "collision_cost"):
             check_number("MPCConfig", name, getattr(self, name), 0.0)  # (a negative weight rewards what J penalises)
         check_number("MPCConfig", "q_min", self.q_min, 0.0, 1.0, open_low=True)
@@ -153,6 +155,8 @@ def rollout_cost_parameters(config: MPCConfig, belief: GridBelief, occupancy: Oc
     cost = mk.RolloutCost()
     cost.belief_lo = wp.vec3(*np.append(belief.lo, 0.0)[:3])
     cost.belief_cell = wp.vec3(*np.append(belief.cell_size, 1.0)[:3])
+    path_cell = np.asarray(belief.cell_size, dtype=np.float64)[:2] / to_go_subdivision(belief.cell_size, config.to_go_cell)
+    cost.to_go_cell = wp.vec3(*path_cell, 1.0)
     cost.belief_nx, cost.belief_ny, cost.belief_nz = tuple(belief.shape) + (1,) * (3 - belief.dims)
     cost.belief_yaws = belief.yaws
     cost.search_lo, cost.search_hi = wp.vec3(*search_lo), wp.vec3(*search_hi)
@@ -235,7 +239,7 @@ class MonteCarloMPC:
         self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0 (and the belief used)
         self.blocked_cells: list[tuple[np.ndarray, np.ndarray]] = []  # (far end, robot) of each blocked move (`mark_blocked`)
         self._own_occupancy = False  # whether self.occupancy is this planner's copy (made by `mark_blocked`)
-        self.last_cost_to_go: np.ndarray | None = None  # V on the belief's x-y grid, last step
+        self.last_cost_to_go: np.ndarray | None = None  # V on the path grid (cost_to_go.py), last step
         n = config.num_samples if config.monte_carlo else len(self.primitives())
         check_rollout_fits(n, config.horizon, renderer.camera, self.device, getattr(extractor, "config", None) if hasattr(extractor, "vocabulary") else None)
         self._costs = wp.empty(n, dtype=float, device=self.device)
@@ -320,8 +324,9 @@ class MonteCarloMPC:
         cfg = self.config
         n, k = controls.shape[:2]
         if cfg.goal_weight != 0.0 and cfg.use_belief:
-            if self.cost_to_go is None or self.cost_to_go.shape != tuple(belief.shape[:2]):
-                self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]))
+            if self.cost_to_go is None or self.cost_to_go.belief_shape != tuple(belief.shape[:2]):
+                s = to_go_subdivision(belief.cell_size, cfg.to_go_cell)
+                self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]), subdivision=s)
                 for end, robot in self.blocked_cells:
                     self.cost_to_go.block(end, keep=robot)
             self.last_cost_to_go = self.cost_to_go.values(belief)
