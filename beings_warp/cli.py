@@ -700,7 +700,10 @@ class EvalCommand:
     horizon: int | None = None
     """K steps (default: the device's, as `beings run`)."""
     max_steps: int = 50
-    """Control steps before an episode counts as failed."""
+    """Control steps before an episode counts as failed (at least; see --step-budget)."""
+    step_budget: float = 2.0
+    """An episode may take max(--max-steps, ceil(this x the least steps along its shortest path)): 50 in the paper's
+    room, more on a large room's long paths; 0: --max-steps alone."""
     spacing: float | None = None
     """Build the scene's splats at this spacing (m) instead of the manifest's (coarser = faster on CPU)."""
     prediction_voxel: float | None = None
@@ -733,7 +736,8 @@ class EvalCommand:
         trials = self.instances if self.instances is not None else self.trials
         cfg = SweepConfig(
             scene=self.scene, split=self.split, tasks=list(self.tasks), methods=list(self.methods or registry.METHODS), trials=trials,
-            device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, spacing=self.spacing,
+            device=self.device, samples=self.samples, horizon=self.horizon, max_steps=self.max_steps, step_budget=self.step_budget,
+            spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
             actuation_noise=self.actuation_noise, map_changes=self.map_changes, overrides=_overrides(self.set),

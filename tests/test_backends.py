@@ -48,7 +48,7 @@ def ray_local():
 def _config(device: str) -> SweepConfig:
     """4 short episodes: BEINGS itself and a baseline, trials 0 and 1 of the test field's easy task, coarse splats."""
     return SweepConfig(tasks=["easy"], methods=["3DGS+BEINGS", "Semantic+Directly"], trials=2, device=device, samples=8, horizon=2,
-                       max_steps=4, spacing=0.3)
+                       max_steps=4, step_budget=0.0, spacing=0.3)
 
 
 def _jobs(cfg: SweepConfig) -> set[tuple]:
@@ -104,7 +104,7 @@ def test_the_pool_and_ray_record_the_episodes_one_process_does(tmp_path, one_dev
     assert len(rows) == 4 and set(got) == _jobs(cfg)
     for job, row in got.items():
         assert row["backend"] == name and row["attempts"] == 1 and "failed" not in row
-        assert 0 <= row["steps"] <= cfg.max_steps and 0.0 <= row["spc"] <= 1.0 and row["wall_seconds"] > 0
+        assert 0 <= row["steps"] <= cfg.max_steps == row["step_limit"] and 0.0 <= row["spc"] <= 1.0 and row["wall_seconds"] > 0
         if one_device == "cpu":  # (a GPU's float atomics may order sums differently from run to run)
             assert _episode(row) == _episode(want[job]), (job, [k for k in row if row[k] != want[job].get(k)])
         else:

@@ -316,7 +316,7 @@ def test_eval_takes_a_learned_descriptor(tmp_path, capsys, one_device):
     torch.export.save(program, str(path))
     out = tmp_path / "eval"
     argv = ["eval", "--methods", "3DGS+BEINGS", "--tasks", "easy", "--trials", "1", "--device", one_device, "--spacing", "0.15",
-            "--max-steps", "2", "--samples", "8", "--horizon", "3", "--workers", "1", "--out", str(out)]
+            "--max-steps", "2", "--step-budget", "0", "--samples", "8", "--horizon", "3", "--workers", "1", "--out", str(out)]
     assert main([*argv, "--extractor", str(path)]) == 0
     rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 1 and rows[0]["extractor"] == str(path) and all(0.0 <= d <= 1.0 for d in rows[0]["dissimilarity"])

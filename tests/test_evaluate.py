@@ -22,7 +22,8 @@ def _private_cache(tmp_path_factory, monkeypatch):
 
 def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
     cfg = SweepConfig(
-        tasks=["easy"], methods=["3DGS+BEINGS", "Semantic+Directly"], trials=2, device=one_device, samples=8, horizon=2, max_steps=6, spacing=0.2
+        tasks=["easy"], methods=["3DGS+BEINGS", "Semantic+Directly"], trials=2, device=one_device, samples=8, horizon=2, max_steps=6, spacing=0.2,
+        step_budget=0.5,  # the easy path's 6 least steps: a limit of max(6, 3) = 6
     )
     out = tmp_path / "eval"
     sweep = Sweep(cfg, out)
@@ -33,6 +34,7 @@ def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
     assert len(rows) == 4 and {(r["method"], r["seed"]) for r in rows} == {(m, s) for m in cfg.methods for s in (0, 1)}
     for r in rows:
         assert r["task"] == "easy" and 0 <= r["steps"] <= 6 and 0.0 <= r["spc"] <= 1.0 and len(r["poses"]) == len(r["stages"])
+        assert r["step_limit"] == 6 and r["settings"]["step_budget"] == 0.5
         assert r["path_cost"] == pytest.approx(50 * r["distance"] + 1000 * r["collisions"])
 
     # an interruption: the last line cut in half, one episode lost; a rerun repeats only that one
@@ -56,7 +58,7 @@ def test_tiny_sweep_writes_table_plots_and_resumes(tmp_path, one_device):
 
     on_cpu = one_device == "cpu"
     check_resumable(replace(cfg, trials=3, tasks=["easy", "hard"]), out, on_cpu)
-    for change, name in (({"prediction_lod": 1.0}, "prediction_lod"), ({"horizon": 3}, "horizon"), ({"spacing": 0.25}, "spacing"),
+    for change, name in (({"prediction_lod": 1.0}, "prediction_lod"), ({"horizon": 3}, "horizon"), ({"spacing": 0.25}, "spacing"), ({"step_budget": 2.0}, "step_budget"),
                          ({"exact_math": True}, "exact_math"), ({"extractor": "descriptor.pt2"}, "extractor")):
         with pytest.raises(ValueError, match=f"{name}=") as err:
             Sweep(replace(cfg, **change), out).run(workers=1)
@@ -77,5 +79,8 @@ def test_bad_sweep_options_are_refused():
         SweepConfig(methods=["BEINGS++"])
     with pytest.raises(ValueError, match="trials"):
         SweepConfig(trials=0)
+    for bad in (-1.0, float("nan"), 1e9):
+        with pytest.raises(ValueError, match="step_budget"):
+            SweepConfig(step_budget=bad)
     assert len(methods.METHODS) == 20 and methods.METHODS[7] == "3DGS+BEINGS" and "BEINGS fixed prior" in methods.METHODS
     assert methods.METHODS[-1] == "3DGS+Directly+planner"

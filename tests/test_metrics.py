@@ -63,3 +63,30 @@ def test_summary_steps_over_successes_and_paired_comparison():
     c = metrics.paired_comparison(a, b)
     assert (c.pairs, c.wins, c.losses, c.ties) == (4, 2, 1, 1)
     assert c.p_value == pytest.approx(1.0)  # 2 : 1 is no evidence
+
+
+def test_least_steps_and_the_step_limit_by_hand_and_on_random_paths():
+    """least_steps: legs over b_t plus turns over b_r (start yaw -> each leg's heading -> goal yaw, each the smaller
+    angle), rounded up once; step_limit: max(max_steps, ceil(budget x least)), 0 keeping max_steps."""
+    b_t, b_r = 0.5, math.radians(45)
+    straight = np.array([[0.0, 0.0, 1.0], [3.0, 0.0, 1.0]])
+    assert metrics.least_steps(straight, 0.0, 0.0, b_t, b_r) == 6  # 3 m at 0.5, no turn
+    assert metrics.least_steps(straight, math.pi, 0.0, b_t, b_r) == 6 + 4  # first a half turn (4 x 45 degrees)
+    corner = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [2.0, 2.0, 1.2]])  # a left turn of 90 degrees, 0.2 m up
+    assert metrics.least_steps(corner, 0.0, -math.pi / 2, b_t, b_r) == math.ceil(4.0 / b_t + 0.2 / b_t + (2 + 4))  # then turn to -90
+    assert metrics.least_steps(np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]]), 0.3, 0.3, b_t, b_r) == 0
+    rng = np.random.default_rng()
+    for _ in range(20):
+        w = np.cumsum(rng.uniform(-2, 2, (int(rng.integers(2, 6)), 3)), axis=0)
+        ys, yg = rng.uniform(-math.pi, math.pi, 2)
+        bt, br = rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0)
+        heading, turn, travel = ys, 0.0, abs(w[-1, 2] - w[0, 2])
+        for a, b in zip(w[:-1], w[1:]):
+            h = math.atan2(b[1] - a[1], b[0] - a[0])
+            turn += abs(math.atan2(math.sin(h - heading), math.cos(h - heading)))
+            travel += math.dist(a[:2], b[:2])
+            heading = h
+        turn += abs(math.atan2(math.sin(yg - heading), math.cos(yg - heading)))
+        assert metrics.least_steps(w, ys, yg, bt, br) == math.ceil(travel / bt + turn / br - 1e-9)
+    assert metrics.step_limit(50, 2.0, 25) == 50 and metrics.step_limit(50, 2.0, 31) == 62 and metrics.step_limit(50, 0.0, 400) == 50
+    assert metrics.step_limit(10, 1.5, 7) == 11

@@ -42,7 +42,7 @@ from beings_warp.evaluation.evaluate import (
 from beings_warp.scene.manifest import ManifestError
 
 # every setting that changes an episode (the issue's list: episode_settings' N, K, rollout views, descriptor, and these)
-SETTING_NAMES = {"samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "max_steps", "spacing", "camera_gap",
+SETTING_NAMES = {"samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "max_steps", "step_budget", "spacing", "camera_gap",
                  "actuation_noise", "map_changes", "split", "exact_math", "scene", "overrides"}
 
 
@@ -53,7 +53,7 @@ def _private_cache(tmp_path_factory, monkeypatch):
 
 def _cfg(**kw) -> SweepConfig:
     base = {"tasks": ["easy"], "methods": ["3DGS+BEINGS", "Random"], "trials": 3, "device": "cpu", "samples": 8, "horizon": 2, "max_steps": 6,
-            "spacing": 0.3}
+            "step_budget": 0.0, "spacing": 0.3}
     return SweepConfig(**{**base, **kw})
 
 
@@ -218,7 +218,7 @@ def test_a_second_eval_on_a_folder_is_refused_and_a_dead_holders_lock_is_taken_o
         with pytest.raises(ValueError, match=f"another eval \\(pid {holder.pid} on .+\\) is writing to"), sweep_lock(out):
             pass
         rc, err, _ = _cli(["eval", "--methods", "Random", "--tasks", "easy", "--trials", "2", "--samples", "8", "--horizon", "2",
-                           "--max-steps", "6", "--spacing", "0.3", "--device", "cpu", "--out", str(out)], capsys)
+                           "--max-steps", "6", "--step-budget", "0", "--spacing", "0.3", "--device", "cpu", "--out", str(out)], capsys)
         assert rc == 2 and len(err) == 1 and f"pid {holder.pid}" in err[0] and ev.LOCK_FILE in err[0], err
         assert (out / EPISODES_FILE).read_bytes() == episodes  # nothing ran, nothing written
     finally:
@@ -245,6 +245,7 @@ def test_rows_record_every_setting_and_a_resume_compares_them_with_or_without_sw
     out = tmp_path / "eval"
     _write_rows(out, [_row(cfg, m, s, rng) for m in cfg.methods for s in range(2)])
     changes = {"spacing": 0.3 + float(rng.uniform(0.01, 0.2)), "max_steps": int(rng.integers(7, 99)), "camera_gap": False,
+               "step_budget": float(rng.uniform(2.5, 4.0)),
                "actuation_noise": False, "map_changes": float(rng.uniform(0.1, 1.0)), "split": "dev", "exact_math": True,
                "scene": "demo-room", "samples": int(rng.integers(9, 64)), "horizon": int(rng.integers(3, 9)), "prediction_lod": 1.0,
                "prediction_voxel": 0.1, "extractor": "descriptor.pt2", "overrides": {"mpc.goal_weight": "600"}}  # fmt: skip
@@ -306,7 +307,7 @@ def test_a_resume_after_sweep_json_is_deleted_is_refused_end_to_end(tmp_path, ca
     """A real one-episode sweep; then sweep.json deleted (or cut short): the resume with another --spacing or
     --max-steps is refused in one line naming the setting, and nothing is added to episodes.jsonl."""
     out = tmp_path / "eval"
-    argv = ["eval", "--methods", "Random", "--tasks", "easy", "--trials", "1", "--samples", "4", "--horizon", "2", "--max-steps", "2",
+    argv = ["eval", "--methods", "Random", "--tasks", "easy", "--trials", "1", "--samples", "4", "--horizon", "2", "--max-steps", "2", "--step-budget", "0",
             "--spacing", "0.3", "--workers", "1", "--device", "cpu", "--out", str(out)]
     rc, err, stdout = _cli(argv, capsys)
     assert rc == 0 and "| Random |" in stdout, err
@@ -371,7 +372,7 @@ def test_malformed_lines_in_a_folder_are_one_warning_each_in_the_cli(tmp_path, c
 
     monkeypatch.setattr(Sweep, "run", lambda self, workers=1, on_result=None, **kw: ran.append(self.jobs()) or 0)
     rc = cli.main(["eval", "--split", "dev", "--instances", "2", "--methods", "Random", "--tasks", "easy", "--samples", "8", "--horizon",
-                   "2", "--max-steps", "6", "--spacing", "0.3", "--device", "cpu", "--out", str(out)])
+                   "2", "--max-steps", "6", "--step-budget", "0", "--spacing", "0.3", "--device", "cpu", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 0 and "Traceback" not in err, err
     warned = [line for line in err.splitlines() if line.startswith("warning:")]

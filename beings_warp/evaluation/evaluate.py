@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import socket
 import time
@@ -57,6 +58,9 @@ class SweepConfig:
     samples: int | None = None  # N (None: the device's default, DeviceDefaults)
     horizon: int | None = None  # K (None: the device's default)
     max_steps: int = 50
+    # an episode may take max(max_steps, ceil(step_budget x the least steps along its shortest path)) steps
+    # (metrics.step_limit; 2 leaves the paper's room at 50 and grows with a large room's long paths); 0: max_steps
+    step_budget: float = 2.0
     spacing: float | None = None  # splat spacing override (coarser = faster)
     prediction_voxel: float | None = None  # rollout views from splats merged per voxel (m); 0: off
     prediction_lod: float | None = None  # or with the screen-space LOD (px); 0: off; neither: 2 px
@@ -81,6 +85,8 @@ class SweepConfig:
                 raise ValueError(f"{name} must be positive (or None: the device's default), got {value}")
         if self.max_steps <= 0:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
+        if not (math.isfinite(self.step_budget) and 0.0 <= self.step_budget <= 100.0):
+            raise ValueError(f"step_budget must lie in [0, 100] (0: max_steps alone), got {self.step_budget}")
         from beings_warp.navigation.navigator import NavigatorConfig
 
         with_overrides(NavigatorConfig(), self.overrides)  # a bad name or value refused before anything runs
@@ -258,14 +264,14 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
 
 
 # SweepConfig fields the episodes depend on
-_RESUME_FIELDS = ("scene", "split", "max_steps", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math",
+_RESUME_FIELDS = ("scene", "split", "max_steps", "step_budget", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math",
                   "overrides")
 _ROW_FIELDS = ("samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "split")  # settings rows carried before SETTINGS_KEY
 
 
 def sweep_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """Every setting that changes an episode of this sweep on this kind of device: `episode_settings` (N, K, the rollout
-    views', the descriptor) and the sweep's scene, split, max_steps, spacing, camera_gap, actuation_noise, map_changes
+    views', the descriptor) and the sweep's scene, split, max_steps, step_budget, spacing, camera_gap, actuation_noise, map_changes
     (the share) and exact_math. Each row records it as row[SETTINGS_KEY]; a resume compares it (`check_resumable`)."""
     return {**episode_settings(cfg, on_cpu), **{key: getattr(cfg, key) for key in _RESUME_FIELDS}}
 
@@ -433,7 +439,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
 
         changes = draw_changes(field, task, seed)
     rec = run_episode(
-        field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps,
+        field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],
         actuation=ActuationNoise.realistic() if cfg.actuation_noise else ActuationNoise(), map_changes=changes,
     )

@@ -1,7 +1,7 @@
 """The paper's metrics (BEINGS, Sec. V), each defined once.
 
 An episode gives: success S (the scene's goal-in-view test at the final pose,
-reached within the step budget), its steps, its path cost
+reached within the step limit, `step_limit`), its steps, its path cost
 C = 50 x distance + 1000 x collisions, the shortest collision-free path cost
 C*, and the navigation error (final distance to the goal pose).
 
@@ -35,6 +35,29 @@ def spc(success: bool, cost: float, shortest_cost: float) -> float:
     if not success:
         return 0.0
     return shortest_cost / max(cost, shortest_cost, 1e-12)
+
+
+def least_steps(waypoints, start_yaw: float, goal_yaw: float, max_translation: float, max_rotation: float) -> int:
+    """The steps a robot of one axis a step (at most max_translation m or max_rotation rad) takes along the shortest
+    path's waypoints (P, 3) if it turns to each horizontal leg and drives it:
+
+        ceil(sum |leg_xy| / b_t + |z_goal - z_start| / b_t + (|h_1 - yaw_s| + sum |h_{k+1} - h_k| + |yaw_g - h_L|) / b_r)
+
+    h_k the leg headings (legs shorter than 1 mm have none), angle differences wrapped to [-pi, pi]."""
+    w = [tuple(map(float, p)) for p in waypoints]
+    legs = [(b[0] - a[0], b[1] - a[1]) for a, b in zip(w[:-1], w[1:])]
+    legs = [leg for leg in legs if math.hypot(*leg) >= 1e-3]
+    headings = [start_yaw] + [math.atan2(dy, dx) for dx, dy in legs] + [goal_yaw]
+    turn = sum(abs(math.remainder(b - a, 2 * math.pi)) for a, b in zip(headings[:-1], headings[1:]))
+    travel = sum(math.hypot(*leg) for leg in legs) + (abs(w[-1][2] - w[0][2]) if w else 0.0)
+    return math.ceil(travel / max_translation + turn / max_rotation - 1e-9)
+
+
+def step_limit(max_steps: int, step_budget: float, least: int) -> int:
+    """An episode's step limit: max(max_steps, ceil(step_budget x least)), least the instance's `least_steps`; a budget
+    of 0 leaves max_steps alone. On the paper's room (paths to 10 m) a budget of 2 is 50 steps; in a 14 m room's long
+    paths it grows with them."""
+    return max(int(max_steps), math.ceil(step_budget * least - 1e-9)) if step_budget > 0 else int(max_steps)
 
 
 def success_rate(successes: Iterable[bool]) -> float:

@@ -14,6 +14,7 @@ step limit.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 
@@ -186,6 +187,7 @@ class EpisodeRecord:
     collisions: int = 0
     distance: float = 0.0
     steps: int = 0
+    step_limit: int = 0  # the steps it was allowed (metrics.step_limit: max_steps, or more where the shortest path is long)
     reached: bool = False  # the navigator declared arrival (D < epsilon, then the last mile)
     success: bool = False  # the goal is in view (ground truth) at the end
     shortest_cost: float = 0.0
@@ -226,6 +228,7 @@ def run_episode(
     extractor=None,
     actuation: ActuationNoise = ActuationNoise(),
     map_changes=None,
+    step_budget: float = 0.0,
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
@@ -238,6 +241,8 @@ def run_episode(
     actuation perturbs every move the robot makes (`ActuationNoise`). map_changes (map_changes.MapChanges): the world
     differs from the map: the robot observes, collides and is judged in the changed world (`map_changes.world_field`),
     takes the goal image there, and the navigator renders and plans with the map (`map_changes.map_scene`).
+    step_budget > 0 allows max(max_steps, ceil(step_budget x the least steps along the shortest path)) steps
+    (`metrics.step_limit`, recorded as `step_limit`); 0: max_steps.
     """
     import beings_warp.baselines.methods as methods
 
@@ -258,10 +263,16 @@ def run_episode(
     nav.mpc.keep_views = keep_views
     nav = methods.build(method, nav, field, task, seed)
     truth = robot.truth
-    rec = EpisodeRecord(field.name, task, seed, shortest_cost=truth.shortest_path().cost, config=asdict(config), method=method,
+    shortest = truth.shortest_path()
+    limit = max_steps
+    if step_budget > 0:  # more steps where the shortest path is long (metrics.step_limit)
+        b, t = robot.motion.bounds, field.task(task)
+        least = metrics.least_steps(shortest.waypoints, t.start[3], t.goal[3], float(b[:3].max()), float(b[3]) if b[3] > 0 else math.inf)
+        limit = metrics.step_limit(max_steps, step_budget, least)
+    rec = EpisodeRecord(field.name, task, seed, shortest_cost=shortest.cost, step_limit=limit, config=asdict(config), method=method,
                         extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)),
                         actuation=asdict(actuation), map_changes=None if map_changes is None else map_changes.describe())
-    for step in range(max_steps + 1):
+    for step in range(limit + 1):
         t0 = time.perf_counter()
         image = robot.observe()
         if getattr(nav, "wants_depth", False):  # a baseline exploring the grid it observes: its own depth too
@@ -272,7 +283,7 @@ def run_episode(
         rec.poses.append(robot.pose.tolist())
         rec.dissimilarity.append(info.dissimilarity)
         rec.stages.append(info.stage)
-        if nav.reached or step == max_steps:
+        if nav.reached or step == limit:
             rec.step_seconds.append(time.perf_counter() - t0)
             if on_step:
                 on_step(step, robot, nav, info)
@@ -325,6 +336,7 @@ class GoalRunRecord:
     collisions: int = 0  # moves that met the planner's occupancy (the robot stopped at the last free point)
     distance: float = 0.0
     steps: int = 0
+    step_limit: int = 0  # the steps it was allowed (metrics.step_limit: max_steps, or more where the shortest path is long)
     reached: bool = False  # the navigator declared arrival (D < epsilon, then the last mile)
     occupancy: str = ""  # the occupancy's rule (thresholds, counts, bound)
     config: dict = field(default_factory=dict)
