@@ -363,8 +363,11 @@ class SceneImport:
     """The scene's name in the manifest. Default: the manifest file's name."""
     force: bool = False
     """Overwrite an existing manifest (it may hold your edits)."""
+    device: str = "auto"
+    """Warp device for the free-space check's voxels: auto (CUDA when present), cpu, cuda, cuda:N."""
 
     def main(self, say) -> None:
+        from beings_warp.device import resolve_device
         from beings_warp.scene.capture import ImportConfig, import_capture
 
         out = self.out if self.out is not None else self.ply.with_suffix(".toml")
@@ -380,7 +383,8 @@ class SceneImport:
             raise CliError(f"--cameras {self.cameras}: no such file or folder")
         if self.camera_height is not None and self.cameras is None:
             raise CliError("--camera-height needs --cameras: the cameras' heights above the floor set the scale")
-        config = ImportConfig(scale=self.scale, camera_height=self.camera_height, up=self.up, name=self.name)
+        config = ImportConfig(scale=self.scale, camera_height=self.camera_height, up=self.up, name=self.name,
+                              device=str(resolve_device(self.device)))
         _check_output("--out", out)
         result = import_capture(self.ply, out, self.cameras, config)
         for line in result.warnings:
