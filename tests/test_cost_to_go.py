@@ -47,14 +47,14 @@ def dijkstra_free_cells(free: np.ndarray, cell, source: tuple[int, int]) -> np.n
     return dijkstra_on(free.shape, source, move)
 
 
-def reference_cost_to_go(free: np.ndarray, cell: np.ndarray, masses: np.ndarray) -> np.ndarray:
+def reference_cost_to_go(free: np.ndarray, cell: np.ndarray, masses: np.ndarray, factors: np.ndarray | None = None) -> np.ndarray:
     """V as cost_to_go.py defines it, cell by cell: on a free cell c whose free component holds mass, sum over the cells
     j it reaches of pi_j g(c, j) / their mass; the other cells in breadth-first layers from those, each the largest
     V(n) + |n - c| over its neighbours n of earlier layers; 0 everywhere where no component holds mass."""
     nx, ny = free.shape
     v = np.full((nx, ny), np.nan)
     for c in map(tuple, np.argwhere(free)):
-        g = dijkstra_free_cells(free, cell, c)
+        g = dijkstra_free_cells(free, cell, c) if factors is None else dijkstra_weighted(factors, float(cell[0]), c)
         reach = np.isfinite(g) & free
         mass = masses[reach].sum()
         if mass > 0:
@@ -341,3 +341,25 @@ def test_a_doorway_narrower_than_a_belief_cell_stays_open():
         path.append(c)
         assert len(path) < 40
     assert any(i in (7, 8) and j in (9, 10) for i, j in path)  # the doorway's cells: x in (-0.3, 0.3) at y = 0.375 and 0.625
+
+
+def test_cost_to_go_with_a_clearance_weights_moves_near_walls():
+    """V with a clearance (moves weighted by the mean factor of their cells: the factor within the clearance of a blocked
+    cell, 1 elsewhere) against the cell-by-cell reference with those weights; a corridor one cell wide is still taken."""
+    rng = np.random.default_rng()
+    for _ in range(3):
+        nx, ny = rng.integers(5, 10, 2)
+        free = rng.random((nx, ny)) > 0.3
+        free[0, 0] = True
+        cell, cells, factor = float(rng.uniform(0.1, 0.5)), int(rng.integers(1, 3)), float(rng.uniform(1.5, 4.0))
+        masses = rng.dirichlet(np.ones(nx * ny) * 0.5).reshape(nx, ny)
+        ctg = CostToGo.from_free(free, [0.0, 0.0], [cell, cell], clearance=cells * cell, clearance_factor=factor)
+        v = ctg.values(GridBelief(np.zeros(2), cell * np.array([nx, ny]), (nx, ny), masses))
+        want = reference_cost_to_go(free, np.array([cell, cell]), masses, clearance_factors(free, cells, factor))
+        np.testing.assert_allclose(v, want, rtol=1e-6, atol=1e-9)
+    free = np.zeros((7, 3), bool)
+    free[:, 1] = True  # a corridor: every cell beside a wall
+    masses = np.zeros((7, 3))
+    masses[6, 1] = 1.0
+    v = CostToGo.from_free(free, [0.0, 0.0], [0.5, 0.5], clearance=0.5, clearance_factor=3.0).values(GridBelief(np.zeros(2), [3.5, 1.5], (7, 3), masses))
+    np.testing.assert_allclose(v[:, 1], 3.0 * 0.5 * np.arange(6, -1, -1), rtol=1e-6)  # 3x its length, not blocked

@@ -15,7 +15,10 @@ order among equals; none where the cell has no free path cell, and then its mass
 g(c, r) is the shortest 8-connected path length between the centres of path cells c and r through free cells only
 (a diagonal move only where both cells it passes by are free: no corner of a wall is cut), inf where no such path
 exists (`source_geodesics`). Walls are walls: no path enters a blocked cell, so any way round is cheaper than any
-way through.
+way through. With a clearance (MPCConfig.to_go_clearance > 0; off by default) a move's length is weighted by the mean
+factor of its two cells, `clearance_factor` for a free cell within the clearance of a blocked one, 1 for the others
+(`clearance_factors`): V then prefers ways that keep clear of walls and still takes a narrow one where there is no
+other.
 
 For a free cell c whose component (the free cells reachable from it) holds mass m_C = sum_{j: r_j in C} pi_j > 0,
 
@@ -44,6 +47,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.free_space import inflate
 from beings_warp.navigation.grid_paths import NEIGHBOUR_SHIFTS, GridGraph
 
 
@@ -72,18 +76,29 @@ def step_lengths(cell: np.ndarray) -> np.ndarray:
     return np.array([[np.hypot(a * cell[0], b * cell[1]) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
 
 
-def free_graph(free: np.ndarray, cell: np.ndarray) -> GridGraph:
+def clearance_factors(free: np.ndarray, cell: np.ndarray, clearance: float, factor: float) -> np.ndarray:
+    """(nx, ny): `factor` on a free cell within `clearance` metres of a blocked one (the disk of round(clearance /
+    min cell side) cells), 1 on the other free cells, inf on blocked ones; all 1 (inf blocked) where clearance is 0."""
+    free = np.asarray(free, bool)
+    near = inflate(~free, int(round(clearance / float(np.min(cell))))) if clearance > 0 else np.zeros(free.shape, bool)
+    return np.where(free, np.where(near, factor, 1.0), np.inf)
+
+
+def free_graph(free: np.ndarray, cell: np.ndarray, factors: np.ndarray | None = None) -> GridGraph:
     """The moves between the free cells of a 2-D grid (free (nx, ny) bool, cell (2,) sizes): 8-connected, no corner
-    cutting, a move by (a, b) hypot(a c_x, b c_y) long (grid_paths.GridGraph with blocked cells as no node)."""
-    return GridGraph.build(np.where(free, 1.0, np.inf), step_lengths(cell), corner_cutting=False)
+    cutting, a move by (a, b) hypot(a c_x, b c_y) long times the mean of its two cells' `factors` (default 1)
+    (grid_paths.GridGraph with blocked cells as no node)."""
+    f = np.where(free, 1.0 if factors is None else factors, np.inf)
+    return GridGraph.build(f, step_lengths(cell), corner_cutting=False)
 
 
-def source_geodesics(free: np.ndarray, cell: np.ndarray, sources: np.ndarray) -> np.ndarray:
+def source_geodesics(free: np.ndarray, cell: np.ndarray, sources: np.ndarray, factors: np.ndarray | None = None) -> np.ndarray:
     """g (S, M): the shortest path lengths from each source cell (flat indices) to every cell through free cells
-    only (`free_graph`); inf where no free path joins them, and from or to a blocked cell (0 at the source)."""
+    only (`free_graph`, moves weighted by `factors`); inf where no free path joins them, and from or to a blocked cell
+    (0 at the source)."""
     if not len(sources):
         return np.zeros((0, np.size(free)))
-    g = free_graph(free, cell).distances(np.asarray(sources, dtype=np.int64)).reshape(len(sources), -1)
+    g = free_graph(free, cell, factors).distances(np.asarray(sources, dtype=np.int64)).reshape(len(sources), -1)
     blocked = ~np.asarray(free, bool).reshape(-1)
     g[:, blocked] = np.inf
     g[blocked[sources]] = np.inf
@@ -141,8 +156,10 @@ class CostToGo:
     """V on the path grid (the module's definition): `subdivision` path cells per belief cell side, the free columns
     from the planner's occupancy, less the cells marked by `block`."""
 
-    def __init__(self, belief: GridBelief, occupancy, z_range: tuple[float, float], subdivision: int = 1, free_share: float = 0.5) -> None:
+    def __init__(self, belief: GridBelief, occupancy, z_range: tuple[float, float], subdivision: int = 1, free_share: float = 0.5,
+                 clearance: float = 0.0, clearance_factor: float = 3.0) -> None:
         s = int(subdivision)
+        self.clearance, self.clearance_factor = float(clearance), float(clearance_factor)
         self.belief_shape = tuple(belief.shape[:2])
         shape = (self.belief_shape[0] * s, self.belief_shape[1] * s)
         lo = np.asarray(belief.lo[:2], dtype=np.float64)
@@ -157,10 +174,11 @@ class CostToGo:
         self._set_free((~occupied).mean(axis=2) >= free_share)  # free at no less than free_share of the heights
 
     @classmethod
-    def from_free(cls, free: np.ndarray, lo, cell, subdivision: int = 1) -> CostToGo:
+    def from_free(cls, free: np.ndarray, lo, cell, subdivision: int = 1, clearance: float = 0.0, clearance_factor: float = 3.0) -> CostToGo:
         """V on a path grid of cells (nx s, ny s) of sizes `cell` from its lower corner `lo`, `free` given, for a
         belief of (nx, ny) cells s times as large."""
         self = cls.__new__(cls)
+        self.clearance, self.clearance_factor = float(clearance), float(clearance_factor)
         self.lo, self.cell = np.asarray(lo, dtype=np.float64)[:2], np.broadcast_to(np.asarray(cell, dtype=np.float64), (2,)).copy()
         self.shape, self.subdivision = tuple(np.shape(free)), int(subdivision)
         if self.shape[0] % self.subdivision or self.shape[1] % self.subdivision:
@@ -173,7 +191,8 @@ class CostToGo:
         self.free = free
         self.sources = belief_sources(free, self.subdivision)  # (nx ny,) r_j, -1 where the belief cell has none
         have = self.sources >= 0
-        g = source_geodesics(free, self.cell, self.sources[have])
+        factors = clearance_factors(free, self.cell, self.clearance, self.clearance_factor)
+        g = source_geodesics(free, self.cell, self.sources[have], factors)
         g[~np.isfinite(g)] = 0.0
         self._finite = g.astype(np.float32)  # (a large room's path grid: tens of MB)
         self.labels = component_labels(free, self.cell)

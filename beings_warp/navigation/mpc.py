@@ -87,6 +87,8 @@ class MPCConfig:
     belief_weight: float = 0.0  # w_P on 1 - P(s_K) / max P: > 0 leaves searched cells (ours; 0 = the paper's J)
     goal_weight: float = 300.0  # w_G on V(s_K), the belief's expected free-space distance to the goal (ours; 0 = the paper's J)
     to_go_cell: float = 0.1  # metres: V's path cells, at most this (the belief's cells cut s x s, cost_to_go.to_go_subdivision)
+    to_go_clearance: float = 0.0  # metres: V's moves within this of a blocked path cell cost to_go_clearance_factor x (0: off)
+    to_go_clearance_factor: float = 3.0
     move_cost: float = 50.0  # C per metre moved
     collision_cost: float = 1000.0  # C per collision or step outside the search bounds
     q_min: float = 0.05  # floor on Q = 1 - D in the denominator
@@ -115,6 +117,8 @@ class MPCConfig:
             check_int("MPCConfig", name, getattr(self, name), 1)
         check_number("MPCConfig", "temperature", self.temperature, 0.0, open_low=True)
         check_number("MPCConfig", "to_go_cell", self.to_go_cell, 0.0, open_low=True)
+        check_number("MPCConfig", "to_go_clearance", self.to_go_clearance, 0.0)
+        check_number("MPCConfig", "to_go_clearance_factor", self.to_go_clearance_factor, 1.0)
         for name in ("terminal_weight", "belief_weight", "goal_weight", "move_cost", "collision_cost"):
             check_number("MPCConfig", name, getattr(self, name), 0.0)  # (a negative weight rewards what J penalises)
         check_number("MPCConfig", "q_min", self.q_min, 0.0, 1.0, open_low=True)
@@ -326,7 +330,8 @@ class MonteCarloMPC:
         if cfg.goal_weight != 0.0 and cfg.use_belief:
             if self.cost_to_go is None or self.cost_to_go.belief_shape != tuple(belief.shape[:2]):
                 s = to_go_subdivision(belief.cell_size, cfg.to_go_cell)
-                self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]), subdivision=s)
+                self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]), subdivision=s,
+                                           clearance=cfg.to_go_clearance, clearance_factor=cfg.to_go_clearance_factor)
                 for end, robot in self.blocked_cells:
                     self.cost_to_go.block(end, keep=robot)
             self.last_cost_to_go = self.cost_to_go.values(belief)
