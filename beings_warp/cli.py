@@ -718,6 +718,9 @@ class EvalCommand:
     """A learned descriptor for D in place of the VLAD, for every method: as `beings run --extractor`."""
     exact_math: bool = False
     """Build the renderer's kernels exactly on a GPU too, as `beings run --exact-math`."""
+    goal_camera: tuple[int, int, float] | None = None
+    """The goal image taken by another camera than the robot's: WIDTH HEIGHT FOV (degrees), the robot camera's aspect
+    and a field of view no wider than its; success is judged by what that camera saw."""
 
     def main(self, say) -> None:
         import beings_warp.baselines.methods as registry
@@ -745,6 +748,7 @@ class EvalCommand:
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
             actuation_noise=self.actuation_noise, map_changes=self.map_changes, overrides=_overrides(self.set),
+            goal_camera=None if self.goal_camera is None else (int(self.goal_camera[0]), int(self.goal_camera[1]), float(self.goal_camera[2])),
         )
         check_sweep(cfg)  # the scene's manifest and tasks here, before any folder or worker (a worker that cannot start is restarted)
         device = resolve_device(self.device)

@@ -9,6 +9,7 @@ code under test."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,7 +43,7 @@ from beings_warp.evaluation.evaluate import (
 from beings_warp.scene.manifest import ManifestError
 
 # every setting that changes an episode (the issue's list: episode_settings' N, K, rollout views, descriptor, and these)
-SETTING_NAMES = {"samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "max_steps", "step_budget", "spacing", "camera_gap",
+SETTING_NAMES = {"samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "max_steps", "step_budget", "goal_camera", "spacing", "camera_gap",
                  "actuation_noise", "map_changes", "split", "exact_math", "scene", "overrides"}
 
 
@@ -245,7 +246,7 @@ def test_rows_record_every_setting_and_a_resume_compares_them_with_or_without_sw
     out = tmp_path / "eval"
     _write_rows(out, [_row(cfg, m, s, rng) for m in cfg.methods for s in range(2)])
     changes = {"spacing": 0.3 + float(rng.uniform(0.01, 0.2)), "max_steps": int(rng.integers(7, 99)), "camera_gap": False,
-               "step_budget": float(rng.uniform(2.5, 4.0)),
+               "step_budget": float(rng.uniform(2.5, 4.0)), "goal_camera": [160, 120, float(rng.uniform(40, 80))],
                "actuation_noise": False, "map_changes": float(rng.uniform(0.1, 1.0)), "split": "dev", "exact_math": True,
                "scene": "demo-room", "samples": int(rng.integers(9, 64)), "horizon": int(rng.integers(3, 9)), "prediction_lod": 1.0,
                "prediction_voxel": 0.1, "extractor": "descriptor.pt2", "overrides": {"mpc.goal_weight": "600"}}  # fmt: skip
@@ -262,7 +263,7 @@ def test_rows_record_every_setting_and_a_resume_compares_them_with_or_without_sw
         check_resumable(cfg, out, True)  # the same settings: resumes
         check_resumable(replace(cfg, trials=9, methods=["Random"]), out, True)  # more trials, fewer rows: not settings
         for key, value in changes.items():
-            with pytest.raises(ValueError, match=f"{EPISODES_FILE} line 1: .* ran with {key}=.*, this run would use {key}={value!r}"):
+            with pytest.raises(ValueError, match=f"{EPISODES_FILE} line 1: .* ran with {key}=.*, this run would use {key}={re.escape(repr(value))}"):
                 check_resumable(replace(cfg, **{key: value}), out, True)
 
 

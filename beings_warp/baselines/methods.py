@@ -88,16 +88,17 @@ def navigator_config(name: str, config: NavigatorConfig) -> NavigatorConfig:
 def segment_goal(truth, goal_pose, size: tuple[int, int] = SEGMENTER_SIZE) -> dict[str, float]:
     """What a segmenter gives of the goal image: label name -> fraction of its pixels, from the ground truth's
     semantic render at the goal pose (labels seen by no pixel left out)."""
-    labels = truth.semantic_render(np.asarray(goal_pose, float), *size).ravel()
+    labels = truth.semantic_render(np.asarray(goal_pose, float), *size, camera=truth.goal_view).ravel()
     labels = labels[labels >= 0]
     counts = np.bincount(labels, minlength=len(truth.names))
     return {truth.names[i]: float(counts[i]) / (size[0] * size[1]) for i in np.flatnonzero(counts)}
 
 
-def semantic_prior(field, task: str, occupancy, search_lo, search_hi, belief) -> SemanticPrior:
+def semantic_prior(field, task: str, occupancy, search_lo, search_hi, belief, goal_camera=None) -> SemanticPrior:
     """The task's SemanticPrior: the goal image's label fractions (`segment_goal`, the one place the goal pose is
-    read) and the 0.2 m top-down label grid; the prior itself gets neither the pose nor the ground truth."""
-    truth = field.ground_truth(task)
+    read, through the goal image's camera) and the 0.2 m top-down label grid; the prior itself gets neither the pose
+    nor the ground truth."""
+    truth = field.ground_truth(task, goal_camera)
     fractions = segment_goal(truth, field.task(task).goal)
     fov = np.radians(field.camera.fov_x_deg)
     return SemanticPrior(fractions, truth.semantic_map(0.2), occupancy, search_lo, search_hi, belief, fov=fov)
@@ -112,8 +113,9 @@ def vpr_prior(nav, scene, render_config, seed: int) -> VPRPrior:
     return VPRPrior(capture, nav.describe_images, nav.occupancy, nav.search_lo, nav.search_hi, nav.goal_descriptor, size=VPR_IMAGES, seed=seed)
 
 
-def build(name: str, navigator, field, task: str, seed: int = 0):
-    """The controller for `name`: the navigator itself for BEINGS rows, else a prior + strategy around it."""
+def build(name: str, navigator, field, task: str, seed: int = 0, goal_camera=None):
+    """The controller for `name`: the navigator itself for BEINGS rows, else a prior + strategy around it (the semantic
+    prior segments the goal image as `goal_camera`, default the scene's, took it)."""
     check([name])
     if name in BEINGS_VARIANTS:
         return navigator
@@ -123,7 +125,7 @@ def build(name: str, navigator, field, task: str, seed: int = 0):
     if prior_name == "VPR":
         prior = vpr_prior(nav, field.splats(task).scene, nav.renderer.config, seed)
     elif prior_name == "Semantic":
-        prior = semantic_prior(field, task, nav.occupancy, nav.search_lo, nav.search_hi, nav.belief)
+        prior = semantic_prior(field, task, nav.occupancy, nav.search_lo, nav.search_hi, nav.belief, goal_camera)
     else:
         prior = SplatPrior(nav.renderer, nav.extractor, nav.occupancy, nav.search_lo, nav.search_hi, nav.goal_descriptor, nav.belief)
     if helped:

@@ -153,22 +153,26 @@ class FieldScene:
             config=replace(cfg, bound=bound), room=(room_min, room_max) if use_room else None, camera_centres=cameras,
         )
 
-    def ground_truth(self, task: str) -> GroundTruth:
-        if task not in self._truth:
-            self._truth[task] = GroundTruth(self.manifest, self.task(task).name, self.camera)
-        return self._truth[task]
+    def ground_truth(self, task: str, goal_camera: Camera | None = None) -> GroundTruth:
+        """The task's GroundTruth; its goal target points through `goal_camera` where another camera took the goal."""
+        key = task if goal_camera is None else (task, goal_camera)
+        if key not in self._truth:
+            self._truth[key] = GroundTruth(self.manifest, self.task(task).name, self.camera, goal_camera)
+        return self._truth[key]
 
-    def goal_image(self, task: str, device: str | None = None) -> np.ndarray:
-        """The task's goal image: the view from the goal pose, (H, W, 3) float RGB in [0, 1]."""
-        return self.render(task, self.task(task).goal, device=device)
+    def goal_image(self, task: str, device: str | None = None, camera: Camera | None = None) -> np.ndarray:
+        """The task's goal image: the view from the goal pose, (H, W, 3) float RGB in [0, 1], through `camera`
+        (default: the scene's)."""
+        return self.render(task, self.task(task).goal, device=device, camera=camera)
 
-    def render(self, task: str | None, poses, device: str | None = None) -> np.ndarray:
-        """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles, through the
-        scene's camera (`camera`, `render_config`: the manifest's size, field of view, near and far)."""
+    def render(self, task: str | None, poses, device: str | None = None, camera: Camera | None = None) -> np.ndarray:
+        """RGB views (H, W, 3) for one pose or (V, H, W, 3) for (V, 4) poses, with the task's obstacles, through
+        `camera` (default: the scene's, `camera`) and `render_config` (the manifest's near and far)."""
         from beings_warp.render.renderer import Renderer
 
         poses = np.asarray(poses, dtype=np.float64)
-        rgb = Renderer(self.splats(task).scene, self.camera, device=device, config=self.render_config).render(np.atleast_2d(poses)).rgb.numpy()
+        cam = self.camera if camera is None else camera
+        rgb = Renderer(self.splats(task).scene, cam, device=device, config=self.render_config).render(np.atleast_2d(poses)).rgb.numpy()
         return rgb[0] if poses.ndim == 1 else rgb
 
 

@@ -34,6 +34,7 @@ import numpy as np
 import beings_warp.baselines.methods as method_registry
 from beings_warp.atomic import write_text
 from beings_warp.evaluation.metrics import PairedComparison, Summary, paired_comparison, summarise
+from beings_warp.render.camera import Camera
 
 EPISODES_FILE = "episodes.jsonl"
 SWEEP_FILE = "sweep.json"  # the last run's SweepConfig (informative: a resume compares the rows' own settings)
@@ -69,6 +70,9 @@ class SweepConfig:
     map_changes: float = 0.0  # share of the trials whose world differs from the map (map_changes.py), spread evenly over the seeds
     extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
     exact_math: bool = False  # the renderer's kernels built exactly on a GPU too (NavigatorConfig.fast_math=False)
+    # the goal image taken by another camera than the robot's: (width, height, horizontal fov in degrees), the robot
+    # camera's aspect and a field of view no wider than its (sim.check_goal_camera); None: the robot's camera
+    goal_camera: tuple[int, int, float] | None = None
     # NavigatorConfig fields set for every episode, by dotted name ({"mpc.goal_weight": 600.0, "epsilon": 0.25}): how
     # the dev split tunes a parameter (`with_overrides`)
     overrides: dict = field(default_factory=dict)
@@ -90,6 +94,10 @@ class SweepConfig:
         from beings_warp.navigation.navigator import NavigatorConfig
 
         with_overrides(NavigatorConfig(), self.overrides)  # a bad name or value refused before anything runs
+        if self.goal_camera is not None:
+            w, h, fov = self.goal_camera
+            if not (isinstance(w, int) and isinstance(h, int) and 8 <= w <= 4096 and 8 <= h <= 4096 and math.isfinite(fov) and 10.0 <= fov <= 170.0):
+                raise ValueError(f"goal_camera is (width, height, fov): 8-4096 pixels a side and 10-170 degrees, got {self.goal_camera}")
         if not 0.0 <= self.map_changes <= 1.0:
             raise ValueError(f"map_changes is a share of the trials in [0, 1], got {self.map_changes}")
         if self.split is not None and self.split not in SPLITS:
@@ -264,16 +272,17 @@ def episode_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
 
 
 # SweepConfig fields the episodes depend on
-_RESUME_FIELDS = ("scene", "split", "max_steps", "step_budget", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math",
+_RESUME_FIELDS = ("scene", "split", "max_steps", "step_budget", "goal_camera", "spacing", "camera_gap", "actuation_noise", "map_changes", "exact_math",
                   "overrides")
 _ROW_FIELDS = ("samples", "horizon", "prediction_voxel", "prediction_lod", "extractor", "split")  # settings rows carried before SETTINGS_KEY
 
 
 def sweep_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     """Every setting that changes an episode of this sweep on this kind of device: `episode_settings` (N, K, the rollout
-    views', the descriptor) and the sweep's scene, split, max_steps, step_budget, spacing, camera_gap, actuation_noise, map_changes
+    views', the descriptor) and the sweep's scene, split, max_steps, step_budget, goal_camera, spacing, camera_gap, actuation_noise, map_changes
     (the share) and exact_math. Each row records it as row[SETTINGS_KEY]; a resume compares it (`check_resumable`)."""
-    return {**episode_settings(cfg, on_cpu), **{key: getattr(cfg, key) for key in _RESUME_FIELDS}}
+    settings = {**episode_settings(cfg, on_cpu), **{key: getattr(cfg, key) for key in _RESUME_FIELDS}}
+    return json.loads(json.dumps(settings))  # as a row records it (a tuple reads back as a list)
 
 
 def read_sweep_meta(out: Path) -> dict:
@@ -323,7 +332,7 @@ def check_resumable(cfg: SweepConfig, out: Path, on_cpu: bool) -> None:
 def check_sweep(cfg: SweepConfig) -> None:
     """What the workers will need, checked in the main process before any folder or worker exists (a worker that cannot
     start would only be restarted): the scene's manifest and every task of it (ManifestError naming file and field),
-    a split's instance count, the descriptor's file."""
+    a split's instance count, the descriptor's file, the goal camera against the robot's."""
     if cfg.split is None:
         from beings_warp.evaluation.catalog import load
 
@@ -347,6 +356,12 @@ def check_sweep(cfg: SweepConfig) -> None:
                 load_manifest(path)
     if cfg.extractor is not None and not Path(cfg.extractor).is_file():
         raise ValueError(f"extractor: {cfg.extractor}: no such file")
+    if cfg.goal_camera is not None:  # against the robot's camera: the scene's, or the room family's
+        from beings_warp.evaluation.sim import check_goal_camera
+        from beings_warp.scene.rooms import RoomFamilyConfig
+
+        robot = scene.camera if cfg.split is None else Camera.from_fov(*RoomFamilyConfig().camera)
+        check_goal_camera(Camera.from_fov(*cfg.goal_camera), robot)
 
 
 @contextmanager
@@ -433,13 +448,14 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     nav_cfg = with_overrides(nav_cfg, cfg.overrides)
     t0 = time.perf_counter()
     field = _worker_field(cfg, seed)
+    goal_camera = None if cfg.goal_camera is None else Camera.from_fov(int(cfg.goal_camera[0]), int(cfg.goal_camera[1]), float(cfg.goal_camera[2]))
     changes = None
     if cfg.changes_map(seed):
         from beings_warp.evaluation.map_changes import draw_changes
 
         changes = draw_changes(field, task, seed)
     rec = run_episode(
-        field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget,
+        field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget, goal_camera=goal_camera,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],
         actuation=ActuationNoise.realistic() if cfg.actuation_noise else ActuationNoise(), map_changes=changes,
     )

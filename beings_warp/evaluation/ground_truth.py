@@ -11,7 +11,8 @@
 - Semantic grid map: top-down cells (0.2 m), each labelled with the tallest box
   over it, or the wall / picture it borders, or the floor.
 - "Goal in view" (success): the goal image's target points are the surface
-  points its pixels see (a 40 x 30 grid of rays from the goal pose). A target
+  points its pixels see (a 40 x 30 grid of rays from the goal pose, through the
+  camera the goal image was taken with: `goal_camera`, default the robot's). A target
   point counts as seen from a pose when it projects inside the image, nothing
   lies in front of it, and its distance is within a factor 1.5 of its distance
   from the goal pose (the same scale). view_overlap = share of target points
@@ -62,7 +63,8 @@ class GroundTruth:
 
     manifest: Manifest
     task: str
-    camera: Camera
+    camera: Camera  # the robot's: what a pose sees
+    goal_camera: Camera | None = None  # the goal image's, where another camera took it (default: the robot's)
     box_lo: np.ndarray = field(init=False)  # (B, 3)
     box_hi: np.ndarray = field(init=False)
     names: tuple[str, ...] = field(init=False)
@@ -83,6 +85,11 @@ class GroundTruth:
         self.start = np.array(t.start)
         self.goal = np.array(t.goal)
         self._targets, self._target_dist = self.target_points(self.goal)
+
+    @property
+    def goal_view(self) -> Camera:
+        """The camera the goal image was taken with."""
+        return self.camera if self.goal_camera is None else self.goal_camera
 
     @property
     def radius(self) -> float:
@@ -232,9 +239,9 @@ class GroundTruth:
             label = np.where(closer, self._first_box + b, label)
         return t, label.astype(np.int32)
 
-    def _pixel_rays(self, pose, grid: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """Ray origin and unit directions (N, 3) through a grid of pixel centres of the task camera at pose."""
-        cam = self.camera
+    def _pixel_rays(self, pose, grid: tuple[int, int], camera: Camera | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ray origin and unit directions (N, 3) through a grid of pixel centres of `camera` (default: the robot's) at pose."""
+        cam = self.camera if camera is None else camera
         nx, ny = grid
         u = (np.arange(nx) + 0.5) * cam.width / nx
         v = (np.arange(ny) + 0.5) * cam.height / ny
@@ -244,15 +251,16 @@ class GroundTruth:
         dirs = rays_cam @ wfc[:3, :3].T
         return wfc[:3, 3], dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
 
-    def semantic_render(self, pose, width: int | None = None, height: int | None = None) -> np.ndarray:
-        """(H, W) object labels seen from a pose (default: the task camera's resolution)."""
-        w, h = width or self.camera.width, height or self.camera.height
-        o, d = self._pixel_rays(pose, (w, h))
+    def semantic_render(self, pose, width: int | None = None, height: int | None = None, camera: Camera | None = None) -> np.ndarray:
+        """(H, W) object labels seen from a pose through `camera` (default: the robot's), at its resolution unless given."""
+        cam = self.camera if camera is None else camera
+        w, h = width or cam.width, height or cam.height
+        o, d = self._pixel_rays(pose, (w, h), cam)
         return self.raycast(o, d)[1].reshape(h, w)
 
     def target_points(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        """Surface points seen through a TARGET_GRID of pixels from a pose, and their distances."""
-        o, d = self._pixel_rays(pose, TARGET_GRID)
+        """Surface points seen through a TARGET_GRID of pixels of the goal image's camera from a pose, and their distances."""
+        o, d = self._pixel_rays(pose, TARGET_GRID, self.goal_view)
         t, _ = self.raycast(o, d)
         return o + t[:, None] * d, t
 

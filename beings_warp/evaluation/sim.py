@@ -25,6 +25,7 @@ from beings_warp.checks import check_int, check_number
 from beings_warp.evaluation.ground_truth import GroundTruth
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig
+from beings_warp.render.camera import Camera
 from beings_warp.render.renderer import Renderer
 from beings_warp.scene.occupancy import Occupancy
 
@@ -195,6 +196,7 @@ class EpisodeRecord:
     config: dict = field(default_factory=dict)
     actuation: dict = field(default_factory=dict)  # the ActuationNoise of the robot's moves
     map_changes: str | None = None  # how the world differed from the map (MapChanges.describe), None: the map is the world
+    goal_camera: list | None = None  # [width, height, horizontal fov in degrees] of the goal image's camera; None: the robot's
     complete: bool = False  # the episode ran to its end (False: a record written while it ran, or cut short)
 
     @property
@@ -213,6 +215,16 @@ class EpisodeRecord:
         return d
 
 
+def check_goal_camera(goal: Camera, robot: Camera) -> None:
+    """The goal image's camera must have the robot's aspect (the navigator compares the two images resized to one
+    size) within 2 %, and a horizontal field of view no wider than the robot's (+0.5 degree): at the goal pose the
+    robot must see what the goal image shows. One ValueError naming both otherwise."""
+    ga, ra = goal.width / goal.height, robot.width / robot.height
+    if abs(ga / ra - 1.0) > 0.02 or goal.fov_x_deg > robot.fov_x_deg + 0.5:
+        raise ValueError(f"goal camera {goal.width}x{goal.height}, fov {goal.fov_x_deg:.1f} deg: needs the robot camera's aspect "
+                         f"({robot.width}x{robot.height}) and a field of view no wider than its {robot.fov_x_deg:.1f} deg")
+
+
 def run_episode(
     field,
     task: str,
@@ -229,6 +241,7 @@ def run_episode(
     actuation: ActuationNoise = ActuationNoise(),
     map_changes=None,
     step_budget: float = 0.0,
+    goal_camera: Camera | None = None,
 ) -> EpisodeRecord:
     """Run one episode of `task`; on_step(step, robot, controller, info) is called after every step.
 
@@ -242,7 +255,9 @@ def run_episode(
     differs from the map: the robot observes, collides and is judged in the changed world (`map_changes.world_field`),
     takes the goal image there, and the navigator renders and plans with the map (`map_changes.map_scene`).
     step_budget > 0 allows max(max_steps, ceil(step_budget x the least steps along the shortest path)) steps
-    (`metrics.step_limit`, recorded as `step_limit`); 0: max_steps.
+    (`metrics.step_limit`, recorded as `step_limit`); 0: max_steps. goal_camera: the goal image taken by another camera
+    than the robot's (its size and field of view; the robot's aspect, a field of view no wider than the robot's), and
+    success judged by the target points that camera sees (`GroundTruth.goal_camera`).
     """
     import beings_warp.baselines.methods as methods
 
@@ -255,14 +270,16 @@ def run_episode(
     occupancy = field.occupancy(task, config.robot_radius, config.occupancy_voxel, device=device, scene=map_splats)  # the manifest's [occupancy]
     for which in ("start", "goal"):
         occupancy.check_free(getattr(field.task(task), which), f"{field.name} {task} {which}")
+    if goal_camera is not None:
+        check_goal_camera(goal_camera, field.camera)
     robot = SimulatedRobot(world, task, device=device, camera_gap=camera_gap, seed=seed + 1, actuation=actuation)
-    goal = world.goal_image(task, device=device)
+    goal = world.goal_image(task, device=device, camera=goal_camera)
     m = field.manifest
     nav = Navigator(map_splats, goal, field.camera, m.search_min, m.search_max, config, device=device, motion=robot.motion, extractor=extractor,
                     occupancy=occupancy)
     nav.mpc.keep_views = keep_views
-    nav = methods.build(method, nav, field, task, seed)
-    truth = robot.truth
+    nav = methods.build(method, nav, field, task, seed, goal_camera=goal_camera)
+    truth = robot.truth if goal_camera is None else world.ground_truth(task, goal_camera)
     shortest = truth.shortest_path()
     limit = max_steps
     if step_budget > 0:  # more steps where the shortest path is long (metrics.step_limit)
@@ -271,7 +288,8 @@ def run_episode(
         limit = metrics.step_limit(max_steps, step_budget, least)
     rec = EpisodeRecord(field.name, task, seed, shortest_cost=shortest.cost, step_limit=limit, config=asdict(config), method=method,
                         extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)),
-                        actuation=asdict(actuation), map_changes=None if map_changes is None else map_changes.describe())
+                        actuation=asdict(actuation), map_changes=None if map_changes is None else map_changes.describe(),
+                        goal_camera=None if goal_camera is None else [goal_camera.width, goal_camera.height, round(goal_camera.fov_x_deg, 6)])
     for step in range(limit + 1):
         t0 = time.perf_counter()
         image = robot.observe()
