@@ -91,3 +91,22 @@ def test_a_sweep_with_a_goal_camera_resumes_on_its_rows(tmp_path):
     check_resumable(cfg, out, True)
     with pytest.raises(ValueError, match="goal_camera"):
         check_resumable(replace(cfg, goal_camera=(64, 48, 50.0)), out, True)
+
+
+def test_the_semantic_prior_casts_the_goal_cameras_view_cone(field, monkeypatch):
+    """The semantic prior scores the cells by cones of the goal image's field of view, its label fractions from that
+    camera's segmentation."""
+    from beings_warp.navigation.belief import GridBelief
+
+    seen = []
+    real = methods.SemanticPrior
+    monkeypatch.setattr(methods, "SemanticPrior", lambda fractions, *args, fov, **kw: seen.append((fractions, fov)) or real(fractions, *args, fov=fov, **kw))
+    m = field.manifest
+    goal_cam = Camera.from_fov(field.camera.width // 2, field.camera.height // 2, 55.0)
+    occ = field.occupancy("easy", 0.25, 0.1, device="cpu")
+    belief = GridBelief.uniform(m.search_min, m.search_max, 0.5, 2, 8)
+    methods.semantic_prior(field, "easy", occ, m.search_min, m.search_max, belief, goal_cam)
+    methods.semantic_prior(field, "easy", occ, m.search_min, m.search_max, belief)
+    (narrow, fov), (wide, default_fov) = seen
+    assert fov == pytest.approx(math.radians(55.0)) and default_fov == pytest.approx(math.radians(field.camera.fov_x_deg))
+    assert narrow == methods.segment_goal(field.ground_truth("easy", goal_cam), field.task("easy").goal) and narrow != wide

@@ -116,7 +116,7 @@ def test_the_same_run_from_python(capture, tmp_path, one_device, monkeypatch):
     rec = run_goal_image(
         field, photo, START, config, device=one_device, max_steps=12, camera_gap=CameraGap(), on_step=lambda step, robot, nav, info: steps.append(step)
     )
-    assert rec.reached and rec.goal_image == "<array 48 x 64>" and steps == list(range(rec.steps + 1))
+    assert rec.reached and rec.goal_image == "<array 48 x 64>" and steps == list(range(rec.steps + 1)) and rec.step_limit == 12
     assert np.linalg.norm(np.array(rec.poses[-1][:3]) - GOAL[:3]) < 0.3
 
 

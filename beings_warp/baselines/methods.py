@@ -100,7 +100,7 @@ def semantic_prior(field, task: str, occupancy, search_lo, search_hi, belief, go
     nor the ground truth."""
     truth = field.ground_truth(task, goal_camera)
     fractions = segment_goal(truth, field.task(task).goal)
-    fov = np.radians(field.camera.fov_x_deg)
+    fov = np.radians(truth.goal_view.fov_x_deg)  # the cones of what the goal image saw
     return SemanticPrior(fractions, truth.semantic_map(0.2), occupancy, search_lo, search_hi, belief, fov=fov)
 
 

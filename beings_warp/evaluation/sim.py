@@ -354,7 +354,7 @@ class GoalRunRecord:
     collisions: int = 0  # moves that met the planner's occupancy (the robot stopped at the last free point)
     distance: float = 0.0
     steps: int = 0
-    step_limit: int = 0  # the steps it was allowed (metrics.step_limit: max_steps, or more where the shortest path is long)
+    step_limit: int = 0  # the steps it was allowed (max_steps)
     reached: bool = False  # the navigator declared arrival (D < epsilon, then the last mile)
     occupancy: str = ""  # the occupancy's rule (thresholds, counts, bound)
     config: dict = field(default_factory=dict)
@@ -401,7 +401,7 @@ def run_goal_image(
     nav.mpc.keep_views = keep_views
     b = nav.belief
     name = str(goal_image) if not hasattr(goal_image, "shape") else f"<array {goal_image.shape[0]} x {goal_image.shape[1]}>"
-    rec = GoalRunRecord(field.name, name, start.tolist(), seed, config=asdict(config), occupancy=occupancy.rule(),
+    rec = GoalRunRecord(field.name, name, start.tolist(), seed, step_limit=max_steps, config=asdict(config), occupancy=occupancy.rule(),
                         extractor=None if extractor is None else str(getattr(extractor, "source", type(extractor).__name__)),
                         belief={"lo": b.lo.tolist(), "hi": b.hi.tolist(), "shape": list(b.shape), "prior": b.masses.ravel().tolist()})
     for step in range(max_steps + 1):
