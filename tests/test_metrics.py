@@ -90,3 +90,16 @@ def test_least_steps_and_the_step_limit_by_hand_and_on_random_paths():
         assert metrics.least_steps(w, ys, yg, bt, br) == math.ceil(travel / bt + turn / br - 1e-9)
     assert metrics.step_limit(50, 2.0, 25) == 50 and metrics.step_limit(50, 2.0, 31) == 62 and metrics.step_limit(50, 0.0, 400) == 50
     assert metrics.step_limit(10, 1.5, 7) == 11
+
+
+def test_the_shortest_path_is_searched_once_per_start_and_goal():
+    """GroundTruth keeps its shortest paths: the same (start, goal, cell) gives the same result without a second search,
+    read-only; another start is searched anew."""
+    import beings_warp.evaluation.catalog as catalog
+
+    gt = catalog.load("test-field", spacing=0.2).ground_truth("easy")
+    first = gt.shortest_path()
+    assert gt.shortest_path() is first and not first.waypoints.flags.writeable
+    other = gt.shortest_path(start=np.asarray(gt.start[:3]) + [0.3, 0.0, 0.0])
+    assert other is not first and other.length != first.length
+    assert gt.shortest_path(cell=0.2) is not first

@@ -69,6 +69,7 @@ class GroundTruth:
     box_hi: np.ndarray = field(init=False)
     names: tuple[str, ...] = field(init=False)
     classes: tuple[str, ...] = field(init=False)
+    _paths: dict = field(default_factory=dict, init=False, repr=False)  # shortest_path's results
 
     def __post_init__(self) -> None:
         m = self.manifest
@@ -127,9 +128,18 @@ class GroundTruth:
 
     # --------------------------------------------------------- shortest path
     def shortest_path(self, start=None, goal=None, cell: float = 0.1) -> ShortestPath:
-        """Shortest collision-free path between two positions (default: the task's start and goal)."""
+        """Shortest collision-free path between two positions (default: the task's start and goal); kept per (start,
+        goal, cell), so the episodes of one instance (every row of a table) search it once."""
         start = self.start[:3] if start is None else np.asarray(start, float)[:3]
         goal = self.goal[:3] if goal is None else np.asarray(goal, float)[:3]
+        key = (tuple(start.tolist()), tuple(goal.tolist()), float(cell))
+        if key not in self._paths:
+            path = self._search_path(start, goal, cell)
+            path.waypoints.setflags(write=False)  # (shared by every caller)
+            self._paths[key] = path
+        return self._paths[key]
+
+    def _search_path(self, start: np.ndarray, goal: np.ndarray, cell: float) -> ShortestPath:
         for name, p in (("start", start), ("goal", goal)):
             if self.collides(p[None])[0]:
                 raise ValueError(f"{self.manifest.path}: {self.task} {name} {p.tolist()} is not in free space")
