@@ -443,3 +443,20 @@ def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch):
     monkeypatch.setattr(cli.DevicesCommand, "main", interrupted)
     rc, err, _ = _cli(["devices"], capsys)
     assert rc == 130 and err == ["beings: interrupted"]
+
+
+def test_a_row_from_before_a_setting_existed_reads_as_what_it_ran_with(tmp_path):
+    """Rows whose settings predate step_budget and goal_camera ran with max_steps alone and the robot's camera: a resume
+    with --step-budget 0 goes on, one with the default budget is refused naming step_budget=0.0."""
+    rng = np.random.default_rng()
+    cfg = _cfg(step_budget=0.0)
+    row = _row(cfg, "Random", 0, rng)
+    for key in ("step_budget", "goal_camera"):
+        del row["settings"][key]
+    out = tmp_path / "eval"
+    _write_rows(out, [row])
+    check_resumable(cfg, out, True)
+    with pytest.raises(ValueError, match="ran with step_budget=0.0, this run would use step_budget=2.0"):
+        check_resumable(replace(cfg, step_budget=2.0), out, True)
+    with pytest.raises(ValueError, match="ran with goal_camera=None"):
+        check_resumable(replace(cfg, goal_camera=(64, 48, 60.0)), out, True)

@@ -299,12 +299,18 @@ def write_sweep_meta(cfg: SweepConfig, out: Path) -> Path:
     return write_text(Path(out) / SWEEP_FILE, json.dumps(asdict(cfg), indent=1))
 
 
+# Settings added after rows began to record theirs, and what an episode from before them ran with: no step budget
+# (max_steps alone) and the robot's own camera for the goal image
+_BEFORE_SETTING = {"step_budget": 0.0, "goal_camera": None}
+
+
 def row_settings(row: dict, meta: dict) -> dict:
-    """The settings a row's episode ran with: its own record (row[SETTINGS_KEY]); for a row written before rows carried
-    one, the settings it has at its top level (`_ROW_FIELDS`) and, for the rest, what sweep.json (`meta`) says."""
+    """The settings a row's episode ran with: its own record (row[SETTINGS_KEY]), a setting added since read as what
+    episodes ran with before it (`_BEFORE_SETTING`); for a row written before rows carried one, the settings it has at
+    its top level (`_ROW_FIELDS`) and, for the rest, what sweep.json (`meta`) says."""
     recorded = row.get(SETTINGS_KEY)
     if isinstance(recorded, dict):
-        return recorded
+        return {**_BEFORE_SETTING, **recorded}
     return {**{k: meta[k] for k in _RESUME_FIELDS if k in meta}, **{k: row[k] for k in _ROW_FIELDS if k in row}}
 
 
