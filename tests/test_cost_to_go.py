@@ -363,3 +363,17 @@ def test_cost_to_go_with_a_clearance_weights_moves_near_walls():
     masses[6, 1] = 1.0
     v = CostToGo.from_free(free, [0.0, 0.0], [0.5, 0.5], clearance=0.5, clearance_factor=3.0).values(GridBelief(np.zeros(2), [3.5, 1.5], (7, 3), masses))
     np.testing.assert_allclose(v[:, 1], 3.0 * 0.5 * np.arange(6, -1, -1), rtol=1e-6)  # 3x its length, not blocked
+
+
+def test_blocking_several_moves_at_once_equals_blocking_them_one_by_one():
+    """block_moves marks every (positions, keep) pair and recomputes g once: the same free cells and V as `block` per
+    pair."""
+    rng = np.random.default_rng()
+    free = rng.random((8, 6)) > 0.2
+    masses = rng.dirichlet(np.ones(48)).reshape(8, 6)
+    belief = GridBelief(np.zeros(2), np.array([4.0, 3.0]), (8, 6), masses)
+    moves = [(rng.uniform([0, 0], [4, 3], (3, 2)), rng.uniform([0, 0], [4, 3])) for _ in range(3)]
+    one, each = CostToGo.from_free(free, [0.0, 0.0], 0.5), CostToGo.from_free(free, [0.0, 0.0], 0.5)
+    assert one.block_moves(moves) == any([each.block(p, keep=k) for p, k in moves])
+    np.testing.assert_array_equal(one.free, each.free)
+    np.testing.assert_allclose(one.values(belief), each.values(belief), rtol=1e-6)

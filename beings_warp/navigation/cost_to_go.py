@@ -17,7 +17,7 @@ g(c, r) is the shortest 8-connected path length between the centres of path cell
 exists (`source_geodesics`). Walls are walls: no path enters a blocked cell, so any way round is cheaper than any
 way through. With a clearance (MPCConfig.to_go_clearance > 0; off by default) a move's length is weighted by the mean
 factor of its two cells, `clearance_factor` for a free cell within the clearance of a blocked one, 1 for the others
-(`clearance_factors`): V then prefers ways that keep clear of walls and still takes a narrow one where there is no
+(`free_space.clearance_factors`): V then prefers ways that keep clear of walls and still takes a narrow one where there is no
 other.
 
 For a free cell c whose component (the free cells reachable from it) holds mass m_C = sum_{j: r_j in C} pi_j > 0,
@@ -47,7 +47,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from beings_warp.navigation.belief import GridBelief
-from beings_warp.navigation.free_space import inflate
+from beings_warp.navigation.free_space import clearance_factors
 from beings_warp.navigation.grid_paths import NEIGHBOUR_SHIFTS, GridGraph
 
 
@@ -76,14 +76,6 @@ def step_lengths(cell: np.ndarray) -> np.ndarray:
     return np.array([[np.hypot(a * cell[0], b * cell[1]) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
 
 
-def clearance_factors(free: np.ndarray, cell: np.ndarray, clearance: float, factor: float) -> np.ndarray:
-    """(nx, ny): `factor` on a free cell within `clearance` metres of a blocked one (the disk of round(clearance /
-    min cell side) cells), 1 on the other free cells, inf on blocked ones; all 1 (inf blocked) where clearance is 0."""
-    free = np.asarray(free, bool)
-    near = inflate(~free, int(round(clearance / float(np.min(cell))))) if clearance > 0 else np.zeros(free.shape, bool)
-    return np.where(free, np.where(near, factor, 1.0), np.inf)
-
-
 def free_graph(free: np.ndarray, cell: np.ndarray, factors: np.ndarray | None = None) -> GridGraph:
     """The moves between the free cells of a 2-D grid (free (nx, ny) bool, cell (2,) sizes): 8-connected, no corner
     cutting, a move by (a, b) hypot(a c_x, b c_y) long times the mean of its two cells' `factors` (default 1)
@@ -92,22 +84,25 @@ def free_graph(free: np.ndarray, cell: np.ndarray, factors: np.ndarray | None = 
     return GridGraph.build(f, step_lengths(cell), corner_cutting=False)
 
 
-def source_geodesics(free: np.ndarray, cell: np.ndarray, sources: np.ndarray, factors: np.ndarray | None = None) -> np.ndarray:
+def source_geodesics(free: np.ndarray, cell: np.ndarray, sources: np.ndarray, factors: np.ndarray | None = None,
+                     graph: GridGraph | None = None) -> np.ndarray:
     """g (S, M): the shortest path lengths from each source cell (flat indices) to every cell through free cells
-    only (`free_graph`, moves weighted by `factors`); inf where no free path joins them, and from or to a blocked cell
-    (0 at the source)."""
+    only (`free_graph`, moves weighted by `factors`, or `graph` where it is already built); inf where no free path
+    joins them, and from or to a blocked cell (0 at the source)."""
     if not len(sources):
         return np.zeros((0, np.size(free)))
-    g = free_graph(free, cell, factors).distances(np.asarray(sources, dtype=np.int64)).reshape(len(sources), -1)
+    graph = free_graph(free, cell, factors) if graph is None else graph
+    g = graph.distances(np.asarray(sources, dtype=np.int64)).reshape(len(sources), -1)
     blocked = ~np.asarray(free, bool).reshape(-1)
     g[:, blocked] = np.inf
     g[blocked[sources]] = np.inf
     return g
 
 
-def component_labels(free: np.ndarray, cell: np.ndarray) -> np.ndarray:
-    """(M,) the component of each cell (the free cells joined by free paths share one label), -1 for a blocked cell."""
-    _, labels = connected_components(free_graph(free, cell).edges, directed=False)
+def component_labels(free: np.ndarray, graph: GridGraph) -> np.ndarray:
+    """(M,) the component of each cell of `graph` (`free_graph` of `free`): the free cells joined by free paths share
+    one label, -1 for a blocked cell."""
+    _, labels = connected_components(graph.edges, directed=False)
     return np.where(np.asarray(free, bool).reshape(-1), labels, -1)
 
 
@@ -191,11 +186,11 @@ class CostToGo:
         self.free = free
         self.sources = belief_sources(free, self.subdivision)  # (nx ny,) r_j, -1 where the belief cell has none
         have = self.sources >= 0
-        factors = clearance_factors(free, self.cell, self.clearance, self.clearance_factor)
-        g = source_geodesics(free, self.cell, self.sources[have], factors)
+        graph = free_graph(free, self.cell, clearance_factors(free, self.cell, self.clearance, self.clearance_factor))
+        g = source_geodesics(free, self.cell, self.sources[have], graph=graph)
         g[~np.isfinite(g)] = 0.0
         self._finite = g.astype(np.float32)  # (a large room's path grid: tens of MB)
-        self.labels = component_labels(free, self.cell)
+        self.labels = component_labels(free, graph)
         self._source_labels = self.labels[self.sources[have]]
         self._has_source = have
 
@@ -207,13 +202,18 @@ class CostToGo:
     def block(self, positions, keep=None) -> bool:
         """Mark the x-y cells holding `positions` (P, >= 2) blocked (a move into them did not happen) and recompute
         g, except the cell holding `keep` (the robot's); whether any cell changed."""
-        ij = self.cell_of(np.atleast_2d(positions))
-        if keep is not None:
-            ij = ij[np.any(ij != self.cell_of(keep), axis=-1)]
-        changed = bool(self.free[ij[:, 0], ij[:, 1]].any())
-        if changed:
-            free = self.free.copy()
+        return self.block_moves([(positions, keep)])
+
+    def block_moves(self, moves) -> bool:
+        """`block` for several (positions, keep) pairs with one recomputation of g; whether any cell changed."""
+        free = self.free.copy()
+        for positions, keep in moves:
+            ij = self.cell_of(np.atleast_2d(positions))
+            if keep is not None:
+                ij = ij[np.any(ij != self.cell_of(keep), axis=-1)]
             free[ij[:, 0], ij[:, 1]] = False
+        changed = bool((free != self.free).any())
+        if changed:
             self._set_free(free)
         return changed
 

@@ -56,6 +56,14 @@ def inflate(mask: np.ndarray, cells: int) -> np.ndarray:
     return out
 
 
+def clearance_factors(free: np.ndarray, cell, clearance: float, factor: float) -> np.ndarray:
+    """(nx, ny) path factors: `factor` on a free cell within `clearance` metres of a blocked one (the disk of
+    round(clearance / least cell side) cells), 1 on the other free cells, inf on blocked ones."""
+    free = np.asarray(free, bool)
+    near = inflate(~free, int(round(clearance / float(np.min(cell))))) if clearance > 0 else np.zeros(free.shape, bool)
+    return np.where(free, np.where(near, factor, 1.0), np.inf)
+
+
 class FreeSpaceGrid(GridCells):
     """8-connected shortest paths over the x-y grid of free columns at the robot's height band: free cells only,
     no corner cutting (grid_paths.GridGraph); a move by (a, b) cells is `cell` * sqrt(a^2 + b^2) metres long times
@@ -74,8 +82,7 @@ class FreeSpaceGrid(GridCells):
         occ = occupancy.occupied(np.stack([gx, gy, gz], -1).reshape(-1, 3)).reshape(*self.shape, len(zs))
         blocked = occ.any(axis=2)
         self.free = ~blocked
-        self.factors = np.where(inflate(blocked, int(round(clearance / cell))), clearance_factor, 1.0)
-        self.factors[blocked] = np.inf
+        self.factors = clearance_factors(self.free, cell, clearance, clearance_factor)
         self.centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
         step_lengths = np.array([[cell * np.hypot(a, b) for b in (-1, 0, 1)] for a in (-1, 0, 1)])
         self.graph = GridGraph.build(self.factors, step_lengths, corner_cutting=False)

@@ -332,8 +332,7 @@ class MonteCarloMPC:
                 s = to_go_subdivision(belief.cell_size, cfg.to_go_cell)
                 self.cost_to_go = CostToGo(belief, self.occupancy, (self.search_lo[2], self.search_hi[2]), subdivision=s,
                                            clearance=cfg.to_go_clearance, clearance_factor=cfg.to_go_clearance_factor)
-                for end, robot in self.blocked_cells:
-                    self.cost_to_go.block(end, keep=robot)
+                self.cost_to_go.block_moves(self.blocked_cells)  # (one recomputation for all of them)
             self.last_cost_to_go = self.cost_to_go.values(belief)
             to_go = self.last_cost_to_go.astype(np.float32)
         else:
