@@ -280,7 +280,7 @@ def run_episode(
     nav.mpc.keep_views = keep_views
     nav = methods.build(method, nav, field, task, seed, goal_camera=goal_camera)
     truth = robot.truth if goal_camera is None else world.ground_truth(task, goal_camera)
-    shortest = truth.shortest_path()
+    shortest = robot.truth.shortest_path()  # (the path is the geometry's, whichever camera took the goal: searched once)
     limit = max_steps
     if step_budget > 0:  # more steps where the shortest path is long (metrics.step_limit)
         b, t = robot.motion.bounds, field.task(task)
