@@ -82,7 +82,7 @@ class NavigatorConfig:
     bayes_update: bool = True  # False: the belief is never revised (it stays its prior): the "BEINGS fixed prior" row
     similarity_prior: bool = True  # ours: start the belief from D of rendered views at every cell (False: uniform, the paper's)
     prior_yaws: int = 8  # headings rendered per cell for the similarity prior
-    prior_temperature: float = 0.05  # P(cell, heading bin) ~ exp(-(D of the bin - min D) / temperature) (`similarity_prior_masses`)
+    prior_temperature: float = 0.025  # P(cell, heading bin) ~ exp(-(D of the bin - min D) / temperature) (`similarity_prior_masses`)
     robot_radius: float = 0.25
     occupancy_voxel: float = 0.1
     prediction_voxel: float | None = None  # render the MPC's rollout views from the scene merged per voxel of this size (lod.py)
