@@ -7,6 +7,7 @@ import json
 import signal
 import time
 import warnings
+from collections import deque
 from contextlib import contextmanager
 
 import pytest
@@ -225,3 +226,29 @@ def test_eval_on_ray_says_which_episode_failed_and_why(tmp_path, capsys, monkeyp
         assert cli.main(["eval", "--trials", "1", "--device", "cpu", "--out", str(bad), *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0] and not bad.exists(), err
+
+
+def test_a_worker_stays_on_its_instance_and_a_free_worker_takes_one_nobody_is_on():
+    from beings_warp.evaluation.backends import _Outcomes
+
+    methods = ("A", "B", "C")
+    jobs = [(m, t, s) for s in (0, 1) for t in ("easy", "hard") for m in methods]  # four instances of three jobs
+    rows: list[dict] = []
+    book = _Outcomes(jobs, WorkerSetup(SweepConfig(), "cpu"), rows.append, "test")
+    first, second, third = book.take(), book.take(), book.take()  # three workers start: each on an instance of its own
+    assert [j[0][1:] for j in (first, second, third)] == [("easy", 0), ("hard", 0), ("easy", 1)]
+    book.result(*first, ("row", {}))
+    again = book.take(first[0])  # the first worker's instance has jobs left: it stays
+    assert again == (("B", "easy", 0), 1)
+    book.result(*second, ("row", {}))
+    book.lost(*third, "killed")  # a lost job runs again before anything else
+    assert book.take(second[0]) == (third[0], 2)
+    book.result(*again, ("row", {}))
+    assert book.take(again[0]) == (("C", "easy", 0), 1)
+    left = []
+    while (item := book.take(("A", "hard", 0))) is not None:
+        left.append(item[0])
+        book.result(*item, ("row", {}))
+    assert sorted(left) == sorted(set(jobs) - {first[0], second[0], third[0], again[0], ("C", "easy", 0)})
+    assert left[:2] == [("B", "hard", 0), ("C", "hard", 0)] and book.queue == deque()
+    assert len(rows) == 3 + len(left)

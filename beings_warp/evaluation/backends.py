@@ -91,6 +91,12 @@ class Backend(Protocol):
         ...
 
 
+def instance_of(job: Job) -> tuple[str, int]:
+    """The instance a job runs on: its (task, seed), i.e. room `seed` of a split (or the scene) and the task's start and
+    goal; the methods' jobs of one instance share the worker's caches of it."""
+    return (job[1], int(job[2]))
+
+
 def failed_row(job: Job, setup: WorkerSetup, reason: str, attempts: int, backend: str) -> dict:
     """The row of a job that produced no episode: its method, task, seed, scene and split, the device and the settings an
     episode's row records (`episode_settings`, and `sweep_settings` under SETTINGS_KEY), `failed: true`, the reason, and
@@ -151,8 +157,35 @@ class _Outcomes:
         self.queue: deque[tuple[Job, int]] = deque((tuple(j), 1) for j in jobs)
         self.setup, self.on_row, self.backend = setup, on_row, backend
         self.start_failures = 0
+        self.running: dict[tuple, int] = {}  # instance -> workers running one of its jobs
+
+    def take(self, previous: Job | None = None) -> tuple[Job, int] | None:
+        """The next (job, attempt) for a worker whose last job was `previous` (None: none left). A worker stays on one
+        instance (`instance_of`: the trial's room, task and seed) while it has jobs queued, and a worker moving on takes
+        the first instance no worker is on (else the first job queued), so each room's splats, its ground truth and
+        shortest path, and a changed world are built by one worker, not by all at once. A job run again goes first."""
+        if not self.queue:
+            return None
+        pick = 0
+        if self.queue[0][1] == 1:  # (a lost job, queued again at the front, goes before any preference)
+            want = instance_of(previous) if previous is not None else None
+            groups = [instance_of(job) for job, _ in self.queue]
+            same = [i for i, g in enumerate(groups) if g == want] if want is not None else []
+            free = [i for i, g in enumerate(groups) if not self.running.get(g)]
+            pick = (same or free or [0])[0]
+        item = self.queue[pick]
+        del self.queue[pick]
+        g = instance_of(item[0])
+        self.running[g] = self.running.get(g, 0) + 1
+        return item
+
+    def _finished(self, job: Job) -> None:
+        g = instance_of(job)
+        if self.running.get(g, 0) > 0:
+            self.running[g] -= 1
 
     def result(self, job: Job, attempt: int, msg: tuple) -> None:
+        self._finished(job)
         if msg[0] == "row":
             row = dict(msg[1])
             row.update(attempts=attempt, backend=self.backend)
@@ -164,6 +197,7 @@ class _Outcomes:
 
     def lost(self, job: Job, attempt: int, reason: str) -> None:
         """A worker died running `job`: run it again (first to go), or record it failed after MAX_ATTEMPTS."""
+        self._finished(job)
         if attempt < MAX_ATTEMPTS:
             self.queue.appendleft((job, attempt + 1))
         else:
@@ -189,7 +223,7 @@ class InProcess:
         _worker_init(setup.config, setup.device, threads)
         book = _Outcomes(jobs, setup, on_row, self.name)
         while book.queue:
-            job, attempt = book.queue.popleft()
+            job, attempt = book.take()
             book.result(job, attempt, _attempt(job, attempt, None))
 
 
@@ -252,9 +286,9 @@ class LocalPool:
         book = _Outcomes(jobs, setup, on_row, self.name)
         live: list[_Proc] = []
 
-        def give_job(w: _Proc) -> None:
+        def give_job(w: _Proc, previous: Job | None) -> None:
             if book.queue:
-                w.job = book.queue.popleft()
+                w.job = book.take(previous)
                 w.conn.send(w.job)
             else:
                 w.job, w.closing = None, True
@@ -299,13 +333,14 @@ class LocalPool:
                 msg = w.conn.recv()
                 if msg[0] == "init_error":
                     raise WorkerStartError(f"a pool worker could not start: {msg[1]}")
+                previous = None
                 if msg[0] == "ready":
                     w.ready, book.start_failures = True, 0
                 else:
                     job, attempt = w.job
-                    w.job = None
+                    w.job, previous = None, job
                     book.result(job, attempt, msg)
-                give_job(w)
+                give_job(w, previous)
         except (EOFError, OSError, BrokenPipeError):
             return False
         return True
@@ -442,9 +477,9 @@ class RayBackend:
             if book.queue:
                 start(slot)
 
-        def give_job(slot: int) -> None:
+        def give_job(slot: int, previous: Job | None) -> None:
             if book.queue:
-                job, attempt = book.queue.popleft()
+                job, attempt = book.take(previous)
                 pending[actors[slot].run.remote(job, attempt)] = (slot, (job, attempt), time.monotonic())
             else:
                 ray.kill(actors[slot])
@@ -480,7 +515,7 @@ class RayBackend:
                     book.start_failures = 0
                 else:
                     book.result(*what, msg)
-                give_job(slot)
+                give_job(slot, None if what is None else what[0])
         finally:
             for a in actors:
                 if a is not None:

@@ -72,6 +72,8 @@ def manifest_path(name_or_path: str | os.PathLike) -> Path:
                             f"`beings scene generate --split {split} --start {index} --count 1` (or rooms.ensure_rooms({split!r}, [{index}]))")
     raise ManifestError(f"unknown scene {str(name_or_path)!r} (known: {', '.join(list_scenes()) or 'none'})")
 
+WORLDS_KEPT = 4  # changed worlds a FieldScene keeps (each holds its splats)
+
 
 @dataclass
 class FieldScene:
@@ -84,6 +86,7 @@ class FieldScene:
     capture_cameras: np.ndarray | None = None
     _splats: dict = field(default_factory=dict, repr=False)
     _truth: dict = field(default_factory=dict, repr=False)
+    _worlds: dict = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str:
@@ -159,6 +162,19 @@ class FieldScene:
         if key not in self._truth:
             self._truth[key] = GroundTruth(self.manifest, self.task(task).name, self.camera, goal_camera)
         return self._truth[key]
+
+    def changed_world(self, task: str, changes) -> FieldScene:
+        """The FieldScene of the task's world after `changes` (map_changes.MapChanges: the same camera, spacing and tasks,
+        the task's boxes changed), made once per change and kept (the last WORLDS_KEPT), so every episode of one
+        changed instance shares its splats and ground truth (its shortest path searched once)."""
+        from beings_warp.evaluation.map_changes import world_manifest
+
+        key = (task, changes)
+        if key not in self._worlds:
+            if len(self._worlds) >= WORLDS_KEPT:
+                self._worlds.pop(next(iter(self._worlds)))
+            self._worlds[key] = FieldScene(world_manifest(self.manifest, task, changes), spacing=self.spacing)
+        return self._worlds[key]
 
     def goal_image(self, task: str, device: str | None = None, camera: Camera | None = None) -> np.ndarray:
         """The task's goal image: the view from the goal pose, (H, W, 3) float RGB in [0, 1], through `camera`

@@ -421,7 +421,7 @@ def _worker_init(cfg: SweepConfig, device: str, cpu_threads: int | None) -> None
         from beings_warp.navigation.similarity import TorchExtractor
 
         extractor = TorchExtractor.load(cfg.extractor, device)
-    _WORKER.update(cfg=cfg, device=device, fields={}, cpu_threads=cpu_threads, extractor=extractor)
+    _WORKER.update(cfg=cfg, device=device, fields={}, changes={}, cpu_threads=cpu_threads, extractor=extractor)
 
 
 def _worker_field(cfg: SweepConfig, seed: int):
@@ -456,10 +456,14 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     field = _worker_field(cfg, seed)
     goal_camera = None if cfg.goal_camera is None else Camera.from_fov(int(cfg.goal_camera[0]), int(cfg.goal_camera[1]), float(cfg.goal_camera[2]))
     changes = None
-    if cfg.changes_map(seed):
+    if cfg.changes_map(seed):  # drawn once a worker per instance (the draw builds and checks its worlds)
         from beings_warp.evaluation.map_changes import draw_changes
 
-        changes = draw_changes(field, task, seed)
+        drawn: dict = _WORKER["changes"]
+        key = (field.name, task, seed)
+        if key not in drawn:
+            drawn[key] = draw_changes(field, task, seed)
+        changes = drawn[key]
     rec = run_episode(
         field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget, goal_camera=goal_camera,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],

@@ -55,7 +55,7 @@ class MapChanges:
         return not (self.moved or self.added or self.missing or self.floaters)
 
 
-def _world_manifest(manifest, task: str, changes: MapChanges):
+def world_manifest(manifest, task: str, changes: MapChanges):
     """The manifest of the changed world: moved boxes renamed '<id>-moved' at their new centres, added obstacles in
     the task's list, and the changes in the text (so the built splats' cache key differs from the map's)."""
     moved = {b: (x, y) for b, x, y in changes.moved}
@@ -76,10 +76,9 @@ def _world_manifest(manifest, task: str, changes: MapChanges):
 
 
 def world_field(field, task: str, changes: MapChanges):
-    """The FieldScene of the changed world (same camera, spacing and tasks; the task's boxes changed)."""
-    from beings_warp.evaluation.catalog import FieldScene
-
-    return FieldScene(_world_manifest(field.manifest, task, changes), spacing=field.spacing)
+    """The FieldScene of the changed world (same camera, spacing and tasks; the task's boxes changed), kept by `field`
+    (FieldScene.changed_world): one per change, however many episodes run in it."""
+    return field.changed_world(task, changes)
 
 
 def map_scene(field, task: str, changes: MapChanges) -> GaussianScene:
