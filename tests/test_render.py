@@ -887,3 +887,31 @@ def test_sort_keys_of_both_types_sort_tile_then_the_top_depth_bits(device):
                       outputs=[keys[:n]], device=device)
             sort_pairs(keys, values, n, fmt, pass_bits)
             np.testing.assert_array_equal(values.numpy()[:n], expected, err_msg=f"{dtype.__name__} keys, b = {call_bits}")
+
+
+@pytest.mark.parametrize("s", [2, 3])
+def test_a_supersampled_render_is_the_reference_at_s_times_the_size_averaged_over_blocks(device, s):
+    """RenderConfig.supersample: the reference render through the camera at s times the width and height, each s x s
+    block averaged (rgb, alpha; depth weighted by alpha), as INTER_AREA resizes by an integer factor."""
+    seed = np.random.SeedSequence().entropy % (2**31)
+    scene = random_scene(300, seed=seed, sh_degree=1, lo=(-1.0, -3.0, -2.0), hi=(6.0, 3.0, 2.0))
+    camera = Camera.from_fov(30, 22, 80.0)
+    mats = _views()
+    out = Renderer(scene, camera, device=device, config=RenderConfig(supersample=s)).render(mats)
+    rgb, alpha, depth = out.numpy()
+    big = camera.scaled(camera.width * s, camera.height * s)
+    ref_rgb, ref_alpha, ref_depth = reference_render(scene, big, mats)
+    v, h, w = len(mats), camera.height, camera.width
+    blocks = lambda a: a.reshape(v, h, s, w, s, *a.shape[3:])  # noqa: E731
+    want_rgb = blocks(ref_rgb).mean(axis=(2, 4))
+    want_alpha = blocks(ref_alpha).mean(axis=(2, 4))
+    weight = blocks(ref_alpha * ref_depth).sum(axis=(2, 4))
+    want_depth = np.where(want_alpha > 0, weight / np.maximum(blocks(ref_alpha).sum(axis=(2, 4)), 1e-30), 0.0)
+    assert rgb.shape == (v, h, w, 3) and alpha.shape == depth.shape == (v, h, w)
+    assert np.abs(rgb - want_rgb).mean() < 1e-3 and np.abs(rgb - want_rgb).max() < 0.02, f"seed {seed}"
+    assert np.abs(alpha - want_alpha).mean() < 1e-3
+    solid = want_alpha > 0.3
+    assert (want_alpha > 0.5).mean() > 0.1, f"seed {seed}: views too empty to test"
+    assert np.median(np.abs(depth - want_depth)[solid] / want_depth[solid]) < 1e-3
+    with pytest.raises(ValueError, match="supersample must be an integer in 1..8"):
+        RenderConfig(supersample=0)

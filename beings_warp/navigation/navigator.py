@@ -44,6 +44,7 @@ from beings_warp.checks import (
 from beings_warp.device import DeviceDefaults, resolve_device
 from beings_warp.kernels.mpc import q_from_dissimilarity_np
 from beings_warp.navigation.belief import GridBelief
+from beings_warp.navigation.best_view import BestViewConfig, local_offsets, refine_best_view, top_cells
 from beings_warp.navigation.last_mile import LastMile, LastMileConfig
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult, check_rollout_fits
@@ -53,6 +54,7 @@ from beings_warp.navigation.similarity import (
     describe_poses_cached,
     dissimilarity,
     fit_or_load_vocabulary,
+    supersample_extra,
     vocabulary_cache_path,
 )
 from beings_warp.render.camera import Camera, as_poses
@@ -71,8 +73,14 @@ class NavigatorConfig:
     mpc: MPCConfig = field(default_factory=MPCConfig)
     vlad: VladConfig = field(default_factory=VladConfig)
     last_mile: LastMileConfig = field(default_factory=LastMileConfig)
+    best_view: BestViewConfig = field(default_factory=BestViewConfig)  # the map's best view D*, refined for the arrival check
     view_width: int = 64  # predicted views and descriptors are computed at this size
     view_height: int = 48
+    # RenderConfig.supersample of the views rendered for the vocabulary, the prior, the last mile and the best view
+    # (ours: averaged over each pixel's area, as the camera's frames and the goal photo are when resized to the views'
+    # size) and of the MPC's rollout views
+    view_supersample: int = 2
+    prediction_supersample: int = 1
     epsilon: float = 0.3  # the goal is reached when D(I_g, I) < epsilon
     belief_cell: float = 0.5  # metres
     belief_dims: int = 2  # 2: over x, y; 3: x, y, z
@@ -130,6 +138,8 @@ class NavigatorConfig:
         check_int("NavigatorConfig", "prior_yaws", self.prior_yaws, 1)
         check_int("NavigatorConfig", "belief_yaws", self.belief_yaws, 1)
         check_int("NavigatorConfig", "arrival_retries", self.arrival_retries, 0)
+        for name in ("view_supersample", "prediction_supersample"):
+            check_int("NavigatorConfig", name, getattr(self, name), 1)
         if self.belief_dims not in (2, 3):
             raise ValueError(f"NavigatorConfig.belief_dims must be 2 (x, y) or 3 (x, y, z), got {self.belief_dims!r}")
         if self.cpu_threads is not None:
@@ -339,10 +349,12 @@ class Navigator:
         # a dozen per step); the MPC's N x K rollout views per step may come from a merged copy.
         tile_size = config.tile_size or DeviceDefaults.for_device(self.device).tile_size
         near, far = config.clip
-        render_config = RenderConfig(near=near, far=far, tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math)
+        render_config = RenderConfig(near=near, far=far, tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math,
+                                     supersample=config.view_supersample)
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
-        rollout_config = replace(render_config, saturate_below=config.prediction_saturate, merge_large=config.prediction_merge_large)
+        rollout_config = replace(render_config, saturate_below=config.prediction_saturate, merge_large=config.prediction_merge_large,
+                                 supersample=config.prediction_supersample)
         if config.prediction_voxel is not None:
             from beings_warp.scene.lod import merge_voxels
 
@@ -365,7 +377,8 @@ class Navigator:
             # prior's views themselves fast either way); a one-off set-up cost, and the cache (shared by every device
             # and build) then holds an exact build's vocabulary
             fit_renderer = self.renderer
-            if self.renderer.fast_math and not vocabulary_cache_path(scene, self.view_camera, config.vlad, clip=config.clip).is_file():  # (else loaded)
+            cached = vocabulary_cache_path(scene, self.view_camera, config.vlad, supersample_extra(config.view_supersample), clip=config.clip).is_file()
+            if self.renderer.fast_math and not cached:  # (else loaded)
                 fit_renderer = Renderer(scene, self.view_camera, str(self.device), replace(render_config, fast_math=False), cpu_threads=config.cpu_threads)
             self.extractor = fit_or_load_vocabulary(fit_renderer, sample_poses, config.vlad)
             del fit_renderer
@@ -380,6 +393,8 @@ class Navigator:
         self.goal_descriptor = self.describe_images(self.goal_image[None])
         self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims, config.belief_yaws)
         self.best_view: tuple[np.ndarray, float] | None = None  # (pose, D) of the map's best view, once rendered
+        self._prior_samples: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the prior's (poses, D (M, yaws), free)
+        self.best_view_refined = False
         if config.similarity_prior:
             self.belief.masses = self.similarity_prior().reshape(self.belief.heading_masses.shape)
         self.mpc = MonteCarloMPC(
@@ -417,7 +432,32 @@ class Navigator:
         per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
         best = int(np.argmin(per_pose))
         self.best_view = (poses[best].copy(), float(per_pose[best]))
+        self._prior_samples = (poses, dis.reshape(len(centres), yaws), free)
         return p
+
+    def refine_best_view(self) -> tuple[np.ndarray, float] | None:
+        """The map's best view sharpened once (best_view.py): the prior's `best_view.candidates` best cells re-rendered on
+        a local grid of positions, heights and headings; kept where it lowers D*. Returns `best_view`."""
+        cfg = self.config
+        if self.best_view_refined or self._prior_samples is None or cfg.best_view.candidates == 0:
+            return self.best_view
+        self.best_view_refined = True
+        poses, dis, free = self._prior_samples
+        yaws = dis.shape[1]
+        picks = top_cells(dis, free, cfg.best_view.candidates)
+        samples = poses.reshape(len(dis), yaws, 4)[picks[:, 0], picks[:, 1]]
+        offsets = local_offsets(cfg.belief_cell, 2.0 * np.pi / yaws, cfg.best_view)
+
+        def describe(p: np.ndarray) -> np.ndarray:
+            return np.concatenate([self.extractor.describe(self.renderer.render(p[i : i + 256]).rgb).numpy() for i in range(0, len(p), 256)])
+
+        def goal_d(desc: np.ndarray) -> np.ndarray:
+            return dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
+
+        pose, d = refine_best_view(describe, goal_d, samples, offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
+        if self.best_view is None or d < self.best_view[1]:
+            self.best_view = (pose, d)
+        return self.best_view
 
     def describe_images(self, images: np.ndarray) -> wp.array:
         """VLAD descriptors of camera images (V, H, W, 3) after resizing to the prediction size."""
@@ -502,6 +542,7 @@ class Navigator:
         cfg = self.config
         if not cfg.verify_arrival or self.best_view is None or self.rejected_arrivals >= cfg.arrival_retries:
             return False
+        self.refine_best_view()
         here = self.last_mile.last_dissimilarity
         return here is not None and float(here[0]) > self.best_view[1] + cfg.arrival_slack
 

@@ -236,6 +236,16 @@ def render_clip(renderer) -> tuple[float, float]:
     return (float(config.near), float(config.far)) if config is not None else DEFAULT_CLIP
 
 
+def supersample_extra(supersample: int) -> str:
+    """The part of a vocabulary's cache key that says its renders were supersampled ("" at 1: the keys as before)."""
+    return "" if int(supersample) == 1 else f"supersample {int(supersample)}"
+
+
+def render_supersample(renderer) -> int:
+    """A renderer's RenderConfig.supersample (1 for one without a RenderConfig)."""
+    return int(getattr(getattr(renderer, "config", None), "supersample", 1))
+
+
 def device_kind(device) -> str:
     """The kind of device a render ran on, as a cache key holds it: "cpu", or "cuda sm_<arch>" (the GPU's arch)."""
     dev = resolve_device(str(device)) if device is not None else None
@@ -306,7 +316,7 @@ def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConf
     """The scene's VLAD extractor, from the cache (an entry whose stored key, device kind and hash match) or fitted
     on renders at sample_poses() and cached. The key leaves fast math out because a vocabulary is always fitted on
     exact renders: a fast-math renderer's exact twin (RenderConfig.fast_math=False) renders the fit."""
-    path, key = _digest_path("vocabularies", renderer.scene, renderer.camera, config, "", render_clip(renderer))
+    path, key = _digest_path("vocabularies", renderer.scene, renderer.camera, config, supersample_extra(render_supersample(renderer)), render_clip(renderer))
     kind = device_kind(renderer.device)
     vocab = _load_entry(path, key, kind, (config.words, config.local_dim))
     if vocab is not None:

@@ -20,14 +20,14 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 import warp as wp
 
 from beings_warp.device import cpu_thread_count, resolve_device, run_chunks, view_chunks
-from beings_warp.kernels import composite, splat
+from beings_warp.kernels import composite, resample, splat
 from beings_warp.render.camera import Camera, as_view_matrices, frustum_limits
 from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.lod import level_stack, merge_large
@@ -88,6 +88,13 @@ class RenderConfig:
     # place of ln(1e-4) / ln(1 - alpha): at tau = 0.05 it composites `synthetic.big_splat_room` 2.6x faster (0.011 mean
     # |RGB|, docs/performance.md). The image moves by at most T |c_k - C_rest| a pixel (T < tau / (1 - alpha_k)).
     saturate_below: float | None = None
+    # Supersampling s: render at s times the width and height and average each s x s block of pixels
+    # (kernels/resample.py), the image a camera integrates over its pixels' areas (as a larger image resized with
+    # INTER_AREA, the way a camera's frames and goal photos reach the descriptor). 1, the default, samples each pixel at
+    # its centre, as 3DGS does: at 64x48 its images of fine texture differ from the area-averaged ones (on the room
+    # family's goals the VLAD's D between the goal photo and a render at its very pose is 0.04-0.21 at 1, 0.01-0.12 at
+    # 2). Costs about s^2 the compositing.
+    supersample: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.tile_size, int) or not 4 <= self.tile_size <= 64:
@@ -116,6 +123,8 @@ class RenderConfig:
             raise ValueError(f"RenderConfig.merge_large must be None or a voxel-to-splat ratio in (0, 64], got {self.merge_large!r}")
         if self.saturate_below is not None and not (isinstance(self.saturate_below, (int, float)) and 0.0 < self.saturate_below <= 0.5):
             raise ValueError(f"RenderConfig.saturate_below must be None or a transmittance in (0, 0.5], got {self.saturate_below!r}")
+        if not isinstance(self.supersample, int) or isinstance(self.supersample, bool) or not 1 <= self.supersample <= 8:
+            raise ValueError(f"RenderConfig.supersample must be an integer in 1..8, got {self.supersample!r}")
         if len(self.background) != 3:
             raise ValueError(f"RenderConfig.background must be RGB, got {self.background}")
 
@@ -458,7 +467,8 @@ class Renderer:
         cpu_threads: int | None = None,
     ) -> None:
         self.scene = scene
-        self.camera = camera
+        self.camera = camera  # the images' camera; `raster`, s times its size, is the one the splats are drawn through
+        self.raster = camera.scaled(camera.width * config.supersample, camera.height * config.supersample) if config.supersample > 1 else camera
         self.config = config
         self.device = resolve_device(device)
         d = self.device
@@ -510,14 +520,15 @@ class Renderer:
             setattr(self._splats, name, getattr(self, "_" + name))
         self._splats.sh_degree = int(scene.sh_degree)
         self._optics = splat.Optics()
+        raster = self.raster
         for name in ("fx", "fy", "cx", "cy"):
-            setattr(self._optics, name, float(getattr(camera, name)))
-        self._optics.width, self._optics.height = int(camera.width), int(camera.height)
+            setattr(self._optics, name, float(getattr(raster, name)))
+        self._optics.width, self._optics.height = int(raster.width), int(raster.height)
         self._optics.near, self._optics.far = float(config.near), float(config.far)
         self._optics.tile = int(config.tile_size)
-        self._optics.lim = wp.vec4(*frustum_limits(camera))
-        self.tiles_x = (camera.width + config.tile_size - 1) // config.tile_size
-        self.tiles_y = (camera.height + config.tile_size - 1) // config.tile_size
+        self._optics.lim = wp.vec4(*frustum_limits(raster))
+        self.tiles_x = (raster.width + config.tile_size - 1) // config.tile_size
+        self.tiles_y = (raster.height + config.tile_size - 1) // config.tile_size
         # On "cpu" the views are split over `cpu_threads` Python threads (see cpu_thread_count).
         self.cpu_threads = cpu_thread_count(d, cpu_threads)
         fits_a_block = config.tile_size <= 32  # the shared compositor runs a tile's pixels as one block (<= 1024 threads)
@@ -588,14 +599,14 @@ class Renderer:
         clock = _StageClock(self.device, timings)
         viewmats = self.view_matrices(poses)
         num_views = viewmats.shape[0]
-        cam, d = self.camera, self.device
+        cam, d = self.raster, self.device
         h, w = cam.height, cam.width
         check_render_size(num_views, cam, d, memory=not (d.is_cuda and d.is_capturing))  # no memory query inside a graph capture
         rgb = wp.empty((num_views, h, w, 3), dtype=float, device=d)
         alpha = wp.empty((num_views, h, w), dtype=float, device=d)
         depth = wp.empty((num_views, h, w), dtype=float, device=d)
         if num_views == 0:
-            return RenderResult(rgb, alpha, depth)
+            return self._downsampled(RenderResult(rgb, alpha, depth))
 
         chunks = view_chunks(num_views, self.cpu_threads if timings is None else 1)
         workspace = {a: self._workspaces[i] for i, (a, _) in enumerate(chunks)}
@@ -606,9 +617,22 @@ class Renderer:
         )
         pending = [c[2] for c in counts if c[2] is not None]
         if pending:
-            return RenderResult(rgb, alpha, depth, -1, -1, pending)
+            return self._downsampled(RenderResult(rgb, alpha, depth, -1, -1, pending))
         num_records, num_pairs = (sum(c[k] for c in counts) for k in range(2))
-        return RenderResult(rgb, alpha, depth, num_records, num_pairs)
+        return self._downsampled(RenderResult(rgb, alpha, depth, num_records, num_pairs))
+
+    def _downsampled(self, result: RenderResult) -> RenderResult:
+        """The raster's images averaged over s x s blocks into the camera's (`resample.box_downsample`); as drawn at s = 1."""
+        s = self.config.supersample
+        if s == 1:
+            return result
+        v, h, w = result.alpha.shape[0], self.camera.height, self.camera.width
+        rgb = wp.empty((v, h, w, 3), dtype=float, device=self.device)
+        alpha = wp.empty((v, h, w), dtype=float, device=self.device)
+        depth = wp.empty((v, h, w), dtype=float, device=self.device)
+        if v > 0:
+            wp.launch(resample.box_downsample, dim=(v, h, w), inputs=[result.rgb, result.alpha, result.depth, s], outputs=[rgb, alpha, depth], device=self.device)
+        return replace(result, rgb=rgb, alpha=alpha, depth=depth)
 
     def _free_bytes(self) -> int | None:
         """The device's free memory (bytes; None where it cannot be read)."""
