@@ -189,7 +189,7 @@ def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, ve
     assert nav.reached
     if verify:
         assert nav.rejected_arrivals == 1 and "approach" in stages
-        assert nav.best_view_refined and nav.best_view[1] <= best_d  # the check sharpened D* first
+        assert nav.best_view[1] <= best_d  # (sharpened first where NavigatorConfig.best_view asks)
         assert np.linalg.norm(robot.pose[:2] - nav.best_view[0][:2]) < 0.5  # at the best view, then at most one descent step
         assert stages.index("approach") < len(stages) - 1 and stages[-1] == "reached"
     else:

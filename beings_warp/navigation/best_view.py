@@ -4,9 +4,10 @@ The similarity prior renders every belief cell's centre at a few headings and on
 sample of the map's best view D* (the goal pose itself may lie up to half a cell, half a heading bin and some height
 away from every sample). The arrival check compares the last mile's rendered D with D*, and a rejected arrival
 drives to the best view's pose, so both want D* sharp. `refine_best_view` re-renders the K best-scored cells of the
-prior on a finer local grid around their best sample:
+prior on a finer local grid around their best sample, and around the pose where the robot's descent stopped (a
+look-alike elsewhere then beats it only where its views really are closer to the goal image than any near it):
 
-    D* = min over c in top-K cells, (dx, dy, dz, dpsi) in G of D(I_g, render(s_c + (dx, dy, dz, dpsi))),
+    D* = min over s_c in {best samples of the top-K cells, the robot's pose}, (dx, dy, dz, dpsi) in G of D(I_g, render(s_c + (dx, dy, dz, dpsi))),
 
 G = {-1/3, 0, 1/3}^2 of the cell in x, y x {-dz, 0, dz} in z x {-1/2, -1/4, 0, 1/4, 1/2} of the heading spacing in
 yaw (135 poses a cell by default), poses in occupied space or outside the search box left out.
@@ -23,7 +24,11 @@ from beings_warp.checks import check_int, check_number
 
 @dataclass(frozen=True)
 class BestViewConfig:
-    candidates: int = 8  # K: the prior's best cells re-rendered (0: the prior's best sample is D* as it is)
+    # K: the prior's best cells re-rendered (0, the default: the prior's best sample is D* as it is). On the dev split
+    # K = 8 gained 1 Medium and 2 Hard episodes of 60, but on a capture whose views look alike all round (the object
+    # fixture of tests/test_capture_run.py) the least D of ~1,000 renders lies at a look-alike below the photo's own
+    # pose, and the robot is sent there from beside the photo
+    candidates: int = 0
     xy_steps: int = 3  # offsets a side in x and y over the cell's middle 2/3 (3: -1/3, 0, 1/3 of the cell)
     heights: int = 3  # offsets in z: `heights` values over [-dz, dz]
     dz: float = 0.25  # metres

@@ -435,9 +435,10 @@ class Navigator:
         self._prior_samples = (poses, dis.reshape(len(centres), yaws), free)
         return p
 
-    def refine_best_view(self) -> tuple[np.ndarray, float] | None:
-        """The map's best view sharpened once (best_view.py): the prior's `best_view.candidates` best cells re-rendered on
-        a local grid of positions, heights and headings; kept where it lowers D*. Returns `best_view`."""
+    def refine_best_view(self, around: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
+        """The map's best view sharpened once (best_view.py): the prior's `best_view.candidates` best cells, and the pose
+        `around` where given (the robot's, where its descent stopped), re-rendered on a local grid of positions, heights
+        and headings; kept where it lowers D*. Returns `best_view`."""
         cfg = self.config
         if self.best_view_refined or self._prior_samples is None or cfg.best_view.candidates == 0:
             return self.best_view
@@ -446,6 +447,8 @@ class Navigator:
         yaws = dis.shape[1]
         picks = top_cells(dis, free, cfg.best_view.candidates)
         samples = poses.reshape(len(dis), yaws, 4)[picks[:, 0], picks[:, 1]]
+        if around is not None:
+            samples = np.concatenate([samples, np.asarray(around, dtype=np.float64).reshape(1, 4)])
         offsets = local_offsets(cfg.belief_cell, 2.0 * np.pi / yaws, cfg.best_view)
 
         def describe(p: np.ndarray) -> np.ndarray:
@@ -519,7 +522,7 @@ class Navigator:
                 self.history.append(StepInfo(d, False, None, time.perf_counter() - t0, "last_mile", u))
                 return u
             self.stage = "reached"
-            if self._arrival_rejected():
+            if self._arrival_rejected(pose):
                 self.rejected_arrivals += 1
                 self.stage = "approach"
                 u = self._approach_control(pose)
@@ -537,12 +540,12 @@ class Navigator:
         self.history.append(StepInfo(d, False, plan, time.perf_counter() - t0, "search", plan.control))
         return plan.control
 
-    def _arrival_rejected(self) -> bool:
-        """Whether the last mile ended far worse (rendered D) than the map's best view and a retry is left."""
+    def _arrival_rejected(self, pose: np.ndarray) -> bool:
+        """Whether the last mile ended at `pose` far worse (rendered D) than the map's best view and a retry is left."""
         cfg = self.config
         if not cfg.verify_arrival or self.best_view is None or self.rejected_arrivals >= cfg.arrival_retries:
             return False
-        self.refine_best_view()
+        self.refine_best_view(around=pose)
         here = self.last_mile.last_dissimilarity
         return here is not None and float(here[0]) > self.best_view[1] + cfg.arrival_slack
 
