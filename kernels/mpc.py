@@ -16,7 +16,10 @@ states a model without a Warp F rolled out on the host.
     C_t = 50 |u_t|_translation + 1000 [collision on s_{t-1} -> s_t or s_t outside the search bounds]
     L_t = C_t / (max(P(s_t), floor) Q(s_t)),   Q = max(q(D(render(s_t))), q_min),  q(D) = 1 - D
     T_t = w_D D(I_t, I_g) + w_P (1 - P(s_t)) + w_G V(s_t)
-    J_n = min_t (sum_{tau <= t} L_tau + T_t)    (J_BEST_PREFIX; J_PAPER: sum_t L_t + T_K, the paper's form)
+    J_n = min_{t <= t_c} (sum_{tau <= t} L_tau + T_t)    (J_BEST_PREFIX; J_PAPER: sum_t L_t + T_K, the paper's form)
+t_c the rollout's first collision (K where none): the robot stops where its way is blocked, so the states after it
+count no more and T at t_c takes V at s_{t_c - 1}, where the robot stands (a step through a thin wall never lands it
+behind the wall); the collision count is over every step.
 with its parameters in one `RolloutCost` struct (the variant a named field).
 P(s) is the belief mass of the cell holding s and, for a belief with heading
 bins, of the bin holding s's yaw (`belief_state`), normalised by the largest
@@ -243,6 +246,7 @@ def rollout_costs(
     prev = wp.vec3(step[0], step[1], step[2])
     belief_max = step[3]
     checks = cost.collision_checks
+    stopped = int(0)
     for t in range(horizon):
         s = states[n, t]
         p = wp.vec3(s[0], s[1], s[2])
@@ -259,19 +263,25 @@ def rollout_costs(
             hit = 1
         if p[0] > hi[0] or p[1] > hi[1] or p[2] > hi[2]:
             hit = 1
-        c = c + cost.collision_cost * float(hit)
         hits += hit
-        cell = belief_state(s, cost.belief_lo, cost.belief_cell, cost.belief_nx, cost.belief_ny, cost.belief_nz, cost.belief_yaws)
-        mass = belief[cell] / belief_max
-        d = dissim[n * horizon + t]
-        quality = wp.max(q_from_dissimilarity(d), cost.q_min)
-        total += c / (wp.max(mass, cost.belief_floor) * quality)
-        to_go = float(0.0)
-        if cost.goal_weight != 0.0:
-            to_go = cost.goal_weight * bilinear_cell_values(p, cost_to_go, cost.belief_lo, cost.to_go_cell)
-        here = total + cost.terminal_weight * d + cost.belief_weight * (1.0 - mass) + to_go
-        if t == 0 or (cost.variant == J_BEST_PREFIX and here < best) or (cost.variant == J_PAPER and t == horizon - 1):
-            best = here
+        if stopped == 0:
+            c = c + cost.collision_cost * float(hit)
+            cell = belief_state(s, cost.belief_lo, cost.belief_cell, cost.belief_nx, cost.belief_ny, cost.belief_nz, cost.belief_yaws)
+            mass = belief[cell] / belief_max
+            d = dissim[n * horizon + t]
+            quality = wp.max(q_from_dissimilarity(d), cost.q_min)
+            total += c / (wp.max(mass, cost.belief_floor) * quality)
+            to_go = float(0.0)
+            if cost.goal_weight != 0.0:
+                at = p
+                if hit == 1:  # the robot stops where the way is blocked: V where it stands, not behind the wall
+                    at = prev
+                to_go = cost.goal_weight * bilinear_cell_values(at, cost_to_go, cost.belief_lo, cost.to_go_cell)
+            here = total + cost.terminal_weight * d + cost.belief_weight * (1.0 - mass) + to_go
+            if t == 0 or (cost.variant == J_BEST_PREFIX and here < best) or (cost.variant == J_PAPER and t == horizon - 1):
+                best = here
+            if hit == 1 and cost.variant == J_BEST_PREFIX:
+                stopped = 1  # its later states are never reached
         prev = p
     costs[n] = best
     collisions[n] = hits

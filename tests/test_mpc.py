@@ -301,21 +301,25 @@ def _reference_costs(start, states, controls, dis, masses, lo, cell, search_lo, 
         return a * (1 - t[0]) + b * t[0]
 
     for r in range(n):
-        prev, total, terms = start.astype(np.float64), 0.0, []
+        prev, total, terms, stopped = start.astype(np.float64), 0.0, [], False
         for t in range(k):
             p = states[r, t, :3].astype(np.float64)
             c = cfg.move_cost * np.linalg.norm(controls[r, t, :3])
             hit = any(occupied(prev + (p - prev) * m / cfg.collision_checks) for m in range(1, cfg.collision_checks + 1))
             hit = hit or np.any(p < search_lo) or np.any(p > search_hi)
-            c += cfg.collision_cost * hit
             hits[r] += hit
+            if stopped:  # (best prefix) past its first collision a rollout scores nothing more
+                prev = p
+                continue
+            c += cfg.collision_cost * hit
             mass = masses[(*cell_of(p), _nearest_heading(float(states[r, t, 3]), yaws))] / masses.max()
             if not cfg.use_belief:
                 mass = 1.0
             q = max(1.0 - dis[r, t], cfg.q_min)
             total += c / (max(mass, cfg.belief_floor) * q)
-            to_go_term = cfg.goal_weight * bilinear(p) if cfg.use_belief else 0.0
+            to_go_term = cfg.goal_weight * bilinear(prev if hit else p) if cfg.use_belief else 0.0  # V where the robot stops
             terms.append(total + cfg.terminal_weight * dis[r, t] + cfg.belief_weight * (1 - mass) + to_go_term)
+            stopped = bool(hit) and cfg.best_prefix
             prev = p
         out[r] = min(terms) if cfg.best_prefix else terms[-1]
     return out, hits

@@ -63,6 +63,13 @@ from beings_warp.scene.gaussians import GaussianScene
 from beings_warp.scene.occupancy import BlockedError, Occupancy
 
 
+def view_supersample(wanted: int, camera: Camera, view: Camera) -> int:
+    """The supersampling of the navigator's views: `wanted`, but no more than the camera's pixels per view pixel
+    (min(W / w, H / h), rounded down, at least 1): a camera image resized to the views' size by area averages that
+    many of its pixels a side, and a camera no larger than the views averages none."""
+    return max(1, min(int(wanted), camera.width // view.width, camera.height // view.height))
+
+
 def search_box(search_lo, search_hi) -> tuple[np.ndarray, np.ndarray]:
     """The search box's corners (x, y, z) as float64, checked: three finite numbers each, lo < hi on every axis."""
     return check_box("search box", search_lo, search_hi)
@@ -78,7 +85,7 @@ class NavigatorConfig:
     view_height: int = 48
     # RenderConfig.supersample of the views rendered for the vocabulary, the prior, the last mile and the best view
     # (ours: averaged over each pixel's area, as the camera's frames and the goal photo are when resized to the views'
-    # size) and of the MPC's rollout views
+    # size; at most the camera's pixels per view pixel, `view_supersample`) and of the MPC's rollout views
     view_supersample: int = 2
     prediction_supersample: int = 1
     epsilon: float = 0.3  # the goal is reached when D(I_g, I) < epsilon
@@ -350,7 +357,7 @@ class Navigator:
         tile_size = config.tile_size or DeviceDefaults.for_device(self.device).tile_size
         near, far = config.clip
         render_config = RenderConfig(near=near, far=far, tile_size=tile_size, compositor=config.compositor, fast_math=config.fast_math,
-                                     supersample=config.view_supersample)
+                                     supersample=view_supersample(config.view_supersample, camera, self.view_camera))
         self.renderer = Renderer(scene, self.view_camera, str(self.device), render_config, cpu_threads=config.cpu_threads)
         self.rollout_renderer = self.renderer
         rollout_config = replace(render_config, saturate_below=config.prediction_saturate, merge_large=config.prediction_merge_large,
@@ -377,7 +384,7 @@ class Navigator:
             # prior's views themselves fast either way); a one-off set-up cost, and the cache (shared by every device
             # and build) then holds an exact build's vocabulary
             fit_renderer = self.renderer
-            cached = vocabulary_cache_path(scene, self.view_camera, config.vlad, supersample_extra(config.view_supersample), clip=config.clip).is_file()
+            cached = vocabulary_cache_path(scene, self.view_camera, config.vlad, supersample_extra(render_config.supersample), clip=config.clip).is_file()
             if self.renderer.fast_math and not cached:  # (else loaded)
                 fit_renderer = Renderer(scene, self.view_camera, str(self.device), replace(render_config, fast_math=False), cpu_threads=config.cpu_threads)
             self.extractor = fit_or_load_vocabulary(fit_renderer, sample_poses, config.vlad)
