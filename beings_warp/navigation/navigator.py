@@ -51,6 +51,7 @@ from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult, che
 from beings_warp.navigation.priors import cell_heading_poses
 from beings_warp.navigation.similarity import (
     VladConfig,
+    describe_poses,
     describe_poses_cached,
     dissimilarity,
     fit_or_load_vocabulary,
@@ -458,13 +459,10 @@ class Navigator:
             samples = np.concatenate([samples, np.asarray(around, dtype=np.float64).reshape(1, 4)])
         offsets = local_offsets(cfg.belief_cell, 2.0 * np.pi / yaws, cfg.best_view)
 
-        def describe(p: np.ndarray) -> np.ndarray:
-            return np.concatenate([self.extractor.describe(self.renderer.render(p[i : i + 256]).rgb).numpy() for i in range(0, len(p), 256)])
-
         def goal_d(desc: np.ndarray) -> np.ndarray:
             return dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
 
-        pose, d = refine_best_view(describe, goal_d, samples, offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
+        pose, d = refine_best_view(lambda p: describe_poses(self.renderer, self.extractor, p), goal_d, samples, offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
         if self.best_view is None or d < self.best_view[1]:
             self.best_view = (pose, d)
         return self.best_view

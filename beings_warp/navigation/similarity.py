@@ -332,6 +332,12 @@ def fit_or_load_vocabulary(renderer, sample_poses, config: VladConfig = VladConf
     return extractor
 
 
+def describe_poses(renderer, extractor, poses: np.ndarray, batch: int = 256) -> np.ndarray:
+    """Descriptors (V, dim) of renders at `poses`, `batch` views a call (no cache)."""
+    out = [extractor.describe(renderer.render(poses[i : i + batch]).rgb).numpy() for i in range(0, len(poses), batch)]
+    return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
+
+
 def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 256) -> np.ndarray:
     """Descriptors (V, dim) of renders at `poses`, from the cache when the same scene, view size, renderer
     (`render_identity`: device kind, fast math, RenderConfig), code, vocabulary and poses were described before
@@ -339,8 +345,7 @@ def describe_poses_cached(renderer, extractor, poses: np.ndarray, batch: int = 2
     poses = np.ascontiguousarray(poses, dtype=np.float64)
 
     def compute() -> np.ndarray:
-        out = [extractor.describe(renderer.render(poses[i : i + batch]).rgb).numpy() for i in range(0, len(poses), batch)]
-        return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
+        return describe_poses(renderer, extractor, poses, batch)
 
     vocab = getattr(extractor, "vocabulary", None)
     if vocab is None:
