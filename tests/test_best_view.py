@@ -1,6 +1,6 @@
-"""The map's best view (navigation/best_view.py): the local grid G, the prior's best cells and the refined D*, each
-against a plain enumeration on fresh random inputs; on a Navigator, the refined D* is no worse than the prior's
-sample and is the D of a render at its pose."""
+"""The arrival check's best view elsewhere (navigation/best_view.py): the local grid G, the cells apart, the prior's
+best cells and the refined D, each against a plain enumeration on fresh random inputs; on a Navigator, the view
+elsewhere lies apart, is no worse than the prior's samples that far and its D is a render's."""
 
 import itertools
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import beings_warp.evaluation.catalog as scenes
-from beings_warp.navigation.best_view import BestViewConfig, local_offsets, refine_best_view, top_cells
+from beings_warp.navigation.best_view import BestViewConfig, cells_apart, local_offsets, refine_best_view, top_cells
 
 
 @pytest.fixture(autouse=True)
@@ -76,24 +76,44 @@ def test_the_refined_view_is_the_least_d_pose_of_the_free_grid_in_the_box():
         refine_best_view(lambda p: p, d_of, samples, offsets, lambda pts: np.ones(len(pts), bool), lo, hi)
 
 
-def test_the_navigators_refined_d_star_is_a_renders_d_and_no_worse_than_the_priors(one_device):
+def test_cells_apart_are_those_farther_than_the_radius_in_xy():
+    rng = np.random.default_rng()
+    centres, here, apart = rng.uniform(-5, 5, (50, 3)), rng.uniform(-5, 5, 4), float(rng.uniform(0.5, 4))
+    want = [np.sqrt((c[0] - here[0]) ** 2 + (c[1] - here[1]) ** 2) > apart for c in centres]
+    assert cells_apart(centres, here, apart).tolist() == want
+
+
+def test_the_best_view_elsewhere_lies_apart_and_is_a_renders_d(one_device):
     from beings_warp.navigation.navigator import Navigator, NavigatorConfig
     from beings_warp.navigation.similarity import VladConfig
 
     field = scenes.load("test-field", spacing=0.3)
     m = field.manifest
-    config = NavigatorConfig(vlad=VladConfig(fit_views=16, words=4), prior_yaws=4, best_view=BestViewConfig(candidates=3, xy_steps=2, heights=2, yaw_steps=2))
+    apart = 2.0
+    config = NavigatorConfig(vlad=VladConfig(fit_views=16, words=4), prior_yaws=4,
+                             best_view=BestViewConfig(candidates=3, apart=apart, xy_steps=3, heights=1, yaw_steps=1))
     nav = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
-    prior_pose, prior_d = nav.best_view
-    pose, d = nav.refine_best_view()
-    assert nav.best_view_refined and d <= prior_d
+    here = np.array(field.task("medium").goal, dtype=np.float64)
+    pose, d_else, d_here = nav.best_view_elsewhere(here)
     assert not nav.occupancy.occupied(pose[None, :3])[0]
-    # the reference: the pose rendered and described on its own, D = (1 - cos) / 2 of unit descriptors
-    desc = nav.extractor.describe(nav.renderer.render(pose[None]).rgb).numpy()[0]
-    goal = nav.goal_descriptor.numpy().ravel()
-    cos = float(desc @ goal) / (np.linalg.norm(desc) * np.linalg.norm(goal))
-    assert d == pytest.approx((1 - cos) / 2, abs=1e-5)
-    assert nav.refine_best_view()[1] == d  # once
+    assert np.hypot(*(pose[:2] - here[:2])) > apart - np.sqrt(2) * config.belief_cell / 3  # a cell centre beyond apart, moved by G
+
+    def rendered_d(p):  # the reference: the pose rendered and described on its own, D = (1 - cos) / 2 of unit descriptors
+        desc = nav.extractor.describe(nav.renderer.render(np.asarray(p)[None]).rgb).numpy()[0]
+        goal = nav.goal_descriptor.numpy().ravel()
+        return (1 - float(desc @ goal) / (np.linalg.norm(desc) * np.linalg.norm(goal))) / 2
+
+    assert d_else == pytest.approx(rendered_d(pose), abs=1e-5)
+    assert d_here <= rendered_d(here) + 1e-5  # the zero offset is among G
+    # no worse than the prior's best sample among the free cells that far (G holds the zero offset)
+    poses, dis, free = nav._prior_samples
+    centres = poses.reshape(len(dis), -1, 4)[:, 0]
+    far = free & (np.hypot(centres[:, 0] - here[0], centres[:, 1] - here[1]) > apart)
+    assert d_else <= dis[far].min() + 1e-5
     off = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max,
                     NavigatorConfig(vlad=VladConfig(fit_views=16, words=4), prior_yaws=4, best_view=BestViewConfig(candidates=0)), device=one_device)
-    assert off.refine_best_view()[1] == pytest.approx(prior_d)
+    assert off.best_view_elsewhere(here) is None
+    everywhere = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max,
+                           NavigatorConfig(vlad=VladConfig(fit_views=16, words=4), prior_yaws=4, best_view=BestViewConfig(candidates=3, apart=100.0)),
+                           device=one_device)
+    assert everywhere.best_view_elsewhere(here) is None  # no cell that far

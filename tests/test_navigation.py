@@ -165,16 +165,19 @@ def test_the_vocabulary_is_fitted_on_exact_renders(one_device, monkeypatch, tmp_
     np.testing.assert_array_equal(nav.extractor.vocabulary, vocabularies[1])
 
 
-@pytest.mark.parametrize("verify", [True, False])
-def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, verify):
-    """The last mile ends at the start pose, far from the goal (rendered D well above the map's best view):
-    with the arrival check the navigator drives to the best view and descends again; without it, it stops."""
+@pytest.mark.parametrize("verify, candidates", [(True, 0), (True, 4), (False, 0)])
+def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, verify, candidates):
+    """The last mile ends at the start pose, far from the goal (rendered D well above the map's best view, or with
+    candidates > 0 the refined best view elsewhere): with the arrival check the navigator drives to that view and
+    descends again; without it, it stops."""
+    from beings_warp.navigation.best_view import BestViewConfig
     from beings_warp.navigation.last_mile import LastMileConfig
     from beings_warp.navigation.navigator import Navigator
 
     field = scenes.load("test-field", spacing=0.15)
     m = field.manifest
-    config = NavigatorConfig(vlad=VladConfig(fit_views=64), prior_yaws=4, last_mile=LastMileConfig(max_steps=1), verify_arrival=verify)
+    config = NavigatorConfig(vlad=VladConfig(fit_views=64), prior_yaws=4, last_mile=LastMileConfig(max_steps=1), verify_arrival=verify,
+                             best_view=BestViewConfig(candidates=candidates, heights=1, yaw_steps=3))
     nav = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
     robot = SimulatedRobot(field, "medium", device=one_device)
     best_pose, best_d = nav.best_view
@@ -189,8 +192,8 @@ def test_a_false_arrival_is_rejected_and_the_best_view_approached(one_device, ve
     assert nav.reached
     if verify:
         assert nav.rejected_arrivals == 1 and "approach" in stages
-        assert nav.best_view[1] <= best_d  # (sharpened first where NavigatorConfig.best_view asks)
-        assert np.linalg.norm(robot.pose[:2] - nav.best_view[0][:2]) < 0.5  # at the best view, then at most one descent step
+        assert np.linalg.norm(nav.approach_target[:2] - np.array(field.task("medium").goal)[:2]) < 1.0  # the view elsewhere
+        assert np.linalg.norm(robot.pose[:2] - nav.approach_target[:2]) < 0.5  # at that view, then at most one descent step
         assert stages.index("approach") < len(stages) - 1 and stages[-1] == "reached"
     else:
         assert nav.rejected_arrivals == 0 and "approach" not in stages and len(stages) <= 3

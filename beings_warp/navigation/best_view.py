@@ -1,16 +1,18 @@
-"""The map's best view of the goal: where a render of the splats looks most like the goal image.
+"""The map's best view of the goal elsewhere: the arrival check's rival for the place where the robot stopped.
 
 The similarity prior renders every belief cell's centre at a few headings and one height; its least D is a coarse
-sample of the map's best view D* (the goal pose itself may lie up to half a cell, half a heading bin and some height
-away from every sample). The arrival check compares the last mile's rendered D with D*, and a rejected arrival
-drives to the best view's pose, so both want D* sharp. `refine_best_view` re-renders the K best-scored cells of the
-prior on a finer local grid around their best sample, and around the pose where the robot's descent stopped (a
-look-alike elsewhere then beats it only where its views really are closer to the goal image than any near it):
+sample of the map's best view (the goal pose itself may lie up to half a cell, half a heading bin and some height
+away from every sample, and a look-alike's sample may happen to lie closer to its own best pose). The arrival check
+(ours) compares like with like: the least D on a local grid G around the pose where the last mile stopped, against
+the least D on the same grid around the best sample of each of the prior's K best cells farther than `apart` from it:
 
-    D* = min over s_c in {best samples of the top-K cells, the robot's pose}, (dx, dy, dz, dpsi) in G of D(I_g, render(s_c + (dx, dy, dz, dpsi))),
+    D_here = min over g in G of D(I_g, render(s + g)),
+    D_else = min over c in top-K cells with |c - s|_xy > apart, g in G of D(I_g, render(s_c + g)),
 
 G = {-1/3, 0, 1/3}^2 of the cell in x, y x {-dz, 0, dz} in z x {-1/2, -1/4, 0, 1/4, 1/2} of the heading spacing in
-yaw (135 poses a cell by default), poses in occupied space or outside the search box left out.
+yaw (135 poses a sample by default), poses in occupied space or outside the search box left out. A place within
+`apart` of the robot is the last mile's to judge; one beyond it is where the robot drives next when D_here exceeds
+D_else by the arrival slack.
 """
 
 from __future__ import annotations
@@ -24,11 +26,10 @@ from beings_warp.checks import check_int, check_number
 
 @dataclass(frozen=True)
 class BestViewConfig:
-    # K: the prior's best cells re-rendered (0, the default: the prior's best sample is D* as it is). On the dev split
-    # K = 8 gained 1 Medium and 2 Hard episodes of 60, but on a capture whose views look alike all round (the object
-    # fixture of tests/test_capture_run.py) the least D of ~1,000 renders lies at a look-alike below the photo's own
-    # pose, and the robot is sent there from beside the photo
+    # K: the prior's best cells farther than `apart` re-rendered (0: the arrival check compares the last mile's D with
+    # the prior's best sample as it is, wherever it lies)
     candidates: int = 0
+    apart: float = 1.5  # metres (x, y) from the robot beyond which a cell counts as elsewhere
     xy_steps: int = 3  # offsets a side in x and y over the cell's middle 2/3 (3: -1/3, 0, 1/3 of the cell)
     heights: int = 3  # offsets in z: `heights` values over [-dz, dz]
     dz: float = 0.25  # metres
@@ -39,6 +40,7 @@ class BestViewConfig:
         for name in ("xy_steps", "heights", "yaw_steps"):
             check_int("BestViewConfig", name, getattr(self, name), 1)
         check_number("BestViewConfig", "dz", self.dz, 0.0)
+        check_number("BestViewConfig", "apart", self.apart, 0.0)
 
 
 def local_offsets(cell: float, heading_spacing: float, config: BestViewConfig) -> np.ndarray:
@@ -54,9 +56,15 @@ def local_offsets(cell: float, heading_spacing: float, config: BestViewConfig) -
     return np.stack([g.ravel() for g in grid], axis=1)
 
 
+def cells_apart(centres: np.ndarray, here: np.ndarray, apart: float) -> np.ndarray:
+    """(M,) whether each cell centre (M, >= 2) lies farther than `apart` from `here` in x, y."""
+    gap = np.asarray(centres, dtype=np.float64)[:, :2] - np.asarray(here, dtype=np.float64)[:2]
+    return np.hypot(gap[:, 0], gap[:, 1]) > apart
+
+
 def top_cells(dissimilarities: np.ndarray, free: np.ndarray, k: int) -> np.ndarray:
     """Indices (cell, heading) of the best sample of each of the k cells with the least D (`dissimilarities` is
-    (M, headings); occupied cells never chosen), best first."""
+    (M, headings); cells where `free` is False never chosen), best first."""
     d = np.where(free[:, None], dissimilarities, np.inf)
     per_cell = d.min(axis=1)
     cells = np.argsort(per_cell, kind="stable")[: min(k, int(np.isfinite(per_cell).sum()))]

@@ -44,7 +44,7 @@ from beings_warp.checks import (
 from beings_warp.device import DeviceDefaults, resolve_device
 from beings_warp.kernels.mpc import q_from_dissimilarity_np
 from beings_warp.navigation.belief import GridBelief
-from beings_warp.navigation.best_view import BestViewConfig, local_offsets, refine_best_view, top_cells
+from beings_warp.navigation.best_view import BestViewConfig, cells_apart, local_offsets, refine_best_view, top_cells
 from beings_warp.navigation.last_mile import LastMile, LastMileConfig
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult, check_rollout_fits
@@ -402,7 +402,7 @@ class Navigator:
         self.belief = GridBelief.uniform(self.search_lo, self.search_hi, config.belief_cell, config.belief_dims, config.belief_yaws)
         self.best_view: tuple[np.ndarray, float] | None = None  # (pose, D) of the map's best view, once rendered
         self._prior_samples: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the prior's (poses, D (M, yaws), free)
-        self.best_view_refined = False
+        self.approach_target: np.ndarray | None = None  # the view a rejected arrival drives to (_arrival_rejected)
         if config.similarity_prior:
             self.belief.masses = self.similarity_prior().reshape(self.belief.heading_masses.shape)
         self.mpc = MonteCarloMPC(
@@ -443,29 +443,39 @@ class Navigator:
         self._prior_samples = (poses, dis.reshape(len(centres), yaws), free)
         return p
 
-    def refine_best_view(self, around: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
-        """The map's best view sharpened once (best_view.py): the prior's `best_view.candidates` best cells, and the pose
-        `around` where given (the robot's, where its descent stopped), re-rendered on a local grid of positions, heights
-        and headings; kept where it lowers D*. Returns `best_view`."""
+    def best_view_elsewhere(self, here: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+        """(pose, D_else, D_here) of the arrival check (best_view.py): the least-D pose and its D on the local grid
+        around the best sample of each of the prior's `best_view.candidates` best cells farther than
+        `best_view.apart` from `here`, and the least D on the same grid around `here`. None where the prior was not
+        rendered, the check is off (K = 0) or no free cell lies that far."""
         cfg = self.config
-        if self.best_view_refined or self._prior_samples is None or cfg.best_view.candidates == 0:
-            return self.best_view
-        self.best_view_refined = True
+        if self._prior_samples is None or cfg.best_view.candidates == 0:
+            return None
         poses, dis, free = self._prior_samples
         yaws = dis.shape[1]
-        picks = top_cells(dis, free, cfg.best_view.candidates)
-        samples = poses.reshape(len(dis), yaws, 4)[picks[:, 0], picks[:, 1]]
-        if around is not None:
-            samples = np.concatenate([samples, np.asarray(around, dtype=np.float64).reshape(1, 4)])
+        cells = poses.reshape(len(dis), yaws, 4)
+        apart = free & cells_apart(cells[:, 0, :2], here, cfg.best_view.apart)
+        if not apart.any():
+            return None
+        picks = top_cells(dis, apart, cfg.best_view.candidates)
         offsets = local_offsets(cfg.belief_cell, 2.0 * np.pi / yaws, cfg.best_view)
 
-        def goal_d(desc: np.ndarray) -> np.ndarray:
-            return dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
+        def refined(samples: np.ndarray) -> tuple[np.ndarray | None, float]:
+            try:
+                return refine_best_view(lambda p: describe_poses(self.renderer, self.extractor, p), self._goal_dissimilarities, samples,
+                                        offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
+            except ValueError:  # no offset pose free and inside the search box
+                return None, np.inf
 
-        pose, d = refine_best_view(lambda p: describe_poses(self.renderer, self.extractor, p), goal_d, samples, offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
-        if self.best_view is None or d < self.best_view[1]:
-            self.best_view = (pose, d)
-        return self.best_view
+        pose, d_else = refined(cells[picks[:, 0], picks[:, 1]])
+        if pose is None:
+            return None
+        _, d_here = refined(np.asarray(here, dtype=np.float64).reshape(1, 4))
+        return pose, d_else, d_here
+
+    def _goal_dissimilarities(self, descriptors: np.ndarray) -> np.ndarray:
+        """D(I_g, .) of (P, dim) view descriptors."""
+        return dissimilarity(self.goal_descriptor, wp.array(descriptors, dtype=float, device=self.device)).numpy()
 
     def describe_images(self, images: np.ndarray) -> wp.array:
         """VLAD descriptors of camera images (V, H, W, 3) after resizing to the prediction size."""
@@ -546,22 +556,35 @@ class Navigator:
         return plan.control
 
     def _arrival_rejected(self, pose: np.ndarray) -> bool:
-        """Whether the last mile ended at `pose` far worse (rendered D) than the map's best view and a retry is left."""
+        """Whether the last mile ended at `pose` far worse (rendered D) than the best view elsewhere and a retry is
+        left; where it is, that view becomes the approach's target. With `best_view.candidates` = 0 the rival is the
+        prior's best sample wherever it lies and D here the last mile's; else the refined best view farther than
+        `best_view.apart` against the refined D around `pose` (`best_view_elsewhere`)."""
         cfg = self.config
-        if not cfg.verify_arrival or self.best_view is None or self.rejected_arrivals >= cfg.arrival_retries:
-            return False
-        self.refine_best_view(around=pose)
         here = self.last_mile.last_dissimilarity
-        return here is not None and float(here[0]) > self.best_view[1] + cfg.arrival_slack
+        if not cfg.verify_arrival or self.best_view is None or self.rejected_arrivals >= cfg.arrival_retries or here is None:
+            return False
+        d_here = float(here[0])
+        target, d_best = self.best_view
+        if cfg.best_view.candidates > 0:
+            rival = self.best_view_elsewhere(pose)
+            if rival is None:
+                return False
+            target, d_best, d_around = rival
+            d_here = min(d_here, d_around)
+        if d_here <= d_best + cfg.arrival_slack:
+            return False
+        self.approach_target = np.asarray(target, dtype=np.float64).copy()
+        return True
 
     def _approach_control(self, pose: np.ndarray) -> np.ndarray | None:
-        """The next control toward the best view's pose along a free-space path; None once there."""
+        """The next control toward the rejected arrival's rival view along a free-space path; None once there."""
         from beings_warp.navigation.free_space import FreeSpaceGrid, WaypointFollower
 
         if self._follower is None:
             grid = FreeSpaceGrid(self.occupancy, self.search_lo, self.search_hi)
             self._follower = WaypointFollower(grid, self.motion)
-        target = self.best_view[0]
+        target = self.approach_target
         return self._follower.control(pose, target, final_yaw=float(target[3]))
 
     @property
