@@ -27,8 +27,9 @@ from beings_warp.checks import check_int, check_number
 @dataclass(frozen=True)
 class BestViewConfig:
     # K: the prior's best cells farther than `apart` re-rendered (0: the arrival check compares the last mile's D with
-    # the prior's best sample as it is, wherever it lies)
-    candidates: int = 0
+    # the prior's best sample as it is, wherever it lies). K = 8 set on the dev split (docs/results.md, "What was tuned
+    # on what")
+    candidates: int = 8
     apart: float = 1.5  # metres (x, y) from the robot beyond which a cell counts as elsewhere
     xy_steps: int = 3  # offsets a side in x and y over the cell's middle 2/3 (3: -1/3, 0, 1/3 of the cell)
     heights: int = 3  # offsets in z: `heights` values over [-dz, dz]
