@@ -402,6 +402,25 @@ class _RefusesPlusX(SimulatedRobot):
         return False
 
 
+def test_a_blocked_moves_footprint_is_the_disc_ahead_of_where_it_stopped():
+    from beings_warp.navigation.navigator import blocked_footprint
+
+    rng = np.random.default_rng()
+    stopped = rng.uniform(-3, 3, 3)
+    end = stopped + np.append(rng.uniform(-1, 1, 2), rng.uniform(-0.2, 0.2))
+    radius, voxel = float(rng.uniform(0.1, 0.5)), 0.1
+    got = blocked_footprint(stopped, end, radius, voxel)
+    d = (end[:2] - stopped[:2]) / np.linalg.norm(end[:2] - stopped[:2])
+    centre = stopped[:2] + min(radius, np.linalg.norm(end[:2] - stopped[:2])) * d
+    want = sorted((round(centre[0] + i * voxel, 9), round(centre[1] + j * voxel, 9), round(stopped[2] + k * voxel, 9))
+                  for i in range(-10, 11) for j in range(-10, 11) for k in (-1, 0, 1) if (i * voxel) ** 2 + (j * voxel) ** 2 <= radius ** 2 + 1e-9)
+    assert sorted(tuple(round(v, 9) for v in p) for p in got) == want
+    assert len(blocked_footprint(stopped, end, 0.0, voxel)) == 0
+    assert len(blocked_footprint(stopped, stopped + np.array([0, 0, 0.3]), radius, voxel)) == 0  # no x-y part
+    with pytest.raises(ValueError, match="blocked_radius"):
+        NavigatorConfig(blocked_radius=-0.1)
+
+
 def test_a_blocked_move_is_not_repeated(one_device):
     """The belief's mass lies toward +x of the start and the robot refuses every move toward +x: after a refused move the
     navigator marks its way blocked (the planner's own occupancy copy and V; the scene's occupancy untouched) and

@@ -123,6 +123,10 @@ class NavigatorConfig:
     # ours: a commanded translation that covered less than this share of its length along its direction did not
     # happen; its far end becomes an obstacle for the planner (`blocked_move`, MonteCarloMPC.mark_blocked); 0: never
     blocked_fraction: float = 0.5
+    # ours: a blocked move also marks the disc of this radius (metres, x-y, at the robot's height +- one voxel) centred
+    # this far along the move past where the robot stopped (`blocked_footprint`): the obstacle's inflated footprint
+    # there, where the way alone marks a line one voxel wide; 0 (the default): the way alone
+    blocked_radius: float = 0.0
     seed: int = 0
 
     @classmethod
@@ -157,6 +161,7 @@ class NavigatorConfig:
         check_number("NavigatorConfig", "robot_radius", self.robot_radius, 0.0)
         check_number("NavigatorConfig", "arrival_slack", self.arrival_slack, 0.0)
         check_number("NavigatorConfig", "blocked_fraction", self.blocked_fraction, 0.0, 1.0)
+        check_number("NavigatorConfig", "blocked_radius", self.blocked_radius, 0.0)
         if not 0.0 < self.epsilon < 1.0:
             raise ValueError(f"NavigatorConfig.epsilon must lie in (0, 1), got {self.epsilon}")
         if not (self.fast_math is None or isinstance(self.fast_math, bool)):
@@ -208,6 +213,24 @@ def blocked_move(start, control, reached, motion, fraction: float = 0.5) -> np.n
         return None
     along = float(np.dot(np.asarray(reached, dtype=np.float64)[:3] - start[:3], move)) / length
     return end if along < fraction * length else None
+
+
+def blocked_footprint(stopped, end, radius: float, voxel: float) -> np.ndarray:
+    """Points (P, 3) of a blocked move's obstacle footprint: with d the unit x-y direction from where the robot
+    stopped, p, to the move's far end e, the x-y disc |q - c| <= radius about c = p + min(radius, |e - p|_xy) d on a
+    grid of `voxel`, at p's height and one voxel above and below. Empty where radius is 0 or the move has no x-y part."""
+    stopped, end = np.asarray(stopped, dtype=np.float64)[:3], np.asarray(end, dtype=np.float64)[:3]
+    gap = end[:2] - stopped[:2]
+    length = float(np.hypot(*gap))
+    if radius <= 0.0 or length == 0.0:
+        return np.zeros((0, 3))
+    centre = stopped[:2] + min(radius, length) * gap / length
+    n = int(np.floor(radius / voxel))
+    offsets = voxel * np.arange(-n, n + 1)
+    dx, dy = np.meshgrid(offsets, offsets, indexing="ij")
+    keep = np.hypot(dx, dy) <= radius + 1e-9
+    xy = centre + np.stack([dx[keep], dy[keep]], axis=1)
+    return np.concatenate([np.column_stack([xy, np.full(len(xy), stopped[2] + dz)]) for dz in (-voxel, 0.0, voxel)])
 
 
 def similarity_prior_masses(dis: np.ndarray, free: np.ndarray, temperature: float, yaws: int = 1) -> np.ndarray:
@@ -518,7 +541,8 @@ class Navigator:
         steps = max(2, int(np.ceil(gap / (0.5 * self.occupancy.voxel))) + 1)
         points = pose[:3] + np.linspace(0.0, 1.0, steps)[1:, None] * (end - pose[:3])
         around = end + self.occupancy.voxel * np.array([[a, b, c] for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
-        self.mpc.mark_blocked(np.concatenate([points[:-1], around[np.any(around != end, axis=1)], end[None]]), pose)
+        disc = blocked_footprint(pose[:3], end, self.config.blocked_radius, self.occupancy.voxel)
+        self.mpc.mark_blocked(np.concatenate([points[:-1], around[np.any(around != end, axis=1)], disc, end[None]]), pose)
 
     def _step(self, image, pose: np.ndarray, t0: float) -> np.ndarray:
         d = self.dissimilarity(image)
