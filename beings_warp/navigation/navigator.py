@@ -16,12 +16,15 @@ greedy descent of rendered D to its local minimum; then the goal is reached
 and the control is zero.
 
 Arrival check (ours, `verify_arrival`): the similarity prior has already
-rendered the map at every cell and heading, so the best view the map offers,
-D* = min D(I_g, render(s_j)), is known. If the descent ends where rendered D
-exceeds D* + `arrival_slack`, the robot sits in a local minimum of D that the
-map says is not the goal: it drives (stage "approach", a free-space path) to
-the pose of D* and runs the last mile again from there, at most
-`arrival_retries` times.
+rendered the map at every cell and heading. If the descent ends where rendered D
+exceeds a rival view's D by `arrival_slack`, the robot sits in a local minimum
+of D that the map says is not the goal: it drives (stage "approach", a
+free-space path) to the rival's pose and runs the last mile again from there, at
+most `arrival_retries` times. The rival (`best_view_elsewhere`, best_view.py):
+the least D on a local grid around the prior's `best_view.candidates` best cells
+farther than `best_view.apart` from the robot, against the least D on the same
+grid around the robot (with 0 candidates: the prior's best sample D*, wherever it
+lies, against the last mile's D).
 """
 
 from __future__ import annotations
@@ -117,7 +120,7 @@ class NavigatorConfig:
     # run_goal_image give the scene manifest's [camera] near and far
     near: float | None = None
     far: float | None = None
-    verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the map's best view D* by arrival_slack
+    verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the best view elsewhere by arrival_slack
     arrival_slack: float = 0.1
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
     # ours: a commanded translation that covered less than this share of its length along its direction did not
