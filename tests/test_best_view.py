@@ -94,7 +94,8 @@ def test_the_best_view_elsewhere_lies_apart_and_is_a_renders_d(one_device):
                              best_view=BestViewConfig(candidates=3, apart=apart, xy_steps=3, heights=1, yaw_steps=1))
     nav = Navigator(field.splats("medium").scene, field.goal_image("medium", one_device), field.camera, m.search_min, m.search_max, config, device=one_device)
     here = np.array(field.task("medium").goal, dtype=np.float64)
-    pose, d_else, d_here = nav.best_view_elsewhere(here)
+    pose, d_else = nav.best_view_elsewhere(here)
+    d_here = nav.least_d_around(here)
     assert not nav.occupancy.occupied(pose[None, :3])[0]
     assert np.hypot(*(pose[:2] - here[:2])) > apart - np.sqrt(2) * config.belief_cell / 3  # a cell centre beyond apart, moved by G
 

@@ -206,7 +206,8 @@ def test_the_relative_max_sigma_rule_on_fresh_random_sigmas():
 
 def test_a_capture_of_large_splats_keeps_its_walls_under_the_relative_limit(one_device):
     """`big_splat_room` (opaque median sigma 0.42..0.46 m, fresh seed): max_sigma 0.25 m drops nearly all its opaque
-    splats, and the lines across the room at 2.2 m (above the shelves) meet almost no occupied voxel by the walls; the
+    splats, and the lines across the room at 2.2 m (above the shelves) meet no occupied voxel by the walls that a
+    remaining small splat does not explain; the
     relative limit (3 x the median) keeps most of them (the rest: those larger than it, and floaters), and the lines
     are occupied at every wall."""
     seed = int(np.random.default_rng().integers(1 << 20))
@@ -225,7 +226,12 @@ def test_a_capture_of_large_splats_keeps_its_walls_under_the_relative_limit(one_
     assert kept.occupied(by_walls).all(), seed
     absolute = Occupancy.from_splats(scene, R, VOXEL, device=one_device, config=OccupancyConfig(), room=room)
     assert absolute.counts["obstacles"] <= 0.1 * len(opaque), (seed, absolute.counts)
-    assert absolute.occupied(by_walls).mean() <= 0.1, seed  # (a few small splats by a wall may remain: seed 729335 kept one)
+    # a wall point is occupied only where an opaque splat under the 0.25 m limit reaches it (r + 2 sigma_max of its mean,
+    # plus the voxel's half diagonal): the large splats leave none (seed 729335 kept one small splat by a wall)
+    small = (opacity >= 0.5) & (sigma <= 0.25)
+    gap = np.linalg.norm(by_walls[:, None, :] - scene.means[small][None].astype(np.float64), axis=2)
+    reach = gap <= R + 2.0 * sigma[small][None] + VOXEL * math.sqrt(3) / 2
+    assert not (absolute.occupied(by_walls) & ~reach.any(axis=1)).any(), seed
 
 
 def layer_cells(origin, voxel, shape, lo, hi, z):

@@ -461,7 +461,7 @@ class Navigator:
             )
         # The views do not depend on the goal: their descriptors are cached per scene, so a new goal costs one product.
         desc = describe_poses_cached(self.renderer, self.extractor, poses)
-        dis = dissimilarity(self.goal_descriptor, wp.array(desc, dtype=float, device=self.device)).numpy()
+        dis = self._goal_dissimilarities(desc)
         p = similarity_prior_masses(dis.reshape(len(centres), yaws), free, cfg.prior_temperature, cfg.belief_yaws)
         per_pose = np.where(np.repeat(free, yaws), dis, np.inf)
         best = int(np.argmin(per_pose))
@@ -469,35 +469,36 @@ class Navigator:
         self._prior_samples = (poses, dis.reshape(len(centres), yaws), free)
         return p
 
-    def best_view_elsewhere(self, here: np.ndarray) -> tuple[np.ndarray, float, float] | None:
-        """(pose, D_else, D_here) of the arrival check (best_view.py): the least-D pose and its D on the local grid
-        around the best sample of each of the prior's `best_view.candidates` best cells farther than
-        `best_view.apart` from `here`, and the least D on the same grid around `here`. None where the prior was not
-        rendered, the check is off (K = 0) or no free cell lies that far."""
+    def best_view_elsewhere(self, here: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """(pose, D_else) of the arrival check (best_view.py): the least-D pose and its D on the local grid around the
+        best sample of each of the prior's `best_view.candidates` best cells farther than `best_view.apart` from
+        `here`. None where the prior was not rendered, the check is off (K = 0) or no free cell lies that far."""
         cfg = self.config
         if self._prior_samples is None or cfg.best_view.candidates == 0:
             return None
         poses, dis, free = self._prior_samples
-        yaws = dis.shape[1]
-        cells = poses.reshape(len(dis), yaws, 4)
+        cells = poses.reshape(len(dis), dis.shape[1], 4)
         apart = free & cells_apart(cells[:, 0, :2], here, cfg.best_view.apart)
         if not apart.any():
             return None
         picks = top_cells(dis, apart, cfg.best_view.candidates)
-        offsets = local_offsets(cfg.belief_cell, 2.0 * np.pi / yaws, cfg.best_view)
+        return self._refined(cells[picks[:, 0], picks[:, 1]])
 
-        def refined(samples: np.ndarray) -> tuple[np.ndarray | None, float]:
-            try:
-                return refine_best_view(lambda p: describe_poses(self.renderer, self.extractor, p), self._goal_dissimilarities, samples,
-                                        offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
-            except ValueError:  # no offset pose free and inside the search box
-                return None, np.inf
+    def least_d_around(self, here: np.ndarray) -> float:
+        """D_here of the arrival check: the least D on the local grid around `here` (inf where none of its poses is
+        free and inside the search box)."""
+        refined = self._refined(np.asarray(here, dtype=np.float64).reshape(1, 4))
+        return np.inf if refined is None else refined[1]
 
-        pose, d_else = refined(cells[picks[:, 0], picks[:, 1]])
-        if pose is None:
+    def _refined(self, samples: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """`refine_best_view` of `samples` on the local grid G of the prior's cell and heading spacing; None where no
+        pose of it is free and inside the search box."""
+        offsets = local_offsets(self.config.belief_cell, 2.0 * np.pi / self.config.prior_yaws, self.config.best_view)
+        try:
+            return refine_best_view(lambda p: describe_poses(self.renderer, self.extractor, p), self._goal_dissimilarities, samples,
+                                    offsets, self.occupancy.occupied, self.search_lo, self.search_hi)
+        except ValueError:
             return None
-        _, d_here = refined(np.asarray(here, dtype=np.float64).reshape(1, 4))
-        return pose, d_else, d_here
 
     def _goal_dissimilarities(self, descriptors: np.ndarray) -> np.ndarray:
         """D(I_g, .) of (P, dim) view descriptors."""
@@ -597,8 +598,9 @@ class Navigator:
             rival = self.best_view_elsewhere(pose)
             if rival is None:
                 return False
-            target, d_best, d_around = rival
-            d_here = min(d_here, d_around)
+            target, d_best = rival
+            if d_here > d_best + cfg.arrival_slack:  # (the grid around the robot can only lower D here)
+                d_here = min(d_here, self.least_d_around(pose))
         if d_here <= d_best + cfg.arrival_slack:
             return False
         self.approach_target = np.asarray(target, dtype=np.float64).copy()
