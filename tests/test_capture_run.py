@@ -8,7 +8,7 @@ frame by M = world_from_ply ply_from_world (the import's similarity after the fi
 if the import's choice of yaw or centre changes. The run must end within ARRIVAL_M of the photo's position and
 ARRIVAL_YAW of its heading. On the CPU, over seeds 0..2 and starts moved by 5 cm along x or y (9 runs each), these
 runs end at most 0.16 m / 0.20 rad from the photo's pose on the object; on the room 8 of 9 within 0.24 m / 0.02 rad
-and one (seed 0, the start moved 5 cm in y) 0.61 m short.
+and one (seed 0, the start moved 5 cm in y) 0.61 m short (`python tools/capture_spread.py`).
 
 They are photos the VLAD can place; not every photo is (the same runs, arriving within the tolerances). On the
 room a photo of a bare wall matches the same wall seen from 0.7 m away (D 0.27 < epsilon at the start): of 13 photos
