@@ -683,6 +683,9 @@ class EvalCommand:
     map_changes: float = 0.0
     """Share of the trials whose world differs from the robot's map (an object moved, one added on the path, a region
     missing from the map, floaters in it), spread evenly over the seeds; 0: the map is the world."""
+    map_change_kinds: tuple[str, ...] = ("moved", "added", "missing", "floaters")
+    """Which of a changed trial's drawn changes its world keeps (the same draw, the others dropped): what each kind
+    costs."""
     set: tuple[str, ...] = ()
     """NavigatorConfig fields for every episode, NAME=VALUE with dotted names (mpc.goal_weight=600 epsilon=0.25): how
     a parameter is tuned on the dev split; each row records them."""
@@ -747,7 +750,8 @@ class EvalCommand:
             spacing=self.spacing,
             prediction_voxel=self.prediction_voxel, prediction_lod=self.prediction_lod,
             extractor=None if self.extractor is None else str(self.extractor), exact_math=self.exact_math,
-            actuation_noise=self.actuation_noise, map_changes=self.map_changes, overrides=_overrides(self.set),
+            actuation_noise=self.actuation_noise, map_changes=self.map_changes,
+            map_change_kinds=tuple(self.map_change_kinds), overrides=_overrides(self.set),
             goal_camera=None if self.goal_camera is None else (int(self.goal_camera[0]), int(self.goal_camera[1]), float(self.goal_camera[2])),
         )
         check_sweep(cfg)  # the scene's manifest and tasks here, before any folder or worker (a worker that cannot start is restarted)

@@ -5,7 +5,7 @@ import pytest
 
 from beings_warp.evaluation import catalog
 from beings_warp.evaluation.evaluate import SweepConfig
-from beings_warp.evaluation.map_changes import MapChanges, draw_changes, map_scene, world_field
+from beings_warp.evaluation.map_changes import KINDS, MapChanges, draw_changes, map_scene, only_kinds, world_field
 from beings_warp.evaluation.sim import ActuationNoise, SimulatedRobot, run_episode
 from beings_warp.navigation.mpc import MPCConfig
 from beings_warp.navigation.navigator import NavigatorConfig
@@ -55,6 +55,20 @@ def test_bad_change_kinds_are_refused(field):
     with pytest.raises(ValueError, match="unknown kind"):
         draw_changes(field, "hard", 0, kinds=("teleported",))
     assert MapChanges().empty and MapChanges().describe() == "none"
+    for bad in (("floaters", "teleported"), ()):
+        with pytest.raises(ValueError, match="map_change_kinds: (unknown kind|give at least one)"):
+            SweepConfig(map_change_kinds=bad)
+
+
+def test_one_kind_of_a_draw_keeps_that_change_and_drops_the_others(field):
+    seed = int(np.random.default_rng().integers(1000))
+    full = draw_changes(field, "hard", seed)
+    for kind in KINDS:
+        one = only_kinds(full, (kind,))
+        assert getattr(one, kind) == getattr(full, kind) and getattr(one, kind)  # the same change as in the full draw
+        assert all(not getattr(one, other) for other in KINDS if other != kind)
+        assert one.seed == full.seed and not one.empty
+    assert only_kinds(full, KINDS) == full and only_kinds(full, ("added", "moved")) == MapChanges(full.moved, full.added, (), 0, full.seed)
 
 
 def test_actuation_noise_has_the_stated_spread_and_leaves_stops_alone(field):

@@ -68,6 +68,9 @@ class SweepConfig:
     camera_gap: bool = True
     actuation_noise: bool = True  # every move off its target by a few cm and degrees (sim.ActuationNoise.realistic)
     map_changes: float = 0.0  # share of the trials whose world differs from the map (map_changes.py), spread evenly over the seeds
+    # which of a changed trial's drawn changes the world keeps (map_changes.KINDS; fewer: the same draw with the others
+    # dropped, `only_kinds`: what each kind costs)
+    map_change_kinds: tuple[str, ...] = ("moved", "added", "missing", "floaters")
     extractor: str | None = None  # a learned descriptor's file (TorchExtractor.load) for D in place of the VLAD, every method
     exact_math: bool = False  # the renderer's kernels built exactly on a GPU too (NavigatorConfig.fast_math=False)
     # the goal image taken by another camera than the robot's: (width, height, horizontal fov in degrees), the robot
@@ -100,6 +103,9 @@ class SweepConfig:
                 raise ValueError(f"goal_camera is (width, height, fov): 8-4096 pixels a side and 10-170 degrees, got {self.goal_camera}")
         if not 0.0 <= self.map_changes <= 1.0:
             raise ValueError(f"map_changes is a share of the trials in [0, 1], got {self.map_changes}")
+        from beings_warp.evaluation.map_changes import check_kinds
+
+        object.__setattr__(self, "map_change_kinds", check_kinds(self.map_change_kinds, "map_change_kinds"))
         if self.split is not None and self.split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)} (or None: the scene), got {self.split!r}")
 
@@ -282,6 +288,10 @@ def sweep_settings(cfg: SweepConfig, on_cpu: bool) -> dict:
     views', the descriptor) and the sweep's scene, split, max_steps, step_budget, goal_camera, spacing, camera_gap, actuation_noise, map_changes
     (the share) and exact_math. Each row records it as row[SETTINGS_KEY]; a resume compares it (`check_resumable`)."""
     settings = {**episode_settings(cfg, on_cpu), **{key: getattr(cfg, key) for key in _RESUME_FIELDS}}
+    from beings_warp.evaluation.map_changes import KINDS
+
+    if tuple(cfg.map_change_kinds) != KINDS:  # said only where it is not every kind (rows from before it resume as they were)
+        settings["map_change_kinds"] = list(cfg.map_change_kinds)
     return json.loads(json.dumps(settings))  # as a row records it (a tuple reads back as a list)
 
 
@@ -457,13 +467,13 @@ def _run_one(job: tuple[str, str, int]) -> dict:
     goal_camera = None if cfg.goal_camera is None else Camera.from_fov(int(cfg.goal_camera[0]), int(cfg.goal_camera[1]), float(cfg.goal_camera[2]))
     changes = None
     if cfg.changes_map(seed):  # drawn once a worker per instance (the draw builds and checks its worlds)
-        from beings_warp.evaluation.map_changes import draw_changes
+        from beings_warp.evaluation.map_changes import draw_changes, only_kinds
 
         drawn: dict = _WORKER["changes"]
         key = (field.name, task, seed)
         if key not in drawn:
             drawn[key] = draw_changes(field, task, seed)
-        changes = drawn[key]
+        changes = only_kinds(drawn[key], cfg.map_change_kinds)
     rec = run_episode(
         field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget, goal_camera=goal_camera,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],

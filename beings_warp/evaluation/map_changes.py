@@ -30,6 +30,7 @@ from beings_warp.scene.manifest import Box, Material
 
 SH_C0 = 0.28209479177387814  # the degree-0 SH basis value: colour = 0.5 + SH_C0 * dc
 MAX_DRAWS = 50
+KINDS = ("moved", "added", "missing", "floaters")
 ADDED_SIZE = (0.5, 0.5, 1.5)
 
 
@@ -128,12 +129,26 @@ def _valid(field, task: str, changes: MapChanges) -> bool:
     return bool(np.isfinite(path.length))
 
 
-def draw_changes(field, task: str, seed: int, kinds: tuple[str, ...] = ("moved", "added", "missing", "floaters")) -> MapChanges:
+def check_kinds(kinds, what: str = "map changes") -> tuple[str, ...]:
+    """`kinds` as a tuple of known change kinds (KINDS), at least one; ValueError naming the unknown ones."""
+    kinds = tuple(kinds)
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown or not kinds:
+        raise ValueError(f"{what}: unknown kind(s) {unknown} (known: {', '.join(KINDS)})" if unknown else f"{what}: give at least one of {', '.join(KINDS)}")
+    return kinds
+
+
+def only_kinds(changes: MapChanges, kinds) -> MapChanges:
+    """The same draw with the changes of `kinds` alone (the others dropped): what each kind costs, change for change."""
+    kinds = check_kinds(kinds)
+    return replace(changes, moved=changes.moved if "moved" in kinds else (), added=changes.added if "added" in kinds else (),
+                   missing=changes.missing if "missing" in kinds else (), floaters=changes.floaters if "floaters" in kinds else 0)
+
+
+def draw_changes(field, task: str, seed: int, kinds: tuple[str, ...] = KINDS) -> MapChanges:
     """One change of each of `kinds` for the task, drawn from `seed` (module docstring); none left out silently: a
     kind that cannot be placed in MAX_DRAWS draws raises ValueError naming the scene and task."""
-    unknown = set(kinds) - {"moved", "added", "missing", "floaters"}
-    if unknown:
-        raise ValueError(f"map changes: unknown kind(s) {sorted(unknown)} (known: moved, added, missing, floaters)")
+    kinds = check_kinds(kinds)
     m = field.manifest
     t = field.task(task)
     start, goal = np.array(t.start[:2]), np.array(t.goal[:2])

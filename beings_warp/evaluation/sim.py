@@ -293,7 +293,7 @@ def run_episode(
     for step in range(limit + 1):
         t0 = time.perf_counter()
         image = robot.observe()
-        if getattr(nav, "wants_depth", False):  # a baseline exploring the grid it observes: its own depth too
+        if getattr(nav, "wants_depth", False):  # a baseline exploring the grid it observes, or see_through: its own depth too
             control = nav.step(image, robot.pose, depth=robot.last_depth)
         else:
             control = nav.step(image, robot.pose)
@@ -406,7 +406,8 @@ def run_goal_image(
                         belief={"lo": b.lo.tolist(), "hi": b.hi.tolist(), "shape": list(b.shape), "prior": b.masses.ravel().tolist()})
     for step in range(max_steps + 1):
         t0 = time.perf_counter()
-        control = nav.step(robot.observe(), robot.pose)
+        image = robot.observe()
+        control = nav.step(image, robot.pose, depth=robot.last_depth) if nav.wants_depth else nav.step(image, robot.pose)
         info = nav.history[-1]
         rec.poses.append(robot.pose.tolist())
         rec.dissimilarity.append(info.dissimilarity)

@@ -242,6 +242,7 @@ class MonteCarloMPC:
         self.last_views: np.ndarray | None = None
         self.cost_to_go: CostToGo | None = None  # built on the first plan with goal_weight != 0 (and the belief used)
         self.blocked_cells: list[tuple[np.ndarray, np.ndarray]] = []  # (far end, robot) of each blocked move (`mark_blocked`)
+        self._blocked_marks: list[tuple[np.ndarray, np.ndarray]] = []  # (points, robot) of each `mark_blocked`, to mark again
         self._own_occupancy = False  # whether self.occupancy is this planner's copy (made by `mark_blocked`)
         self.last_cost_to_go: np.ndarray | None = None  # V on the path grid (cost_to_go.py), last step
         n = config.num_samples if config.monte_carlo else len(self.primitives())
@@ -278,6 +279,7 @@ class MonteCarloMPC:
         (`robot`, (>= 3,)) are left as they are. The captured CUDA graph, which read the old grid, is dropped."""
         points = np.atleast_2d(np.asarray(points, dtype=np.float64))[:, :3]
         robot = np.asarray(robot, dtype=np.float64)[:3]
+        self._blocked_marks.append((points.copy(), robot.copy()))
         occ = self.occupancy
         if not self._own_occupancy:
             occ = replace(occ)  # (a new object: its host mirror is not shared either)
@@ -293,6 +295,15 @@ class MonteCarloMPC:
         self.blocked_cells.append((points[-1, :2].copy(), robot[:2].copy()))
         if self.cost_to_go is not None:
             self.cost_to_go.block(points[-1, :2], keep=robot[:2])
+
+    def replace_occupancy(self, occupancy) -> None:
+        """Plan against `occupancy` from now on (e.g. the map repaired, map_repair.py): the blocked moves' marks are
+        made again in this planner's copy of it, V is rebuilt on the next plan and the captured CUDA graph dropped."""
+        marks = self._blocked_marks
+        self.occupancy, self._own_occupancy, self._graph, self.cost_to_go = occupancy, False, None, None
+        self.blocked_cells, self._blocked_marks = [], []
+        for points, robot in marks:
+            self.mark_blocked(points, robot)
 
     def _draw_ahead(self) -> dict:
         """The random numbers of this step's resampling (the systematic offset, the appended controls) and of

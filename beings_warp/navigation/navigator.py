@@ -49,6 +49,7 @@ from beings_warp.kernels.mpc import q_from_dissimilarity_np
 from beings_warp.navigation.belief import GridBelief
 from beings_warp.navigation.best_view import BestViewConfig, cells_apart, local_offsets, refine_best_view, top_cells
 from beings_warp.navigation.last_mile import LastMile, LastMileConfig
+from beings_warp.navigation.map_repair import SeeThroughConfig, SeeThroughRepair
 from beings_warp.navigation.motion import BlimpModel
 from beings_warp.navigation.mpc import MonteCarloMPC, MPCConfig, PlanResult, check_rollout_fits
 from beings_warp.navigation.priors import cell_heading_poses
@@ -85,6 +86,8 @@ class NavigatorConfig:
     vlad: VladConfig = field(default_factory=VladConfig)
     last_mile: LastMileConfig = field(default_factory=LastMileConfig)
     best_view: BestViewConfig = field(default_factory=BestViewConfig)  # the map's best view D*, refined for the arrival check
+    # ours, off: the robot's depth drops the map's obstacle splats it sees through (map_repair.py); step then takes depth
+    see_through: SeeThroughConfig = field(default_factory=SeeThroughConfig)
     view_width: int = 64  # predicted views and descriptors are computed at this size
     view_height: int = 48
     # RenderConfig.supersample of the views rendered for the vocabulary, the prior, the last mile and the best view
@@ -437,6 +440,7 @@ class Navigator:
         self.last_mile = LastMile(
             self.renderer, self.extractor, self.occupancy, self.motion, self.goal_descriptor, self.search_lo, self.search_hi, config.last_mile
         )
+        self.repair = SeeThroughRepair(self.occupancy, config.see_through) if config.see_through.enabled else None
         self.stage = "search"
         self.reached = False
         self.history: list[StepInfo] = []
@@ -517,19 +521,38 @@ class Navigator:
         img = camera_image(image, self.camera, "observation")
         return float(dissimilarity(self.goal_descriptor, self.describe_images(img[None])).numpy()[0])
 
-    def step(self, image, pose) -> np.ndarray:
+    @property
+    def wants_depth(self) -> bool:
+        """Whether `step` needs the robot's depth image (`see_through` on)."""
+        return self.repair is not None
+
+    def step(self, image, pose, depth=None) -> np.ndarray:
         """One control step from the robot's image and pose -> control (vx, vy, vz, omega); zero once reached.
-        Where the last step's commanded move did not happen (`blocked_move`), its way is marked blocked for the
-        planner first (MonteCarloMPC.mark_blocked)."""
+        With `see_through` on, `depth` ((H, W) camera depth in metres at the camera's size, 0: no surface) first
+        drops the map's obstacle splats it sees through (map_repair.py). Where the last step's commanded move did
+        not happen (`blocked_move`), its way is marked blocked for the planner (MonteCarloMPC.mark_blocked)."""
         t0 = time.perf_counter()
         pose = as_poses(pose)[0]
         check_pose_in_frame(pose, self.pose_box)
         if not self.history:
             self.occupancy.check_free(pose, "start pose")  # every rollout from an occupied voxel would collide
+        if self.repair is not None:
+            if depth is None:
+                raise ValueError("Navigator: see_through is on and needs the robot's depth image: step(image, pose, depth)")
+            repaired = self.repair.observe(depth, pose, self.camera)
+            if repaired is not None:
+                self._use_occupancy(repaired)
         self._note_blocked_move(pose)
         u = self._step(image, pose, t0)
         self._last_move = (pose.copy(), np.array(u, dtype=np.float64))
         return u
+
+    def _use_occupancy(self, occupancy: Occupancy) -> None:
+        """Plan, descend and approach against `occupancy` from now on (the repaired map)."""
+        self.occupancy = occupancy
+        self.last_mile.occupancy = occupancy
+        self.mpc.replace_occupancy(occupancy)
+        self._follower = None  # its free-space grid is rebuilt on the next approach
 
     def _note_blocked_move(self, pose: np.ndarray) -> None:
         """Mark the last commanded move's way blocked for the MPC where it did not happen: the voxels on the segment

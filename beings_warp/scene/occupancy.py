@@ -431,6 +431,9 @@ class Occupancy:
     obstacle_sigma: np.ndarray | None = field(default=None, repr=False)  # (O,) their sigma_max
     counts: dict = field(default_factory=dict)  # obstacle_splats' counts
     cameras: int = 0  # capture cameras that carved free space
+    obstacle_reach: np.ndarray | None = field(default=None, repr=False)  # (O, 3) their scales times `sigmas` (`reach_scales`)
+    obstacle_opacity: np.ndarray | None = field(default=None, repr=False)  # (O,) their opacities
+    dropped: int = 0  # obstacle splats left out since it was built (`without`)
 
     @classmethod
     def from_splats(
@@ -459,7 +462,26 @@ class Occupancy:
         grid = cls._mark(means, scaled, scene.opacities[keep], cfg.min_opacity, radius, origin, voxel, shape, d)
         if cams is not None:
             grid = cls._carve(grid, means, scaled, scene.opacities[keep], cfg, cams, origin, voxel, unknown_lo, unknown_hi, d)
-        return cls(grid, origin, float(voxel), float(radius), cfg, unknown_lo, unknown_hi, text, means, sigma, counts, 0 if cams is None else len(cams[0]))
+        return cls(grid, origin, float(voxel), float(radius), cfg, unknown_lo, unknown_hi, text, means, sigma, counts, 0 if cams is None else len(cams[0]),
+                   scaled, scene.opacities[keep].copy())
+
+    def without(self, drop: np.ndarray) -> Occupancy:
+        """This grid less the marks of the obstacle splats where `drop` (O,) is True (a new Occupancy; this one is
+        unchanged): occupied' = marks(kept splats) | (occupied & ~marks(all splats)), so what the splats did not mark
+        (the unknown space's bound, carved or not) stays as it was."""
+        drop = np.asarray(drop, dtype=bool)
+        if self.obstacle_reach is None or drop.shape != (len(self.obstacle_means),):
+            raise ValueError(f"Occupancy.without: needs a grid built from splats and a mask of its {0 if self.obstacle_means is None else len(self.obstacle_means)} obstacle splats, got shape {drop.shape}")
+        cfg, shape, d = self.config, tuple(self.grid.shape), self.grid.device
+        every = self._mark(self.obstacle_means, self.obstacle_reach, self.obstacle_opacity, cfg.min_opacity, self.radius, self.origin, self.voxel, shape, d).numpy() > 0
+        keep = ~drop
+        kept = self._mark(self.obstacle_means[keep], self.obstacle_reach[keep], self.obstacle_opacity[keep], cfg.min_opacity, self.radius, self.origin, self.voxel,
+                          shape, d).numpy() > 0
+        grid = kept | ((self.host_grid() > 0) & ~every)
+        counts = {**self.counts, "obstacles": int(keep.sum())}
+        return replace(self, grid=wp.array(grid.astype(np.uint8), dtype=wp.uint8, device=d), obstacle_means=self.obstacle_means[keep],
+                       obstacle_sigma=self.obstacle_sigma[keep], obstacle_reach=self.obstacle_reach[keep], obstacle_opacity=self.obstacle_opacity[keep],
+                       counts=counts, dropped=self.dropped + int(drop.sum()))
 
     @staticmethod
     def _mark(means, scales, opacities, min_opacity, radius, origin, voxel, shape, device) -> wp.array:
