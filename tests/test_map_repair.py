@@ -4,9 +4,9 @@ grid less some splats against the grid built from the others, and a floater in f
 import numpy as np
 import pytest
 
-from beings_warp.navigation.map_repair import SeeThroughConfig, SeeThroughRepair, box_sums, ray_voxels, seen_through
+from beings_warp.navigation.map_repair import SeeThroughConfig, SeeThroughRepair, box_sums, hits_on, ray_passes, ray_voxels, seen_through, whitening
 from beings_warp.render.camera import Camera
-from beings_warp.scene.gaussians import GaussianScene
+from beings_warp.scene.gaussians import GaussianScene, quat_to_rotmat
 from beings_warp.scene.occupancy import Occupancy, OccupancyConfig
 
 ROOM = (np.array([-1.0, -3.0, -0.5]), np.array([4.0, 3.0, 2.5]))
@@ -64,6 +64,43 @@ def test_ray_voxels_match_an_enumeration_of_the_points_every_half_voxel():
     assert sorted(hit.tolist()) == sorted(want_hit)
     assert seen_through(np.array([3, 3, 2, 5]), np.array([0, 1, 0, 1]), 3, 0).tolist() == [True, False, False, False]
     assert seen_through(np.array([3, 3, 2, 5]), np.array([0, 1, 0, 2]), 3, 1).tolist() == [True, True, False, False]
+    for bad in ({"stride": 0}, {"margin": -1.0}, {"hit_sigmas": 0.0}, {"max_range": float("nan")}):
+        with pytest.raises(ValueError, match="SeeThroughConfig"):
+            SeeThroughConfig(**bad)
+
+
+def test_ray_passes_and_hits_match_a_dense_walk_along_each_ray():
+    """The least Mahalanobis distance of a ray's line to a splat, and where along it, against the ray sampled every
+    millimetre; hits against the definition |S^-1 R^T (x - mu)| <= k."""
+    rng = np.random.default_rng()
+    k, n = 10, 24
+    means = rng.uniform(-1.0, 1.0, (k, 3)) + np.array([2.5, 0.0, 0.0])
+    scales = rng.uniform(0.05, 0.4, (k, 3))
+    quats = rng.normal(size=(k, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    o = np.zeros(3)
+    d = rng.normal(size=(n, 3)) * np.array([0.3, 1.0, 1.0]) + np.array([1.0, 0.0, 0.0])
+    d[:k] = means + rng.normal(0.0, 0.1, (k, 3))  # some rays at the splats, so that some pass
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ends = rng.uniform(0.5, 5.0, n)
+    near = 0.2
+    whiten = whitening(scales, quats)
+    got = ray_passes(o, d, ends, means, whiten, near)
+    t = np.arange(-2.0, 8.0, 0.001)
+    want, close = np.zeros(k, int), np.zeros(k, bool)
+    for i in range(k):
+        r = quat_to_rotmat(quats[i])
+        for j in range(n):
+            m2 = np.sum(((o + t[:, None] * d[j] - means[i]) @ r / scales[i]) ** 2, axis=1)  # |S^-1 R^T x|^2, rows
+            b = int(np.argmin(m2))
+            close[i] |= abs(m2[b] - 1.0) < 1e-3 or min(abs(t[b] - near), abs(t[b] - ends[j])) < 2e-3  # beyond the walk's resolution
+            want[i] += m2[b] <= 1.0 and near <= t[b] <= ends[j]
+    np.testing.assert_array_equal(got[~close], want[~close])
+    assert want[~close].sum() > 0
+    pts = means[0] + rng.normal(size=(50, 3)) * scales[0] * 2.0
+    r = quat_to_rotmat(quats[0])
+    want_hits = int(np.sum(np.sum((((pts - means[0]) @ r) / scales[0]) ** 2, axis=1) <= 9.0))
+    assert hits_on(pts, means[:1], whiten[:1], 3.0)[0] == want_hits
 
 
 def test_box_sums_add_the_neighbourhood_of_every_voxel():
@@ -107,9 +144,12 @@ def test_a_floater_the_robot_sees_through_is_dropped_and_the_wall_behind_it_stay
     assert not repaired.occupied(floater)[0] and repaired.occupied(wall_point)[0]
     assert occ.occupied(floater)[0]  # the map's own grid is unchanged
     assert repair.observe(depth, pose, camera) is None  # nothing new dropped
+    # the floater there after all (the depth now ends on it): it comes back
+    back = repair.observe(np.full((48, 64), 1.5), pose, camera)
+    assert back is not None and not repair.dropped.any() and back.occupied(floater)[0]
     # a depth image that stops at the floater (the world has it) drops nothing
     fresh = SeeThroughRepair(occ, SeeThroughConfig(enabled=True, stride=2))
-    assert fresh.observe(np.full((48, 64), 1.4), pose, camera) is None and not fresh.dropped.any()
+    assert fresh.observe(np.full((48, 64), 1.5), pose, camera) is None and not fresh.dropped.any()
 
 
 def test_a_navigator_with_see_through_drops_a_floater_ahead_and_keeps_its_blocked_marks(one_device, tmp_path, monkeypatch):
@@ -147,3 +187,62 @@ def test_a_navigator_with_see_through_drops_a_floater_ahead_and_keeps_its_blocke
         assert not occ.occupied(ahead[None])[0]
     assert nav.mpc.occupancy.occupied(mark[None])[0] and not nav.occupancy.occupied(mark[None])[0]  # the MPC's mark made again
     assert occupancy.occupied(ahead[None])[0]  # the grid it was given is unchanged
+
+
+def _box_depth(camera, pose, boxes, floor: bool):
+    """Camera depth of axis-aligned boxes (lo, hi) and the floor z = 0, by ray-box slabs: a depth sensor's exact
+    geometry, not the splats'."""
+    from beings_warp.baselines.observed_grid import back_project
+
+    o, d, norm = back_project(np.ones((camera.height, camera.width)), camera, pose, 1)
+    t = np.full(len(d), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for lo, hi in boxes:
+            t1, t2 = (lo - o) / d, (hi - o) / d
+            tn, tf = np.nanmax(np.minimum(t1, t2), 1), np.nanmin(np.maximum(t1, t2), 1)
+            ok = (tn <= tf) & (tn > 0) & (tn < t)
+            t[ok] = tn[ok]
+        if floor:
+            tz = -o[2] / d[:, 2]
+            ok = (d[:, 2] < 0) & (tz < t)
+            t[ok] = tz[ok]
+    return np.where(np.isfinite(t), t / norm, 0.0).reshape(camera.height, camera.width)
+
+
+def _surface_splats(lo, hi, step=0.05, skip_bottom=True):
+    g = np.stack(np.meshgrid(*[np.arange(lo[i], hi[i] + 1e-9, step) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+    s = g[np.any(np.isclose(g, lo) | np.isclose(g, hi), axis=1)]
+    return s[~np.isclose(s[:, 2], lo[2])] if skip_bottom else s
+
+
+def test_a_map_that_is_the_world_keeps_its_obstacles_against_exact_geometry(one_device):
+    """A 1.5 m box of 0.03 m splats on a floor, seen from 2 m at 1.1 m from five places, and a wall 0.3 m beside the
+    robot seen along its length: depth from the exact boxes (rays graze the splats' fringes). The box's occupied
+    cells at the robot's height shrink by at most a few, the wall and the floor lose nothing."""
+    room = (np.array([-1.0, -3.0, -0.5]), np.array([6.0, 3.0, 2.5]))
+    lo, hi = np.array([2.0, -0.25, 0.0]), np.array([2.5, 0.25, 1.5])
+    box = _surface_splats(lo, hi)
+    fx, fy = np.meshgrid(np.arange(-0.5, 5.5, 0.05), np.arange(-2.0, 2.01, 0.05), indexing="ij")
+    floor = np.stack([fx.ravel(), fy.ravel(), np.zeros(fx.size)], 1)
+    means = np.concatenate([box, floor])
+    scene = _scene(means, np.full(len(means), 0.03), np.full(len(means), 0.98))
+    occ = Occupancy.from_splats(scene, 0.25, 0.1, device=one_device, config=OccupancyConfig.exact(bound="room"), room=room)
+    camera = Camera.from_fov(160, 120, 90.0)
+    dense = SeeThroughConfig(enabled=True, stride=2)  # 80 x 60 rays: more grazing rays than the default's 1,200
+    repair = SeeThroughRepair(occ, dense)
+    for y in np.linspace(-0.5, 0.5, 5):
+        pose = np.array([0.0, y, 1.1, 0.0])
+        repair.observe(_box_depth(camera, pose, [(lo, hi)], floor=True), pose, camera)
+    assert not repair.dropped[len(box):].any()  # the floor
+    after = occ.without(repair.dropped)
+    cells = np.array([[x, y, 1.1] for x in np.arange(1.65, 2.96, 0.1) for y in np.arange(-0.65, 0.66, 0.1)])
+    before_n, after_n = int(occ.occupied(cells).sum()), int(after.occupied(cells).sum())
+    assert before_n == 120 and after_n >= 115, (before_n, after_n)
+    wlo, whi = np.array([1.0, 0.3, 0.0]), np.array([4.0, 0.35, 2.0])
+    wall = _surface_splats(wlo, whi, skip_bottom=False)
+    wocc = Occupancy.from_splats(_scene(wall, np.full(len(wall), 0.03), np.full(len(wall), 0.98)), 0.25, 0.1, device=one_device,
+                                 config=OccupancyConfig.exact(bound="room"), room=room)
+    wrepair = SeeThroughRepair(wocc, dense)
+    pose = np.array([0.0, 0.0, 1.1, 0.0])
+    wrepair.observe(_box_depth(camera, pose, [(wlo, whi)], floor=False), pose, camera)
+    assert not wrepair.dropped.any()

@@ -2,23 +2,27 @@
 
 A map is not always the world: a trained capture holds floaters (translucent Gaussians in free space) that the
 planner's occupancy counts as obstacles, and they can close the only way to the goal. The robot's own depth image
-says where the world is empty. Each observation adds to per-voxel counts on the occupancy's voxel grid: with o the
-camera centre, d_n the unit ray of every `stride`-th pixel and h_n its hit distance (observed_grid.back_project; a
-pixel of depth 0 or beyond `max_range` hits nothing), the points
+says where the world is empty. With o the camera centre, d_n the unit ray of every `stride`-th pixel and h_n its hit
+distance (observed_grid.back_project; depth 0, or a hit beyond `max_range`: none, h_n = max_range), and for an
+obstacle splat k of mean mu_k, rotation R_k and scales S_k = diag(s_k), A_k = S_k^-1 R_k^T:
 
-    o + s d_n,   s = 0, v/2, v, ...  while  s <= min(h_n, max_range) - margin      (v the voxel)
+    a = A_k (o - mu_k),  b = A_k d_n,   t* = -(a . b) / (b . b),   m^2 = |a|^2 - (a . b)^2 / (b . b),
 
-pass their voxel (a ray counts once per voxel), and a hit o + h_n d_n with h_n <= max_range hits its voxel. With P, H
-the passes and hits summed over the (2c + 1)^3 voxels around a voxel (c = `core`: rays a few centimetres apart
-still meet a splat's neighbourhood), the voxel is seen through once
+the least Mahalanobis distance of the ray's line to the splat (at distance t* along it). Ray n passes splat k where
 
-    P >= min_passes  and  H <= max_hits,
+    m <= 1  and  near <= t* <= min(h_n, max_range) - margin,
 
-and an obstacle splat whose mean lies in a voxel seen through is dropped from the planner's occupancy
-(`Occupancy.without`): the marks of the splats that remain are all that is left. A wall's splats sit where its rays
-end: a ray that grazes a wall passes voxels beside it, but the rays that end on it leave hits there, and with
-max_hits = 0 one hit anywhere in the neighbourhood keeps every splat of it. The repair only drops obstacles: one the map lacks is found by
-the blocked-move rule (navigator.py).
+the ray crossed the splat's 1-sigma ellipsoid well before anything stopped it; a hit x = o + h_n d_n (h_n <=
+max_range) lies on splat k where |A_k (x - mu_k)| <= hit_sigmas. Over the episode each obstacle splat counts the rays
+that passed it and the hits on it, and it is seen through while
+
+    passes >= min_passes  and  hits <= max_hits;
+
+those splats leave the planner's occupancy (`Occupancy.without`), and one that later gets hit comes back. In the
+world a surface's splats stop the rays that cross them (the depth ends there), so only a splat the world lacks is
+crossed with depth to spare. Candidates per image: the splats whose mean lies within `reach` voxels of a voxel some
+ray passed (`ray_voxels`, `box_sums`), tested exactly in chunks. The repair only drops obstacles: one the map lacks
+is found by the blocked-move rule (navigator.py).
 """
 
 from __future__ import annotations
@@ -30,26 +34,31 @@ import numpy as np
 from beings_warp.baselines.observed_grid import back_project
 from beings_warp.checks import check_int, check_number
 from beings_warp.render.camera import Camera
+from beings_warp.scene.gaussians import quat_to_rotmat
 from beings_warp.scene.occupancy import Occupancy
 
 
 @dataclass(frozen=True)
 class SeeThroughConfig:
     enabled: bool = False  # ours, off: the robot's depth drops the map's obstacle splats it sees through
-    stride: int = 2  # every stride-th pixel row and column of the depth image
+    stride: int = 8  # every stride-th pixel row and column of the depth image (a 320 x 240 camera: 1,200 rays)
     max_range: float = 4.0  # metres along a ray: a farther hit, or none, passes up to this range
-    margin: float = 0.3  # metres: a ray passes voxels up to this short of where it ends
-    core: int = 1  # c: passes and hits are summed over the (2c + 1)^3 voxels around each voxel
-    min_passes: int = 3  # rays passing there before a voxel counts as seen through
-    max_hits: int = 0  # ... and at most this many hits there
+    margin: float = 0.5  # metres: a ray passes splats up to this short of where it ends
+    near: float = 0.2  # metres: nor closer than this to the camera (the views' near plane)
+    hit_sigmas: float = 3.0  # a hit within this Mahalanobis distance of a splat's mean lies on it
+    min_passes: int = 3  # rays that passed a splat before it counts as seen through
+    max_hits: int = 0  # ... and at most this many hits on it
+    reach: int = 3  # candidates: splats within this many voxels of a voxel some ray passed
 
     def __post_init__(self) -> None:
         check_int("SeeThroughConfig", "stride", self.stride, 1)
         check_int("SeeThroughConfig", "min_passes", self.min_passes, 1)
-        check_int("SeeThroughConfig", "core", self.core, 0)
         check_int("SeeThroughConfig", "max_hits", self.max_hits, 0)
+        check_int("SeeThroughConfig", "reach", self.reach, 0)
         check_number("SeeThroughConfig", "max_range", self.max_range, 0.0, open_low=True)
-        check_number("SeeThroughConfig", "margin", self.margin, 0.0)
+        for name in ("margin", "near"):
+            check_number("SeeThroughConfig", name, getattr(self, name), 0.0)
+        check_number("SeeThroughConfig", "hit_sigmas", self.hit_sigmas, 0.0, open_low=True)
 
 
 def ray_voxels(origin: np.ndarray, rays: np.ndarray, hits: np.ndarray, grid_origin: np.ndarray, voxel: float, shape, max_range: float,
@@ -75,8 +84,31 @@ def ray_voxels(origin: np.ndarray, rays: np.ndarray, hits: np.ndarray, grid_orig
     return passed, np.ravel_multi_index(tuple(ijk[ok].T), tuple(shape))
 
 
+def whitening(scales: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """A_k = S_k^-1 R_k^T (K, 3, 3) of splats with scales (K, 3) and unit quaternions w x y z (K, 4)."""
+    return np.transpose(quat_to_rotmat(np.asarray(quats, dtype=np.float64)), (0, 2, 1)) / np.asarray(scales, dtype=np.float64)[:, :, None]
+
+
+def ray_passes(origin: np.ndarray, rays: np.ndarray, ends: np.ndarray, means: np.ndarray, whiten: np.ndarray, near: float) -> np.ndarray:
+    """(K,) how many of the rays from `origin` (unit (N, 3), each passing up to `ends` (N,) metres) cross each splat's
+    1-sigma ellipsoid (mean (K, 3), A_k (K, 3, 3)) at near <= t* <= end: m^2 <= 1 (module docstring)."""
+    a = np.einsum("kij,kj->ki", whiten, origin[None, :] - means)  # (K, 3)
+    b = np.einsum("kij,nj->kni", whiten, rays)  # (K, N, 3)
+    ab = np.einsum("kni,ki->kn", b, a)
+    bb = np.einsum("kni,kni->kn", b, b)
+    t = -ab / bb
+    m2 = np.einsum("ki,ki->k", a, a)[:, None] - ab * ab / bb
+    return ((m2 <= 1.0) & (t >= near) & (t <= ends[None, :])).sum(axis=1)
+
+
+def hits_on(points: np.ndarray, means: np.ndarray, whiten: np.ndarray, sigmas: float) -> np.ndarray:
+    """(K,) how many of the hit points (P, 3) lie within `sigmas` Mahalanobis distance of each splat."""
+    y = np.einsum("kij,kpj->kpi", whiten, points[None, :, :] - means[:, None, :])
+    return (np.einsum("kpi,kpi->kp", y, y) <= sigmas * sigmas).sum(axis=1)
+
+
 def seen_through(passes: np.ndarray, hits: np.ndarray, min_passes: int, max_hits: int) -> np.ndarray:
-    """P >= min_passes and H <= max_hits, per voxel (P, H the summed passes and hits)."""
+    """passes >= min_passes and hits <= max_hits, per splat."""
     return (passes >= min_passes) & (hits <= max_hits)
 
 
@@ -92,36 +124,51 @@ def box_sums(counts: np.ndarray, c: int) -> np.ndarray:
     return out
 
 
+CHUNK = 1024  # splats tested at once (K x N x 3 doubles in memory)
+
+
 class SeeThroughRepair:
-    """The counts of one episode over `occupancy`'s voxel grid, and the obstacle splats dropped so far (module
-    docstring). `observe(depth, pose, camera)` -> the repaired Occupancy where this image dropped splats, else None."""
+    """The per-splat counts of one episode over `occupancy`'s obstacle splats, and those dropped now (module
+    docstring). `observe(depth, pose, camera)` -> the repaired Occupancy where the dropped set changed, else None."""
 
     def __init__(self, occupancy: Occupancy, config: SeeThroughConfig = SeeThroughConfig()) -> None:
-        if occupancy.obstacle_means is None or occupancy.obstacle_reach is None:
+        if occupancy.obstacle_means is None or occupancy.obstacle_scales is None or occupancy.obstacle_quats is None:
             raise ValueError("SeeThroughRepair: the occupancy must be built from splats (Occupancy.from_splats)")
         self.config = config
         self.base = occupancy
         self.shape = tuple(occupancy.grid.shape)
-        size = int(np.prod(self.shape))
-        self.passes = np.zeros(size, np.int64)
-        self.hits = np.zeros(size, np.int64)
-        ijk = np.floor((np.asarray(occupancy.obstacle_means, np.float64) - occupancy.origin) / occupancy.voxel).astype(np.int64)
+        self.means = np.asarray(occupancy.obstacle_means, np.float64)
+        self.whiten = whitening(occupancy.obstacle_scales, occupancy.obstacle_quats)
+        ijk = np.floor((self.means - occupancy.origin) / occupancy.voxel).astype(np.int64)
         inside = np.all((ijk >= 0) & (ijk < np.array(self.shape)), axis=1)
-        self._splat_voxel = np.full(len(ijk), -1, np.int64)  # -1: outside the grid, never dropped
+        self._splat_voxel = np.full(len(ijk), -1, np.int64)  # -1: outside the grid, never a candidate
         self._splat_voxel[inside] = np.ravel_multi_index(tuple(ijk[inside].T), self.shape)
+        self.passes = np.zeros(len(ijk), np.int64)
+        self.hits = np.zeros(len(ijk), np.int64)
         self.dropped = np.zeros(len(ijk), dtype=bool)
 
     def observe(self, depth: np.ndarray, pose, camera: Camera) -> Occupancy | None:
         cfg, occ = self.config, self.base
         o, d, dist = back_project(depth, camera, pose, cfg.stride)
-        passed, hit = ray_voxels(o, d, dist, occ.origin, occ.voxel, self.shape, cfg.max_range, cfg.margin)
-        self.passes += np.bincount(passed, minlength=len(self.passes))
-        self.hits += np.bincount(hit, minlength=len(self.hits))
-        through = seen_through(box_sums(self.passes.reshape(self.shape), cfg.core).ravel(), box_sums(self.hits.reshape(self.shape), cfg.core).ravel(),
-                               cfg.min_passes, cfg.max_hits)
+        hit = np.isfinite(dist) & (dist > 0) & (dist <= cfg.max_range)
+        ends = np.where(hit, dist, cfg.max_range) - cfg.margin
+        passed, _ = ray_voxels(o, d, dist, occ.origin, occ.voxel, self.shape, cfg.max_range, cfg.margin)
+        near = np.zeros(int(np.prod(self.shape)), np.int64)
+        near[passed] = 1
+        near = box_sums(near.reshape(self.shape), cfg.reach).ravel() > 0
         v = self._splat_voxel
-        drop = (v >= 0) & through[np.maximum(v, 0)]
-        if not (drop & ~self.dropped).any():
+        candidates = np.flatnonzero((v >= 0) & near[np.maximum(v, 0)])
+        for i in range(0, len(candidates), CHUNK):
+            c = candidates[i:i + CHUNK]
+            self.passes[c] += ray_passes(o, d, ends, self.means[c], self.whiten[c], cfg.near)
+        points = o + dist[hit, None] * d[hit]
+        watched = np.flatnonzero(self.passes > 0)  # only a splat some ray passed can be dropped
+        step = max(1, CHUNK * 768 // max(1, len(points)))
+        for i in range(0, len(watched) if len(points) else 0, step):
+            c = watched[i:i + step]
+            self.hits[c] += hits_on(points, self.means[c], self.whiten[c], cfg.hit_sigmas)
+        drop = seen_through(self.passes, self.hits, cfg.min_passes, cfg.max_hits)
+        if np.array_equal(drop, self.dropped):
             return None
-        self.dropped |= drop
-        return occ.without(self.dropped)
+        self.dropped = drop
+        return occ.without(drop)

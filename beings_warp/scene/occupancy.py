@@ -433,6 +433,9 @@ class Occupancy:
     cameras: int = 0  # capture cameras that carved free space
     obstacle_reach: np.ndarray | None = field(default=None, repr=False)  # (O, 3) their scales times `sigmas` (`reach_scales`)
     obstacle_opacity: np.ndarray | None = field(default=None, repr=False)  # (O,) their opacities
+    obstacle_scales: np.ndarray | None = field(default=None, repr=False)  # (O, 3) their scales (sigma per axis)
+    obstacle_quats: np.ndarray | None = field(default=None, repr=False)  # (O, 4) their rotations, w x y z
+    bound_grid: np.ndarray | None = field(default=None, repr=False)  # the voxels occupied by the bound alone (carved grids)
     dropped: int = 0  # obstacle splats left out since it was built (`without`)
 
     @classmethod
@@ -460,27 +463,35 @@ class Occupancy:
         origin, shape, unknown_lo, unknown_hi, text = frame.origin, frame.shape, frame.unknown_lo, frame.unknown_hi, frame.text
         scaled = reach_scales(scales, cfg.sigmas)
         grid = cls._mark(means, scaled, scene.opacities[keep], cfg.min_opacity, radius, origin, voxel, shape, d)
+        bound = None
         if cams is not None:
-            grid = cls._carve(grid, means, scaled, scene.opacities[keep], cfg, cams, origin, voxel, unknown_lo, unknown_hi, d)
+            grid, bound = cls._carve(grid, means, scaled, scene.opacities[keep], cfg, cams, origin, voxel, unknown_lo, unknown_hi, d)
         return cls(grid, origin, float(voxel), float(radius), cfg, unknown_lo, unknown_hi, text, means, sigma, counts, 0 if cams is None else len(cams[0]),
-                   scaled, scene.opacities[keep].copy())
+                   scaled, scene.opacities[keep].copy(), scales.copy(), scene.quats[keep].astype(np.float64), bound)
 
     def without(self, drop: np.ndarray) -> Occupancy:
         """This grid less the marks of the obstacle splats where `drop` (O,) is True (a new Occupancy; this one is
-        unchanged): occupied' = marks(kept splats) | (occupied & ~marks(all splats)), so what the splats did not mark
-        (the unknown space's bound, carved or not) stays as it was."""
+        unchanged): occupied' = marks(kept splats) | bound, the bound the voxels outside the unknown space that no
+        capture camera carved (`bound_grid`; without cameras the grid holds marks only, bound = occupied &
+        ~marks(all splats))."""
         drop = np.asarray(drop, dtype=bool)
         if self.obstacle_reach is None or drop.shape != (len(self.obstacle_means),):
             raise ValueError(f"Occupancy.without: needs a grid built from splats and a mask of its {0 if self.obstacle_means is None else len(self.obstacle_means)} obstacle splats, got shape {drop.shape}")
         cfg, shape, d = self.config, tuple(self.grid.shape), self.grid.device
-        every = self._mark(self.obstacle_means, self.obstacle_reach, self.obstacle_opacity, cfg.min_opacity, self.radius, self.origin, self.voxel, shape, d).numpy() > 0
+        if self.bound_grid is not None:
+            bound = self.bound_grid
+        else:
+            every = self._mark(self.obstacle_means, self.obstacle_reach, self.obstacle_opacity, cfg.min_opacity, self.radius, self.origin, self.voxel, shape,
+                               d).numpy() > 0
+            bound = (self.host_grid() > 0) & ~every
         keep = ~drop
         kept = self._mark(self.obstacle_means[keep], self.obstacle_reach[keep], self.obstacle_opacity[keep], cfg.min_opacity, self.radius, self.origin, self.voxel,
                           shape, d).numpy() > 0
-        grid = kept | ((self.host_grid() > 0) & ~every)
+        grid = kept | bound
         counts = {**self.counts, "obstacles": int(keep.sum())}
         return replace(self, grid=wp.array(grid.astype(np.uint8), dtype=wp.uint8, device=d), obstacle_means=self.obstacle_means[keep],
                        obstacle_sigma=self.obstacle_sigma[keep], obstacle_reach=self.obstacle_reach[keep], obstacle_opacity=self.obstacle_opacity[keep],
+                       obstacle_scales=self.obstacle_scales[keep], obstacle_quats=self.obstacle_quats[keep], bound_grid=bound if self.bound_grid is not None else None,
                        counts=counts, dropped=self.dropped + int(drop.sum()))
 
     @staticmethod
@@ -507,8 +518,9 @@ class Occupancy:
         return grid
 
     @classmethod
-    def _carve(cls, grid, means, scales, opacities, cfg, cams, origin, voxel, unknown_lo, unknown_hi, device) -> wp.array:
-        """occupied = marked by a splat, or outside the unknown box and on no camera ray before its first core."""
+    def _carve(cls, grid, means, scales, opacities, cfg, cams, origin, voxel, unknown_lo, unknown_hi, device) -> tuple[wp.array, np.ndarray]:
+        """(occupied, bound): occupied = marked by a splat, or in the bound: outside the unknown box and on no camera
+        ray before its first core."""
         shape = grid.shape
         carved = wp.zeros(shape, dtype=wp.uint8, device=device)
         if len(means):
@@ -539,8 +551,9 @@ class Occupancy:
         a = np.clip(np.floor((unknown_lo - origin) / voxel + 1e-9).astype(int), 0, shape)
         b = np.clip(np.ceil((unknown_hi - origin) / voxel - 1e-9).astype(int), 0, shape)
         unknown[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = True
-        occupied = (grid.numpy() > 0) | (~unknown & ~seen)
-        return wp.array(occupied.astype(np.uint8), dtype=wp.uint8, device=device)
+        bound = ~unknown & ~seen
+        occupied = (grid.numpy() > 0) | bound
+        return wp.array(occupied.astype(np.uint8), dtype=wp.uint8, device=device), bound
 
     def host_grid(self) -> np.ndarray:
         """The grid on the host, copied from the device once (the grid does not change after it is built)."""
