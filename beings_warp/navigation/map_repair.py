@@ -45,7 +45,7 @@ class SeeThroughConfig:
     max_range: float = 4.0  # metres along a ray: a farther hit, or none, passes up to this range
     margin: float = 0.5  # metres: a ray passes splats up to this short of where it ends
     near: float = 0.2  # metres: nor closer than this to the camera (the views' near plane)
-    hit_sigmas: float = 3.0  # a hit within this Mahalanobis distance of a splat's mean lies on it
+    hit_sigmas: float = 1.5  # a hit within this Mahalanobis distance of a splat's mean lies on it (3: a floater beside a wall kept)
     min_passes: int = 3  # rays that passed a splat before it counts as seen through
     max_hits: int = 0  # ... and at most this many hits on it
     reach: int = 3  # candidates: splats within this many voxels of a voxel some ray passed
