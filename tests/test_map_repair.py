@@ -103,6 +103,28 @@ def test_ray_passes_and_hits_match_a_dense_walk_along_each_ray():
     assert hits_on(pts, means[:1], whiten[:1], 3.0)[0] == want_hits
 
 
+def test_the_candidates_miss_no_splat_a_ray_passes(one_device):
+    """One image's passes through the repair (candidates by voxel) against every splat tested against every ray."""
+    from beings_warp.baselines.observed_grid import back_project
+
+    rng = np.random.default_rng()
+    g = 400
+    means = rng.uniform(ROOM[0] + 0.3, ROOM[1] - 0.3, (g, 3))
+    scene = _scene(means, rng.uniform(0.02, 0.3, g), np.full(g, 0.9))
+    occ = Occupancy.from_splats(scene, 0.25, 0.1, device=one_device, config=OccupancyConfig.exact(bound="room"), room=ROOM)
+    camera = Camera.from_fov(64, 48, 90.0)
+    pose = np.array([-0.8, 0.0, 1.0, rng.uniform(-0.5, 0.5)])
+    depth = rng.uniform(0.5, 6.0, (48, 64))
+    cfg = SeeThroughConfig(enabled=True, stride=2)
+    repair = SeeThroughRepair(occ, cfg)
+    repair.observe(depth, pose, camera)
+    o, d, dist = back_project(depth, camera, pose, cfg.stride)
+    hit = (dist > 0) & (dist <= cfg.max_range)
+    want = ray_passes(o, d, np.where(hit, dist, cfg.max_range) - cfg.margin, repair.means, repair.whiten, cfg.near)
+    np.testing.assert_array_equal(repair.passes, want)
+    assert want.sum() > 0
+
+
 def test_box_sums_add_the_neighbourhood_of_every_voxel():
     rng = np.random.default_rng()
     counts = rng.integers(0, 5, (7, 6, 5))

@@ -20,8 +20,9 @@ that passed it and the hits on it, and it is seen through while
 
 those splats leave the planner's occupancy (`Occupancy.without`), and one that later gets hit comes back. In the
 world a surface's splats stop the rays that cross them (the depth ends there), so only a splat the world lacks is
-crossed with depth to spare. Candidates per image: the splats whose mean lies within `reach` voxels of a voxel some
-ray passed (`ray_voxels`, `box_sums`), tested exactly in chunks. The repair only drops obstacles: one the map lacks
+crossed with depth to spare. Candidates per image: the splats whose mean's voxel lies within ceil((sigma_max + v/2) / v)
+voxels of a voxel some ray passed (`ray_voxels`, `box_sums`; a ray that crosses the 1-sigma ellipsoid passes within
+sigma_max of the mean, and one of its points every v/2 before its end within v/2 more), tested exactly in chunks. The repair only drops obstacles: one the map lacks
 is found by the blocked-move rule (navigator.py).
 """
 
@@ -48,13 +49,11 @@ class SeeThroughConfig:
     hit_sigmas: float = 1.5  # a hit within this Mahalanobis distance of a splat's mean lies on it (3: a floater beside a wall kept)
     min_passes: int = 3  # rays that passed a splat before it counts as seen through
     max_hits: int = 0  # ... and at most this many hits on it
-    reach: int = 3  # candidates: splats within this many voxels of a voxel some ray passed
 
     def __post_init__(self) -> None:
         check_int("SeeThroughConfig", "stride", self.stride, 1)
         check_int("SeeThroughConfig", "min_passes", self.min_passes, 1)
         check_int("SeeThroughConfig", "max_hits", self.max_hits, 0)
-        check_int("SeeThroughConfig", "reach", self.reach, 0)
         check_number("SeeThroughConfig", "max_range", self.max_range, 0.0, open_low=True)
         for name in ("margin", "near"):
             check_number("SeeThroughConfig", name, getattr(self, name), 0.0)
@@ -143,6 +142,8 @@ class SeeThroughRepair:
         inside = np.all((ijk >= 0) & (ijk < np.array(self.shape)), axis=1)
         self._splat_voxel = np.full(len(ijk), -1, np.int64)  # -1: outside the grid, never a candidate
         self._splat_voxel[inside] = np.ravel_multi_index(tuple(ijk[inside].T), self.shape)
+        sigma = np.asarray(occupancy.obstacle_scales, np.float64).max(axis=1)
+        self._reach = np.ceil((sigma + 0.5 * occupancy.voxel) / occupancy.voxel - 1e-9).astype(np.int64)  # voxels a side
         self.passes = np.zeros(len(ijk), np.int64)
         self.hits = np.zeros(len(ijk), np.int64)
         self.dropped = np.zeros(len(ijk), dtype=bool)
@@ -153,11 +154,14 @@ class SeeThroughRepair:
         hit = np.isfinite(dist) & (dist > 0) & (dist <= cfg.max_range)
         ends = np.where(hit, dist, cfg.max_range) - cfg.margin
         passed, _ = ray_voxels(o, d, dist, occ.origin, occ.voxel, self.shape, cfg.max_range, cfg.margin)
-        near = np.zeros(int(np.prod(self.shape)), np.int64)
-        near[passed] = 1
-        near = box_sums(near.reshape(self.shape), cfg.reach).ravel() > 0
+        seen = np.zeros(int(np.prod(self.shape)), np.int64)
+        seen[passed] = 1
         v = self._splat_voxel
-        candidates = np.flatnonzero((v >= 0) & near[np.maximum(v, 0)])
+        candidates = []
+        for r in np.unique(self._reach[v >= 0]):
+            near = box_sums(seen.reshape(self.shape), int(r)).ravel() > 0
+            candidates.append(np.flatnonzero((v >= 0) & (self._reach == r) & near[np.maximum(v, 0)]))
+        candidates = np.concatenate(candidates) if candidates else np.zeros(0, np.int64)
         for i in range(0, len(candidates), CHUNK):
             c = candidates[i:i + CHUNK]
             self.passes[c] += ray_passes(o, d, ends, self.means[c], self.whiten[c], cfg.near)
