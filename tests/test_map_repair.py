@@ -150,6 +150,11 @@ def test_a_grid_less_some_splats_is_the_grid_of_the_others(device):
     assert occ.host_grid().sum() >= less.host_grid().sum() and occ.dropped == 0  # the first grid is left as it was
     with pytest.raises(ValueError, match="obstacle splats"):
         occ.without(np.zeros(g + 1, dtype=bool))
+    # a carved grid's bound (outside the room box, no camera ray through it) stays occupied however many splats go
+    cams = np.array([[ROOM[1][0] + 1.0, 0.0, 1.0], [ROOM[0][0] - 1.0, 0.5, 1.2]])  # outside the room: the grid grows to hold them
+    carved = Occupancy.from_splats(scene, 0.25, 0.1, device=device, config=OccupancyConfig.exact(bound="room"), room=ROOM, camera_centres=cams)
+    bound = carved.bound_grid
+    assert bound.any() and (carved.without(np.ones(g, dtype=bool)).host_grid() > 0)[bound].all()
 
 
 def test_a_floater_the_robot_sees_through_is_dropped_and_the_wall_behind_it_stays(device):

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from beings_warp.evaluation.catalog import load
-from beings_warp.evaluation.map_changes import draw_changes, map_scene, only_kinds, world_field
+from beings_warp.evaluation.map_changes import KINDS, draw_changes, map_scene, only_kinds, world_field
 from beings_warp.evaluation.sim import CameraGap, SimulatedRobot
 from beings_warp.navigation.free_space import FreeSpaceGrid
 from beings_warp.navigation.map_repair import SeeThroughConfig, SeeThroughRepair
@@ -43,7 +43,7 @@ def main() -> None:
     ep = next(r for r in rows if r.get("scene") == args.scene and r.get("task") == args.task and not r.get("failed"))
     meta = json.loads((args.episodes.parent / "sweep.json").read_text())
     field = load(args.scene)
-    changes = only_kinds(draw_changes(field, args.task, int(ep["seed"])), meta.get("map_change_kinds") or ("moved", "added", "missing", "floaters"))
+    changes = only_kinds(draw_changes(field, args.task, int(ep["seed"])), meta.get("map_change_kinds") or KINDS)
     occupancy = field.occupancy(args.task, device="cpu", scene=map_scene(field, args.task, changes))
     robot = SimulatedRobot(world_field(field, args.task, changes), args.task, device="cpu", camera_gap=CameraGap())
     repair = SeeThroughRepair(occupancy, SeeThroughConfig(enabled=True, hit_sigmas=args.hit_sigmas))

@@ -123,7 +123,8 @@ def box_sums(counts: np.ndarray, c: int) -> np.ndarray:
     return out
 
 
-CHUNK = 1024  # splats tested at once (K x N x 3 doubles in memory)
+CHUNK = 1024  # splats tested at once against every ray (K x N x 3 doubles in memory)
+PAIRS = 786_432  # splat-hit pairs tested at once
 
 
 class SeeThroughRepair:
@@ -167,7 +168,7 @@ class SeeThroughRepair:
             self.passes[c] += ray_passes(o, d, ends, self.means[c], self.whiten[c], cfg.near)
         points = o + dist[hit, None] * d[hit]
         watched = np.flatnonzero(self.passes > 0)  # only a splat some ray passed can be dropped
-        step = max(1, CHUNK * 768 // max(1, len(points)))
+        step = max(1, PAIRS // max(1, len(points)))
         for i in range(0, len(watched) if len(points) else 0, step):
             c = watched[i:i + step]
             self.hits[c] += hits_on(points, self.means[c], self.whiten[c], cfg.hit_sigmas)

@@ -435,7 +435,7 @@ class Occupancy:
     obstacle_opacity: np.ndarray | None = field(default=None, repr=False)  # (O,) their opacities
     obstacle_scales: np.ndarray | None = field(default=None, repr=False)  # (O, 3) their scales (sigma per axis)
     obstacle_quats: np.ndarray | None = field(default=None, repr=False)  # (O, 4) their rotations, w x y z
-    bound_grid: np.ndarray | None = field(default=None, repr=False)  # the voxels occupied by the bound alone (carved grids)
+    bound_grid: np.ndarray | None = field(default=None, repr=False)  # the voxels the bound alone occupies (`_bound`)
     dropped: int = 0  # obstacle splats left out since it was built (`without`)
 
     @classmethod
@@ -472,27 +472,29 @@ class Occupancy:
     def without(self, drop: np.ndarray) -> Occupancy:
         """This grid less the marks of the obstacle splats where `drop` (O,) is True (a new Occupancy; this one is
         unchanged): occupied' = marks(kept splats) | bound, the bound the voxels outside the unknown space that no
-        capture camera carved (`bound_grid`; without cameras the grid holds marks only, bound = occupied &
-        ~marks(all splats))."""
+        capture camera carved (`_bound`)."""
         drop = np.asarray(drop, dtype=bool)
         if self.obstacle_reach is None or drop.shape != (len(self.obstacle_means),):
             raise ValueError(f"Occupancy.without: needs a grid built from splats and a mask of its {0 if self.obstacle_means is None else len(self.obstacle_means)} obstacle splats, got shape {drop.shape}")
         cfg, shape, d = self.config, tuple(self.grid.shape), self.grid.device
-        if self.bound_grid is not None:
-            bound = self.bound_grid
-        else:
-            every = self._mark(self.obstacle_means, self.obstacle_reach, self.obstacle_opacity, cfg.min_opacity, self.radius, self.origin, self.voxel, shape,
-                               d).numpy() > 0
-            bound = (self.host_grid() > 0) & ~every
+        bound = self._bound()
         keep = ~drop
         kept = self._mark(self.obstacle_means[keep], self.obstacle_reach[keep], self.obstacle_opacity[keep], cfg.min_opacity, self.radius, self.origin, self.voxel,
                           shape, d).numpy() > 0
-        grid = kept | bound
         counts = {**self.counts, "obstacles": int(keep.sum())}
-        return replace(self, grid=wp.array(grid.astype(np.uint8), dtype=wp.uint8, device=d), obstacle_means=self.obstacle_means[keep],
+        return replace(self, grid=wp.array((kept | bound).astype(np.uint8), dtype=wp.uint8, device=d), obstacle_means=self.obstacle_means[keep],
                        obstacle_sigma=self.obstacle_sigma[keep], obstacle_reach=self.obstacle_reach[keep], obstacle_opacity=self.obstacle_opacity[keep],
-                       obstacle_scales=self.obstacle_scales[keep], obstacle_quats=self.obstacle_quats[keep], bound_grid=bound if self.bound_grid is not None else None,
-                       counts=counts, dropped=self.dropped + int(drop.sum()))
+                       obstacle_scales=self.obstacle_scales[keep], obstacle_quats=self.obstacle_quats[keep], bound_grid=bound, counts=counts,
+                       dropped=self.dropped + int(drop.sum()))
+
+    def _bound(self) -> np.ndarray:
+        """The voxels the bound occupies: `bound_grid`, else (a grid of marks alone) occupied & ~marks(all splats),
+        computed once."""
+        if self.bound_grid is None:
+            every = self._mark(self.obstacle_means, self.obstacle_reach, self.obstacle_opacity, self.config.min_opacity, self.radius, self.origin, self.voxel,
+                               tuple(self.grid.shape), self.grid.device).numpy() > 0
+            self.bound_grid = (self.host_grid() > 0) & ~every
+        return self.bound_grid
 
     @staticmethod
     def _mark(means, scales, opacities, min_opacity, radius, origin, voxel, shape, device) -> wp.array:
