@@ -69,6 +69,11 @@ def test_one_kind_of_a_draw_keeps_that_change_and_drops_the_others(field):
         assert all(not getattr(one, other) for other in KINDS if other != kind)
         assert one.seed == full.seed and not one.empty
     assert only_kinds(full, KINDS) == full and only_kinds(full, ("added", "moved")) == MapChanges(full.moved, full.added, (), 0, full.seed)
+    assert only_kinds(full, ("floaters",), field, "hard").floaters == full.floaters  # checked against the world: valid
+    start = field.task("hard").start
+    on_start = MapChanges(added=((float(start[0]), float(start[1])),), floaters=5, seed=seed)  # an added obstacle on the start
+    with pytest.raises(ValueError, match="hard: the map changes .* leave the start or goal blocked"):
+        only_kinds(on_start, ("added",), field, "hard")
 
 
 def test_actuation_noise_has_the_stated_spread_and_leaves_stops_alone(field):

@@ -473,7 +473,7 @@ def _run_one(job: tuple[str, str, int]) -> dict:
         key = (field.name, task, seed)
         if key not in drawn:
             drawn[key] = draw_changes(field, task, seed)
-        changes = only_kinds(drawn[key], cfg.map_change_kinds)
+        changes = only_kinds(drawn[key], cfg.map_change_kinds, field, task)
     rec = run_episode(
         field, task, nav_cfg, device=device, seed=seed, max_steps=cfg.max_steps, step_budget=cfg.step_budget, goal_camera=goal_camera,
         camera_gap=CameraGap.realistic() if cfg.camera_gap else CameraGap(), method=method, extractor=_WORKER["extractor"],

@@ -115,7 +115,7 @@ def floaters(field, count: int, rng: np.random.Generator, keep_clear=(), clearan
                                      ((rgb - 0.5) / SH_C0)[:, None, :], source="<floaters>")
 
 
-def _valid(field, task: str, changes: MapChanges) -> bool:
+def valid_changes(field, task: str, changes: MapChanges) -> bool:
     """The changed world keeps its start and goal free and joined by a collision-free path."""
     world = world_field(field, task, changes)
     truth = world.ground_truth(task)
@@ -138,11 +138,18 @@ def check_kinds(kinds, what: str = "map changes") -> tuple[str, ...]:
     return kinds
 
 
-def only_kinds(changes: MapChanges, kinds) -> MapChanges:
-    """The same draw with the changes of `kinds` alone (the others dropped): what each kind costs, change for change."""
+def only_kinds(changes: MapChanges, kinds, field=None, task: str | None = None) -> MapChanges:
+    """The same draw with the changes of `kinds` alone (the others dropped): what each kind costs, change for change.
+    With `field` and `task`, a subset whose world blocks the start or goal or joins them by no path (an obstacle added
+    where the moved box had left room) is one ValueError naming them; dropping the moved box's move alone, the missing
+    regions or the floaters never does that, keeping the added obstacle without the move can."""
     kinds = check_kinds(kinds)
-    return replace(changes, moved=changes.moved if "moved" in kinds else (), added=changes.added if "added" in kinds else (),
+    kept = replace(changes, moved=changes.moved if "moved" in kinds else (), added=changes.added if "added" in kinds else (),
                    missing=changes.missing if "missing" in kinds else (), floaters=changes.floaters if "floaters" in kinds else 0)
+    if field is not None and kept != changes and not valid_changes(field, task, kept):
+        raise ValueError(f"{field.name} {task}: the map changes of seed {changes.seed} with only {', '.join(kinds)} ({kept.describe()}) leave the start "
+                         "or goal blocked or no path between them")
+    return kept
 
 
 def draw_changes(field, task: str, seed: int, kinds: tuple[str, ...] = KINDS) -> MapChanges:
@@ -173,7 +180,7 @@ def draw_changes(field, task: str, seed: int, kinds: tuple[str, ...] = KINDS) ->
             corner = rng.uniform(lo, np.maximum(lo, hi - size))
             missing = ((float(corner[0]), float(corner[1]), float(corner[0] + size[0]), float(corner[1] + size[1])),)
         changes = MapChanges(moved, added, missing, 60 if "floaters" in kinds else 0, seed)
-        if _valid(field, task, changes):
+        if valid_changes(field, task, changes):
             return changes
     raise ValueError(f"{m.path}: task {task}: no valid map change in {MAX_DRAWS} draws of seed {seed} (kinds {', '.join(kinds)})")
 
