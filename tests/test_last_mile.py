@@ -1,11 +1,15 @@
-"""The last mile: greedy descent of rendered D ends closer to the goal pose, never in a wall."""
+"""The last mile: the photometric E against its definition, CEM's estimate, the drive to it, and both searches over
+rendered views (localise ends at the goal pose; the greedy descent of D ends closer to it), never in a wall."""
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter
 
 from beings_warp import Camera, Renderer
-from beings_warp.navigation.last_mile import LastMile, LastMileConfig
-from beings_warp.navigation.motion import BlimpModel
+from beings_warp.navigation.goal_pose import GoalPoseConfig, estimate_goal_pose
+from beings_warp.navigation.last_mile import LastMile, LastMileConfig, drive_toward
+from beings_warp.navigation.motion import BlimpModel, GroundRobotModel
+from beings_warp.navigation.photometric import photometric_dissimilarity
 from beings_warp.navigation.similarity import VladConfig, VladExtractor
 from beings_warp.scene.occupancy import Occupancy
 from beings_warp.scene.synthetic import demo_room
@@ -16,18 +20,111 @@ def room():
     return demo_room(seed=0, spacing=0.12)
 
 
-def test_descent_approaches_the_goal_and_stops(room, one_device):
+def zncc_reference(a: np.ndarray, b: np.ndarray, sigma: float) -> float:
+    """(1 - ZNCC) / 2 of two RGB images after a Gaussian blur (scipy, reflected borders, 4 sigma), written from the
+    definition: per-channel zero mean, the correlation over every pixel and channel."""
+
+    def prep(img):
+        img = np.stack([gaussian_filter(img[..., c].astype(np.float64), sigma, mode="reflect", truncate=4.0) for c in range(3)], -1) if sigma else img
+        img = img - img.mean(axis=(0, 1))
+        return img / np.sqrt((img**2).sum())
+
+    return float((1.0 - (prep(a) * prep(b)).sum()) / 2.0)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 1.0, 2.5])
+def test_photometric_dissimilarity_follows_its_definition(sigma):
+    rng = np.random.default_rng()
+    goal = rng.random((24, 32, 3)).astype(np.float32)
+    views = rng.random((5, 24, 32, 3)).astype(np.float32)
+    views[1] = 0.6 * goal + np.array([0.1, -0.2, 0.3], np.float32)  # another gain and offset per channel: the same image
+    views[2] = goal[:, ::-1]
+    got = photometric_dissimilarity(goal, views, sigma)
+    want = [zncc_reference(goal, v, sigma) for v in views]
+    assert got == pytest.approx(want, abs=2e-5)
+    assert got[1] == pytest.approx(0.0, abs=1e-5) and np.all((got >= 0) & (got <= 1))
+    assert photometric_dissimilarity(goal, np.full((1, 24, 32, 3), 0.4, np.float32), sigma)[0] == pytest.approx(0.5)
+
+
+def test_cem_finds_the_floor_of_a_tilted_valley():
+    """E = a narrow valley along x + yaw (a sideways step and a turn alike), its floor at g; where x > g_x + 0.2 the
+    poses are refused (+inf): the estimate is g, and no refused pose is ever the answer."""
+    rng = np.random.default_rng()
+    state = np.array([0.0, 0.0, 1.0, 0.0])
+    g = state + np.concatenate([rng.uniform(-0.4, 0.4, 2), [0.0], rng.uniform(-0.3, 0.3, 1)])
+
+    def cost(poses):
+        d = poses - g
+        e = 40.0 * (d[:, 0] - d[:, 3]) ** 2 + 0.5 * (d[:, 0] + d[:, 3]) ** 2 + d[:, 1] ** 2 + 4.0 * d[:, 2] ** 2
+        return np.where(poses[:, 0] > g[0] + 0.2, np.inf, e)
+
+    pose, e, tried = estimate_goal_pose(cost, state, GoalPoseConfig(iterations=10), rng, np.array([True, True, False, True]))
+    assert np.abs(pose - g)[[0, 1, 3]].max() < 0.03 and pose[2] == state[2]
+    assert e == pytest.approx(float(cost(pose[None])[0])) and e <= float(cost(state[None])[0])
+    assert len(tried) == 10 * GoalPoseConfig().population and np.all(tried[:, 2] == state[2])
+
+
+@pytest.mark.parametrize("motion", [BlimpModel(), GroundRobotModel()], ids=["blimp", "ground"])
+def test_drive_toward_reaches_the_target_one_axis_at_a_time(motion):
+    rng = np.random.default_rng()
+    for _ in range(5):
+        state = np.array([0.0, 0.0, 1.0, rng.uniform(-np.pi, np.pi)])
+        target = state + np.array([*rng.uniform(-1.2, 1.2, 2), 0.0 if 2 not in motion.axes else rng.uniform(-0.3, 0.3), rng.uniform(-2, 2)])
+        target[3] = (target[3] + np.pi) % (2 * np.pi) - np.pi
+        for _ in range(30):
+            u = drive_toward(state, target, motion, (0.02, 0.02))
+            if u is None:
+                break
+            assert np.count_nonzero(u) == 1 and np.all(np.abs(u) <= motion.bounds + 1e-12)
+            state = motion.rollout(state, u[None, None])[0, 0]
+        else:
+            pytest.fail("drive_toward did not reach the target in 30 moves")
+        gap = state - target
+        assert np.hypot(gap[0], gap[1]) <= 0.02 and abs(gap[2]) <= 0.01 and abs((gap[3] + np.pi) % (2 * np.pi) - np.pi) <= 0.02
+
+
+def _toy_navigation(room, device):
     cam = Camera.from_fov(48, 36, 90.0)
-    renderer = Renderer(room, cam, device=one_device)
+    renderer = Renderer(room, cam, device=device)
     rng = np.random.default_rng(1)
     fit = np.concatenate([rng.uniform([-2.5, -2.5, 0.6], [2.5, 2.5, 1.8], (48, 3)), rng.uniform(-np.pi, np.pi, (48, 1))], 1)
     extractor = VladExtractor.fit(renderer, fit, VladConfig(patch=16, stride=4, cells=2, words=8, fit_views=48))
-    occ = Occupancy.from_splats(room, radius=0.25, device=one_device)
+    occ = Occupancy.from_splats(room, radius=0.25, device=device)
+    return renderer, extractor, occ, np.array([-2.7, -2.7, 0.4]), np.array([2.7, 2.7, 2.1])
+
+
+def test_localise_ends_at_the_goal_pose(room, one_device):
+    """From 0.5 m beside and 0.35 rad off the goal (where one-axis descents stall in E's valley), the localising last
+    mile ends within 0.1 m and 0.1 rad of the pose the goal view was rendered from (its tolerance, 0.06, and the
+    estimate's error at 48x36), every move free."""
+    renderer, extractor, occ, lo, hi = _toy_navigation(room, one_device)
+    goal = np.array([0.8, -0.6, 1.2, 0.4])
+    goal_rgb = renderer.render(goal[None]).rgb
+    motion = BlimpModel()
+    lm = LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig(), goal_image=goal_rgb.numpy()[0], seed=3)
+    side = np.array([-np.sin(goal[3]), np.cos(goal[3])])
+    state = goal + np.array([*(0.5 * side), 0.0, 0.35])
+    for _ in range(lm.config.max_steps + 1):
+        u = lm.step(state)
+        if u is None:
+            break
+        nxt = motion.rollout(state, u[None, None])[0, 0]
+        assert not occ.occupied(nxt[None, :3])[0]
+        state = nxt
+    assert u is None and lm.steps <= lm.config.max_steps
+    assert np.linalg.norm(state[:3] - goal[:3]) < 0.1 and abs((state[3] - goal[3] + np.pi) % (2 * np.pi) - np.pi) < 0.1, state - goal
+    assert lm.last_dissimilarity is not None and lm.last_dissimilarity[0] < 0.1  # D where it stopped, for the arrival check
+    with pytest.raises(ValueError, match="needs the goal image"):
+        LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig())
+
+
+def test_descent_approaches_the_goal_and_stops(room, one_device):
+    renderer, extractor, occ, lo, hi = _toy_navigation(room, one_device)
     goal = np.array([0.8, -0.6, 1.2, 0.4])
     goal_desc = extractor.describe(renderer.render(goal[None]).rgb)
-    lo, hi = np.array([-2.7, -2.7, 0.4]), np.array([2.7, 2.7, 2.1])
     motion = BlimpModel()
-    lm = LastMile(renderer, extractor, occ, motion, goal_desc, lo, hi, LastMileConfig(max_steps=10, metre_price=0.0))
+    descent = dict(search="descent", objective="descriptor")
+    lm = LastMile(renderer, extractor, occ, motion, goal_desc, lo, hi, LastMileConfig(max_steps=10, metre_price=0.0, **descent))
     state = goal + np.array([-np.cos(goal[3]) * 1.0, -np.sin(goal[3]) * 1.0, 0.0, 0.3])  # 1 m back, turned 0.3 rad
     start_err = np.linalg.norm(state[:2] - goal[:2])
     rendered = []
@@ -40,7 +137,7 @@ def test_descent_approaches_the_goal_and_stops(room, one_device):
         nxt = motion.rollout(state, u[None, None])[0, 0]
         assert not occ.occupied(nxt[None, :3])[0]
         # the chosen move lowers rendered D by more than the margin
-        assert lm.last_dissimilarity[1:].min() < lm.last_dissimilarity[0] - lm.config.margin
+        assert lm.last_dissimilarity[1:].min() < lm.last_dissimilarity[0] - lm.config.step_margin
         state = nxt
     else:
         pytest.fail("the descent did not stop within max_steps")
@@ -51,7 +148,7 @@ def test_descent_approaches_the_goal_and_stops(room, one_device):
     assert lm.step(state) is None  # arrived: stays arrived
 
     # priced translation: with lambda = 10 per metre no move pays but a turn
-    lm = LastMile(renderer, extractor, occ, motion, goal_desc, lo, hi, LastMileConfig(max_steps=10, metre_price=10.0))
+    lm = LastMile(renderer, extractor, occ, motion, goal_desc, lo, hi, LastMileConfig(max_steps=10, metre_price=10.0, **descent))
     state = goal + np.array([0.0, 0.0, 0.0, 0.6])
     u = lm.step(state)
     assert u is not None and u[3] != 0.0 and not u[:3].any()
@@ -62,3 +159,11 @@ def test_last_mile_config_is_checked():
         LastMileConfig(fractions=(0.0,))
     with pytest.raises(ValueError, match="max_steps"):
         LastMileConfig(max_steps=-1)
+    for bad, match in ((dict(search="grid"), "search must be one of localise, descent"), (dict(objective="ssd"), "objective must be one of"),
+                       (dict(rounds=0), "rounds"), (dict(tolerance=(0.03,)), "tolerance"), (dict(refine=0.0), "refine")):
+        with pytest.raises(ValueError, match=match):
+            LastMileConfig(**bad)
+    with pytest.raises(ValueError, match="elites"):
+        GoalPoseConfig(population=4, elites=8)
+    with pytest.raises(ValueError, match="spread must hold 4"):
+        GoalPoseConfig(spread=(0.1, 0.1))

@@ -119,7 +119,8 @@ def test_easy_episode_reaches_the_goal_on_a_coarse_field(one_device):
     first = next(i for i, d in enumerate(rec.dissimilarity) if d < config.epsilon)
     assert set(rec.stages[:first]) == {"search"} and rec.stages[-1] == "reached"  # search until D < epsilon, then the last mile
     assert set(rec.stages[first:-1]) <= {"last_mile"}
-    assert rec.spc > 0.9
+    # to the goal pose itself: 0.6 m along x, then 0.1 m in height (one axis a move) against C*'s straight 0.61 m
+    assert rec.navigation_error < 0.05 and rec.spc > 0.85
 
 
 def test_similarity_prior_peaks_near_the_goal(one_device):

@@ -87,7 +87,7 @@ class Strategy:
         if last_mile and config.last_mile.enabled:
             self.last_mile = LastMile(
                 perception.renderer, perception.extractor, perception.occupancy, perception.motion, perception.goal_descriptor,
-                perception.search_lo, perception.search_hi, config.last_mile,
+                perception.search_lo, perception.search_hi, config.last_mile, goal_image=perception.goal_image, seed=seed,
             )
         self.stage = "search"
         self.reached = False

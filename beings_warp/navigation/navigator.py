@@ -438,7 +438,8 @@ class Navigator:
             self.rollout_renderer, self.extractor, self.occupancy, self.search_lo, self.search_hi, config.mpc, self.motion, config.seed
         )
         self.last_mile = LastMile(
-            self.renderer, self.extractor, self.occupancy, self.motion, self.goal_descriptor, self.search_lo, self.search_hi, config.last_mile
+            self.renderer, self.extractor, self.occupancy, self.motion, self.goal_descriptor, self.search_lo, self.search_hi, config.last_mile,
+            goal_image=self.goal_image, seed=config.seed,
         )
         self.repair = SeeThroughRepair(self.occupancy, config.see_through) if config.see_through.enabled else None
         self.stage = "search"
@@ -581,7 +582,7 @@ class Navigator:
                 self.history.append(StepInfo(d, False, None, time.perf_counter() - t0, "approach", u))
                 return u
             self.stage = "last_mile"
-            self.last_mile.steps = 0
+            self.last_mile.restart()
         if self.stage == "last_mile":
             u = self.last_mile.step(pose)
             if u is not None:
