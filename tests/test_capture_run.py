@@ -6,18 +6,15 @@ floaters and oversized splats (y-down frame, transforms.json, `--camera-height`)
 The photo's and the start's poses are places in the fixture's true world (metres, z up), mapped into the manifest's
 frame by M = world_from_ply ply_from_world (the import's similarity after the fixture's), so they stay where they are
 if the import's choice of yaw or centre changes. The run must end within ARRIVAL_M of the photo's position and
-ARRIVAL_YAW of its heading. On the CPU, over seeds 0..2 and starts moved by 5 cm along x or y (9 runs each), these
-runs end at most 0.16 m / 0.20 rad from the photo's pose on the object; on the room 8 of 9 within 0.24 m / 0.02 rad
-and one (seed 0, the start moved 5 cm in y) 0.61 m short (`python tools/capture_spread.py`).
+ARRIVAL_YAW of its heading. On the CPU at 3df678c, over seeds 0..2 and starts moved by 5 cm along x or y (9 runs
+each), these runs end at most 0.21 m / 0.17 rad from the photo's pose on the object and 0.02 m / 0.00 rad on the room
+(`python tools/capture_spread.py`).
 
-They are photos the VLAD can place; not every photo is (the same runs, arriving within the tolerances). On the
-room a photo of a bare wall matches the same wall seen from 0.7 m away (D 0.27 < epsilon at the start): of 13 photos
-at random poses, each run from 0.6..0.85 m and 0.3 rad away 9 times, 22 of the 117 runs arrive. On the object every
-view of the figure from its ring looks alike (median D between two of them 0.21), and D, an orderless aggregate, does
-not see the figure shift with yaw: at 8 bearings, 9 runs each from 0.6 m further out and 0.2 rad off, runs to photos
-1.2 m from it arrive 64 times in 72, to photos 1.5 m from it 36 in 72, and keep the start's yaw error. The object's run observes without the camera-gap model
-(`--no-camera-gap`, as tests/test_run_goal_image.py): on its black background the model's pixel noise alone lifts D
-at the photo's own pose from 0.00 to 0.17 (0.01 in the room).
+They are photos the VLAD can place; not every photo is: on the room a photo of a bare wall matches the same wall
+seen from further away, and on the object every view of the figure from its ring looks alike to D, an orderless
+aggregate, so the search stage may hand the last mile a pose beyond its reach. The object's run observes without the
+camera-gap model (`--no-camera-gap`, as tests/test_run_goal_image.py): on its black background the model's pixel
+noise alone lifts D at the photo's own pose from 0.00 to 0.17 (0.01 in the room).
 """
 
 from __future__ import annotations

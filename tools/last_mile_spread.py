@@ -21,7 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from test_run_goal_image import GOAL, MANIFEST, START  # noqa: E402
 
-SEARCHES = {"localise (photometric)": {}, "descent (descriptor)": {"search": "descent", "objective": "descriptor"}}
+SEARCHES = {"localise (photometric)": {"search": "localise", "objective": "photometric"}, "localise (descriptor)": {"search": "localise", "objective": "descriptor"},
+            "descent (descriptor)": {"search": "descent", "objective": "descriptor"}}
 
 
 def main() -> None:

@@ -259,8 +259,9 @@ def drive_toward(state: np.ndarray, target: np.ndarray, motion, tolerance: tuple
     line; None once within `tolerance` (metres in x-y, half of it in z, radians in yaw: a move smaller than that
     would chase the actuation's own slip). Path cost counts metres, not turns, so the robot turns until one of the
     directions it can translate in (forward, back, and sideways where it has vy) points at the target's x-y (to
-    within half the tolerance at its end), the one needing the least turn, then moves along it; then closes the
-    height gap, then turns to the target's heading."""
+    within half the tolerance at its end), the one needing the least turn, then moves along it (a robot with vy
+    closes a gap under twice the tolerance along its body axes, without turning); then closes the height gap, then
+    turns to the target's heading."""
     state, target = np.asarray(state, dtype=np.float64), np.asarray(target, dtype=np.float64)
     b = motion.bounds
     gap = target[:3] - state[:3]
@@ -271,7 +272,8 @@ def drive_toward(state: np.ndarray, target: np.ndarray, motion, tolerance: tuple
         turns = [wrap_angle(bearing - offset - state[3]) for _, _, offset in directions]
         k = int(np.argmin(np.abs(turns)))
         axis, sign, _ = directions[k]
-        if abs(turns[k]) > np.arctan2(tolerance[0] / 2.0, dist) and b[3] > 0:  # off the line by more than half the tolerance
+        near = dist <= 2.0 * tolerance[0] and b[1] > 0  # a short gap a sideways robot closes along its body axes
+        if abs(turns[k]) > np.arctan2(tolerance[0] / 2.0, dist) and b[3] > 0 and not near:  # off the line by over half the tolerance
             return motion.project(np.array([0.0, 0.0, 0.0, turns[k]]))
         u = np.zeros(4)
         u[axis] = sign * dist * np.cos(turns[k])

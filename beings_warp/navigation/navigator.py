@@ -124,7 +124,7 @@ class NavigatorConfig:
     near: float | None = None
     far: float | None = None
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the best view elsewhere by arrival_slack
-    arrival_slack: float = 0.1
+    arrival_slack: float = 0.05  # set on the dev split with the localising last mile (docs/results.md, "What was tuned on what")
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
     # ours: a commanded translation that covered less than this share of its length along its direction did not
     # happen; its far end becomes an obstacle for the planner (`blocked_move`, MonteCarloMPC.mark_blocked); 0: never
