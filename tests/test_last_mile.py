@@ -10,7 +10,7 @@ from beings_warp.navigation.goal_pose import GoalPoseConfig, estimate_goal_pose
 from beings_warp.navigation.last_mile import LastMile, LastMileConfig, drive_toward
 from beings_warp.navigation.motion import BlimpModel, GroundRobotModel
 from beings_warp.navigation.photometric import photometric_dissimilarity
-from beings_warp.navigation.similarity import VladConfig, VladExtractor
+from beings_warp.navigation.similarity import VladConfig, VladExtractor, dissimilarity
 from beings_warp.scene.occupancy import Occupancy
 from beings_warp.scene.synthetic import demo_room
 
@@ -108,14 +108,22 @@ def test_localise_ends_at_the_goal_pose(room, one_device):
         u = lm.step(state)
         if u is None:
             break
+        assert np.count_nonzero(u) == 1 and np.all(np.abs(u) <= motion.bounds + 1e-12)  # one axis a move, within its bound
         nxt = motion.rollout(state, u[None, None])[0, 0]
         assert not occ.occupied(nxt[None, :3])[0]
         state = nxt
-    assert u is None and lm.steps <= lm.config.max_steps
+    assert u is None
     assert np.linalg.norm(state[:3] - goal[:3]) < 0.1 and abs((state[3] - goal[3] + np.pi) % (2 * np.pi) - np.pi) < 0.1, state - goal
-    assert lm.last_dissimilarity is not None and lm.last_dissimilarity[0] < 0.1  # D where it stopped, for the arrival check
+    here = float(dissimilarity(extractor.describe(goal_rgb), extractor.describe(renderer.render(state[None]).rgb)).numpy()[0])
+    assert lm.last_dissimilarity[0] == pytest.approx(here, abs=1e-6) and here < 0.1  # D where it stopped, for the arrival check
+    # a robot that cannot change height: the estimate keeps the robot's z, every pose tried too
+    ground = LastMile(renderer, extractor, occ, GroundRobotModel(), extractor.describe(goal_rgb), lo, hi, LastMileConfig(), goal_image=goal_rgb.numpy()[0])
+    pose = ground.estimate(goal + np.array([0.3, 0.2, 0.15, 0.2]), GoalPoseConfig(iterations=3))
+    assert pose[2] == pytest.approx(goal[2] + 0.15) and np.all(ground.last_candidates[:, 2] == pose[2])
     with pytest.raises(ValueError, match="needs the goal image"):
         LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig())
+    with pytest.raises(ValueError, match=r"finite RGB image \(H, W, 3\), got shape \(36, 48\)"):
+        LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig(), goal_image=np.zeros((36, 48)))
 
 
 def test_descent_approaches_the_goal_and_stops(room, one_device):
@@ -160,7 +168,9 @@ def test_last_mile_config_is_checked():
     with pytest.raises(ValueError, match="max_steps"):
         LastMileConfig(max_steps=-1)
     for bad, match in ((dict(search="grid"), "search must be one of localise, descent"), (dict(objective="ssd"), "objective must be one of"),
-                       (dict(rounds=0), "rounds"), (dict(tolerance=(0.03,)), "tolerance"), (dict(refine=0.0), "refine")):
+                       (dict(rounds=0), "rounds"), (dict(tolerance=(0.03,)), "tolerance"), (dict(refine=0.0), "refine"),
+                       (dict(tolerance=0.06), "tolerance must be"), (dict(fractions=0.5), "fractions"), (dict(fractions=("a",)), "fractions"),
+                       (dict(goal_pose={}), "goal_pose must be a GoalPoseConfig")):
         with pytest.raises(ValueError, match=match):
             LastMileConfig(**bad)
     with pytest.raises(ValueError, match="elites"):

@@ -28,7 +28,7 @@ class GoalPoseConfig:
     elites: int = 12  # the least-E poses the Gaussian is refitted to
     iterations: int = 10  # rounds
     spread: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.3)  # first std of dx: x, y, z (m), yaw (rad)
-    floor: tuple[float, float, float, float] = (0.01, 0.01, 0.005, 0.01)  # added to the refitted std: no collapse
+    floor: tuple[float, float, float, float] = (0.01, 0.01, 0.005, 0.01)  # std whose square is added to the refit: no collapse
 
     def __post_init__(self) -> None:
         check_int("GoalPoseConfig", "population", self.population, 2)
@@ -38,7 +38,7 @@ class GoalPoseConfig:
             raise ValueError(f"GoalPoseConfig.elites ({self.elites}) must not exceed population ({self.population})")
         for name in ("spread", "floor"):
             values = getattr(self, name)
-            if len(values) != 4:
+            if not isinstance(values, (tuple, list)) or len(values) != 4:
                 raise ValueError(f"GoalPoseConfig.{name} must hold 4 values (x, y, z, yaw), got {values}")
             for v in values:
                 check_number("GoalPoseConfig", name, v, 0.0)

@@ -8,7 +8,8 @@ image with a view. Two searches (`search`):
 
 - "localise" (default): estimate the goal pose g^ = argmin_x E(I_g, render(x)) near the robot by CEM
   (goal_pose.py), drive to it one control axis at a time, estimate again from there with a narrower spread
-  (`refine`), `rounds` estimates in all; arrived once an estimate lies within `tolerance` of the robot.
+  (`refine`), `rounds` estimates in all; arrived once the robot stands within `tolerance` of the last estimate
+  (metres in x-y, half of them in height, radians in yaw) or an estimate lies within it.
 - "descent": greedy motion primitives,
 
       u* = argmin_{u in U_prim} E(I_g, render(F(s, u))) + lambda |u|_translation,   U_prim = {+-b_a, +-b_a / 2, ...} per axis a,
@@ -71,8 +72,10 @@ class LastMileConfig:
         check_number("LastMileConfig", "blur", self.blur, 0.0)
         check_int("LastMileConfig", "rounds", self.rounds, 1)
         check_number("LastMileConfig", "refine", self.refine, 0.0, open_low=True)
-        if len(self.tolerance) != 2:
-            raise ValueError(f"LastMileConfig.tolerance must be (metres, radians), got {self.tolerance}")
+        if not isinstance(self.goal_pose, GoalPoseConfig):
+            raise ValueError(f"LastMileConfig.goal_pose must be a GoalPoseConfig, got {self.goal_pose!r}")
+        if not isinstance(self.tolerance, (tuple, list)) or len(self.tolerance) != 2:
+            raise ValueError(f"LastMileConfig.tolerance must be (metres, radians), got {self.tolerance!r}")
         for v in self.tolerance:
             check_number("LastMileConfig", "tolerance", v, 0.0, open_low=True)
         if self.margin is not None:
@@ -81,7 +84,8 @@ class LastMileConfig:
             check_number("LastMileConfig", "metre_price", self.metre_price, 0.0)
         if self.contractions is not None:
             check_int("LastMileConfig", "contractions", self.contractions, 0)
-        if not self.fractions or any(not 0.0 < f <= 1.0 for f in self.fractions):
+        if (not isinstance(self.fractions, (tuple, list)) or not self.fractions
+                or any(not isinstance(f, (int, float)) or not 0.0 < f <= 1.0 for f in self.fractions)):
             raise ValueError(f"LastMileConfig.fractions must be in (0, 1], got {self.fractions}")
 
     @property
@@ -113,7 +117,10 @@ class LastMile:
         if config.objective == "photometric":
             if goal_image is None:
                 raise ValueError("LastMile: the photometric objective needs the goal image (goal_image=...)")
-            self.goal_view = view_sized(goal_image, renderer.camera.width, renderer.camera.height)
+            goal = np.asarray(goal_image)
+            if goal.ndim != 3 or goal.shape[2] != 3 or not np.all(np.isfinite(goal)):
+                raise ValueError(f"LastMile: goal_image must be a finite RGB image (H, W, 3), got shape {goal.shape}")
+            self.goal_view = view_sized(goal, renderer.camera.width, renderer.camera.height)
         self.rng = np.random.default_rng(seed)
         self.steps = 0
         self.scale = 1.0  # descent: the primitives' size now, a fraction of `fractions` (halved by each contraction)
@@ -189,8 +196,8 @@ class LastMile:
                 self.target = None
                 continue
             end = self.motion.rollout(state, u[None, None])[:, 0]
-            if not self._free(state, end)[0]:  # the way to the estimate crosses the map's obstacles: stay
-                self.target = None
+            if not self._free(state, end)[0]:  # the way to the estimate crosses the map's obstacles: stay, arrived
+                self.target, self.rounds = None, cfg.rounds
                 return self._arrive(state)
             return u
 
@@ -204,7 +211,8 @@ class LastMile:
                 e[ok] = self._render_scores(poses[ok])[1]
             return e
 
-        movable = np.array([True, True, 2 in self.motion.axes, True])
+        axes = self.motion.axes
+        movable = np.array([0 in axes or 1 in axes, 0 in axes or 1 in axes, 2 in axes, 3 in axes])
         pose, _, tried = estimate_goal_pose(cost, state, config, self.rng, movable)
         self.last_candidates, self.last_dissimilarity, self.last_objective = tried, None, None
         return pose
@@ -277,7 +285,8 @@ def drive_toward(state: np.ndarray, target: np.ndarray, motion, tolerance: tuple
             return motion.project(np.array([0.0, 0.0, 0.0, turns[k]]))
         u = np.zeros(4)
         u[axis] = sign * dist * np.cos(turns[k])
-        return motion.project(u)
+        if abs(u[axis]) > 1e-6:  # (a robot that cannot turn may have no axis along the gap: then height and heading)
+            return motion.project(u)
     if abs(gap[2]) > tolerance[0] / 2.0 and b[2] > 0:
         return motion.project(np.array([0.0, 0.0, gap[2], 0.0]))
     turn = wrap_angle(target[3] - state[3])

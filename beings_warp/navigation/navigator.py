@@ -344,7 +344,7 @@ class StepInfo:
     reached: bool
     plan: PlanResult | None
     seconds: float
-    stage: str = "search"  # "search" (MPC), "last_mile" (descent of rendered D), "approach" (to the map's best view) or "reached"
+    stage: str = "search"  # "search" (MPC), "last_mile" (to the estimated goal pose), "approach" (to the map's best view) or "reached"
     control: np.ndarray | None = None
 
 

@@ -3,7 +3,8 @@
 A global descriptor's D is built to recognise a place, not to measure how far a view is from a pose: near the
 goal it is flat and bumpy (local minima a few centimetres apart). Direct image alignment compares the pixels
 themselves after a Gaussian blur G_sigma, whose width sets how far the comparison still sees the goal; the zero-mean
-normalised cross-correlation (ZNCC) makes it blind to a camera's gain and offset per colour channel:
+normalised cross-correlation (ZNCC) makes it blind to a camera's offset per colour channel and to one gain shared by
+the channels (a white balance that scales the channels apart still counts):
 
     g~ = (G_sigma * I - mean_c) / || G_sigma * I - mean_c ||,    P(I_g, I) = (1 - <g~_g, g~>) / 2   in [0, 1],
 
