@@ -2,7 +2,7 @@
 
 Every strategy has `step(image, pose, depth=None) -> control`, `reached`, `history` and `stage` like `Navigator`,
 and all share its perception: D(I_g, I) of the observation with the same VLAD. The stop rule: D < epsilon ends the
-search; then the rendered last-mile descent where the strategy was given one (`last_mile=True`: only a prior that
+search; then the rendered last mile (last_mile.py) where the strategy was given one (`last_mile=True`: only a prior that
 has the 3DGS can render it), else the episode ends there. They differ in where they go next:
 
 - `Directly`: to the prior's best guess of the goal pose, then turn to its heading, and stop there. The paper's

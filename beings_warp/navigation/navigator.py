@@ -11,14 +11,14 @@ Each step: D(I_g, I) of the observation (q = 1 - D, kernels/mpc.py
 `q_from_dissimilarity_np`); while D >= epsilon the belief is revised at the
 robot's cell and heading bin with q and the Monte Carlo MPC plans (the search
 stage). A commanded move that did not happen (`blocked_move`) marks its way
-blocked for the planner, so no blocked move is repeated. Once D < epsilon the last mile begins (last_mile.py): a
-greedy descent of rendered D to its local minimum; then the goal is reached
+blocked for the planner, so no blocked move is repeated. Once D < epsilon the last mile begins (last_mile.py): the
+goal pose estimated in the rendered domain near the robot and driven to; then the goal is reached
 and the control is zero.
 
 Arrival check (ours, `verify_arrival`): the similarity prior has already
-rendered the map at every cell and heading. If the descent ends where rendered D
-exceeds a rival view's D by `arrival_slack`, the robot sits in a local minimum
-of D that the map says is not the goal: it drives (stage "approach", a
+rendered the map at every cell and heading. If the last mile ends where rendered D
+exceeds a rival view's D by `arrival_slack`, the robot sits at a place
+that the map says is not the goal: it drives (stage "approach", a
 free-space path) to the rival's pose and runs the last mile again from there, at
 most `arrival_retries` times. The rival (`best_view_elsewhere`, best_view.py):
 the least D on a local grid around the prior's `best_view.candidates` best cells
