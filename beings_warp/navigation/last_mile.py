@@ -34,7 +34,7 @@ import numpy as np
 from beings_warp.checks import check_int, check_number
 from beings_warp.navigation.goal_pose import GoalPoseConfig, estimate_goal_pose
 from beings_warp.navigation.motion import wrap_angle
-from beings_warp.navigation.photometric import photometric_dissimilarity
+from beings_warp.navigation.photometric import dissimilarity_to_normalised, normalised_blur
 from beings_warp.navigation.similarity import dissimilarity
 
 OBJECTIVES = ("photometric", "descriptor")
@@ -121,6 +121,7 @@ class LastMile:
             if goal.ndim != 3 or goal.shape[2] != 3 or not np.all(np.isfinite(goal)):
                 raise ValueError(f"LastMile: goal_image must be a finite RGB image (H, W, 3), got shape {goal.shape}")
             self.goal_view = view_sized(goal, renderer.camera.width, renderer.camera.height)
+            self._goal_normalised = normalised_blur(self.goal_view[None], self._sigma)[0]  # g~_g, once
         self.rng = np.random.default_rng(seed)
         self.steps = 0
         self.scale = 1.0  # descent: the primitives' size now, a fraction of `fractions` (halved by each contraction)
@@ -147,13 +148,24 @@ class LastMile:
 
     # -- E of rendered views ---------------------------------------------------------------------------------
 
+    @property
+    def _sigma(self) -> float:
+        """The photometric blur in pixels of the renderer's camera."""
+        return self.config.blur * self.renderer.camera.width
+
     def _render_scores(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(D, E) of the views rendered at `poses` (P, 4)."""
         rgb = self.renderer.render(poses).rgb
         dis = dissimilarity(self.goal_descriptor, self.extractor.describe(rgb)).numpy().astype(np.float64)
         if self.goal_view is None:
             return dis, dis
-        return dis, photometric_dissimilarity(self.goal_view, rgb.numpy(), self.config.blur * self.renderer.camera.width)
+        return dis, dissimilarity_to_normalised(self._goal_normalised, rgb.numpy(), self._sigma)
+
+    def _render_objective(self, poses: np.ndarray) -> np.ndarray:
+        """E alone of the views rendered at `poses` (P, 4): the CEM's cost, with no descriptor where E is P."""
+        if self.goal_view is None:
+            return self._render_scores(poses)[1]
+        return dissimilarity_to_normalised(self._goal_normalised, self.renderer.render(poses).rgb.numpy(), self._sigma)
 
     def _admissible(self, poses: np.ndarray) -> np.ndarray:
         """(P,) bool: the pose lies inside the search box and out of the occupancy."""
@@ -208,7 +220,7 @@ class LastMile:
             ok = self._admissible(poses)
             e = np.full(len(poses), np.inf)
             if ok.any():
-                e[ok] = self._render_scores(poses[ok])[1]
+                e[ok] = self._render_objective(poses[ok])
             return e
 
         axes = self.motion.axes

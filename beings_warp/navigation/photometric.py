@@ -32,7 +32,12 @@ def normalised_blur(images: np.ndarray, sigma: float) -> np.ndarray:
 def photometric_dissimilarity(goal: np.ndarray, views: np.ndarray, sigma: float) -> np.ndarray:
     """P(I_g, I) (V,) of each view (V, H, W, 3) against the goal image (H, W, 3): (1 - ZNCC of the blurred images) / 2.
     A view of one flat colour (no structure to correlate) scores 1/2."""
-    g = normalised_blur(np.asarray(goal)[None], sigma)[0]
+    return dissimilarity_to_normalised(normalised_blur(np.asarray(goal)[None], sigma)[0], views, sigma)
+
+
+def dissimilarity_to_normalised(goal_normalised: np.ndarray, views: np.ndarray, sigma: float) -> np.ndarray:
+    """P of each view against a goal already through `normalised_blur` (g~_g, (H, W, 3)): a caller comparing many
+    batches with one goal prepares it once."""
     v = normalised_blur(views, sigma)
-    zncc = np.einsum("vhwc,hwc->v", v.astype(np.float64), g.astype(np.float64))
+    zncc = np.einsum("vhwc,hwc->v", v.astype(np.float64), np.asarray(goal_normalised, dtype=np.float64))
     return np.clip((1.0 - zncc) / 2.0, 0.0, 1.0)  # (rounding can carry a ZNCC of 1 just past it)
