@@ -60,8 +60,10 @@ def test_cem_finds_the_floor_of_a_tilted_valley():
 
     pose, e, tried = estimate_goal_pose(cost, state, GoalPoseConfig(iterations=10), rng, np.array([True, True, False, True]))
     assert np.abs(pose - g)[[0, 1, 3]].max() < 0.03 and pose[2] == state[2]
-    assert e == pytest.approx(float(cost(pose[None])[0])) and e <= float(cost(state[None])[0])
     assert len(tried) == 10 * GoalPoseConfig().population and np.all(tried[:, 2] == state[2])
+    e_tried = cost(tried)
+    assert np.isfinite(e) and e == pytest.approx(float(cost(pose[None])[0])) and e == pytest.approx(float(e_tried.min()))  # the best of all tried
+    assert np.isinf(e_tried).any()  # the refused side was sampled, and never chosen
 
 
 @pytest.mark.parametrize("motion", [BlimpModel(), GroundRobotModel()], ids=["blimp", "ground"])
@@ -124,6 +126,32 @@ def test_localise_ends_at_the_goal_pose(room, one_device):
         LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig())
     with pytest.raises(ValueError, match=r"finite RGB image \(H, W, 3\), got shape \(36, 48\)"):
         LastMile(renderer, extractor, occ, motion, extractor.describe(goal_rgb), lo, hi, LastMileConfig(), goal_image=np.zeros((36, 48)))
+
+
+def test_refinement_rounds_estimate_again_from_the_first_estimate(room, one_device):
+    """rounds = 2: once at the first estimate, a second CEM with its spread times `refine`, started where the robot
+    drove to; then arrival, with no third estimate."""
+    renderer, extractor, occ, lo, hi = _toy_navigation(room, one_device)
+    goal = np.array([0.8, -0.6, 1.2, 0.4])
+    goal_rgb = renderer.render(goal[None]).rgb
+    cfg = LastMileConfig(rounds=2, refine=0.25, goal_pose=GoalPoseConfig(population=48, elites=6, iterations=3))
+    lm = LastMile(renderer, extractor, occ, BlimpModel(), extractor.describe(goal_rgb), lo, hi, cfg, goal_image=goal_rgb.numpy()[0], seed=5)
+    calls = []
+    estimate = lm.estimate
+    lm.estimate = lambda state, config: calls.append((state.copy(), config)) or estimate(state, config)
+    state = goal + np.array([0.25, 0.0, 0.0, 0.2])
+    for _ in range(cfg.max_steps + 1):
+        u = lm.step(state)
+        if u is None:
+            break
+        state = lm.motion.rollout(state, u[None, None])[0, 0]
+    assert u is None and len(calls) == 2 and lm.rounds == 2
+    assert calls[0][1] == cfg.goal_pose and np.array_equal(calls[0][0], goal + np.array([0.25, 0.0, 0.0, 0.2]))
+    assert calls[1][1].spread == pytest.approx(tuple(0.25 * s for s in cfg.goal_pose.spread))
+    assert np.linalg.norm(calls[1][0][:3] - goal[:3]) < 0.2  # from where the robot drove to, near the goal
+    assert lm.step(state) is None and len(calls) == 2  # arrived: no third estimate
+    lm.restart()
+    assert lm.rounds == 0 and lm.target is None and lm.steps == 0
 
 
 def test_descent_approaches_the_goal_and_stops(room, one_device):

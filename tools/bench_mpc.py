@@ -40,7 +40,6 @@ from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa:
 from beings_warp.render.camera import Camera  # noqa: E402
 from beings_warp.render.renderer import Renderer  # noqa: E402
 
-
 BIG_SPLATS = "big-splats"  # --scene's name for the synthetic room of large splats
 BIG_SPLATS_START = (0.0, 0.0, 1.2, 0.0)  # its start and goal poses (x, y, z, yaw)
 BIG_SPLATS_GOAL = (2.0, 0.3, 1.2, 2.8)

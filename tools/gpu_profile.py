@@ -33,8 +33,8 @@ import warp as wp  # noqa: E402
 from bench_render import machine_name  # noqa: E402
 
 from beings_warp import Camera, RenderConfig, Renderer  # noqa: E402
-from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.evaluation.bench import field_views, random_poses, room_with, time_call  # noqa: E402
 from beings_warp.navigation.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig  # noqa: E402

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.device import resolve_device  # noqa: E402
+from beings_warp.evaluation import catalog as scenes  # noqa: E402
 from beings_warp.evaluation.bench import machine_name, time_call  # noqa: E402
 from beings_warp.navigation.mpc import MPCConfig  # noqa: E402
 from beings_warp.navigation.navigator import Navigator, NavigatorConfig, prediction_for  # noqa: E402

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from beings_warp.checks import check_int, check_number
+from beings_warp.scene.occupancy import free_in_box
 
 
 @dataclass(frozen=True)
@@ -79,9 +80,7 @@ def refine_best_view(describe_poses, goal_dissimilarity, samples: np.ndarray, of
     among the poses)."""
     poses = (samples[:, None, :] + offsets[None, :, :]).reshape(-1, 4)
     poses[:, 3] = (poses[:, 3] + np.pi) % (2.0 * np.pi) - np.pi
-    keep = np.all((poses[:, :3] >= lo) & (poses[:, :3] <= hi), axis=1)
-    keep[keep] = ~np.asarray(occupied(poses[keep, :3]), dtype=bool)
-    poses = poses[keep]
+    poses = poses[free_in_box(poses, occupied, lo, hi)]
     if len(poses) == 0:
         raise ValueError("refine_best_view: no candidate pose is free and inside the search box")
     d = np.asarray(goal_dissimilarity(describe_poses(poses)), dtype=np.float64)

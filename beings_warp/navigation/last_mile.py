@@ -36,6 +36,7 @@ from beings_warp.navigation.goal_pose import GoalPoseConfig, estimate_goal_pose
 from beings_warp.navigation.motion import wrap_angle
 from beings_warp.navigation.photometric import dissimilarity_to_normalised, normalised_blur
 from beings_warp.navigation.similarity import dissimilarity
+from beings_warp.scene.occupancy import free_in_box
 
 OBJECTIVES = ("photometric", "descriptor")
 SEARCHES = ("localise", "descent")
@@ -169,19 +170,15 @@ class LastMile:
 
     def _admissible(self, poses: np.ndarray) -> np.ndarray:
         """(P,) bool: the pose lies inside the search box and out of the occupancy."""
-        inside = np.all((poses[:, :3] >= self.search_lo) & (poses[:, :3] <= self.search_hi), axis=1)
-        out = inside.copy()
-        if inside.any():
-            out[inside] = ~np.asarray(self.occupancy.occupied(poses[inside, :3]), dtype=bool)
-        return out
+        return free_in_box(poses, self.occupancy.occupied, self.search_lo, self.search_hi)
 
     def _free(self, start: np.ndarray, ends: np.ndarray, checks: int = 4) -> np.ndarray:
-        """(C,) bool: each move start -> ends[c] stays inside the search bounds and out of the occupancy."""
-        inside = np.all((ends[:, :3] >= self.search_lo) & (ends[:, :3] <= self.search_hi), axis=1)
+        """(C,) bool: each move start -> ends[c] ends inside the search box and its `checks` points along the way
+        (the end among them) are out of the occupancy."""
         t = np.arange(1, checks + 1)[None, :, None] / checks
         pts = start[None, None, :3] + (ends[:, None, :3] - start[None, None, :3]) * t  # (C, checks, 3)
         hit = self.occupancy.occupied(pts.reshape(-1, 3)).reshape(len(ends), checks).any(axis=1)
-        return inside & ~hit
+        return self._admissible(ends) & ~hit
 
     def _arrive(self, state: np.ndarray) -> None:
         """Arrived at `state`: its rendered D (and E) kept for the arrival check."""

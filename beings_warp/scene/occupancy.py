@@ -301,6 +301,16 @@ def layer_range(origin: np.ndarray, voxel: float, shape, lo, hi, z: float) -> tu
     return a, b
 
 
+def free_in_box(points, occupied, lo, hi) -> np.ndarray:
+    """(N,) bool: each point (N, >= 3) lies inside the box [lo, hi] and `occupied(points)` says it is free (only the
+    points inside are looked up)."""
+    p = np.atleast_2d(np.asarray(points, dtype=np.float64))[:, :3]
+    out = np.all((p >= np.asarray(lo, dtype=np.float64)) & (p <= np.asarray(hi, dtype=np.float64)), axis=1)
+    if out.any():
+        out[out] = ~np.asarray(occupied(p[out]), dtype=bool)
+    return out
+
+
 def free_share(occupied: np.ndarray) -> float:
     """The share of free voxels of a block (any shape, nonzero = occupied): |{free}| / |block|; 0 for an empty
     block (nothing free to stand in)."""
