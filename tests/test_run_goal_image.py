@@ -103,21 +103,26 @@ def test_a_goal_image_run_reaches_the_photos_pose(capture, tmp_path, capsys, one
         assert rows.get(entity) == n, (entity, rows.get(entity))
 
 
-def test_the_same_run_from_python(capture, tmp_path, one_device, monkeypatch):
-    """sim.run_goal_image with the photo as an array: the robot simulated over the splats, collisions from the map."""
+@pytest.mark.parametrize("epsilon", [None, 0.35], ids=["default", "last-mile-from-start"])
+def test_the_same_run_from_python(capture, tmp_path, one_device, monkeypatch, epsilon):
+    """sim.run_goal_image with the photo as an array: the robot simulated over the splats, collisions from the map.
+    With epsilon 0.35, D at START (0.57 m, 0.5 rad from the photo) is already under it, so the last mile starts at the
+    first step from where it is: the case a GPU's D (just under 0.3 at START) gives at the default epsilon."""
     import beings_warp.evaluation.catalog as scenes
     from beings_warp.evaluation.sim import CameraGap, run_goal_image
 
     monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path / "cache"))
     field = scenes.load(capture / "room.toml")
     photo = cv2.imread(str(capture / "goal.png"))[..., ::-1]
-    config = NavigatorConfig(mpc=MPCConfig(num_samples=8, horizon=3), prediction_lod=2.0, fast_math=False)
+    config = NavigatorConfig(mpc=MPCConfig(num_samples=8, horizon=3), prediction_lod=2.0, fast_math=False, **({} if epsilon is None else {"epsilon": epsilon}))
     steps = []
     rec = run_goal_image(
         field, photo, START, config, device=one_device, max_steps=12, camera_gap=CameraGap(), on_step=lambda step, robot, nav, info: steps.append(step)
     )
     assert rec.reached and rec.goal_image == "<array 48 x 64>" and steps == list(range(rec.steps + 1)) and rec.step_limit == 12
-    assert np.linalg.norm(np.array(rec.poses[-1][:3]) - GOAL[:3]) < 0.3
+    assert np.linalg.norm(np.array(rec.poses[-1][:3]) - GOAL[:3]) < 0.3 and _yaw_error(rec.poses[-1][3], GOAL[3]) < 0.3, rec.poses[-1]
+    if epsilon is not None:
+        assert rec.stages[0] != "search" and rec.dissimilarity[0] < epsilon, (rec.stages, rec.dissimilarity[0])
 
 
 def test_goal_image_errors_are_one_line(capture, tmp_path, capsys, one_device):
