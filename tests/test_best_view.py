@@ -118,3 +118,17 @@ def test_the_best_view_elsewhere_lies_apart_and_is_a_renders_d(one_device):
                            NavigatorConfig(vlad=VladConfig(fit_views=16, words=4), prior_yaws=4, best_view=BestViewConfig(candidates=3, apart=100.0)),
                            device=one_device)
     assert everywhere.best_view_elsewhere(here) is None  # no cell that far
+
+
+def test_an_arrival_stands_where_localised_e_here_is_within_the_margin_of_the_rivals():
+    """arrival_localised: E_here <= E_rival + margin, each E the least the CEM finds near that pose, on random values."""
+    from beings_warp.navigation.navigator import arrival_localised
+
+    rng = np.random.default_rng()
+    for _ in range(50):
+        here, rival = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)
+        e = {tuple(here): rng.uniform(0, 0.2), tuple(rival): rng.uniform(0, 0.2)}
+        margin = rng.uniform(0, 0.05)
+        asked = []
+        stands = arrival_localised(lambda p: asked.append(tuple(p)) or e[tuple(p)], here, rival, margin)
+        assert stands == (e[tuple(here)] <= e[tuple(rival)] + margin) and set(asked) == {tuple(here), tuple(rival)}

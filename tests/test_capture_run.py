@@ -90,15 +90,18 @@ def check_arrival(rec: dict, goal: np.ndarray) -> None:
     assert rec["config"]["near"] == 0.2 and rec["config"]["far"] == 1000.0  # the manifest's [camera] near and far
 
 
-def test_an_object_capture_runs_to_the_photos_pose(tmp_path, capsys, one_device, monkeypatch):
+@pytest.mark.parametrize("seed", [0, 2])
+def test_an_object_capture_runs_to_the_photos_pose(tmp_path, capsys, one_device, monkeypatch, seed):
     """The figure on its ground disc, imported with --scale (1/37 m per PLY unit): the photo 1.2 m from the figure
-    looking at it, the start 0.62 m further out and 0.2 rad off."""
+    looking at it, the start 0.62 m further out and 0.2 rad off. With the run's seed 2 the last mile stops 0.06 m /
+    0.09 rad from the photo, where D's grids rank a look-alike 2.4 m round the ring better; the localised comparison
+    (NavigatorConfig.arrival_margin) keeps the arrival."""
     monkeypatch.setenv("BEINGS_CACHE_DIR", str(tmp_path / "cache"))
     (tmp_path / "capture").mkdir()
     cap = object_capture(tmp_path / "capture", seed=5)
     goal_true, start_true = (-0.849, 0.849, 1.10, -0.785), (-1.394, 1.139, 1.05, -0.585)
     rec, goal = run_chain(cap, cap.cameras["inria"], ["--scale", repr(1.0 / cap.units_per_metre)], goal_true, start_true, tmp_path, one_device,
-                          capsys, ["--no-camera-gap"])
+                          capsys, ["--no-camera-gap", "--seed", str(seed)])
     check_arrival(rec, goal)
 
 

@@ -154,6 +154,33 @@ def test_refinement_rounds_estimate_again_from_the_first_estimate(room, one_devi
     assert lm.rounds == 0 and lm.target is None and lm.steps == 0
 
 
+def test_least_objective_near_localises_without_touching_the_last_mile(room, one_device):
+    """The arrival check's E near a pose (`least_objective_near`): the least E of the admissible poses the goal-pose CEM
+    tries around it, with draws of its own: the same value twice, the last mile's draws and kept results untouched;
+    E at its pose is the blurred ZNCC by the definition; from 0.25 m and 0.2 rad off the goal it finds the goal's
+    basin (E well below E where it started)."""
+    renderer, extractor, occ, lo, hi = _toy_navigation(room, one_device)
+    goal = np.array([0.8, -0.6, 1.2, 0.4])
+    goal_rgb = renderer.render(goal[None]).rgb
+    cfg = LastMileConfig(goal_pose=GoalPoseConfig(population=48, elites=6, iterations=4))
+    lm = LastMile(renderer, extractor, occ, BlimpModel(), extractor.describe(goal_rgb), lo, hi, cfg, goal_image=goal_rgb.numpy()[0], seed=7)
+    start = goal + np.array([0.25 * np.cos(1.0), 0.25 * np.sin(1.0), 0.0, 0.2])
+    rng_before, kept = lm.rng.bit_generator.state, (lm.last_candidates, lm.last_dissimilarity, lm.last_objective)
+    seen = []
+    objective = lm._admissible_objective
+    lm._admissible_objective = lambda poses: seen.append((poses.copy(), e := objective(poses))) or e
+    e = lm.least_objective_near(start)
+    assert lm.rng.bit_generator.state == rng_before and (lm.last_candidates, lm.last_dissimilarity, lm.last_objective) == kept
+    poses, values = np.concatenate([p for p, _ in seen]), np.concatenate([v for _, v in seen])
+    assert len(poses) == 4 * 48 and e == values.min()
+    best = poses[np.argmin(values)]
+    sigma = cfg.blur * renderer.camera.width
+    assert e == pytest.approx(zncc_reference(goal_rgb.numpy()[0], renderer.render(best[None]).rgb.numpy()[0], sigma), abs=2e-5)
+    e_start = zncc_reference(goal_rgb.numpy()[0], renderer.render(start[None]).rgb.numpy()[0], sigma)
+    assert e < 0.5 * e_start, (e, e_start)
+    assert lm.least_objective_near(start) == e  # its own draws, the same each call
+
+
 def test_descent_approaches_the_goal_and_stops(room, one_device):
     renderer, extractor, occ, lo, hi = _toy_navigation(room, one_device)
     goal = np.array([0.8, -0.6, 1.2, 0.4])

@@ -124,6 +124,7 @@ class LastMile:
             self.goal_view = view_sized(goal, renderer.camera.width, renderer.camera.height)
             self._goal_normalised = normalised_blur(self.goal_view[None], self._sigma)[0]  # g~_g, once
         self.rng = np.random.default_rng(seed)
+        self.seed = seed
         self.steps = 0
         self.scale = 1.0  # descent: the primitives' size now, a fraction of `fractions` (halved by each contraction)
         self.rounds = 0  # localise: estimates made in this descent
@@ -212,19 +213,29 @@ class LastMile:
 
     def estimate(self, state: np.ndarray, config: GoalPoseConfig) -> np.ndarray:
         """g^: the least-E admissible pose CEM finds around `state` (the robot's reachable components only)."""
-
-        def cost(poses: np.ndarray) -> np.ndarray:
-            ok = self._admissible(poses)
-            e = np.full(len(poses), np.inf)
-            if ok.any():
-                e[ok] = self._render_objective(poses[ok])
-            return e
-
-        axes = self.motion.axes
-        movable = np.array([0 in axes or 1 in axes, 0 in axes or 1 in axes, 2 in axes, 3 in axes])
-        pose, _, tried = estimate_goal_pose(cost, state, config, self.rng, movable)
+        pose, _, tried = estimate_goal_pose(self._admissible_objective, state, config, self.rng, self._movable())
         self.last_candidates, self.last_dissimilarity, self.last_objective = tried, None, None
         return pose
+
+    def least_objective_near(self, pose: np.ndarray) -> float:
+        """min E over the admissible poses the goal-pose CEM tries around `pose` (the first estimate's spread), with
+        draws of its own (the same for every call), rendered only: the last mile's state and draws are untouched."""
+        rng = np.random.default_rng((self.seed, 1))
+        _, e, _ = estimate_goal_pose(self._admissible_objective, np.asarray(pose, dtype=np.float64), self.config.goal_pose, rng, self._movable())
+        return float(e)
+
+    def _admissible_objective(self, poses: np.ndarray) -> np.ndarray:
+        """E of the views at `poses` (P, 4), inf where the pose is outside the search box or in the occupancy."""
+        ok = self._admissible(poses)
+        e = np.full(len(poses), np.inf)
+        if ok.any():
+            e[ok] = self._render_objective(poses[ok])
+        return e
+
+    def _movable(self) -> np.ndarray:
+        """(4,) bool: the pose components (x, y, z, yaw) the robot can change."""
+        axes = self.motion.axes
+        return np.array([0 in axes or 1 in axes, 0 in axes or 1 in axes, 2 in axes, 3 in axes])
 
     # -- descent ----------------------------------------------------------------------------------------------
 

@@ -24,7 +24,10 @@ most `arrival_retries` times. The rival (`best_view_elsewhere`, best_view.py):
 the least D on a local grid around the prior's `best_view.candidates` best cells
 farther than `best_view.apart` from the robot, against the least D on the same
 grid around the robot (with 0 candidates: the prior's best sample D*, wherever it
-lies, against the last mile's D).
+lies, against the last mile's D). Before an arrival is rejected, both ends are
+localised (`arrival_localised`): the last mile's CEM around the robot and around
+the rival, rendered only; the arrival stands where E here is within
+`arrival_margin` of E there.
 """
 
 from __future__ import annotations
@@ -126,6 +129,10 @@ class NavigatorConfig:
     verify_arrival: bool = True  # ours: reject an arrival whose rendered D exceeds the best view elsewhere by arrival_slack
     arrival_slack: float = 0.05  # set on the dev split with the localising last mile (docs/results.md, "What was tuned on what")
     arrival_retries: int = 1  # approaches to the best view after a rejected arrival
+    # ours: an arrival that D rejects stands where E, localised by the last mile's CEM around the robot, is within this
+    # margin of E localised the same way around the rival view (both rendered only; `arrival_localised`); None: D alone
+    # decides. Set on the dev split's rejected arrivals and the object capture (docs/results.md, "What was tuned on what")
+    arrival_margin: float | None = 0.01
     # ours: a commanded translation that covered less than this share of its length along its direction did not
     # happen; its far end becomes an obstacle for the planner (`blocked_move`, MonteCarloMPC.mark_blocked); 0: never
     blocked_fraction: float = 0.5
@@ -166,6 +173,8 @@ class NavigatorConfig:
             check_number("NavigatorConfig", name, getattr(self, name), 0.0, open_low=True)
         check_number("NavigatorConfig", "robot_radius", self.robot_radius, 0.0)
         check_number("NavigatorConfig", "arrival_slack", self.arrival_slack, 0.0)
+        if self.arrival_margin is not None:
+            check_number("NavigatorConfig", "arrival_margin", self.arrival_margin, 0.0)
         check_number("NavigatorConfig", "blocked_fraction", self.blocked_fraction, 0.0, 1.0)
         check_number("NavigatorConfig", "blocked_radius", self.blocked_radius, 0.0)
         if not 0.0 < self.epsilon < 1.0:
@@ -204,6 +213,13 @@ def prediction_for(voxel: float | None = None, lod: float | None = None) -> dict
 
 # The shortest commanded translation (m) the blocked-move rule judges: below it, odometry noise could pass for a block
 MIN_BLOCKED_MOVE = 0.05
+
+
+def arrival_localised(least_e_near, here, rival, margin: float) -> bool:
+    """Whether an arrival at `here` stands against the `rival` view once both are localised: E_here <= E_rival +
+    margin, each E = min E of the poses the goal-pose CEM tries around it (`least_e_near(pose) -> float`). D's grids
+    compare poses as close to each side's minimum as their spacing lands them; E after the CEM compares the minima."""
+    return least_e_near(here) <= least_e_near(rival) + margin
 
 
 def blocked_move(start, control, reached, motion, fraction: float = 0.5) -> np.ndarray | None:
@@ -626,6 +642,8 @@ class Navigator:
             if d_here > d_best + cfg.arrival_slack:  # (the grid around the robot can only lower D here)
                 d_here = min(d_here, self.least_d_around(pose))
         if d_here <= d_best + cfg.arrival_slack:
+            return False
+        if cfg.arrival_margin is not None and arrival_localised(self.last_mile.least_objective_near, pose, target, cfg.arrival_margin):
             return False
         self.approach_target = np.asarray(target, dtype=np.float64).copy()
         return True
