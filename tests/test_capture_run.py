@@ -6,11 +6,10 @@ floaters and oversized splats (y-down frame, transforms.json, `--camera-height`)
 The photo's and the start's poses are places in the fixture's true world (metres, z up), mapped into the manifest's
 frame by M = world_from_ply ply_from_world (the import's similarity after the fixture's), so they stay where they are
 if the import's choice of yaw or centre changes. The run must end within ARRIVAL_M of the photo's position and
-ARRIVAL_YAW of its heading. On the CPU at 9c2660b and 0598502 alike, over seeds 0..2 and starts moved by 5 cm along x or y (9 runs
-each), the room's runs end at most 0.02 m / 0.00 rad from the photo's pose; 8 of the object's within 0.21 m / 0.17
-rad, and one (seed 2, the start as given) is sent by the arrival check to a view 2.4 m round the ring (the object's
-views look alike to D, and the arrival slack of 0.05 set on the dev split rejects its arrival at the photo;
-`python tools/capture_spread.py`).
+ARRIVAL_YAW of its heading. On the CPU at 432b27d, over seeds 0..2 and starts moved by 5 cm along x or y (9 runs
+each), the room's runs end at most 0.02 m / 0.00 rad from the photo's pose, the object's at most 0.21 m / 0.17 rad
+(`python tools/capture_spread.py`); without the localised arrival check (NavigatorConfig.arrival_margin = None) the
+object's run seed 2 from the start as given is sent to a look-alike 2.4 m round the ring.
 
 They are photos the VLAD can place; not every photo is: on the room a photo of a bare wall matches the same wall
 seen from further away, and on the object every view of the figure from its ring looks alike to D, an orderless
