@@ -129,8 +129,10 @@ def test_overrides_set_nested_navigator_fields_and_refuse_bad_names():
     cfg = with_overrides(NavigatorConfig(), {"mpc.goal_weight": str(w), "epsilon": eps, "belief_yaws": "4", "mpc.straight_lines": "false"})
     assert cfg.mpc.goal_weight == w and cfg.epsilon == eps and cfg.belief_yaws == 4 and cfg.mpc.straight_lines is False
     assert cfg.mpc.num_samples == NavigatorConfig().mpc.num_samples  # the rest as it was
+    off = with_overrides(NavigatorConfig(), {"arrival_margin": "None", "prediction_lod": str(w / 100)})  # an optional field off, or set
+    assert off.arrival_margin is None and off.prediction_lod == w / 100
     for bad, match in (({"mpc.nosuch": 1}, "no field 'nosuch'"), ({"mpc": 1}, "whole config"), ({"belief_yaws": "2.5"}, "not a int"),
-                       ({"epsilon.x": 1}, "not a config"), ({"mpc.straight_lines": "maybe"}, "not a bool")):
+                       ({"epsilon.x": 1}, "not a config"), ({"mpc.straight_lines": "maybe"}, "not a bool"), ({"epsilon": "none"}, "not a float")):
         with pytest.raises(ValueError, match=match):
             with_overrides(NavigatorConfig(), bad)
     with pytest.raises(ValueError, match="epsilon"):  # the config's own checks run on the result

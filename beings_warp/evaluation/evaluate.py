@@ -189,15 +189,16 @@ def episode_lines(out: Path, on_bad: Callable[[str], None] | None = None) -> lis
 def with_overrides(config, overrides: dict):
     """`config` (a frozen dataclass such as NavigatorConfig) with the fields named by dotted paths set
     (`{"mpc.goal_weight": 600.0}` replaces config.mpc.goal_weight); each value converted to the field's present type
-    (bool, int, float, str); an unknown name, a field that is itself a config, or a value of the wrong kind: one
-    ValueError naming it. The configs' own checks then run on the result."""
+    (bool, int, float, str), and "none" to None where the field may be None (`arrival_margin=none`); an unknown name,
+    a field that is itself a config, or a value of the wrong kind: one ValueError naming it. The configs' own checks
+    then run on the result."""
     from dataclasses import fields, is_dataclass, replace
 
     if not isinstance(overrides, dict):
         raise ValueError(f"overrides: expected a mapping of dotted field names to values, got {overrides!r}")
 
     def set_path(obj, path: list[str], value, name: str):
-        known = {f.name for f in fields(obj)}
+        known = {f.name: f for f in fields(obj)}
         if path[0] not in known:
             raise ValueError(f"overrides: {name!r}: {type(obj).__name__} has no field {path[0]!r} (fields: {', '.join(sorted(known))})")
         current = getattr(obj, path[0])
@@ -207,6 +208,8 @@ def with_overrides(config, overrides: dict):
             return replace(obj, **{path[0]: set_path(current, path[1:], value, name)})
         if is_dataclass(current):
             raise ValueError(f"overrides: {name!r} is a whole config; name one of its fields ({name}.<field>)")
+        if str(value).strip().lower() == "none" and "None" in str(known[path[0]].type):  # (annotations are text here)
+            return replace(obj, **{path[0]: None})
         return replace(obj, **{path[0]: _converted(value, current, name)})
 
     for name, value in overrides.items():
