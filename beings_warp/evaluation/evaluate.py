@@ -192,13 +192,14 @@ def with_overrides(config, overrides: dict):
     (bool, int, float, str), and "none" to None where the field may be None (`arrival_margin=none`); an unknown name,
     a field that is itself a config, or a value of the wrong kind: one ValueError naming it. The configs' own checks
     then run on the result."""
+    import typing
     from dataclasses import fields, is_dataclass, replace
 
     if not isinstance(overrides, dict):
         raise ValueError(f"overrides: expected a mapping of dotted field names to values, got {overrides!r}")
 
     def set_path(obj, path: list[str], value, name: str):
-        known = {f.name: f for f in fields(obj)}
+        known = {f.name for f in fields(obj)}
         if path[0] not in known:
             raise ValueError(f"overrides: {name!r}: {type(obj).__name__} has no field {path[0]!r} (fields: {', '.join(sorted(known))})")
         current = getattr(obj, path[0])
@@ -208,7 +209,7 @@ def with_overrides(config, overrides: dict):
             return replace(obj, **{path[0]: set_path(current, path[1:], value, name)})
         if is_dataclass(current):
             raise ValueError(f"overrides: {name!r} is a whole config; name one of its fields ({name}.<field>)")
-        if str(value).strip().lower() == "none" and "None" in str(known[path[0]].type):  # (annotations are text here)
+        if str(value).strip().lower() == "none" and type(None) in typing.get_args(typing.get_type_hints(type(obj))[path[0]]):
             return replace(obj, **{path[0]: None})
         return replace(obj, **{path[0]: _converted(value, current, name)})
 
